@@ -1,0 +1,84 @@
+"""bayesarm: Bayesian kinematic calibration of serial robot arms and coordinate-measuring arms.
+
+The pipeline, one module per step::
+
+    kinematics (Arm, FK) -> data / datasets (lengths, split) -> likelihood (THE log-likelihood)
+        -> regression, mle, fsbm (engines, each returns a Posterior) -> bounds (predict, coverage)
+        -> sensitivity, report, cli
+
+Importing bayesarm switches JAX to float64 (calibration lives at the micrometre level); every
+entry point refuses to run if x64 is switched off afterwards.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from importlib.metadata import PackageNotFoundError, version  # noqa: E402
+
+from bayesarm.bounds import LengthPrediction, k_for_level, predict  # noqa: E402
+from bayesarm.data import SPLITS, Dataset, LengthData  # noqa: E402
+from bayesarm.datasets import PAPER_DATASET, load_dataset, paper_dataset  # noqa: E402
+from bayesarm.errors import BayesarmError, DataError, NumericalError  # noqa: E402
+from bayesarm.fsbm import fit_fsbm, fsbm_update  # noqa: E402
+from bayesarm.kinematics import (  # noqa: E402
+    Arm,
+    forward_kinematics,
+    link_transforms,
+    probe_positions,
+)
+from bayesarm.likelihood import (  # noqa: E402
+    NORMALISATIONS,
+    LengthModel,
+    length_residuals,
+    log_likelihood,
+    predicted_lengths,
+)
+from bayesarm.mle import fit_mle  # noqa: E402
+from bayesarm.pipeline import Calibration, calibrate, prior_for  # noqa: E402
+from bayesarm.posterior import Posterior  # noqa: E402
+from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior  # noqa: E402
+from bayesarm.regression import fit_regression  # noqa: E402
+from bayesarm.sensitivity import sensitivity  # noqa: E402
+
+try:
+    __version__ = version("bayesarm")
+except PackageNotFoundError:  # running from a source tree without installing
+    __version__ = "0+unknown"
+
+__all__ = [
+    "Arm",
+    "BayesarmError",
+    "Calibration",
+    "DataError",
+    "Dataset",
+    "LengthData",
+    "LengthModel",
+    "LengthPrediction",
+    "NORMALISATIONS",
+    "NumericalError",
+    "PAPER_DATASET",
+    "Posterior",
+    "Prior",
+    "SPLITS",
+    "block_correlation",
+    "calibrate",
+    "fit_fsbm",
+    "fit_mle",
+    "fit_regression",
+    "forward_kinematics",
+    "fsbm_update",
+    "k_for_level",
+    "lambda_prior",
+    "length_residuals",
+    "link_transforms",
+    "load_dataset",
+    "log_likelihood",
+    "make_prior",
+    "paper_dataset",
+    "predict",
+    "predicted_lengths",
+    "prior_for",
+    "probe_positions",
+    "sensitivity",
+]

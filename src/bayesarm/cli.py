@@ -1,0 +1,102 @@
+"""Command line: ``bayesarm calibrate [DATASET] --out DIR``.
+
+Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error. Errors are
+one line on stderr (``--debug`` shows the traceback); nothing is written on error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import traceback
+
+__all__ = ["main"]
+
+EXIT_DATA, EXIT_NUMERICAL, EXIT_INTERNAL = 2, 3, 1
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bayesarm", description="Bayesian kinematic calibration of serial arms."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    cal = sub.add_parser(
+        "calibrate",
+        help="regression, MLE and FSBM update on a dataset; writes report.json and figures",
+        description="Calibrate an arm from artifact lengths (paper: regression, MLE, FSBM).",
+    )
+    cal.add_argument("dataset", nargs="?", default=None,
+                     help="dataset folder (dataset.toml + CSVs); default: the bundled paper data")
+    cal.add_argument("--likelihood", choices=("gaussian", "paper"), default="gaussian",
+                     help="likelihood normalisation (default gaussian; 'paper' reproduces eq. (34))")
+    width = cal.add_mutually_exclusive_group()
+    width.add_argument("--k", type=_positive_float, default=None,
+                       help="half-width of the bounds in sds (default 2, as in the paper)")
+    width.add_argument("--level", type=float, default=None,
+                       help="confidence level of the bounds instead of --k, e.g. 0.95")
+    cal.add_argument("--prior-rho", type=float, default=None,
+                     help="prior correlation within length and within angle parameters")
+    cal.add_argument("--prior-sigma-mm", type=_positive_float, default=None,
+                     help="prior central sd of a length, mm (default from the dataset: 4)")
+    cal.add_argument("--sensitivity", action="store_true",
+                     help="also rerun over rho 0/0.2/0.5 and sigma 2/4/6 mm (Tables V-VI)")
+    cal.add_argument("--out", required=True, help="output folder")
+    return parser
+
+
+def _calibrate(args) -> int:
+    from bayesarm.bounds import k_for_level
+    from bayesarm.datasets import load_dataset
+    from bayesarm.pipeline import calibrate
+    from bayesarm.report import format_summary, render, write_outputs
+    from bayesarm.sensitivity import sensitivity
+
+    start = time.perf_counter()
+    k = k_for_level(args.level) if args.level is not None else (args.k or 2.0)
+    dataset = load_dataset(args.dataset)
+    cal = calibrate(dataset, normalisation=args.likelihood, k=k,
+                    rho=args.prior_rho, sigma_mm=args.prior_sigma_mm)
+    sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
+    files = render(cal, sensitivity=sens)
+    written = write_outputs(args.out, files)
+    print(format_summary(cal))
+    print(f"wrote {', '.join(p.name for p in written)} to {args.out} "
+          f"({time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``bayesarm`` command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    from bayesarm.errors import DataError, NumericalError
+
+    try:
+        return _calibrate(args)
+    except Exception as err:  # noqa: BLE001 - one line for the user, traceback with --debug
+        if args.debug:
+            traceback.print_exc()
+        if isinstance(err, DataError | OSError):
+            code, message = EXIT_DATA, f"error: {err}"
+        elif isinstance(err, NumericalError):
+            code, message = EXIT_NUMERICAL, f"numerical failure: {err}"
+        else:
+            code = EXIT_INTERNAL
+            message = f"internal error ({type(err).__name__}: {err}); rerun with --debug"
+    print(f"bayesarm: {message}", file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

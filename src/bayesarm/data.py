@@ -1,0 +1,208 @@
+"""Artifact length data: holes, encoder readings, and the calibration/verification split.
+
+A measurement is one placement of the probe in one hole of the artifact, for one artifact
+configuration (a placement of the plate in the workspace). Within a configuration, every pair of
+measured holes gives one length whose true value is the distance between the holes (eq. (5)-(6)).
+A pair that involves a verification hole is verification data, all others calibration data
+(paper sec. 5.5: hole 6 is the verification hole).
+
+Files on disk are read by :mod:`bayesarm.datasets`; this module holds the in-memory form.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.errors import DataError, as_float64
+from bayesarm.kinematics import Arm
+
+__all__ = ["LengthData", "Dataset", "SPLITS"]
+
+SPLITS = ("calibration", "verification")
+
+
+class LengthData(NamedTuple):
+    """Length measurements in the form the likelihood consumes (a pytree of arrays).
+
+    Attributes
+    ----------
+    angles : (num_poses, num_joints) float64
+        Encoder readings of every pose that some length uses, rad.
+    pose_a, pose_b : (num_lengths,) int
+        Row of ``angles`` of the two ends of every length.
+    length : (num_lengths,) float64
+        True (artifact) length L_ab, m.
+    config, hole_a, hole_b : (num_lengths,) int
+        Labels: configuration number and hole numbers (as in the files), for reports.
+    """
+
+    angles: jnp.ndarray
+    pose_a: jnp.ndarray
+    pose_b: jnp.ndarray
+    length: jnp.ndarray
+    config: np.ndarray
+    hole_a: np.ndarray
+    hole_b: np.ndarray
+
+    @property
+    def num_lengths(self) -> int:
+        return int(self.length.shape[0])
+
+    @classmethod
+    def from_pairs(cls, angles_a, angles_b, length) -> LengthData:
+        """Lengths from explicit encoder pairs: ``angles_a``, ``angles_b`` (m, n) rad, ``length``
+        (m,) in m (use NaN-free placeholders, e.g. zeros, when the true length is unknown)."""
+        angles_a = as_float64(angles_a, "angles_a")
+        angles_b = as_float64(angles_b, "angles_b")
+        length = as_float64(length, "length").reshape(-1)
+        if angles_a.ndim != 2 or angles_a.shape != angles_b.shape:
+            raise DataError(
+                f"angles_a and angles_b must both have shape (num_lengths, num_joints); "
+                f"got {angles_a.shape} and {angles_b.shape}"
+            )
+        m = angles_a.shape[0]
+        if length.shape != (m,):
+            raise DataError(f"length must have {m} entries (one per pair), got {length.shape}")
+        idx = np.arange(m)
+        return cls(
+            angles=jnp.asarray(np.concatenate([angles_a, angles_b])),
+            pose_a=jnp.asarray(idx),
+            pose_b=jnp.asarray(idx + m),
+            length=jnp.asarray(length),
+            config=idx + 1,
+            hole_a=np.zeros(m, dtype=int),
+            hole_b=np.zeros(m, dtype=int),
+        )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Dataset:
+    """An arm, an artifact, the readings taken on it and the split into calibration/verification.
+
+    Parameters
+    ----------
+    arm : Arm
+    holes : (num_holes, 3) float64
+        Hole centres in the artifact's frame, m.
+    hole_ids : (num_holes,) int
+        Hole numbers as the files use them.
+    angles : (num_poses, num_joints) float64
+        Encoder readings, rad: one row per (configuration, hole) measured.
+    pose_config, pose_hole : (num_poses,) int
+        Configuration number and hole number of each row of ``angles``.
+    verification_holes : tuple of int
+        Hole numbers reserved for verification.
+    prior_settings : dict
+        Keyword arguments for :func:`bayesarm.priors.make_prior` declared with the data.
+    name, source : str
+        For reports and messages.
+    """
+
+    arm: Arm
+    holes: np.ndarray
+    hole_ids: np.ndarray
+    angles: np.ndarray
+    pose_config: np.ndarray
+    pose_hole: np.ndarray
+    verification_holes: tuple[int, ...] = ()
+    prior_settings: dict = dataclasses.field(default_factory=dict)
+    name: str = "dataset"
+    source: str = "<memory>"
+
+    def __post_init__(self):
+        where = self.source
+        holes = as_float64(self.holes, f"{where}: hole coordinates")
+        angles = as_float64(self.angles, f"{where}: encoder readings")
+        hole_ids = np.asarray(self.hole_ids, dtype=int)
+        pose_config = np.asarray(self.pose_config, dtype=int)
+        pose_hole = np.asarray(self.pose_hole, dtype=int)
+        if holes.ndim != 2 or holes.shape[1] != 3:
+            raise DataError(f"{where}: hole coordinates must have shape (num_holes, 3)")
+        if holes.shape[0] < 2:
+            raise DataError(f"{where}: the artifact needs at least two holes, got {holes.shape[0]}")
+        if hole_ids.shape != (holes.shape[0],) or len(set(hole_ids.tolist())) != hole_ids.size:
+            raise DataError(f"{where}: hole numbers must be unique, one per hole")
+        n = self.arm.num_joints
+        if angles.ndim != 2 or angles.shape[1] != n:
+            raise DataError(
+                f"{where}: encoder readings must have shape (num_poses, {n}) for a {n}-joint arm; "
+                f"got {angles.shape}"
+            )
+        if pose_config.shape != (angles.shape[0],) or pose_hole.shape != (angles.shape[0],):
+            raise DataError(f"{where}: one configuration and hole number is needed per pose")
+        unknown = sorted(set(pose_hole.tolist()) - set(hole_ids.tolist()))
+        if unknown:
+            raise DataError(
+                f"{where}: readings refer to hole(s) {unknown} that the artifact does not have "
+                f"(holes: {sorted(hole_ids.tolist())})"
+            )
+        keys = list(zip(pose_config.tolist(), pose_hole.tolist(), strict=True))
+        if len(set(keys)) != len(keys):
+            dup = next(k for k in keys if keys.count(k) > 1)
+            raise DataError(f"{where}: configuration {dup[0]}, hole {dup[1]} is read twice")
+        bad_ver = sorted(set(self.verification_holes) - set(hole_ids.tolist()))
+        if bad_ver:
+            raise DataError(f"{where}: verification hole(s) {bad_ver} are not artifact holes")
+        for arr in (holes, angles, hole_ids, pose_config, pose_hole):
+            arr.setflags(write=False)
+        object.__setattr__(self, "holes", holes)
+        object.__setattr__(self, "angles", angles)
+        object.__setattr__(self, "hole_ids", hole_ids)
+        object.__setattr__(self, "pose_config", pose_config)
+        object.__setattr__(self, "pose_hole", pose_hole)
+        object.__setattr__(self, "verification_holes", tuple(int(h) for h in self.verification_holes))
+        for split in SPLITS:
+            if self.lengths(split).num_lengths == 0:
+                raise DataError(
+                    f"{where}: the {split} split is empty (verification holes "
+                    f"{list(self.verification_holes)}; every configuration needs two measured "
+                    f"holes for a {split} length)"
+                )
+
+    @property
+    def num_configurations(self) -> int:
+        return len(np.unique(self.pose_config))
+
+    def artifact_lengths(self) -> dict[tuple[int, int], float]:
+        """True length of every hole pair (m), keyed by (hole_a, hole_b) with hole_a < hole_b."""
+        out = {}
+        for (i, hi), (j, hj) in itertools.combinations(enumerate(self.hole_ids.tolist()), 2):
+            out[(hi, hj)] = float(np.linalg.norm(self.holes[i] - self.holes[j]))
+        return out
+
+    def lengths(self, split: str = "calibration") -> LengthData:
+        """The lengths of one split (``"calibration"``, ``"verification"`` or ``"all"``)."""
+        if split not in SPLITS + ("all",):
+            raise DataError(f"unknown split {split!r}: expected one of {SPLITS + ('all',)}")
+        true = self.artifact_lengths()
+        ver = set(self.verification_holes)
+        rows = []
+        for config in np.unique(self.pose_config):
+            poses = np.flatnonzero(self.pose_config == config)
+            poses = poses[np.argsort(self.pose_hole[poses])]
+            for pa, pb in itertools.combinations(poses.tolist(), 2):
+                ha, hb = int(self.pose_hole[pa]), int(self.pose_hole[pb])
+                is_ver = ha in ver or hb in ver
+                if split == "all" or is_ver == (split == "verification"):
+                    rows.append((pa, pb, true[(min(ha, hb), max(ha, hb))], int(config), ha, hb))
+        cols = list(zip(*rows, strict=True)) if rows else [()] * 6
+        return LengthData(
+            angles=jnp.asarray(self.angles),
+            pose_a=jnp.asarray(np.array(cols[0], dtype=int)),
+            pose_b=jnp.asarray(np.array(cols[1], dtype=int)),
+            length=jnp.asarray(np.array(cols[2], dtype=np.float64)),
+            config=np.array(cols[3], dtype=int),
+            hole_a=np.array(cols[4], dtype=int),
+            hole_b=np.array(cols[5], dtype=int),
+        )
+
+    def with_arm(self, arm: Arm) -> Dataset:
+        """The same measurements with another arm model (e.g. another free set)."""
+        if arm.num_joints != self.arm.num_joints:
+            raise DataError(f"arm has {arm.num_joints} joints, the readings {self.arm.num_joints}")
+        return dataclasses.replace(self, arm=arm)

@@ -1,0 +1,239 @@
+"""Datasets on disk: a folder with ``dataset.toml`` (arm, prior, units, split) and two CSV files.
+
+The bundled paper dataset (``bayesarm/datasets/paper``) is written in the same format, so the
+package reads its own format. Every error names the file, row and column and what was expected.
+
+``dataset.toml``::
+
+    name = "..."
+    [arm]      convention = "generalized-dh", length_unit = "m"|"mm", angle_unit = "rad"|"deg",
+               free = ["a2", ...], joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z]
+    [prior]    length_sd_mm, angle_sd_rad, sigma_mm, sigma_halfrange_mm, rho   (all optional)
+    [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
+    [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
+    [split]    verification_holes = [...]
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from bayesarm.data import Dataset
+from bayesarm.errors import DataError
+from bayesarm.kinematics import FIELDS, Arm
+
+__all__ = ["load_dataset", "paper_dataset", "PAPER_DATASET"]
+
+_LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+_ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+_SCHEMA = {
+    "": {"name", "description", "arm", "prior", "artifact", "readings", "split"},
+    "arm": {"convention", "length_unit", "angle_unit", "free", "joints", "tool"},
+    "prior": {"length_sd_mm", "angle_sd_rad", "sigma_mm", "sigma_halfrange_mm", "rho"},
+    "artifact": {"file", "unit"},
+    "readings": {"file", "unit"},
+    "split": {"verification_holes"},
+}
+_REQUIRED = {"": {"arm", "artifact", "readings"}, "arm": {"free", "joints"}}
+
+
+def _paper_path() -> Path:
+    return Path(str(resources.files("bayesarm.datasets") / "paper"))
+
+
+#: Folder of the bundled dataset of the paper (Table I, Table VII).
+PAPER_DATASET = _paper_path()
+
+
+def _check_keys(table: dict, section: str, where: str) -> None:
+    unknown = sorted(set(table) - _SCHEMA[section])
+    label = f"[{section}]" if section else "top level"
+    if unknown:
+        raise DataError(
+            f"{where}: unknown key(s) {', '.join(unknown)} in {label}; "
+            f"expected {', '.join(sorted(_SCHEMA[section]))}"
+        )
+    missing = sorted(_REQUIRED.get(section, set()) - set(table))
+    if missing:
+        raise DataError(f"{where}: missing key(s) {', '.join(missing)} in {label}")
+
+
+def _unit(table: dict, key: str, units: dict, default: str, where: str) -> float:
+    name = table.get(key, default)
+    if name not in units:
+        raise DataError(f"{where}: {key} = {name!r}; expected one of {', '.join(units)}")
+    return units[name]
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DataError(f"{where}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise DataError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dict]:
+    """Rows of a CSV file with exactly these columns, numbers parsed, errors with row/column."""
+    if not path.is_file():
+        raise DataError(f"{path}: file not found")
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DataError(f"{path}: file is empty; expected header {','.join(columns)}") from None
+        if header != columns:
+            raise DataError(f"{path}: header is {','.join(header)}; expected {','.join(columns)}")
+        rows = []
+        for lineno, raw in enumerate(reader, start=2):
+            if not raw or all(not c.strip() for c in raw):
+                continue
+            if len(raw) != len(columns):
+                raise DataError(f"{path}, row {lineno}: {len(raw)} values, expected {len(columns)}")
+            row = {}
+            for col, text in zip(columns, raw, strict=True):
+                text = text.strip()
+                try:
+                    value = int(text) if col in int_columns else float(text)
+                except ValueError:
+                    kind = "an integer" if col in int_columns else "a number"
+                    raise DataError(
+                        f"{path}, row {lineno}, column {col}: {text!r} is not {kind}"
+                    ) from None
+                if not math.isfinite(value):
+                    raise DataError(f"{path}, row {lineno}, column {col}: {text} is not finite")
+                row[col] = value
+            rows.append(row)
+    if not rows:
+        raise DataError(f"{path}: no data rows")
+    return rows
+
+
+def _load_arm(spec: dict, where: str) -> Arm:
+    _check_keys(spec, "arm", where)
+    convention = spec.get("convention", "generalized-dh")
+    if convention != "generalized-dh":
+        raise DataError(f"{where}: [arm] convention = {convention!r}; expected 'generalized-dh'")
+    to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
+    to_rad = _unit(spec, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [arm]")
+    joints = spec["joints"]
+    if not isinstance(joints, list) or not joints:
+        raise DataError(f"{where}: [arm] joints must be a non-empty list of tables")
+    table = np.zeros((len(joints), len(FIELDS)))
+    for i, joint in enumerate(joints):
+        at = f"{where}: [arm] joints[{i}]"
+        if not isinstance(joint, dict):
+            raise DataError(f"{at}: expected a table {{alpha=, a=, d=, gamma=, beta=}}")
+        unknown = sorted(set(joint) - set(FIELDS))
+        if unknown:
+            raise DataError(f"{at}: unknown key(s) {', '.join(unknown)}; expected {FIELDS}")
+        for col, field in enumerate(FIELDS):
+            scale = to_m if field in ("a", "d") else to_rad
+            table[i, col] = _number(joint.get(field, 0.0), f"{at}.{field}") * scale
+    free = spec["free"]
+    if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
+        raise DataError(f"{where}: [arm] free must be a list of parameter names such as 'a2'")
+    tool = spec.get("tool", [0.0, 0.0, 0.0])
+    if not isinstance(tool, list) or len(tool) != 3:
+        raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
+    tool = np.array([_number(t, f"{where}: [arm] tool") for t in tool]) * to_m
+    try:
+        return Arm(nominal=table, free=tuple(free), tool=tool, name=f"{where}: [arm]")
+    except DataError as err:
+        raise DataError(str(err)) from None
+
+
+def load_dataset(path: str | Path | None = None) -> Dataset:
+    """Read a dataset folder (or its ``dataset.toml``); ``None`` gives the bundled paper data.
+
+    Raises
+    ------
+    DataError
+        Naming the file, row and column, for anything missing, malformed or inconsistent.
+    """
+    path = PAPER_DATASET if path is None else Path(path)
+    toml_path = path / "dataset.toml" if path.is_dir() else path
+    if not toml_path.is_file():
+        raise DataError(f"{toml_path}: dataset file not found (expected a folder with dataset.toml)")
+    folder = toml_path.parent
+    try:
+        spec = tomllib.loads(toml_path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise DataError(f"{toml_path}: not valid TOML ({err})") from None
+    where = str(toml_path)
+    _check_keys(spec, "", where)
+    for section in ("prior", "artifact", "readings", "split"):
+        _check_keys(spec.get(section, {}), section, where)
+    arm = _load_arm(spec["arm"], where)
+
+    art = spec["artifact"]
+    art_path = folder / art.get("file", "artifact.csv")
+    to_m = _unit(art, "unit", _LENGTH_UNITS, "m", f"{where}: [artifact]")
+    rows = _read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
+    hole_ids = np.array([r["hole"] for r in rows])
+    holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
+    seen = set()
+    for lineno, h in enumerate(hole_ids.tolist(), start=2):
+        if h in seen:
+            raise DataError(f"{art_path}, row {lineno}, column hole: hole {h} is listed twice")
+        seen.add(h)
+    if len(hole_ids) < 2:
+        raise DataError(f"{art_path}: the artifact needs at least two holes, got {len(hole_ids)}")
+
+    rd = spec["readings"]
+    rd_path = folder / rd.get("file", "readings.csv")
+    to_rad = _unit(rd, "unit", _ANGLE_UNITS, "rad", f"{where}: [readings]")
+    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
+    rows = _read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
+    seen = {}
+    for lineno, r in enumerate(rows, start=2):
+        if r["hole"] not in set(hole_ids.tolist()):
+            raise DataError(
+                f"{rd_path}, row {lineno}, column hole: hole {r['hole']} is not in {art_path.name} "
+                f"(holes {sorted(hole_ids.tolist())})"
+            )
+        key = (r["configuration"], r["hole"])
+        if key in seen:
+            raise DataError(
+                f"{rd_path}, row {lineno}: configuration {key[0]}, hole {key[1]} already read "
+                f"in row {seen[key]}"
+            )
+        seen[key] = lineno
+        if to_rad == 1.0:
+            for q in qcols:
+                if abs(r[q]) > 2 * math.pi + 1e-9:
+                    raise DataError(
+                        f"{rd_path}, row {lineno}, column {q}: {r[q]} exceeds 2 pi, but "
+                        f"readings are declared in rad (set [readings] unit = \"deg\"?)"
+                    )
+    angles = np.array([[r[q] for q in qcols] for r in rows]) * to_rad
+
+    split = spec.get("split", {})
+    ver = split.get("verification_holes", [])
+    if not isinstance(ver, list) or not all(isinstance(h, int) for h in ver):
+        raise DataError(f"{where}: [split] verification_holes must be a list of hole numbers")
+    prior = {k: _number(v, f"{where}: [prior] {k}") for k, v in spec.get("prior", {}).items()}
+    return Dataset(
+        arm=arm,
+        holes=holes,
+        hole_ids=hole_ids,
+        angles=angles,
+        pose_config=np.array([r["configuration"] for r in rows]),
+        pose_hole=np.array([r["hole"] for r in rows]),
+        verification_holes=tuple(ver),
+        prior_settings=prior,
+        name=str(spec.get("name", folder.name)),
+        source=where,
+    )
+
+
+def paper_dataset() -> Dataset:
+    """The bundled dataset of the paper: Table I arm, Table VII data, hole 6 for verification."""
+    return load_dataset(PAPER_DATASET)

@@ -1,0 +1,108 @@
+"""First-order second-moment Bayesian update (FSBM, Gilbert), paper eqs. (15)-(20).
+
+The log-likelihood (not the posterior) is expanded to second order at an expansion point
+``x*``, normally its maximum (the MLE), and combined with the Gaussian prior::
+
+    Sigma_pos = (Sigma_pri^-1 - H)^-1                                        (20)
+    mu_pos    = Sigma_pos (Sigma_pri^-1 mu_pri - H x* + g)                   (19)
+
+with ``g``, ``H`` the exact gradient and Hessian of the log-likelihood at ``x*`` (JAX autodiff).
+Eq. (19) prints ``- g``; the stationary point of the quadratic expansion has ``+ g``. At the MLE
+``g = 0`` and the two agree; away from it only ``+ g`` gives the exact posterior of a quadratic
+log-likelihood, which is what the tests check.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import scipy.linalg
+
+from bayesarm.errors import NumericalError
+from bayesarm.likelihood import LengthModel
+from bayesarm.mle import fit_mle
+from bayesarm.posterior import Posterior
+from bayesarm.priors import Prior
+
+__all__ = ["fsbm_update", "fit_fsbm"]
+
+
+def fsbm_update(
+    grad_hessian_fn: Callable,
+    prior: Prior,
+    expansion_point,
+    *,
+    engine: str = "fsbm",
+    normalisation: str | None = None,
+) -> Posterior:
+    """The FSBM posterior from the log-likelihood's gradient and Hessian at ``expansion_point``.
+
+    Parameters
+    ----------
+    grad_hessian_fn : callable
+        ``x -> (g, H)``, gradient (p,) and Hessian (p, p) of the log-likelihood at ``x``.
+    prior : Prior
+        Gaussian prior over the same p parameters.
+    expansion_point : (p,) array
+        ``x*``; the MLE in the paper's method.
+
+    Raises
+    ------
+    NumericalError
+        If ``g`` or ``H`` is not finite, or ``Sigma_pri^-1 - H`` is not positive definite (the
+        expansion point is not near a maximum in some direction the prior does not pin down).
+    """
+    start = time.perf_counter()
+    x_star = np.asarray(expansion_point, dtype=np.float64)
+    g, h = (np.asarray(v, dtype=np.float64) for v in grad_hessian_fn(x_star))
+    p = x_star.shape[0]
+    if g.shape != (p,) or h.shape != (p, p):
+        raise ValueError(f"gradient/Hessian shapes {g.shape}, {h.shape} do not match ({p},)")
+    if not (np.all(np.isfinite(g)) and np.all(np.isfinite(h))):
+        raise NumericalError("FSBM: the log-likelihood's gradient or Hessian is not finite")
+    h = 0.5 * (h + h.T)
+    prior_precision = prior.precision
+    precision = prior_precision - h
+    try:
+        factor = scipy.linalg.cho_factor(precision, lower=True)
+    except scipy.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(precision)
+        raise NumericalError(
+            f"FSBM: posterior precision Sigma_pri^-1 - H is not positive definite (smallest "
+            f"eigenvalue {eig[0]:.3g}); the expansion point is not a maximum of the likelihood"
+        ) from None
+    cov = scipy.linalg.cho_solve(factor, np.eye(p))
+    cov = 0.5 * (cov + cov.T)
+    mean = cov @ (prior_precision @ prior.mean - h @ x_star + g)
+    sd = np.sqrt(np.diag(cov))
+    info_eig = np.linalg.eigvalsh(-h * np.outer(sd, sd))
+    return Posterior(
+        names=prior.names,
+        mean=mean,
+        cov=cov,
+        engine=engine,
+        normalisation=normalisation,
+        diagnostics={
+            "expansion_point": x_star.tolist(),
+            "gradient_at_expansion": g.tolist(),
+            "likelihood_information_eigenvalues": info_eig.tolist(),
+            "seconds": time.perf_counter() - start,
+        },
+    )
+
+
+def fit_fsbm(model: LengthModel, prior: Prior, *, mle: Posterior | None = None) -> Posterior:
+    """FSBM on a length model, expanded at the MLE (computed if not given)."""
+    if prior.names != model.names:
+        raise ValueError(f"prior names {prior.names} differ from the model's {model.names}")
+    if mle is None:
+        mle = fit_mle(model)
+    data = model.data
+    return fsbm_update(
+        lambda x: model.grad_hessian_fn(x, data),
+        prior,
+        mle.mean,
+        normalisation=model.normalisation,
+    )

@@ -1,0 +1,201 @@
+"""Serial arms with revolute joints in the generalized Denavit-Hartenberg (Hayati) convention.
+
+Per link ``i`` (paper sec. 5.2; factor order as in ``shared/REPRODUCTION.md``, which is the one
+that reproduces the published numbers, not the one eq. (28) prints)::
+
+    T_i = Rz(theta_i) . Tz(d_i) . Tx(a_i) . Rx(alpha_i) . Ry(beta_i),   theta_i = eta_i + gamma_i
+
+``eta`` is the encoder reading (rad), ``gamma`` the encoder offset (level-1 model, eq. (1)).
+The chain is ``T = T_1 ... T_n`` and the probe centre is the origin of the last frame, plus an
+optional tool offset expressed in the last frame. Lengths are metres, angles radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.errors import DataError, as_float64
+
+__all__ = [
+    "FIELDS",
+    "Arm",
+    "link_transforms",
+    "forward_kinematics",
+    "probe_positions",
+    "parse_parameter_name",
+]
+
+#: Columns of a joint table, in this order.
+FIELDS = ("alpha", "a", "d", "gamma", "beta")
+_LENGTH_FIELDS = frozenset({"a", "d"})
+
+
+def parse_parameter_name(name: str, num_joints: int) -> tuple[int, int]:
+    """Map a name such as ``"gamma3"`` to (joint index, column index) of the joint table."""
+    for col, field in sorted(enumerate(FIELDS), key=lambda x: -len(x[1])):
+        if name.startswith(field) and name[len(field) :].isdigit():
+            joint = int(name[len(field) :])
+            if not 1 <= joint <= num_joints:
+                raise DataError(
+                    f"parameter {name!r}: joint {joint} does not exist (arm has {num_joints})"
+                )
+            return joint - 1, col
+    raise DataError(
+        f"unknown parameter name {name!r}: expected one of {', '.join(FIELDS)} "
+        f"followed by a joint number 1..{num_joints}"
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Arm:
+    """A serial arm: nominal joint table, which deviations are free, and a tool offset.
+
+    Parameters
+    ----------
+    nominal : array, shape (num_joints, 5)
+        Columns ``alpha, a, d, gamma, beta`` (rad, m, m, rad, rad).
+    free : sequence of str
+        Names of the free kinematic deviations, e.g. ``("a2", "gamma3")``, in the order of the
+        parameter vector.
+    tool : array, shape (3,)
+        Probe centre in the last link frame (m). The paper's arm has none.
+    name : str
+        For reports.
+    """
+
+    nominal: np.ndarray
+    free: tuple[str, ...]
+    tool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    name: str = "arm"
+
+    def __post_init__(self):
+        nominal = as_float64(self.nominal, f"{self.name}: joint table")
+        if nominal.ndim != 2 or nominal.shape[1] != len(FIELDS) or nominal.shape[0] < 1:
+            raise DataError(
+                f"{self.name}: joint table must have shape (num_joints, 5) with columns "
+                f"{', '.join(FIELDS)}; got {nominal.shape}"
+            )
+        tool = as_float64(self.tool, f"{self.name}: tool offset")
+        if tool.shape != (3,):
+            raise DataError(f"{self.name}: tool offset must have 3 entries, got {tool.shape}")
+        free = tuple(self.free)
+        if len(set(free)) != len(free):
+            dup = sorted({n for n in free if free.count(n) > 1})
+            raise DataError(f"{self.name}: free parameters listed twice: {', '.join(dup)}")
+        if not free:
+            raise DataError(f"{self.name}: no free parameters to calibrate")
+        index = np.array([parse_parameter_name(n, nominal.shape[0]) for n in free])
+        nominal.setflags(write=False)
+        tool.setflags(write=False)
+        index.setflags(write=False)
+        object.__setattr__(self, "nominal", nominal)
+        object.__setattr__(self, "tool", tool)
+        object.__setattr__(self, "free", free)
+        object.__setattr__(self, "_index", index)
+
+    @property
+    def num_joints(self) -> int:
+        return self.nominal.shape[0]
+
+    @property
+    def num_free(self) -> int:
+        return len(self.free)
+
+    @property
+    def free_index(self) -> np.ndarray:
+        """(num_free, 2) array of (joint, column) of each free deviation."""
+        return self._index
+
+    def is_length(self) -> np.ndarray:
+        """Boolean mask over ``free``: True for lengths (a, d), False for angles."""
+        return np.array([FIELDS[c] in _LENGTH_FIELDS for _, c in self._index])
+
+    def table(self, deviation):
+        """Joint table ``nominal + deviation`` scattered into the free cells (eq. (4)).
+
+        ``deviation`` has shape (num_free,) and may be a JAX tracer.
+        """
+        rows, cols = self._index[:, 0], self._index[:, 1]
+        return jnp.asarray(self.nominal).at[rows, cols].add(deviation)
+
+    def with_free(self, free: Sequence[str]) -> Arm:
+        """The same arm with another set of free deviations."""
+        return dataclasses.replace(self, free=tuple(free))
+
+    def with_nominal(self, nominal) -> Arm:
+        """The same arm with another nominal table (e.g. a calibrated one)."""
+        return dataclasses.replace(self, nominal=np.asarray(nominal))
+
+
+def _link_rotation_translation(table, angles):
+    """Rotation (..., n, 3, 3) and translation (..., n, 3) of every link for joint readings.
+
+    ``angles`` has shape (..., n) (rad); ``table`` has shape (n, 5).
+    """
+    alpha, a, d, gamma, beta = (table[:, k] for k in range(5))
+    theta = angles + gamma
+    ct, st = jnp.cos(theta), jnp.sin(theta)
+    ca, sa = jnp.cos(alpha), jnp.sin(alpha)
+    cb, sb = jnp.cos(beta), jnp.sin(beta)
+    ca, sa, cb, sb = (jnp.broadcast_to(v, theta.shape) for v in (ca, sa, cb, sb))
+    # R = Rz(theta) Rx(alpha) Ry(beta), written out: one fused expression per entry.
+    rot = jnp.stack(
+        [
+            jnp.stack([ct * cb - st * sa * sb, -st * ca, ct * sb + st * sa * cb], axis=-1),
+            jnp.stack([st * cb + ct * sa * sb, ct * ca, st * sb - ct * sa * cb], axis=-1),
+            jnp.stack([-ca * sb, sa, ca * cb], axis=-1),
+        ],
+        axis=-2,
+    )
+    trans = jnp.stack([a * ct, a * st, jnp.broadcast_to(d, theta.shape)], axis=-1)
+    return rot, trans
+
+
+def link_transforms(table, angles):
+    """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad."""
+    rot, trans = _link_rotation_translation(table, angles)
+    top = jnp.concatenate([rot, trans[..., None]], axis=-1)
+    bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), top.shape[:-2] + (1, 4))
+    return jnp.concatenate([top, bottom], axis=-2)
+
+
+def forward_kinematics(table, angles, tool=None):
+    """Pose of the probe frame, shape (..., 4, 4): ``T_1 ... T_n`` with the tool offset applied.
+
+    Parameters
+    ----------
+    table : array, shape (n, 5)
+        Joint table (alpha, a, d, gamma, beta), rad and m.
+    angles : array, shape (..., n)
+        Encoder readings eta, rad.
+    tool : array, shape (3,), optional
+        Probe centre in the last frame, m.
+    """
+    links = link_transforms(table, angles)
+    pose = links[..., 0, :, :]
+    for i in range(1, links.shape[-3]):
+        pose = pose @ links[..., i, :, :]
+    if tool is not None:
+        pose = pose.at[..., :3, 3].add(jnp.einsum("...ij,j->...i", pose[..., :3, :3], tool))
+    return pose
+
+
+def probe_positions(table, angles, tool=None):
+    """Probe-centre positions, shape (..., 3) in m, for readings (..., n) in rad.
+
+    The same kinematics as :func:`forward_kinematics`, evaluated from the tip inwards
+    (``p = t_1 + R_1 (t_2 + R_2 (... + R_n tool))``) so no 4x4 products are formed: this is the
+    hot path of every likelihood evaluation.
+    """
+    rot, trans = _link_rotation_translation(table, angles)
+    n = table.shape[0]
+    p = trans[..., n - 1, :]
+    if tool is not None:
+        p = p + jnp.einsum("...ij,j->...i", rot[..., n - 1, :, :], tool)
+    for i in range(n - 2, -1, -1):
+        p = trans[..., i, :] + jnp.einsum("...ij,...j->...i", rot[..., i, :, :], p)
+    return p

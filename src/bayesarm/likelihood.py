@@ -1,0 +1,137 @@
+"""THE log-likelihood of length data, written once; every engine derives from it.
+
+Model (eqs. (9)-(10), (A1)-(A3)): a measured length is normal with mean ``l_ab(phi)``, the
+distance between the two probe positions given the deviations ``phi``, and sd ``exp(lambda)``,
+independently across lengths. With residuals ``Y = L - l(phi)`` (eq. (6)) and ``m`` lengths:
+
+- ``"gaussian"`` (default, correct; eq. (B1) with its sign typo fixed)::
+
+      l = -1/2 exp(-2 lambda) sum Y^2 - m lambda - m/2 ln(2 pi)
+
+- ``"paper"``: the normalisation behind the paper's published posterior (eq. (34), Tables V-VI),
+  which halves the information about every parameter (see shared/REPRODUCTION.md)::
+
+      l = -1/2 exp(-2 lambda) sum Y^2 - m/2 lambda - m/2 ln(2 pi)
+
+Regression minimises ``sum Y^2`` of the same residual function; FSBM differentiates this
+log-likelihood twice; bounds differentiate the same predicted lengths.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from bayesarm.data import LengthData
+from bayesarm.errors import DataError, require_x64
+from bayesarm.kinematics import Arm, probe_positions
+
+__all__ = [
+    "NORMALISATIONS",
+    "predicted_lengths",
+    "length_residuals",
+    "log_likelihood",
+    "LengthModel",
+]
+
+NORMALISATIONS = ("gaussian", "paper")
+
+
+def predicted_lengths(deviation, arm: Arm, data: LengthData):
+    """Distances between the probe positions of each pair, eq. (5)/(9); shape (m,), in m."""
+    positions = probe_positions(arm.table(deviation), data.angles, arm.tool)
+    diff = positions[data.pose_a] - positions[data.pose_b]
+    return jnp.sqrt(jnp.sum(diff * diff, axis=-1))
+
+
+def length_residuals(deviation, arm: Arm, data: LengthData):
+    """Length errors ``Y = L - l(phi)``, eq. (6); shape (m,), in m."""
+    return data.length - predicted_lengths(deviation, arm, data)
+
+
+def log_likelihood(params, arm: Arm, data: LengthData, normalisation: str = "gaussian"):
+    """Log-likelihood of the lengths at ``params = (deviation..., lambda)``; a scalar.
+
+    Parameters
+    ----------
+    params : (num_free + 1,) array
+        Free kinematic deviations (m, rad) in ``arm.free`` order, then lambda (log m).
+    arm : Arm
+    data : LengthData
+    normalisation : {"gaussian", "paper"}
+        See the module docstring.
+    """
+    assert params.shape == (arm.num_free + 1,), params.shape
+    deviation, lam = params[:-1], params[-1]
+    y = length_residuals(deviation, arm, data)
+    m = y.shape[0]
+    weight = {"gaussian": m, "paper": 0.5 * m}[normalisation]
+    return -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(y * y) - weight * lam - 0.5 * m * jnp.log(2 * jnp.pi)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LengthModel:
+    """An arm, the calibration lengths and a normalisation: the likelihood that engines share.
+
+    Holds the jitted entry points (JAX compiles each once per model and data shape).
+    """
+
+    arm: Arm
+    data: LengthData
+    normalisation: str = "gaussian"
+
+    def __post_init__(self):
+        require_x64()
+        if self.normalisation not in NORMALISATIONS:
+            raise DataError(
+                f"unknown likelihood normalisation {self.normalisation!r}: expected one of "
+                f"{', '.join(NORMALISATIONS)}"
+            )
+        if self.data.num_lengths == 0:
+            raise DataError("no length measurements to calibrate on")
+        if self.data.angles.shape[-1] != self.arm.num_joints:
+            raise DataError(
+                f"readings have {self.data.angles.shape[-1]} joints, the arm {self.arm.num_joints}"
+            )
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (*self.arm.free, "lambda")
+
+    @property
+    def num_params(self) -> int:
+        return self.arm.num_free + 1
+
+    @functools.cached_property
+    def log_likelihood_fn(self):
+        """``params, data -> scalar``, jitted."""
+        arm, normalisation = self.arm, self.normalisation
+        return jax.jit(lambda p, d: log_likelihood(p, arm, d, normalisation))
+
+    @functools.cached_property
+    def residuals_fn(self):
+        """``deviation, data -> (m,)`` residuals, jitted."""
+        arm = self.arm
+        return jax.jit(lambda x, d: length_residuals(x, arm, d))
+
+    @functools.cached_property
+    def residuals_jacobian_fn(self):
+        """``deviation, data -> (m, num_free)`` Jacobian of the residuals, jitted."""
+        arm = self.arm
+        return jax.jit(jax.jacfwd(lambda x, d: length_residuals(x, arm, d)))
+
+    @functools.cached_property
+    def grad_hessian_fn(self):
+        """``params, data -> (gradient, Hessian)`` of the log-likelihood, exact, jitted."""
+        arm, normalisation = self.arm, self.normalisation
+
+        def f(p, d):
+            return log_likelihood(p, arm, d, normalisation)
+
+        return jax.jit(lambda p, d: (jax.grad(f)(p, d), jax.hessian(f)(p, d)))
+
+    def log_likelihood(self, params) -> float:
+        return float(self.log_likelihood_fn(jnp.asarray(params), self.data))

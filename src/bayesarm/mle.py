@@ -1,0 +1,123 @@
+"""Maximum-likelihood estimate of the deviations and lambda, appendix A, eq. (A4).
+
+Newton's method with a trust region (:func:`scipy.optimize.minimize`, ``"trust-exact"``) on the
+log-likelihood of :mod:`bayesarm.likelihood`, with its exact gradient and Hessian from JAX, in
+coordinates scaled by the curvature at the start. It starts from the regression solution with the
+profile value of lambda (eq. (B2): the kinematic part of the MLE equals the regression).
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax.numpy as jnp
+import numpy as np
+import scipy.optimize
+
+from bayesarm.errors import NumericalError
+from bayesarm.likelihood import LengthModel
+from bayesarm.posterior import Posterior
+from bayesarm.regression import fit_regression, rms
+
+__all__ = ["fit_mle", "profile_lambda"]
+
+
+def profile_lambda(residual_rms: float, normalisation: str) -> float:
+    """The lambda that maximises the likelihood for fixed residuals with this RMS.
+
+    ``d l / d lambda = exp(-2 lambda) sum Y^2 - c m = 0`` with ``c = 1`` ("gaussian") or ``1/2``
+    ("paper"): ``exp(lambda) = RMS`` or ``sqrt(2) RMS``.
+    """
+    c = {"gaussian": 1.0, "paper": 0.5}[normalisation]
+    return float(np.log(residual_rms / np.sqrt(c)))
+
+
+def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 1e-6) -> Posterior:
+    """Maximise the log-likelihood over ``(deviation, lambda)``.
+
+    Parameters
+    ----------
+    model : LengthModel
+    init : Posterior, optional
+        A regression result to start from; computed if not given.
+    gtol : float
+        Convergence: every gradient entry times its scale (about one sd of the parameter) below
+        ``gtol``, i.e. the estimate is within ~``gtol`` sd of the maximum. This is checked on the
+        result whatever the optimiser reports: near the maximum, float64 rounding of the
+        log-likelihood can end its iterations with a "bad approximation" message.
+
+    Returns
+    -------
+    Posterior
+        ``engine="mle"``; ``cov`` is the inverse observed information ``(-H)^-1`` when ``-H`` is
+        positive definite (every parameter identifiable), else None with the reason in
+        ``diagnostics["information"]``.
+
+    Raises
+    ------
+    NumericalError
+        If the optimiser fails or stops with a gradient above tolerance.
+    """
+    if init is None:
+        init = fit_regression(model)
+    data = model.data
+    resid = np.asarray(model.residuals_fn(jnp.asarray(init.deviation), data))
+    x0 = np.append(init.deviation, profile_lambda(rms(resid), model.normalisation))
+
+    def grad_hess(x):
+        g, h = model.grad_hessian_fn(jnp.asarray(x), data)
+        return np.asarray(g), np.asarray(h)
+
+    _, h0 = grad_hess(x0)
+    curv = -np.diag(h0)
+    scale = np.where(curv > 0, 1.0 / np.sqrt(np.where(curv > 0, curv, 1.0)), 1.0)
+
+    def negll(z):
+        return -model.log_likelihood(x0 + scale * z)
+
+    def neg_grad(z):
+        return -grad_hess(x0 + scale * z)[0] * scale
+
+    def neg_hess(z):
+        return -grad_hess(x0 + scale * z)[1] * np.outer(scale, scale)
+
+    start = time.perf_counter()
+    sol = scipy.optimize.minimize(
+        negll, np.zeros_like(x0), method="trust-exact", jac=neg_grad, hess=neg_hess,
+        options={"gtol": 0.1 * gtol, "maxiter": 200},
+    )
+    seconds = time.perf_counter() - start
+    x = x0 + scale * sol.x
+    g, h = grad_hess(x)
+    gmax = float(np.max(np.abs(g * scale)))
+    if not (np.all(np.isfinite(x)) and np.isfinite(sol.fun)) or gmax > gtol:
+        raise NumericalError(
+            f"maximum-likelihood fit did not converge ({sol.message}; scaled gradient {gmax:.2e}, "
+            f"{sol.nit} iterations)"
+        )
+    info = -h
+    eig = np.linalg.eigvalsh(info * np.outer(scale, scale))
+    cov, information = None, "positive definite"
+    if eig[0] > 1e-10 * eig[-1]:
+        cov = np.linalg.inv(info)
+        cov = 0.5 * (cov + cov.T)
+    else:
+        information = (
+            f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
+            "parameters are not identifiable from these data"
+        )
+    return Posterior(
+        names=model.names,
+        mean=x,
+        cov=cov,
+        engine="mle",
+        normalisation=model.normalisation,
+        diagnostics={
+            "log_likelihood": float(-sol.fun),
+            "scaled_gradient_max": gmax,
+            "iterations": int(sol.nit),
+            "message": str(sol.message),
+            "information": information,
+            "seconds": seconds,
+        },
+    )

@@ -1,0 +1,108 @@
+"""The one result type every engine returns: a belief over the parameters and how it was made."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Posterior"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Posterior:
+    """Mean and/or covariance and/or draws over named parameters, with diagnostics.
+
+    A point estimate (regression, MLE without curvature) has ``cov=None`` and ``draws=None``; a
+    second-moment posterior (FSBM, the prior) has ``cov``; a sampler has ``draws``. Bounds,
+    comparison and reports use whatever is there and never ask which engine made it.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names; the kinematic deviations (m, rad) then ``"lambda"`` (log m).
+    mean : (p,) float64
+    cov : (p, p) float64 or None
+    draws : (num_chains, num_draws, p) float64 or None
+    engine : str
+        ``"prior"``, ``"regression"``, ``"mle"``, ``"fsbm"``, ...
+    normalisation : str or None
+        The likelihood normalisation used, where one was.
+    converged : bool
+        False is never silently returned by bayesarm's engines (they raise); it exists for
+        results built by hand or loaded from files.
+    diagnostics : mapping
+        Engine-specific facts: iterations, gradient norm, eigenvalues, solver message, seconds.
+    """
+
+    names: tuple[str, ...]
+    mean: np.ndarray
+    cov: np.ndarray | None = None
+    draws: np.ndarray | None = None
+    engine: str = "unknown"
+    normalisation: str | None = None
+    converged: bool = True
+    diagnostics: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        names = tuple(self.names)
+        p = len(names)
+        mean = np.array(self.mean, dtype=np.float64)
+        if mean.shape != (p,):
+            raise ValueError(f"mean has shape {mean.shape}, expected ({p},)")
+        mean.setflags(write=False)
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "mean", mean)
+        if self.cov is not None:
+            cov = np.array(self.cov, dtype=np.float64)
+            if cov.shape != (p, p):
+                raise ValueError(f"cov has shape {cov.shape}, expected ({p}, {p})")
+            cov.setflags(write=False)
+            object.__setattr__(self, "cov", cov)
+        if self.draws is not None:
+            draws = np.array(self.draws, dtype=np.float64)
+            if draws.ndim != 3 or draws.shape[-1] != p:
+                raise ValueError(f"draws has shape {draws.shape}, expected (chains, draws, {p})")
+            draws.setflags(write=False)
+            object.__setattr__(self, "draws", draws)
+        object.__setattr__(self, "diagnostics", MappingProxyType(dict(self.diagnostics)))
+
+    @property
+    def num_kinematic(self) -> int:
+        """Number of kinematic deviations (all parameters but the trailing lambda)."""
+        return len(self.names) - 1
+
+    @property
+    def deviation(self) -> np.ndarray:
+        """Mean kinematic deviations (m, rad)."""
+        return self.mean[:-1]
+
+    @property
+    def lam(self) -> float:
+        """Mean of lambda, the log sd of a length (log m)."""
+        return float(self.mean[-1])
+
+    @property
+    def sd(self) -> np.ndarray | None:
+        if self.cov is not None:
+            return np.sqrt(np.diag(self.cov))
+        if self.draws is not None:
+            return self.draws.reshape(-1, len(self.names)).std(axis=0, ddof=1)
+        return None
+
+    @property
+    def corr(self) -> np.ndarray | None:
+        cov = self.cov
+        if cov is None and self.draws is not None:
+            cov = np.cov(self.draws.reshape(-1, len(self.names)), rowvar=False)
+        if cov is None:
+            return None
+        sd = np.sqrt(np.diag(cov))
+        return cov / np.outer(sd, sd)
+
+    def as_dict(self, values: np.ndarray) -> dict[str, float]:
+        """``{name: value}`` for a vector in parameter order."""
+        return {n: float(v) for n, v in zip(self.names, values, strict=True)}
