@@ -47,6 +47,9 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0+unknown"
 
 __all__ = [
+    "NORMALISATIONS",
+    "PAPER_DATASET",
+    "SPLITS",
     "Arm",
     "BayesarmError",
     "Calibration",
@@ -55,12 +58,9 @@ __all__ = [
     "LengthData",
     "LengthModel",
     "LengthPrediction",
-    "NORMALISATIONS",
     "NumericalError",
-    "PAPER_DATASET",
     "Posterior",
     "Prior",
-    "SPLITS",
     "block_correlation",
     "calibrate",
     "fit_fsbm",

@@ -31,7 +31,7 @@ from bayesarm.kinematics import Arm
 from bayesarm.likelihood import predicted_lengths
 from bayesarm.posterior import Posterior
 
-__all__ = ["LengthPrediction", "predict", "k_for_level"]
+__all__ = ["LengthPrediction", "k_for_level", "predict"]
 
 
 def k_for_level(level: float) -> float:
@@ -97,7 +97,7 @@ class LengthPrediction:
         return float(np.sqrt(np.mean(self.error**2)))
 
     def summary_mm(self) -> dict[str, float]:
-        """The paper's table entries (Tables V, VI) in mm: s1, sqrt(s2), mean sqrt(s3), RMS sqrt(s3)."""
+        """Table V/VI entries in mm: s1, sqrt(s2), mean and RMS of sqrt(s3), mean total sd."""
         return {
             "s1": float(np.mean(self.s1) * 1e3),
             "s2": float(np.sqrt(np.mean(self.s2)) * 1e3),
@@ -159,7 +159,9 @@ def predict(arm: Arm, belief: Posterior, data: LengthData, *, k: float = 2.0) ->
         else:
             s2 = np.full_like(mean, np.exp(2 * belief.lam) * belief.cov[p, p])
             s3 = np.einsum("mi,ij,mj->m", jac, belief.cov[:p, :p], jac)
-    result = LengthPrediction(data=data, mean=mean, s1=s1, s2=s2, s3=s3, k=float(k), engine=belief.engine)
+    result = LengthPrediction(
+        data=data, mean=mean, s1=s1, s2=s2, s3=s3, k=float(k), engine=belief.engine
+    )
     if not np.all(np.isfinite(result.sd)) or not np.all(np.isfinite(mean)):
         raise NumericalError(f"{belief.engine}: predicted lengths or sds are not finite")
     return result

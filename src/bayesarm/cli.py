@@ -37,21 +37,48 @@ def _parser() -> argparse.ArgumentParser:
         help="regression, MLE and FSBM update on a dataset; writes report.json and figures",
         description="Calibrate an arm from artifact lengths (paper: regression, MLE, FSBM).",
     )
-    cal.add_argument("dataset", nargs="?", default=None,
-                     help="dataset folder (dataset.toml + CSVs); default: the bundled paper data")
-    cal.add_argument("--likelihood", choices=("gaussian", "paper"), default="gaussian",
-                     help="likelihood normalisation (default gaussian; 'paper' reproduces eq. (34))")
+    cal.add_argument(
+        "dataset",
+        nargs="?",
+        default=None,
+        help="dataset folder (dataset.toml + CSVs); default: the bundled paper data",
+    )
+    cal.add_argument(
+        "--likelihood",
+        choices=("gaussian", "paper"),
+        default="gaussian",
+        help="likelihood normalisation (default gaussian; 'paper' reproduces eq. (34))",
+    )
     width = cal.add_mutually_exclusive_group()
-    width.add_argument("--k", type=_positive_float, default=None,
-                       help="half-width of the bounds in sds (default 2, as in the paper)")
-    width.add_argument("--level", type=float, default=None,
-                       help="confidence level of the bounds instead of --k, e.g. 0.95")
-    cal.add_argument("--prior-rho", type=float, default=None,
-                     help="prior correlation within length and within angle parameters")
-    cal.add_argument("--prior-sigma-mm", type=_positive_float, default=None,
-                     help="prior central sd of a length, mm (default from the dataset: 4)")
-    cal.add_argument("--sensitivity", action="store_true",
-                     help="also rerun over rho 0/0.2/0.5 and sigma 2/4/6 mm (Tables V-VI)")
+    width.add_argument(
+        "--k",
+        type=_positive_float,
+        default=None,
+        help="half-width of the bounds in sds (default 2, as in the paper)",
+    )
+    width.add_argument(
+        "--level",
+        type=float,
+        default=None,
+        help="confidence level of the bounds instead of --k, e.g. 0.95",
+    )
+    cal.add_argument(
+        "--prior-rho",
+        type=float,
+        default=None,
+        help="prior correlation within length and within angle parameters",
+    )
+    cal.add_argument(
+        "--prior-sigma-mm",
+        type=_positive_float,
+        default=None,
+        help="prior central sd of a length, mm (default from the dataset: 4)",
+    )
+    cal.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="also rerun over rho 0/0.2/0.5 and sigma 2/4/6 mm (Tables V-VI)",
+    )
     cal.add_argument("--out", required=True, help="output folder")
     return parser
 
@@ -66,14 +93,21 @@ def _calibrate(args) -> int:
     start = time.perf_counter()
     k = k_for_level(args.level) if args.level is not None else (args.k or 2.0)
     dataset = load_dataset(args.dataset)
-    cal = calibrate(dataset, normalisation=args.likelihood, k=k,
-                    rho=args.prior_rho, sigma_mm=args.prior_sigma_mm)
+    cal = calibrate(
+        dataset,
+        normalisation=args.likelihood,
+        k=k,
+        rho=args.prior_rho,
+        sigma_mm=args.prior_sigma_mm,
+    )
     sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
     files = render(cal, sensitivity=sens)
     written = write_outputs(args.out, files)
     print(format_summary(cal))
-    print(f"wrote {', '.join(p.name for p in written)} to {args.out} "
-          f"({time.perf_counter() - start:.1f} s)")
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
     return 0
 
 
@@ -84,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return _calibrate(args)
-    except Exception as err:  # noqa: BLE001 - one line for the user, traceback with --debug
+    except Exception as err:
         if args.debug:
             traceback.print_exc()
         if isinstance(err, DataError | OSError):

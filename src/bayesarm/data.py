@@ -21,7 +21,7 @@ import numpy as np
 from bayesarm.errors import DataError, as_float64
 from bayesarm.kinematics import Arm
 
-__all__ = ["LengthData", "Dataset", "SPLITS"]
+__all__ = ["SPLITS", "Dataset", "LengthData"]
 
 SPLITS = ("calibration", "verification")
 
@@ -155,7 +155,9 @@ class Dataset:
         object.__setattr__(self, "hole_ids", hole_ids)
         object.__setattr__(self, "pose_config", pose_config)
         object.__setattr__(self, "pose_hole", pose_hole)
-        object.__setattr__(self, "verification_holes", tuple(int(h) for h in self.verification_holes))
+        object.__setattr__(
+            self, "verification_holes", tuple(int(h) for h in self.verification_holes)
+        )
         for split in SPLITS:
             if self.lengths(split).num_lengths == 0:
                 raise DataError(
@@ -177,8 +179,8 @@ class Dataset:
 
     def lengths(self, split: str = "calibration") -> LengthData:
         """The lengths of one split (``"calibration"``, ``"verification"`` or ``"all"``)."""
-        if split not in SPLITS + ("all",):
-            raise DataError(f"unknown split {split!r}: expected one of {SPLITS + ('all',)}")
+        if split not in (*SPLITS, "all"):
+            raise DataError(f"unknown split {split!r}: expected one of {(*SPLITS, 'all')}")
         true = self.artifact_lengths()
         ver = set(self.verification_holes)
         rows = []

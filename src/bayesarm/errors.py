@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-__all__ = ["BayesarmError", "DataError", "NumericalError", "require_x64", "as_float64"]
+__all__ = ["BayesarmError", "DataError", "NumericalError", "as_float64", "require_x64"]
 
 
 class BayesarmError(Exception):

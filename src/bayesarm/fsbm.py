@@ -20,13 +20,13 @@ from collections.abc import Callable
 import numpy as np
 import scipy.linalg
 
-from bayesarm.errors import NumericalError
+from bayesarm.errors import DataError, NumericalError
 from bayesarm.likelihood import LengthModel
 from bayesarm.mle import fit_mle
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
-__all__ = ["fsbm_update", "fit_fsbm"]
+__all__ = ["fit_fsbm", "fsbm_update"]
 
 
 def fsbm_update(
@@ -96,7 +96,9 @@ def fsbm_update(
 def fit_fsbm(model: LengthModel, prior: Prior, *, mle: Posterior | None = None) -> Posterior:
     """FSBM on a length model, expanded at the MLE (computed if not given)."""
     if prior.names != model.names:
-        raise ValueError(f"prior names {prior.names} differ from the model's {model.names}")
+        raise DataError(
+            f"the prior is over {prior.names}, the model's parameters are {model.names}"
+        )
     if mle is None:
         mle = fit_mle(model)
     data = model.data

@@ -23,10 +23,10 @@ from bayesarm.errors import DataError, as_float64
 __all__ = [
     "FIELDS",
     "Arm",
-    "link_transforms",
     "forward_kinematics",
-    "probe_positions",
+    "link_transforms",
     "parse_parameter_name",
+    "probe_positions",
 ]
 
 #: Columns of a joint table, in this order.
@@ -159,7 +159,7 @@ def link_transforms(table, angles):
     """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad."""
     rot, trans = _link_rotation_translation(table, angles)
     top = jnp.concatenate([rot, trans[..., None]], axis=-1)
-    bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), top.shape[:-2] + (1, 4))
+    bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), (*top.shape[:-2], 1, 4))
     return jnp.concatenate([top, bottom], axis=-2)
 
 

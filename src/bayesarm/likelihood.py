@@ -31,10 +31,10 @@ from bayesarm.kinematics import Arm, probe_positions
 
 __all__ = [
     "NORMALISATIONS",
-    "predicted_lengths",
+    "LengthModel",
     "length_residuals",
     "log_likelihood",
-    "LengthModel",
+    "predicted_lengths",
 ]
 
 NORMALISATIONS = ("gaussian", "paper")
@@ -69,7 +69,9 @@ def log_likelihood(params, arm: Arm, data: LengthData, normalisation: str = "gau
     y = length_residuals(deviation, arm, data)
     m = y.shape[0]
     weight = {"gaussian": m, "paper": 0.5 * m}[normalisation]
-    return -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(y * y) - weight * lam - 0.5 * m * jnp.log(2 * jnp.pi)
+    return (
+        -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(y * y) - weight * lam - 0.5 * m * jnp.log(2 * jnp.pi)
+    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -83,7 +83,11 @@ def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 
 
     start = time.perf_counter()
     sol = scipy.optimize.minimize(
-        negll, np.zeros_like(x0), method="trust-exact", jac=neg_grad, hess=neg_hess,
+        negll,
+        np.zeros_like(x0),
+        method="trust-exact",
+        jac=neg_grad,
+        hess=neg_hess,
         options={"gtol": 0.1 * gtol, "maxiter": 200},
     )
     seconds = time.perf_counter() - start

@@ -11,6 +11,7 @@ import functools
 from bayesarm.bounds import LengthPrediction, predict
 from bayesarm.data import SPLITS, Dataset
 from bayesarm.datasets import paper_dataset
+from bayesarm.errors import DataError
 from bayesarm.fsbm import fit_fsbm
 from bayesarm.likelihood import LengthModel
 from bayesarm.mle import fit_mle
@@ -99,6 +100,10 @@ def calibrate(
     model = LengthModel(dataset.arm, dataset.lengths("calibration"), normalisation)
     if prior is None:
         prior = prior_for(dataset, **prior_overrides)
+    if prior.names != model.names:
+        raise DataError(
+            f"the prior is over {prior.names}, the model's parameters are {model.names}"
+        )
     if mle is None:
         regression = fit_regression(model, scale=prior.sd[:-1])
         mle = fit_mle(model, init=regression)

@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 
 from bayesarm.bounds import LengthPrediction
 
-__all__ = ["plot_length_errors", "plot_errors_with_bounds"]
+__all__ = ["plot_errors_with_bounds", "plot_length_errors"]
 
 _SHADE = "#e6e6e6"
 
@@ -26,8 +26,15 @@ def _shade_and_label(ax, sizes: list[int], labels: list[str]) -> None:
     for i, (size, label) in enumerate(zip(sizes, labels, strict=True)):
         if i % 2 == 1:
             ax.axvspan(start - 0.5, start + size - 0.5, color=_SHADE, zorder=0)
-        ax.text(start + size / 2, 0.98, label, transform=ax.get_xaxis_transform(), ha="center",
-                va="top", fontsize=8)
+        ax.text(
+            start + size / 2,
+            0.98,
+            label,
+            transform=ax.get_xaxis_transform(),
+            ha="center",
+            va="top",
+            fontsize=8,
+        )
         start += size
 
 

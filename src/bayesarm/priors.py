@@ -15,7 +15,7 @@ from bayesarm.errors import DataError, as_float64
 from bayesarm.kinematics import Arm
 from bayesarm.posterior import Posterior
 
-__all__ = ["Prior", "make_prior", "block_correlation", "lambda_prior"]
+__all__ = ["Prior", "block_correlation", "lambda_prior", "make_prior"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -44,7 +44,9 @@ class Prior:
         try:
             np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
-            raise DataError("prior: covariance is not positive definite (check rho and sds)") from None
+            raise DataError(
+                "prior: covariance is not positive definite (check rho and sds)"
+            ) from None
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "cov", cov)
         object.__setattr__(self, "names", tuple(self.names))

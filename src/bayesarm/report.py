@@ -18,7 +18,7 @@ from bayesarm.pipeline import Calibration
 from bayesarm.plots import plot_errors_with_bounds, plot_length_errors
 from bayesarm.posterior import Posterior
 
-__all__ = ["calibration_report", "calibration_figures", "write_outputs", "format_summary"]
+__all__ = ["calibration_figures", "calibration_report", "format_summary", "write_outputs"]
 
 
 def _rms_mm(cal: Calibration, belief: str) -> dict[str, float]:
@@ -46,10 +46,13 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
     reg, mle = cal.regression, cal.mle
     report = {
         "bayesarm_version": __version__,
-        "dataset": {"name": ds.name, "source": ds.source,
-                    "num_lengths": {s: ds.lengths(s).num_lengths for s in SPLITS},
-                    "num_configurations": ds.num_configurations,
-                    "verification_holes": list(ds.verification_holes)},
+        "dataset": {
+            "name": ds.name,
+            "source": ds.source,
+            "num_lengths": {s: ds.lengths(s).num_lengths for s in SPLITS},
+            "num_configurations": ds.num_configurations,
+            "verification_holes": list(ds.verification_holes),
+        },
         "likelihood": cal.model.normalisation,
         "k": cal.k,
         "level": math.erf(cal.k / math.sqrt(2.0)),
@@ -83,9 +86,13 @@ def calibration_figures(cal: Calibration) -> dict[str, object]:
     preds = cal.predictions
     norm = cal.model.normalisation
     return {
-        "regression_errors.png": plot_length_errors(preds["regression"], "Regression length errors"),
+        "regression_errors.png": plot_length_errors(
+            preds["regression"], "Regression length errors"
+        ),
         "prior_bounds.png": plot_errors_with_bounds(preds["prior"], "Prior"),
-        "fsbm_bounds.png": plot_errors_with_bounds(preds["fsbm"], f"FSBM posterior ({norm} likelihood)"),
+        "fsbm_bounds.png": plot_errors_with_bounds(
+            preds["fsbm"], f"FSBM posterior ({norm} likelihood)"
+        ),
     }
 
 
@@ -115,8 +122,12 @@ def write_outputs(out_dir: str | Path, files: dict[str, bytes]) -> list[Path]:
 
 def render(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict[str, bytes]:
     """report.json and every figure, rendered in memory."""
-    files = {"report.json": (json.dumps(calibration_report(cal, sensitivity=sensitivity),
-                                        indent=2, allow_nan=False) + "\n").encode()}
+    files = {
+        "report.json": (
+            json.dumps(calibration_report(cal, sensitivity=sensitivity), indent=2, allow_nan=False)
+            + "\n"
+        ).encode()
+    }
     for name, fig in calibration_figures(cal).items():
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=120)
@@ -141,8 +152,10 @@ def format_summary(cal: Calibration) -> str:
         if key in ("prior", "fsbm"):
             sig = rep[key]["sigma_mm"]["verification"]
             cov = rep[key]["coverage"]
-            row += (f"{sig['s1']:8.3f}{sig['s2']:9.3f}{sig['s3']:7.3f}"
-                    f"{100 * cov['calibration']:11.1f}{100 * cov['verification']:11.1f}")
+            row += (
+                f"{sig['s1']:8.3f}{sig['s2']:9.3f}{sig['s3']:7.3f}"
+                f"{100 * cov['calibration']:11.1f}{100 * cov['verification']:11.1f}"
+            )
         lines.append(row)
     lines.append(f"MLE sigma {rep['mle']['sigma_mm']:.3f} mm; FSBM posterior:")
     fs = rep["fsbm"]

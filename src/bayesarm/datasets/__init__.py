@@ -28,7 +28,7 @@ from bayesarm.data import Dataset
 from bayesarm.errors import DataError
 from bayesarm.kinematics import FIELDS, Arm
 
-__all__ = ["load_dataset", "paper_dataset", "PAPER_DATASET"]
+__all__ = ["PAPER_DATASET", "load_dataset", "paper_dataset"]
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -161,7 +161,9 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     path = PAPER_DATASET if path is None else Path(path)
     toml_path = path / "dataset.toml" if path.is_dir() else path
     if not toml_path.is_file():
-        raise DataError(f"{toml_path}: dataset file not found (expected a folder with dataset.toml)")
+        raise DataError(
+            f"{toml_path}: dataset file not found (expected a folder with dataset.toml)"
+        )
     folder = toml_path.parent
     try:
         spec = tomllib.loads(toml_path.read_text())
@@ -211,7 +213,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
                 if abs(r[q]) > 2 * math.pi + 1e-9:
                     raise DataError(
                         f"{rd_path}, row {lineno}, column {q}: {r[q]} exceeds 2 pi, but "
-                        f"readings are declared in rad (set [readings] unit = \"deg\"?)"
+                        f'readings are declared in rad (set [readings] unit = "deg"?)'
                     )
     angles = np.array([[r[q] for q in qcols] for r in rows]) * to_rad
 

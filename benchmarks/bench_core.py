@@ -1,0 +1,119 @@
+"""Timing of the core pipeline on the paper data (issue: FSBM under 50 ms warm on two cores).
+
+Prints, and writes to benchmarks/results/bench_core.json with the date and machine:
+- one log-likelihood evaluation (jitted, warm): the baseline unit of this run;
+- one exact gradient + Hessian (jitted, warm);
+- one FSBM update, eqs. (15)-(20), given the MLE (warm, after compilation), and its ratio to the
+  baseline;
+- the regression + MLE fits (warm);
+- the whole ``bayesarm calibrate`` command on the bundled data (fresh process: import, compile,
+  fits, figures), median of a few runs.
+
+Run: python benchmarks/bench_core.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import bayesarm
+from bayesarm import LengthModel, fit_fsbm, fit_mle, fit_regression, prior_for
+
+HERE = Path(__file__).parent
+
+
+def _timeit(fn, repeats: int) -> float:
+    """Median wall time of ``fn()`` in seconds over ``repeats`` calls (after one warm-up call)."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--cli-repeats", type=int, default=3)
+    args = parser.parse_args()
+
+    ds = bayesarm.paper_dataset()
+    model = LengthModel(ds.arm, ds.lengths("calibration"))
+    prior = prior_for(ds)
+    mle = fit_mle(model)
+    x = jnp.asarray(mle.mean)
+
+    t_ll = _timeit(lambda: model.log_likelihood_fn(x, model.data).block_until_ready(), args.repeats)
+    t_gh = _timeit(
+        lambda: jax.block_until_ready(model.grad_hessian_fn(x, model.data)), args.repeats
+    )
+    t_fsbm = _timeit(lambda: fit_fsbm(model, prior, mle=mle), args.repeats)
+    t_fits = _timeit(lambda: fit_mle(model, init=fit_regression(model, scale=prior.sd[:-1])), 5)
+
+    cli_times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(args.cli_repeats):
+            t = time.perf_counter()
+            subprocess.run(
+                [sys.executable, "-m", "bayesarm.cli", "calibrate", "--out", tmp],
+                check=True,
+                capture_output=True,
+            )
+            cli_times.append(time.perf_counter() - t)
+    t_cli = statistics.median(cli_times)
+
+    result = {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpu_count": os.cpu_count(),
+            "python": platform.python_version(),
+            "jax": jax.__version__,
+            "backend": jax.default_backend(),
+        },
+        "num_lengths": model.data.num_lengths,
+        "seconds": {
+            "log_likelihood": t_ll,
+            "grad_hessian": t_gh,
+            "fsbm_update_warm": t_fsbm,
+            "regression_plus_mle_warm": t_fits,
+            "cli_calibrate_cold": t_cli,
+        },
+        "ratio_to_log_likelihood": {
+            "grad_hessian": t_gh / t_ll,
+            "fsbm_update_warm": t_fsbm / t_ll,
+        },
+    }
+    print(f"paper data, {model.data.num_lengths} calibration lengths, {os.cpu_count()} cores")
+    print(f"  log-likelihood (baseline)   {t_ll * 1e6:9.1f} us")
+    print(f"  gradient + Hessian          {t_gh * 1e6:9.1f} us   ({t_gh / t_ll:.1f} x baseline)")
+    print(
+        f"  FSBM update, warm           {t_fsbm * 1e3:9.3f} ms   ({t_fsbm / t_ll:.1f} x baseline;"
+        f" target < 50 ms)"
+    )
+    print(f"  regression + MLE, warm      {t_fits * 1e3:9.1f} ms")
+    print(f"  bayesarm calibrate (cold)   {t_cli:9.2f} s    (median of {args.cli_repeats})")
+    out = HERE / "results" / "bench_core.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,128 @@
+"""Bounds (eqs. (21)-(27)) and coverage: Table V (rho = 0), engine-agnostic prediction."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bayesarm import (
+    DataError,
+    LengthData,
+    LengthModel,
+    Posterior,
+    calibrate,
+    fit_fsbm,
+    fit_mle,
+    k_for_level,
+    make_prior,
+    predict,
+)
+
+from helpers import simulate_lengths, six_joint_arm
+
+
+def test_paper_likelihood_reproduces_table_v_rho0(cal_paper):
+    pri, pos = cal_paper.predictions["prior"], cal_paper.predictions["fsbm"]
+    for split in ("calibration", "verification"):
+        s_pri, s_pos = pri[split].summary_mm(), pos[split].summary_mm()
+        assert round(s_pri["s1"], 3) == 4.000 and round(s_pos["s1"], 3) == 2.177
+        assert round(s_pos["s2"], 3) == 0.101
+        # The paper prints 0.789: that follows from its rounded prior mean -5.521 of lambda
+        # (4.0018 mm x 0.19711 = 0.7888); the exact ln(0.004) gives 0.78846.
+        assert round(s_pri["s2"], 3) == 0.788
+        assert abs(math.exp(-5.521) * 0.19711 * 1e3 - 0.789) < 5e-4
+    assert round(pos["calibration"].rms_error() * 1e3, 3) == 1.537
+    assert round(pos["verification"].rms_error() * 1e3, 3) == 1.927
+    assert round(100 * pos["calibration"].coverage(), 1) == 98.9  # as published
+    # Not as published (98.4 %): the formulas give 96.8 % (shared/REPRODUCTION.md).
+    assert round(100 * pos["verification"].coverage(), 1) == 96.8
+    # The paper's average s3 (posterior 0.299 / 0.333) does not follow from eq. (27); the mean of
+    # sqrt(s3) is 0.23 / 0.27 mm, its RMS 0.25 / 0.30 mm.
+    assert round(pos["calibration"].summary_mm()["s3"], 2) == 0.23
+    assert round(pos["verification"].summary_mm()["s3"], 2) == 0.27
+    assert round(pos["calibration"].summary_mm()["s3_rms"], 2) == 0.25
+    assert round(pos["verification"].summary_mm()["s3_rms"], 2) == 0.30
+
+
+def test_gaussian_likelihood_coverage(cal_gaussian):
+    pos = cal_gaussian.predictions["fsbm"]
+    assert round(100 * pos["calibration"].coverage(), 1) == 94.1
+    assert round(100 * pos["verification"].coverage(), 1) == 88.2
+
+
+def test_components_add_up(cal_gaussian):
+    pred = cal_gaussian.predictions["fsbm"]["verification"]
+    np.testing.assert_allclose(pred.sd**2, pred.s1**2 + pred.s2 + pred.s3, rtol=1e-14)
+    np.testing.assert_allclose(pred.upper - pred.lower, 2 * pred.k * pred.sd, rtol=1e-12)
+    assert np.all(pred.covered == (np.abs(pred.error) <= 2 * pred.sd))
+
+
+def test_draws_reproduce_second_moments_for_a_tight_posterior(cal_gaussian, paper):
+    """Draws from the FSBM Gaussian: the sample moments agree with eq. (27) within MC error."""
+    fsbm = cal_gaussian.fsbm
+    rng = np.random.default_rng(0)
+    n = 4000
+    draws = rng.multivariate_normal(fsbm.mean, fsbm.cov, size=(2, n))
+    sampled = Posterior(names=fsbm.names, mean=draws.mean(axis=(0, 1)), draws=draws, engine="mc")
+    data = paper.lengths("verification")
+    a = predict(paper.arm, fsbm, data)
+    b = predict(paper.arm, sampled, data)
+    # s3 is a variance: relative MC sd of a sample variance is sqrt(2 / N).
+    rel = math.sqrt(2 / (2 * n))
+    np.testing.assert_allclose(b.s3, a.s3, rtol=5 * rel)
+    np.testing.assert_allclose(b.mean, a.mean, atol=5 * np.sqrt(a.s3.max() / (2 * n)) + 1e-9)
+    # E exp(lambda) = exp(mu + var/2) for draws, exp(mu) in the first-order formula.
+    lam_var = fsbm.cov[-1, -1]
+    np.testing.assert_allclose(
+        b.s1, np.exp(fsbm.lam + lam_var / 2), rtol=5 * np.sqrt(lam_var / (2 * n))
+    )
+
+
+def test_point_estimate_has_only_noise(cal_gaussian, paper):
+    pred = predict(paper.arm, cal_gaussian.regression, paper.lengths("calibration"))
+    assert np.all(pred.s2 == 0) and np.all(pred.s3 == 0)
+    np.testing.assert_allclose(pred.s1, cal_gaussian.regression.diagnostics["rms"])
+
+
+def test_predict_new_encoder_pairs(cal_gaussian, paper):
+    """The paper's promise: a bound for a future measurement from its two encoder readings."""
+    ver = paper.lengths("verification")
+    angles = np.asarray(ver.angles)
+    qa, qb = angles[np.asarray(ver.pose_a)][:3], angles[np.asarray(ver.pose_b)][:3]
+    new = LengthData.from_pairs(qa, qb, np.asarray(ver.length)[:3])
+    pred = predict(paper.arm, cal_gaussian.fsbm, new, k=k_for_level(0.95))
+    ref = cal_gaussian.predictions["fsbm"]["verification"]
+    np.testing.assert_allclose(pred.mean, ref.mean[:3], rtol=1e-14)
+    np.testing.assert_allclose(pred.sd, ref.sd[:3], rtol=1e-12)
+    np.testing.assert_allclose(pred.upper - pred.mean, 1.959963984540054 * pred.sd, rtol=1e-12)
+
+
+def test_recovers_a_six_joint_arm_within_bounds():
+    arm = six_joint_arm()
+    rng = np.random.default_rng(5)
+    prior = make_prior(
+        arm, length_sd_mm=1.0, angle_sd_rad=2e-3, sigma_mm=0.05, sigma_halfrange_mm=0.02
+    )
+    truth = rng.multivariate_normal(prior.mean, prior.cov)
+    data = simulate_lengths(arm, truth, num_lengths=600, seed=6)
+    model = LengthModel(arm, data)
+    post = fit_fsbm(model, prior, mle=fit_mle(model))
+    z = (post.mean - truth) / post.sd
+    assert np.all(np.abs(z) < 4), z  # 4 sd: a 1-in-16000 event per parameter if calibrated
+    fresh = simulate_lengths(arm, truth, num_lengths=400, seed=7)
+    assert predict(arm, post, fresh).coverage() > 0.9  # +-2 sd: 95.4 % expected
+
+
+def test_bad_arguments(cal_gaussian, paper):
+    data = paper.lengths("calibration")
+    with pytest.raises(DataError, match="confidence level must lie in"):
+        k_for_level(1.5)
+    with pytest.raises(DataError, match="positive number of sds"):
+        predict(paper.arm, cal_gaussian.fsbm, data, k=-1)
+    with pytest.raises(DataError, match="belief is over"):
+        predict(six_joint_arm(), cal_gaussian.fsbm, data)
+
+
+def test_calibrate_rejects_a_prior_for_other_parameters(paper):
+    with pytest.raises(DataError, match="the prior is over"):
+        calibrate(paper, prior=make_prior(six_joint_arm()))

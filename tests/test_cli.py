@@ -1,0 +1,109 @@
+"""``bayesarm calibrate``: report.json keys, figures, and one-line errors with nothing written."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from bayesarm import NumericalError
+from bayesarm.cli import main
+
+from helpers import EQ34, copy_paper_dataset
+
+PARAMS = ["a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", "beta2", "lambda"]
+
+
+def test_calibrate_bundled_data_writes_report_and_figures(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bayesarm.cli",
+            "calibrate",
+            "--likelihood",
+            "paper",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "fsbm" in proc.stdout and "1.537" in proc.stdout
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["param_names"] == PARAMS
+    assert rep["k"] == 2.0 and rep["likelihood"] == "paper"
+    assert round(rep["nominal"]["rms_mm"]["calibration"], 3) == 8.472
+    assert round(rep["regression"]["rms_mm"]["verification"], 3) == 1.805
+    assert rep["regression"]["converged"] is True
+    assert set(rep["regression"]["deviation"]) == set(PARAMS[:-1])
+    assert set(rep["mle"]) >= {"deviation", "sigma_mm"}
+    for key in ("prior", "fsbm"):
+        entry = rep[key]
+        assert set(entry["mean"]) == set(entry["sd"]) == set(PARAMS)
+        assert len(entry["corr"]) == 9 and all(len(r) == 9 for r in entry["corr"])
+        for split in ("calibration", "verification"):
+            assert set(entry["sigma_mm"][split]) >= {"s1", "s2", "s3"}
+            assert 0.0 <= entry["coverage"][split] <= 1.0
+            assert entry["rms_mm"][split] > 0
+    assert round(rep["fsbm"]["mean"]["lambda"], 5) == EQ34["lambda"][0]
+    assert round(rep["fsbm"]["sigma_mm"]["calibration"]["s1"], 3) == 2.177
+    for png in ("regression_errors.png", "prior_bounds.png", "fsbm_bounds.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_level_sets_k(tmp_path, capsys):
+    assert main(["calibrate", "--level", "0.95", "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["k"] == pytest.approx(1.959963984540054, rel=1e-12)
+    assert rep["likelihood"] == "gaussian"
+    assert "gaussian likelihood" in capsys.readouterr().out
+
+
+def _run_error(argv, capsys):
+    code = main(argv)
+    err = capsys.readouterr().err
+    return code, err
+
+
+def test_bad_dataset_is_one_line_and_writes_nothing(tmp_path, capsys):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    text = (folder / "readings.csv").read_text().replace("1,1,255.78", "1,1,nan", 1)
+    (folder / "readings.csv").write_text(text)
+    out = tmp_path / "out"
+    code, err = _run_error(["calibrate", str(folder), "--out", str(out)], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "readings.csv, row 2, column q1" in err
+    assert not out.exists()
+
+
+def test_numerical_failure_exits_3(tmp_path, capsys, monkeypatch):
+    def fail(*args, **kwargs):
+        raise NumericalError("regression did not converge after 2 evaluations")
+
+    monkeypatch.setattr("bayesarm.pipeline.fit_regression", fail)
+    code, err = _run_error(["calibrate", "--out", str(tmp_path / "out")], capsys)
+    assert code == 3
+    assert (
+        err.strip()
+        == "bayesarm: numerical failure: regression did not converge after 2 evaluations"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_prior_option(tmp_path, capsys):
+    code, err = _run_error(
+        ["calibrate", "--prior-sigma-mm", "1", "--out", str(tmp_path / "o")], capsys
+    )
+    assert code == 2 and "sigma_mm > halfrange_mm" in err and "Traceback" not in err
+
+
+def test_k_and_level_are_exclusive(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", "--k", "2", "--level", "0.9", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err

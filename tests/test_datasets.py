@@ -1,0 +1,156 @@
+"""The bundled paper dataset and the validation of dataset files."""
+
+import numpy as np
+import pytest
+
+from bayesarm import DataError, Dataset, LengthData, load_dataset
+
+from helpers import copy_paper_dataset
+
+
+def test_paper_dataset_matches_the_paper(paper):
+    # Table VII: 44 configurations x 6 holes; sec. 5.4: 15 lengths from 63.658 to 508.683 mm.
+    assert paper.num_configurations == 44
+    assert paper.angles.shape == (264, 3)
+    lengths = sorted(paper.artifact_lengths().values())
+    assert len(lengths) == 15
+    assert round(lengths[0] * 1e3, 3) == 63.658
+    assert round(lengths[-1] * 1e3, 3) == 508.683
+    assert round(paper.artifact_lengths()[(1, 4)] * 1e3, 3) == 63.658  # L14, sec. 6.2.3
+    assert round(paper.artifact_lengths()[(1, 6)] * 1e3, 3) == 508.683
+    cal, ver = paper.lengths("calibration"), paper.lengths("verification")
+    assert (cal.num_lengths, ver.num_lengths) == (440, 220)  # sec. 6.1
+    assert set(ver.hole_b.tolist()) == {6} and 6 not in set(cal.hole_a) | set(cal.hole_b)
+    assert paper.lengths("all").num_lengths == 660
+    # Table VII's first row, degrees -> rad.
+    np.testing.assert_allclose(np.rad2deg(paper.angles[0]), [255.78, 53.46, 73.62], rtol=1e-14)
+    assert paper.arm.free == ("a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", "beta2")
+    assert paper.arm.nominal[2, 2] == 0.050  # mirrored convention, see dataset.toml
+
+
+def _corrupt(tmp_path, file, old, new):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    text = (folder / file).read_text()
+    assert old in text, old
+    (folder / file).write_text(text.replace(old, new, 1))
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("file", "old", "new", "message"),
+    [
+        (
+            "readings.csv",
+            "1,1,255.78,53.46,73.62",
+            "1,1,nan,53.46,73.62",
+            r"readings.csv, row 2, column q1: nan is not finite",
+        ),
+        (
+            "readings.csv",
+            "1,1,255.78,53.46,73.62",
+            "1,1,255.78,inf,73.62",
+            r"row 2, column q2: inf is not finite",
+        ),
+        (
+            "readings.csv",
+            "1,1,255.78,53.46,73.62",
+            "1,1,255.78,53.46",
+            r"readings.csv, row 2: 4 values, expected 5",
+        ),
+        (
+            "readings.csv",
+            "1,1,255.78,53.46,73.62",
+            "1,9,255.78,53.46,73.62",
+            r"row 2, column hole: hole 9 is not in artifact.csv",
+        ),
+        (
+            "readings.csv",
+            "1,2,211.32",
+            "1,1,211.32",
+            r"row 3: configuration 1, hole 1 already read",
+        ),
+        (
+            "readings.csv",
+            "1,1,255.78",
+            "x,1,255.78",
+            r"row 2, column configuration: 'x' is not an integer",
+        ),
+        (
+            "readings.csv",
+            "configuration,hole,q1,q2,q3",
+            "configuration,hole,q1,q2",
+            r"header is configuration,hole,q1,q2; expected configuration,hole,q1,q2,q3",
+        ),
+        (
+            "artifact.csv",
+            "2,232.819",
+            "1,232.819",
+            r"artifact.csv, row 3, column hole: hole 1 is listed twice",
+        ),
+        (
+            "dataset.toml",
+            'unit = "deg"',
+            'unit = "rad"',
+            r"column q1: 255.78 exceeds 2 pi, but readings are declared in rad",
+        ),
+        ("dataset.toml", '"beta2"]', '"beta2", "theta4"]', r"unknown parameter name 'theta4'"),
+        ("dataset.toml", '"beta2"]', '"beta2", "a7"]', r"joint 7 does not exist"),
+        (
+            "dataset.toml",
+            "verification_holes = [6]",
+            "verification_holes = [1, 2, 3, 4, 5]",
+            r"the calibration split is empty",
+        ),
+        (
+            "dataset.toml",
+            "verification_holes = [6]",
+            "verification_holes = [7]",
+            r"verification hole\(s\) \[7\] are not artifact holes",
+        ),
+        ("dataset.toml", "rho = 0.0", "rhoo = 0.0", r"unknown key\(s\) rhoo in \[prior\]"),
+        ("dataset.toml", 'unit = "mm"', 'unit = "inch"', r"unit = 'inch'; expected one of m, mm"),
+        ("dataset.toml", "[split]", "[split\n", r"not valid TOML"),
+        ("dataset.toml", "gamma = 2.5133", 'gamma = "x"', r"joints\[1\].gamma: expected a number"),
+    ],
+)
+def test_bad_files_are_named_with_row_and_column(tmp_path, file, old, new, message):
+    folder = _corrupt(tmp_path, file, old, new)
+    with pytest.raises(DataError, match=message):
+        load_dataset(folder)
+
+
+def test_artifact_with_one_hole(tmp_path):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    lines = (folder / "artifact.csv").read_text().splitlines()
+    (folder / "artifact.csv").write_text("\n".join(lines[:2]) + "\n")
+    with pytest.raises(DataError, match="at least two holes"):
+        load_dataset(folder)
+
+
+def test_missing_dataset(tmp_path):
+    with pytest.raises(DataError, match="dataset file not found"):
+        load_dataset(tmp_path / "nothing")
+
+
+def test_partial_configurations_give_only_measured_pairs(paper):
+    keep = ~((paper.pose_config == 3) & (paper.pose_hole == 2))
+    ds = Dataset(
+        arm=paper.arm,
+        holes=paper.holes,
+        hole_ids=paper.hole_ids,
+        angles=paper.angles[keep],
+        pose_config=paper.pose_config[keep],
+        pose_hole=paper.pose_hole[keep],
+        verification_holes=(6,),
+    )
+    assert ds.lengths("calibration").num_lengths == 440 - 4
+    assert ds.lengths("verification").num_lengths == 220 - 1
+
+
+def test_from_pairs_shapes():
+    with pytest.raises(DataError, match="must both have shape"):
+        LengthData.from_pairs(np.zeros((3, 3)), np.zeros((2, 3)), np.zeros(3))
+    with pytest.raises(DataError, match="float64 is required"):
+        LengthData.from_pairs(np.zeros((3, 3), np.float32), np.zeros((3, 3)), np.zeros(3))
+    with pytest.raises(DataError, match="length must have 3 entries"):
+        LengthData.from_pairs(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(2))

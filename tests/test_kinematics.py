@@ -1,0 +1,128 @@
+"""Forward kinematics: against an independent implementation, chain = product, derivatives."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from bayesarm import Arm, DataError, forward_kinematics, link_transforms, probe_positions
+from bayesarm.kinematics import parse_parameter_name
+
+from helpers import reference_fk, reference_link, six_joint_arm
+
+angle = st.floats(-np.pi, np.pi, allow_nan=False)
+length = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+def tables(n):
+    cols = [angle, length, length, angle, angle]
+    return st.tuples(*[st.tuples(*cols) for _ in range(n)]).map(np.array)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 7), data=st.data())
+def test_fk_matches_independent_implementation(n, data):
+    table = data.draw(tables(n))
+    q = data.draw(arrays(np.float64, n, elements=angle))
+    tool = data.draw(arrays(np.float64, 3, elements=length))
+    expected = reference_fk(table, q, tool)
+    np.testing.assert_allclose(forward_kinematics(table, q, tool), expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(probe_positions(table, q, tool), expected[:3, 3], rtol=0, atol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 6), data=st.data())
+def test_chain_is_product_of_link_transforms(n, data):
+    table = data.draw(tables(n))
+    q = data.draw(arrays(np.float64, n, elements=angle))
+    links = np.asarray(link_transforms(table, q))
+    for i, (alpha, a, d, gamma, beta) in enumerate(table):
+        np.testing.assert_allclose(
+            links[i], reference_link(alpha, a, d, q[i] + gamma, beta), atol=1e-14
+        )
+    np.testing.assert_allclose(
+        forward_kinematics(table, q), np.linalg.multi_dot([*links, np.eye(4)]), atol=1e-13
+    )
+
+
+def test_batched_over_any_leading_shape():
+    arm = six_joint_arm()
+    q = np.random.default_rng(1).uniform(-3, 3, (4, 5, 6))
+    batched = probe_positions(arm.nominal, q, arm.tool)
+    assert batched.shape == (4, 5, 3)
+    np.testing.assert_allclose(
+        batched[2, 3], reference_fk(arm.nominal, q[2, 3], arm.tool)[:3, 3], atol=1e-12
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_lengths_invariant_to_rigid_motion_of_base(data):
+    """Prepending any rigid base transform (extra fixed link) leaves distances unchanged."""
+    table = data.draw(tables(3))
+    q = data.draw(arrays(np.float64, (2, 3), elements=angle))
+    base = data.draw(tables(1))
+    p = np.asarray(probe_positions(table, q))
+    moved = np.asarray(probe_positions(np.vstack([base, table]), np.c_[np.zeros(2), q]))
+    np.testing.assert_allclose(
+        np.linalg.norm(moved[0] - moved[1]), np.linalg.norm(p[0] - p[1]), rtol=1e-12, atol=1e-14
+    )
+
+
+def test_autodiff_jacobian_matches_finite_differences():
+    arm = six_joint_arm()
+    q = np.random.default_rng(2).uniform(-3, 3, (7, 6))
+
+    def positions(dev):
+        return probe_positions(arm.table(dev), q, arm.tool).ravel()
+
+    x = np.random.default_rng(3).normal(scale=1e-3, size=arm.num_free)
+    jac = np.asarray(jax.jacfwd(positions)(jnp.asarray(x)))
+    h = 1e-6
+    fd = np.stack(
+        [
+            (np.asarray(positions(x + h * e)) - np.asarray(positions(x - h * e))) / (2 * h)
+            for e in np.eye(arm.num_free)
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-9)
+
+
+def test_arm_table_scatters_free_deviations():
+    arm = six_joint_arm(free=("a2", "gamma6", "beta1"))
+    table = np.asarray(arm.table(jnp.array([0.1, 0.2, 0.3])))
+    expected = arm.nominal.copy()
+    expected[1, 1] += 0.1
+    expected[5, 3] += 0.2
+    expected[0, 4] += 0.3
+    np.testing.assert_array_equal(table, expected)
+    np.testing.assert_array_equal(arm.is_length(), [True, False, False])
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("a9", "joint 9 does not exist"),
+        ("theta2", "unknown parameter name"),
+        ("gamma", "unknown parameter name"),
+        ("d0", "joint 0 does not exist"),
+    ],
+)
+def test_bad_parameter_names(name, message):
+    with pytest.raises(DataError, match=message):
+        parse_parameter_name(name, 3)
+
+
+def test_arm_validation():
+    with pytest.raises(DataError, match=r"shape \(num_joints, 5\)"):
+        Arm(nominal=np.zeros((3, 4)), free=("a1",))
+    with pytest.raises(DataError, match="listed twice: a1"):
+        Arm(nominal=np.zeros((3, 5)), free=("a1", "a1"))
+    with pytest.raises(DataError, match="float64 is required"):
+        Arm(nominal=np.zeros((3, 5), dtype=np.float32), free=("a1",))
+    with pytest.raises(DataError, match="non-finite"):
+        Arm(nominal=np.full((3, 5), np.nan), free=("a1",))

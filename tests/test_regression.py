@@ -1,0 +1,50 @@
+"""Regression (eqs. (7)-(8)) and MLE (appendix A) on the paper data."""
+
+import numpy as np
+import pytest
+
+from bayesarm import LengthModel, NumericalError, fit_mle, fit_regression
+from bayesarm.mle import profile_lambda
+
+from helpers import NOMINAL_RMS, REGRESSION_DEVIATION, REGRESSION_RMS
+
+
+def test_nominal_and_regression_rms_reproduce_table_iv(cal_gaussian):
+    for split in ("calibration", "verification"):
+        nominal = cal_gaussian.predictions["nominal"][split].rms_error() * 1e3
+        reg = cal_gaussian.predictions["regression"][split].rms_error() * 1e3
+        assert round(nominal, 3) == NOMINAL_RMS[split]
+        assert round(reg, 3) == REGRESSION_RMS[split]
+
+
+def test_regression_deviations(cal_gaussian):
+    reg = cal_gaussian.regression
+    assert reg.converged and reg.diagnostics["jacobian_rank"] == 8
+    for name, value in REGRESSION_DEVIATION.items():
+        assert abs(reg.deviation[reg.names.index(name)] - value) <= 5e-6, name
+
+
+def test_regression_reports_non_convergence(paper):
+    model = LengthModel(paper.arm, paper.lengths("calibration"))
+    with pytest.raises(NumericalError, match="regression did not converge"):
+        fit_regression(model, max_nfev=2)
+
+
+@pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
+def test_mle_kinematics_equal_regression_and_lambda_is_profile(
+    paper, cal_gaussian, cal_paper, normalisation
+):
+    # Eq. (B2): the kinematic MLE is the regression solution; lambda* from d l / d lambda = 0.
+    cal = cal_gaussian if normalisation == "gaussian" else cal_paper
+    np.testing.assert_allclose(cal.mle.deviation, cal.regression.deviation, rtol=0, atol=1e-9)
+    rms = cal.regression.diagnostics["rms"]
+    np.testing.assert_allclose(cal.mle.lam, profile_lambda(rms, normalisation), atol=1e-8)
+    factor = 1.0 if normalisation == "gaussian" else np.sqrt(2.0)
+    np.testing.assert_allclose(np.exp(cal.mle.lam), factor * rms, rtol=1e-7)
+    assert cal.mle.cov is not None and cal.mle.diagnostics["information"] == "positive definite"
+
+
+def test_mle_reports_non_convergence(paper):
+    model = LengthModel(paper.arm, paper.lengths("calibration"))
+    with pytest.raises(NumericalError, match="maximum-likelihood fit did not converge"):
+        fit_mle(model, gtol=1e-30)
