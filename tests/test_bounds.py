@@ -87,8 +87,7 @@ def test_point_estimate_has_only_noise(cal_gaussian, paper):
 def test_predict_new_encoder_pairs(cal_gaussian, paper):
     """The paper's promise: a bound for a future measurement from its two encoder readings."""
     ver = paper.lengths("verification")
-    angles = np.asarray(ver.angles)
-    qa, qb = angles[np.asarray(ver.pose_a)][:3], angles[np.asarray(ver.pose_b)][:3]
+    qa, qb = np.asarray(ver.angles_a)[:3], np.asarray(ver.angles_b)[:3]
     new = LengthData.from_pairs(qa, qb, np.asarray(ver.length)[:3])
     pred = predict(paper.arm, cal_gaussian.fsbm, new, k=k_for_level(0.95))
     ref = cal_gaussian.predictions["fsbm"]["verification"]

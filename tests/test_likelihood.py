@@ -48,3 +48,31 @@ def test_float32_jax_is_refused(paper):
     finally:
         jax.config.update("jax_enable_x64", True)
     assert jnp.zeros(1).dtype == jnp.float64
+
+
+def test_fast_derivatives_equal_plain_autodiff_and_finite_differences(paper):
+    """predicted_lengths' custom JVP (forward-mode Jacobian) changes speed, not values."""
+    from bayesarm.likelihood import _lengths
+
+    arm, data = paper.arm, paper.lengths("calibration")
+    x = jnp.asarray(np.append(np.random.default_rng(4).normal(scale=2e-3, size=8), -6.3))
+
+    def plain(p):
+        y = data.length - _lengths(p[:-1], arm, data)
+        return -0.5 * jnp.exp(-2 * p[-1]) * jnp.sum(y * y) - data.num_lengths * p[-1]
+
+    def fast(p):
+        return log_likelihood(p, arm, data, "gaussian")
+
+    g, h = jax.grad(fast)(x), jax.hessian(fast)(x)
+    np.testing.assert_allclose(g, jax.grad(plain)(x), rtol=1e-9, atol=1e-9 * np.abs(g).max())
+    np.testing.assert_allclose(h, jax.hessian(plain)(x), rtol=1e-9, atol=1e-9 * np.abs(h).max())
+    step = 1e-7
+    fd = np.array([(fast(x + step * e) - fast(x - step * e)) / (2 * step) for e in np.eye(9)])
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(g).max())
+    with pytest.raises(NotImplementedError, match="deviations only"):
+        jax.jvp(
+            lambda ca: predicted_lengths(x[:-1], arm, data._replace(cos_a=ca)),
+            (data.cos_a,),
+            (jnp.ones_like(data.cos_a),),
+        )

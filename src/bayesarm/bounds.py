@@ -138,8 +138,8 @@ def predict(arm: Arm, belief: Posterior, data: LengthData, *, k: float = 2.0) ->
         raise DataError(f"belief is over {belief.names}, the arm's free set is {arm.free}")
     if not (np.isfinite(k) and k > 0):
         raise DataError(f"k must be a positive number of sds, got {k}")
-    if data.angles.shape[-1] != arm.num_joints:
-        raise DataError(f"readings have {data.angles.shape[-1]} joints, the arm {arm.num_joints}")
+    if data.num_joints != arm.num_joints:
+        raise DataError(f"readings have {data.num_joints} joints, the arm {arm.num_joints}")
     both_fn, batch_fn = _lengths_and_jacobian_fn(arm)
     p = arm.num_free
     if belief.draws is not None:

@@ -29,21 +29,27 @@ SPLITS = ("calibration", "verification")
 class LengthData(NamedTuple):
     """Length measurements in the form the likelihood consumes (a pytree of arrays).
 
+    Build with :meth:`create` or :meth:`from_pairs`; the trigonometry of the readings is computed
+    there once, since it does not depend on the parameters.
+
     Attributes
     ----------
-    angles : (num_poses, num_joints) float64
-        Encoder readings of every pose that some length uses, rad.
-    pose_a, pose_b : (num_lengths,) int
-        Row of ``angles`` of the two ends of every length.
+    angles_a, angles_b : (num_lengths, num_joints) float64
+        Encoder readings at the two ends of every length, rad.
+    cos_a, sin_a, cos_b, sin_b : (num_lengths, num_joints) float64
+        Their cosines and sines.
     length : (num_lengths,) float64
         True (artifact) length L_ab, m.
     config, hole_a, hole_b : (num_lengths,) int
         Labels: configuration number and hole numbers (as in the files), for reports.
     """
 
-    angles: jnp.ndarray
-    pose_a: jnp.ndarray
-    pose_b: jnp.ndarray
+    angles_a: jnp.ndarray
+    angles_b: jnp.ndarray
+    cos_a: jnp.ndarray
+    sin_a: jnp.ndarray
+    cos_b: jnp.ndarray
+    sin_b: jnp.ndarray
     length: jnp.ndarray
     config: np.ndarray
     hole_a: np.ndarray
@@ -53,10 +59,42 @@ class LengthData(NamedTuple):
     def num_lengths(self) -> int:
         return int(self.length.shape[0])
 
+    @property
+    def num_joints(self) -> int:
+        return int(self.angles_a.shape[-1])
+
+    @classmethod
+    def create(cls, angles_a, angles_b, length, config=None, hole_a=None, hole_b=None):
+        """From validated float64 arrays (see :meth:`from_pairs` for user input)."""
+        m = len(length)
+        labels = [
+            np.zeros(m, dtype=int) if v is None else np.asarray(v, dtype=int)
+            for v in (config, hole_a, hole_b)
+        ]
+        angles_a = np.asarray(angles_a, dtype=np.float64)
+        angles_b = np.asarray(angles_b, dtype=np.float64)
+        assert angles_a.shape == angles_b.shape and angles_a.shape[:1] == (m,), angles_a.shape
+        return cls(
+            *(
+                jnp.asarray(v)
+                for v in (
+                    angles_a,
+                    angles_b,
+                    np.cos(angles_a),
+                    np.sin(angles_a),
+                    np.cos(angles_b),
+                    np.sin(angles_b),
+                )
+            ),
+            jnp.asarray(np.asarray(length, dtype=np.float64)),
+            *labels,
+        )
+
     @classmethod
     def from_pairs(cls, angles_a, angles_b, length) -> LengthData:
         """Lengths from explicit encoder pairs: ``angles_a``, ``angles_b`` (m, n) rad, ``length``
-        (m,) in m (use NaN-free placeholders, e.g. zeros, when the true length is unknown)."""
+        (m,) in m (the true lengths; for a prediction where they are unknown, any placeholder,
+        and ignore ``error``/``coverage`` of the prediction)."""
         angles_a = as_float64(angles_a, "angles_a")
         angles_b = as_float64(angles_b, "angles_b")
         length = as_float64(length, "length").reshape(-1)
@@ -68,16 +106,7 @@ class LengthData(NamedTuple):
         m = angles_a.shape[0]
         if length.shape != (m,):
             raise DataError(f"length must have {m} entries (one per pair), got {length.shape}")
-        idx = np.arange(m)
-        return cls(
-            angles=jnp.asarray(np.concatenate([angles_a, angles_b])),
-            pose_a=jnp.asarray(idx),
-            pose_b=jnp.asarray(idx + m),
-            length=jnp.asarray(length),
-            config=idx + 1,
-            hole_a=np.zeros(m, dtype=int),
-            hole_b=np.zeros(m, dtype=int),
-        )
+        return cls.create(angles_a, angles_b, length, config=np.arange(1, m + 1))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -192,15 +221,15 @@ class Dataset:
                 is_ver = ha in ver or hb in ver
                 if split == "all" or is_ver == (split == "verification"):
                     rows.append((pa, pb, true[(min(ha, hb), max(ha, hb))], int(config), ha, hb))
-        cols = list(zip(*rows, strict=True)) if rows else [()] * 6
-        return LengthData(
-            angles=jnp.asarray(self.angles),
-            pose_a=jnp.asarray(np.array(cols[0], dtype=int)),
-            pose_b=jnp.asarray(np.array(cols[1], dtype=int)),
-            length=jnp.asarray(np.array(cols[2], dtype=np.float64)),
-            config=np.array(cols[3], dtype=int),
-            hole_a=np.array(cols[4], dtype=int),
-            hole_b=np.array(cols[5], dtype=int),
+        cols = [np.array(c) for c in zip(*rows, strict=True)] if rows else [np.zeros(0, int)] * 6
+        pa, pb = cols[0].astype(int), cols[1].astype(int)
+        return LengthData.create(
+            self.angles[pa],
+            self.angles[pb],
+            cols[2].astype(np.float64),
+            config=cols[3],
+            hole_a=cols[4],
+            hole_b=cols[5],
         )
 
     def with_arm(self, arm: Arm) -> Dataset:

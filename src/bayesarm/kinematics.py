@@ -184,18 +184,40 @@ def forward_kinematics(table, angles, tool=None):
     return pose
 
 
+def probe_xyz(table, cos_eta, sin_eta, tool=None):
+    """x, y, z of the probe centre from the cosines and sines of the readings, each of shape
+    ``cos_eta.shape[:-1]``.
+
+    Evaluated from the tip inwards, ``p <- T_i p``, applying each link's elementary motions to
+    the point directly (Ry, Rx, Tx, Tz, Rz), with ``cos(eta + gamma)`` expanded by the addition
+    formula: the readings' trigonometry is data, computed once, and what depends on the
+    parameters is a few scalar sines and elementwise products. This is the hot path of every
+    likelihood and gradient evaluation (NUTS calls it ~10^5 times).
+    """
+    batch = cos_eta.shape[:-1]
+    if tool is None:
+        x = y = z = jnp.zeros(batch)
+    else:
+        x, y, z = (jnp.broadcast_to(tool[k], batch) for k in range(3))
+    for i in range(table.shape[0] - 1, -1, -1):
+        alpha, a, d, gamma, beta = (table[i, k] for k in range(5))
+        cb, sb = jnp.cos(beta), jnp.sin(beta)
+        x, z = cb * x + sb * z, cb * z - sb * x
+        ca, sa = jnp.cos(alpha), jnp.sin(alpha)
+        y, z = ca * y - sa * z, sa * y + ca * z
+        x, z = x + a, z + d
+        cg, sg = jnp.cos(gamma), jnp.sin(gamma)
+        ct = cos_eta[..., i] * cg - sin_eta[..., i] * sg
+        st = sin_eta[..., i] * cg + cos_eta[..., i] * sg
+        x, y = ct * x - st * y, st * x + ct * y
+    return x, y, z
+
+
 def probe_positions(table, angles, tool=None):
     """Probe-centre positions, shape (..., 3) in m, for readings (..., n) in rad.
 
-    The same kinematics as :func:`forward_kinematics`, evaluated from the tip inwards
-    (``p = t_1 + R_1 (t_2 + R_2 (... + R_n tool))``) so no 4x4 products are formed: this is the
-    hot path of every likelihood evaluation.
+    The same kinematics as :func:`forward_kinematics` (tested against it), evaluated point-wise
+    by :func:`probe_xyz`.
     """
-    rot, trans = _link_rotation_translation(table, angles)
-    n = table.shape[0]
-    p = trans[..., n - 1, :]
-    if tool is not None:
-        p = p + jnp.einsum("...ij,j->...i", rot[..., n - 1, :, :], tool)
-    for i in range(n - 2, -1, -1):
-        p = trans[..., i, :] + jnp.einsum("...ij,...j->...i", rot[..., i, :, :], p)
-    return p
+    angles = jnp.asarray(angles)
+    return jnp.stack(probe_xyz(table, jnp.cos(angles), jnp.sin(angles), tool), axis=-1)
