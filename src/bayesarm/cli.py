@@ -1,4 +1,4 @@
-"""Command line: ``bayesarm calibrate [DATASET] --out DIR``.
+"""Command line: ``bayesarm calibrate [DATASET] --out DIR`` and ``bayesarm compare ...``.
 
 Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error. Errors are
 one line on stderr (``--debug`` shows the traceback); nothing is written on error.
@@ -26,30 +26,30 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="bayesarm", description="Bayesian kinematic calibration of serial arms."
-    )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", required=True)
-    cal = sub.add_parser(
-        "calibrate",
-        help="regression, MLE and FSBM update on a dataset; writes report.json and figures",
-        description="Calibrate an arm from artifact lengths (paper: regression, MLE, FSBM).",
-    )
-    cal.add_argument(
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def _add_common(cmd: argparse.ArgumentParser) -> None:
+    cmd.add_argument(
         "dataset",
         nargs="?",
         default=None,
         help="dataset folder (dataset.toml + CSVs); default: the bundled paper data",
     )
-    cal.add_argument(
+    cmd.add_argument(
         "--likelihood",
         choices=("gaussian", "paper"),
         default="gaussian",
         help="likelihood normalisation (default gaussian; 'paper' reproduces eq. (34))",
     )
-    width = cal.add_mutually_exclusive_group()
+    width = cmd.add_mutually_exclusive_group()
     width.add_argument(
         "--k",
         type=_positive_float,
@@ -62,36 +62,94 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="confidence level of the bounds instead of --k, e.g. 0.95",
     )
-    cal.add_argument(
+    cmd.add_argument(
         "--prior-rho",
         type=float,
         default=None,
         help="prior correlation within length and within angle parameters",
     )
-    cal.add_argument(
+    cmd.add_argument(
         "--prior-sigma-mm",
         type=_positive_float,
         default=None,
         help="prior central sd of a length, mm (default from the dataset: 4)",
     )
+    cmd.add_argument("--out", required=True, help="output folder")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bayesarm", description="Bayesian kinematic calibration of serial arms."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    cal = sub.add_parser(
+        "calibrate",
+        help="regression, MLE and FSBM update on a dataset; writes report.json and figures",
+        description="Calibrate an arm from artifact lengths (paper: regression, MLE, FSBM).",
+    )
+    _add_common(cal)
     cal.add_argument(
         "--sensitivity",
         action="store_true",
         help="also rerun over rho 0/0.2/0.5 and sigma 2/4/6 mm (Tables V-VI)",
     )
-    cal.add_argument("--out", required=True, help="output folder")
+    cmp = sub.add_parser(
+        "compare",
+        help="FSBM against NUTS on the same likelihood; writes compare.json and figures",
+        description="Sample the exact posterior with NUTS (twice, for the Monte Carlo noise "
+        "floor) and compare it with the FSBM Gaussian: moments, PSIS k-hat, coverage.",
+    )
+    _add_common(cmp)
+    cmp.add_argument("--chains", type=_positive_int, default=4)
+    cmp.add_argument("--warmup", type=_positive_int, default=1000)
+    cmp.add_argument("--draws", type=_positive_int, default=1000)
+    cmp.add_argument("--seed", type=int, default=0)
+    cmp.add_argument(
+        "--diagonal-mass",
+        action="store_true",
+        help="diagonal instead of dense mass matrix adaptation",
+    )
+    cmp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cmp.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 3 when the NUTS run fails its diagnostics",
+    )
     return parser
 
 
-def _calibrate(args) -> int:
+def _k(args) -> float:
     from bayesarm.bounds import k_for_level
+
+    return k_for_level(args.level) if args.level is not None else (args.k or 2.0)
+
+
+def _enable_compilation_cache() -> None:
+    """Reuse XLA compilations across runs (NUTS compiles for ~6 s on two cores). The folder is
+    $BAYESARM_CACHE_DIR, else ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
+    import os
+    from pathlib import Path
+
+    import jax
+
+    folder = os.environ.get("BAYESARM_CACHE_DIR")
+    if folder is None:
+        base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+        folder = str(base / "bayesarm" / "jax")
+    if folder:
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def _calibrate(args) -> int:
     from bayesarm.datasets import load_dataset
     from bayesarm.pipeline import calibrate
     from bayesarm.report import format_summary, render, write_outputs
     from bayesarm.sensitivity import sensitivity
 
     start = time.perf_counter()
-    k = k_for_level(args.level) if args.level is not None else (args.k or 2.0)
+    k = _k(args)
     dataset = load_dataset(args.dataset)
     cal = calibrate(
         dataset,
@@ -111,13 +169,50 @@ def _calibrate(args) -> int:
     return 0
 
 
+def _compare(args) -> int:
+    from bayesarm.datasets import load_dataset
+    from bayesarm.pipeline import compare
+    from bayesarm.report import format_comparison, render_comparison, write_outputs
+
+    start = time.perf_counter()
+    _enable_compilation_cache()
+    dataset = load_dataset(args.dataset)
+    comp = compare(
+        dataset,
+        normalisation=args.likelihood,
+        k=_k(args),
+        seed=args.seed,
+        num_chains=args.chains,
+        num_warmup=args.warmup,
+        num_samples=args.draws,
+        dense_mass=not args.diagonal_mass,
+        progress_bar=not args.no_progress,
+        rho=args.prior_rho,
+        sigma_mm=args.prior_sigma_mm,
+    )
+    written = write_outputs(args.out, render_comparison(comp))
+    print(format_comparison(comp))
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+    if not comp.diagnostics["trustworthy"]:
+        print(
+            "bayesarm: warning: the NUTS run is not trustworthy: "
+            + "; ".join(comp.diagnostics["problems"]),
+            file=sys.stderr,
+        )
+        return EXIT_NUMERICAL if args.strict else 0
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bayesarm`` command; returns the exit status."""
     args = _parser().parse_args(argv)
     from bayesarm.errors import DataError, NumericalError
 
     try:
-        return _calibrate(args)
+        return {"calibrate": _calibrate, "compare": _compare}[args.command](args)
     except Exception as err:
         if args.debug:
             traceback.print_exc()

@@ -18,6 +18,7 @@ vectorised on one device (``chain_method="vectorized"``), one compiled program.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 
@@ -36,8 +37,11 @@ __all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
 _EXTRA_FIELDS = ("diverging", "num_steps", "energy", "potential_energy", "accept_prob")
 
 
+@functools.lru_cache(maxsize=16)
 def posterior_log_density_fn(model: LengthModel, prior: Prior) -> Callable:
-    """``x -> log p(data | x) + log p(x)`` (unnormalised log posterior) for a length model."""
+    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a length
+    model (the same function object for the same model and prior, so compiled samplers are
+    reused)."""
     arm, normalisation = model.arm, model.normalisation
     prior_dist = dist.MultivariateNormal(jnp.asarray(prior.mean), jnp.asarray(prior.cov))
 
@@ -45,6 +49,24 @@ def posterior_log_density_fn(model: LengthModel, prior: Prior) -> Callable:
         return log_likelihood(x, arm, data, normalisation) + prior_dist.log_prob(x)
 
     return log_density
+
+
+_POTENTIALS: dict = {}
+
+
+def _potential_fn(log_density_fn, data, shift, chol):
+    """``z -> -log p(shift + chol z)``, one function object per inputs: NumPyro (through jax.jit)
+    reuses its compiled sampler when it sees the same potential again (e.g. a second seed)."""
+    key = (log_density_fn, id(data), np.asarray(shift).tobytes(), np.asarray(chol).tobytes())
+    if key not in _POTENTIALS:
+        if len(_POTENTIALS) >= 16:
+            _POTENTIALS.pop(next(iter(_POTENTIALS)))
+
+        def potential_fn(params):
+            return -log_density_fn(shift + chol @ params["z"], data)
+
+        _POTENTIALS[key] = (potential_fn, data)
+    return _POTENTIALS[key][0]
 
 
 def sample_nuts(
@@ -110,9 +132,7 @@ def sample_nuts(
     if not np.isfinite(start_density):
         raise NumericalError(f"NUTS: the log density is {start_density} at the starting point")
 
-    def potential_fn(params):
-        return -log_density_fn(shift + chol @ params["z"], data)
-
+    potential_fn = _potential_fn(log_density_fn, data, shift, chol)
     kernel = NUTS(
         potential_fn=potential_fn,
         dense_mass=dense_mass,

@@ -1,4 +1,5 @@
-"""The paper's pipeline end to end: regression, MLE, prior, FSBM, bounds on both splits.
+"""The pipelines end to end: the paper's (regression, MLE, prior, FSBM, bounds on both splits),
+and the comparison of FSBM with NUTS on the same likelihood.
 
 ``calibrate(dataset)`` is what ``bayesarm calibrate`` runs and what reports are made from.
 """
@@ -19,7 +20,7 @@ from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior, make_prior
 from bayesarm.regression import fit_regression
 
-__all__ = ["Calibration", "calibrate", "prior_for"]
+__all__ = ["Calibration", "Comparison", "calibrate", "compare", "prior_for"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -112,3 +113,86 @@ def calibrate(
     fsbm = fit_fsbm(model, prior, mle=mle)
     nominal = Posterior(names=model.names, mean=prior.mean, engine="nominal")
     return Calibration(dataset, model, prior, nominal, regression, mle, fsbm, float(k))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Comparison:
+    """FSBM (and the prior) against NUTS on the same likelihood, with a NUTS-vs-NUTS noise floor.
+
+    ``metrics`` compares FSBM with ``nuts``; ``floor`` compares ``nuts_repeat`` (another seed)
+    with ``nuts`` in the same way, so every metric has its Monte Carlo noise level beside it;
+    ``prior_metrics`` compares the prior with ``nuts`` (how far the data moved the belief).
+    """
+
+    calibration: Calibration
+    nuts: Posterior
+    nuts_repeat: Posterior
+    diagnostics: dict
+    metrics: dict
+    floor: dict
+    prior_metrics: dict
+    agreement: dict
+
+    @functools.cached_property
+    def predictions(self) -> dict[str, dict[str, LengthPrediction]]:
+        """``{"fsbm"|"nuts": {split: LengthPrediction}}``; NUTS's from its posterior predictive."""
+        ds, k = self.calibration.dataset, self.calibration.k
+        return {
+            "fsbm": self.calibration.predictions["fsbm"],
+            "nuts": {s: predict(ds.arm, self.nuts, ds.lengths(s), k=k) for s in SPLITS},
+        }
+
+
+def compare(
+    dataset: Dataset | None = None,
+    *,
+    normalisation: str = "gaussian",
+    k: float = 2.0,
+    seed: int = 0,
+    num_chains: int = 4,
+    num_warmup: int = 1000,
+    num_samples: int = 1000,
+    dense_mass: bool = True,
+    progress_bar: bool = False,
+    num_khat_draws: int = 4000,
+    **prior_overrides,
+) -> Comparison:
+    """Calibrate (FSBM), then sample the exact posterior twice with NUTS (seeds ``seed`` and
+    ``seed + 1``) and compare. See :mod:`bayesarm.comparison` for the metrics."""
+    import jax
+
+    from bayesarm.comparison import agreement, gaussian_metrics, psis_khat
+    from bayesarm.diagnostics import mcmc_diagnostics
+    from bayesarm.nuts import fit_nuts, posterior_log_density_fn
+
+    cal = calibrate(dataset, normalisation=normalisation, k=k, **prior_overrides)
+    keys = jax.random.split(jax.random.PRNGKey(seed), 4)
+    options = dict(
+        num_chains=num_chains,
+        num_warmup=num_warmup,
+        num_samples=num_samples,
+        dense_mass=dense_mass,
+        progress_bar=progress_bar,
+    )
+    runs = [fit_nuts(key, cal.model, cal.prior, fsbm=cal.fsbm, **options) for key in keys[:2]]
+    log_density = posterior_log_density_fn(cal.model, cal.prior)
+    data = cal.model.data
+
+    def density(x):
+        return log_density(x, data)
+
+    metrics = gaussian_metrics(cal.fsbm, runs[0])
+    floor = gaussian_metrics(runs[1], runs[0])
+    metrics["psis_khat"] = psis_khat(keys[2], density, cal.fsbm, num_draws=num_khat_draws)
+    floor["psis_khat"] = psis_khat(keys[3], density, cal.fsbm, num_draws=num_khat_draws)
+    prior_metrics = gaussian_metrics(cal.prior.to_posterior(), runs[0])
+    return Comparison(
+        calibration=cal,
+        nuts=runs[0],
+        nuts_repeat=runs[1],
+        diagnostics=mcmc_diagnostics(runs[0]),
+        metrics=metrics,
+        floor=floor,
+        prior_metrics=prior_metrics,
+        agreement=agreement(metrics, floor),
+    )

@@ -1,4 +1,5 @@
-"""Figures of the paper's kind: sorted length errors (Fig. 5) and errors with bounds (Figs. 8-9).
+"""Figures: the paper's kind (sorted length errors, Fig. 5; errors with bounds, Figs. 8-9) and
+the FSBM-vs-NUTS comparison (marginals, pairs with ellipses, trace/rank, coverage).
 
 Figures are built on :class:`matplotlib.figure.Figure` directly (no pyplot state) and returned;
 callers save them. Axes are labelled with units.
@@ -7,11 +8,21 @@ callers save them. Axes are labelled with units.
 from __future__ import annotations
 
 import numpy as np
+import scipy.stats
 from matplotlib.figure import Figure
+from scipy.stats import norm
 
 from bayesarm.bounds import LengthPrediction
+from bayesarm.posterior import Posterior
 
-__all__ = ["plot_errors_with_bounds", "plot_length_errors"]
+__all__ = [
+    "plot_coverage",
+    "plot_errors_with_bounds",
+    "plot_length_errors",
+    "plot_marginals",
+    "plot_pairs",
+    "plot_trace_rank",
+]
 
 _SHADE = "#e6e6e6"
 
@@ -93,4 +104,118 @@ def plot_errors_with_bounds(preds: dict[str, LengthPrediction], title: str) -> F
     ax.set_xlabel("measurement, sorted by artifact length, then bound width")
     ax.set_ylabel("mean length error L - E l (mm)")
     ax.set_title(f"{title}: errors and +-{k:g} sd bounds (band)")
+    return fig
+
+
+def _display(name: str) -> tuple[float, str]:
+    """Scale and unit for showing a parameter: mm for lengths, mrad for angles, lambda as is."""
+    if name == "lambda":
+        return 1.0, "log m"
+    if name[0] in "ad" and name.lstrip("ad").isdigit():
+        return 1e3, "mm"
+    return 1e3, "mrad"
+
+
+def plot_marginals(gaussian: Posterior, draws: Posterior, title: str) -> Figure:
+    """Histograms of the draws of every parameter, with the Gaussian's density over them."""
+    names = draws.names
+    cols = 3
+    rows = -(-len(names) // cols)
+    fig = Figure(figsize=(10, 2.6 * rows), layout="constrained")
+    flat = draws.draws.reshape(-1, len(names))
+    for i, name in enumerate(names):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        scale, unit = _display(name)
+        x = flat[:, i] * scale
+        ax.hist(x, bins=60, density=True, color="C0", alpha=0.5, label=draws.engine.upper())
+        mu, sd = gaussian.mean[i] * scale, np.sqrt(gaussian.cov[i, i]) * scale
+        grid = np.linspace(min(x.min(), mu - 4 * sd), max(x.max(), mu + 4 * sd), 300)
+        ax.plot(grid, norm.pdf(grid, mu, sd), color="C3", lw=1.5, label=gaussian.engine.upper())
+        ax.set_xlabel(f"{name} ({unit})")
+        ax.set_ylabel("density")
+        if i == 0:
+            ax.legend(fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def _ellipse(mean, cov, radius):
+    t = np.linspace(0, 2 * np.pi, 200)
+    vals, vecs = np.linalg.eigh(cov)
+    return mean[:, None] + vecs @ (
+        radius * np.sqrt(vals)[:, None] * np.array([np.cos(t), np.sin(t)])
+    )
+
+
+def plot_pairs(gaussian: Posterior, draws: Posterior, num_pairs: int = 3) -> Figure:
+    """Scatter of the most correlated pairs (by the draws), the Gaussian's 1 and 2 sd ellipses."""
+    names = draws.names
+    flat = draws.draws.reshape(-1, len(names))
+    corr = np.corrcoef(flat, rowvar=False)
+    iu = np.triu_indices(len(names), 1)
+    order = np.argsort(-np.abs(corr[iu]))[:num_pairs]
+    fig = Figure(figsize=(4 * num_pairs, 4), layout="constrained")
+    thin = flat[:: max(1, len(flat) // 2000)]
+    for k, idx in enumerate(order):
+        i, j = iu[0][idx], iu[1][idx]
+        ax = fig.add_subplot(1, num_pairs, k + 1)
+        (si, ui), (sj, uj) = _display(names[i]), _display(names[j])
+        scale = np.array([si, sj])
+        ax.plot(thin[:, i] * si, thin[:, j] * sj, ".", ms=1.5, alpha=0.4, color="C0")
+        sub = gaussian.cov[np.ix_([i, j], [i, j])] * np.outer(scale, scale)
+        for r in (1, 2):
+            e = _ellipse(gaussian.mean[[i, j]] * scale, sub, r)
+            ax.plot(e[0], e[1], color="C3", lw=1.2)
+        ax.set_xlabel(f"{names[i]} ({ui})")
+        ax.set_ylabel(f"{names[j]} ({uj})")
+        ax.set_title(
+            f"corr {corr[i, j]:+.2f} ({draws.engine}) / "
+            f"{gaussian.corr[i, j]:+.2f} ({gaussian.engine})",
+            fontsize=9,
+        )
+    return fig
+
+
+def plot_trace_rank(draws: Posterior) -> Figure:
+    """Per parameter: trace of every chain, and the histogram of ranks of each chain's draws
+    among all draws (flat when chains agree)."""
+    names = draws.names
+    chains, n, p = draws.draws.shape
+    fig = Figure(figsize=(11, 1.6 * p), layout="constrained")
+    ranks = scipy.stats.rankdata(draws.draws.reshape(-1, p), axis=0).reshape(chains, n, p)
+    bins = np.linspace(0, chains * n, 21)
+    for i, name in enumerate(names):
+        scale, unit = _display(name)
+        ax = fig.add_subplot(p, 2, 2 * i + 1)
+        for c in range(chains):
+            ax.plot(draws.draws[c, :, i] * scale, lw=0.4)
+        ax.set_ylabel(f"{name} ({unit})", fontsize=8)
+        ax = fig.add_subplot(p, 2, 2 * i + 2)
+        for c in range(chains):
+            counts, _ = np.histogram(ranks[c, :, i], bins=bins)
+            ax.step(bins[:-1], counts, where="post", lw=0.8)
+        ax.axhline(n / 20, color="k", lw=0.5, ls="--")
+        ax.set_yticks([])
+    fig.axes[-2].set_xlabel("draw")
+    fig.axes[-1].set_xlabel("rank among all draws (uniform if chains agree)")
+    return fig
+
+
+def plot_coverage(coverage: dict[str, dict[str, float]], level: float) -> Figure:
+    """Coverage of calibration and verification lengths under each engine's bounds."""
+    fig = Figure(figsize=(6, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    engines = list(coverage)
+    width = 0.8 / len(engines)
+    for k, engine in enumerate(engines):
+        values = [100 * coverage[engine][s] for s in ("calibration", "verification")]
+        bars = ax.bar(
+            np.arange(2) + (k - (len(engines) - 1) / 2) * width, values, width, label=engine.upper()
+        )
+        ax.bar_label(bars, fmt="%.1f", fontsize=8)
+    ax.axhline(100 * level, color="k", ls="--", lw=0.8, label=f"nominal {100 * level:.1f} %")
+    ax.set_xticks([0, 1], ["calibration", "verification"])
+    ax.set_ylabel("lengths within the bounds (%)")
+    ax.set_ylim(min(70, ax.get_ylim()[0]), 100)
+    ax.legend(fontsize=8, loc="lower right")
     return fig

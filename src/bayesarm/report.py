@@ -1,4 +1,4 @@
-"""``report.json`` and figures of a calibration, written atomically.
+"""``report.json`` / ``compare.json`` and figures of a calibration / comparison, written atomically.
 
 The JSON keys are an interface scripts rely on (see README). Means, sds and deviations are SI
 (m, rad, log m for lambda); everything named ``*_mm`` is in mm.
@@ -14,11 +14,28 @@ import tempfile
 from pathlib import Path
 
 from bayesarm.data import SPLITS
-from bayesarm.pipeline import Calibration
-from bayesarm.plots import plot_errors_with_bounds, plot_length_errors
+from bayesarm.pipeline import Calibration, Comparison
+from bayesarm.plots import (
+    plot_coverage,
+    plot_errors_with_bounds,
+    plot_length_errors,
+    plot_marginals,
+    plot_pairs,
+    plot_trace_rank,
+)
 from bayesarm.posterior import Posterior
 
-__all__ = ["calibration_figures", "calibration_report", "format_summary", "write_outputs"]
+__all__ = [
+    "calibration_figures",
+    "calibration_report",
+    "comparison_figures",
+    "comparison_report",
+    "format_comparison",
+    "format_summary",
+    "render",
+    "render_comparison",
+    "write_outputs",
+]
 
 
 def _rms_mm(cal: Calibration, belief: str) -> dict[str, float]:
@@ -120,19 +137,24 @@ def write_outputs(out_dir: str | Path, files: dict[str, bytes]) -> list[Path]:
     return written
 
 
-def render(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict[str, bytes]:
-    """report.json and every figure, rendered in memory."""
-    files = {
-        "report.json": (
-            json.dumps(calibration_report(cal, sensitivity=sensitivity), indent=2, allow_nan=False)
-            + "\n"
-        ).encode()
-    }
-    for name, fig in calibration_figures(cal).items():
+def _render(name: str, report: dict, figures: dict) -> dict[str, bytes]:
+    files = {name: (json.dumps(report, indent=2, allow_nan=False) + "\n").encode()}
+    for fname, fig in figures.items():
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=120)
-        files[name] = buf.getvalue()
+        files[fname] = buf.getvalue()
     return files
+
+
+def render(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict[str, bytes]:
+    """report.json and every figure, rendered in memory."""
+    report = calibration_report(cal, sensitivity=sensitivity)
+    return _render("report.json", report, calibration_figures(cal))
+
+
+def render_comparison(comp: Comparison) -> dict[str, bytes]:
+    """compare.json and every comparison figure, rendered in memory."""
+    return _render("compare.json", comparison_report(comp), comparison_figures(comp))
 
 
 def format_summary(cal: Calibration) -> str:
@@ -161,4 +183,105 @@ def format_summary(cal: Calibration) -> str:
     fs = rep["fsbm"]
     for name in rep["param_names"]:
         lines.append(f"  {name:8s} {fs['mean'][name]: .6f} +- {fs['sd'][name]:.6f}")
+    return "\n".join(lines)
+
+
+def _finite(value):
+    """JSON has no inf/nan: map them to None (documented as "not available")."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def comparison_report(comp: Comparison) -> dict:
+    """compare.json as a dict (keys documented in the README)."""
+    cal, nuts = comp.calibration, comp.nuts
+    names = list(nuts.names)
+    diag = {k: v for k, v in comp.diagnostics.items()}
+    diag["seconds"] = nuts.diagnostics["seconds"]
+    settings = {
+        k: nuts.diagnostics[k]
+        for k in ("num_chains", "num_warmup", "num_samples", "dense_mass", "max_tree_depth")
+    }
+    preds = comp.predictions
+    return _finite(
+        {
+            "param_names": names,
+            "likelihood": cal.model.normalisation,
+            "k": cal.k,
+            "dataset": {"name": cal.dataset.name, "source": cal.dataset.source},
+            "fsbm": {"mean": cal.fsbm.as_dict(cal.fsbm.mean), "sd": cal.fsbm.as_dict(cal.fsbm.sd)},
+            "nuts": {
+                "mean": nuts.as_dict(nuts.mean),
+                "sd": nuts.as_dict(nuts.sd),
+                "corr": nuts.corr.tolist(),
+                "settings": settings,
+                "diagnostics": diag,
+            },
+            "metrics": comp.metrics,
+            "noise_floor": comp.floor,
+            "prior_vs_nuts": comp.prior_metrics,
+            "agreement": comp.agreement,
+            "coverage": {e: {s: preds[e][s].coverage() for s in SPLITS} for e in preds},
+            "rms_mm": {e: {s: preds[e][s].rms_error() * 1e3 for s in SPLITS} for e in preds},
+            "sigma_mm": {e: {s: preds[e][s].summary_mm() for s in SPLITS} for e in preds},
+        }
+    )
+
+
+def comparison_figures(comp: Comparison) -> dict[str, object]:
+    """Marginals, pairs with FSBM ellipses, trace/rank plots and coverage side by side."""
+    cal = comp.calibration
+    cov = {e: {s: p[s].coverage() for s in SPLITS} for e, p in comp.predictions.items()}
+    return {
+        "marginals.png": plot_marginals(
+            cal.fsbm,
+            comp.nuts,
+            f"NUTS draws and FSBM Gaussians ({cal.model.normalisation} likelihood)",
+        ),
+        "pairs.png": plot_pairs(cal.fsbm, comp.nuts),
+        "trace_rank.png": plot_trace_rank(comp.nuts),
+        "coverage.png": plot_coverage(cov, math.erf(cal.k / math.sqrt(2.0))),
+    }
+
+
+def format_comparison(comp: Comparison) -> str:
+    """A short human summary of a comparison (what ``bayesarm compare`` prints)."""
+    d = comp.diagnostics
+    nuts, fsbm = comp.nuts, comp.calibration.fsbm
+    verdict = "passes its diagnostics" if d["trustworthy"] else "is NOT trustworthy"
+    lines = [
+        f"NUTS ({nuts.diagnostics['num_chains']} x {nuts.diagnostics['num_warmup']} + "
+        f"{nuts.diagnostics['num_samples']}, {nuts.diagnostics['seconds']:.1f} s) {verdict}: "
+        f"R-hat max {d['rhat_max']:.4f}, ESS bulk min {d['ess_bulk_min']:.0f}, tail min "
+        f"{d['ess_tail_min']:.0f}, {d['divergences']} divergences, "
+        f"{d['mean_steps']:.1f} leapfrog steps per draw",
+        *(f"  problem: {p}" for p in d["problems"]),
+        *(f"  warning: {w}" for w in d["warnings"]),
+        f"{'':8s}{'FSBM mean':>12s}{'NUTS mean':>12s}{'z':>7s}{'FSBM sd':>11s}{'NUTS sd':>11s}"
+        f"{'ratio':>7s}{'floor z':>9s}",
+    ]
+    m, f = comp.metrics, comp.floor
+    for i, n in enumerate(nuts.names):
+        lines.append(
+            f"{n:8s}{fsbm.mean[i]:12.6f}{nuts.mean[i]:12.6f}{m['z_error'][n]:7.2f}"
+            f"{fsbm.sd[i]:11.6f}{nuts.sd[i]:11.6f}{m['sd_ratio'][n]:7.3f}"
+            f"{f['z_error'][n]:9.3f}"
+        )
+    lines.append(
+        f"joint: W2 {m['w2']:.3f} (floor {f['w2']:.3f}), KL {m['kl']:.3f} "
+        f"(floor {f['kl']:.3f}), PSIS k-hat {m['psis_khat']:.2f} "
+        f"(another seed {f['psis_khat']:.2f})"
+    )
+    cov = {e: {s: 100 * p[s].coverage() for s in SPLITS} for e, p in comp.predictions.items()}
+    lines.append(
+        f"coverage at +-{comp.calibration.k:g} sd: FSBM {cov['fsbm']['calibration']:.1f} "
+        f"/ {cov['fsbm']['verification']:.1f} %, NUTS {cov['nuts']['calibration']:.1f} / "
+        f"{cov['nuts']['verification']:.1f} % (calibration / verification)"
+    )
+    lines.extend(f"- {s}" for s in comp.agreement["statements"])
     return "\n".join(lines)
