@@ -30,7 +30,15 @@ import jax
 import jax.numpy as jnp
 
 import bayesarm
-from bayesarm import LengthModel, fit_fsbm, fit_mle, fit_regression, prior_for
+from bayesarm import (
+    LengthModel,
+    fit_fsbm,
+    fit_mle,
+    fit_regression,
+    forward_kinematics,
+    log_likelihood,
+    prior_for,
+)
 
 HERE = Path(__file__).parent
 
@@ -44,6 +52,38 @@ def _timeit(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times)
+
+
+def _gradient_in_loop(model: LengthModel, num: int = 2000) -> tuple[float, float]:
+    """Seconds per log-likelihood gradient inside one compiled loop (no dispatch overhead, as in
+    NUTS): bayesarm's likelihood, and the same likelihood written plainly with 4x4 link
+    transforms, a gather of positions and reverse-mode autodiff (the newcomer's version)."""
+    arm, data = model.arm, model.data
+    angles = jnp.concatenate([data.angles_a, data.angles_b])
+    m = data.num_lengths
+
+    def plain(x, d):
+        p = forward_kinematics(arm.table(x[:-1]), angles, arm.tool)[:, :3, 3]
+        y = d.length - jnp.linalg.norm(p[:m] - p[m:], axis=-1)
+        return -0.5 * jnp.exp(-2 * x[-1]) * jnp.sum(y * y) - m * x[-1]
+
+    def lean(x, d):
+        return log_likelihood(x, arm, d, "gaussian")
+
+    out = []
+    for fn in (lean, plain):
+        grad = jax.grad(fn)
+
+        def loop(x, d, grad=grad):
+            return jax.lax.fori_loop(0, num, lambda i, c: c + 1e-15 * grad(c, d), x)
+
+        run = jax.jit(loop)
+        x0 = jnp.append(jnp.zeros(arm.num_free), -6.5)
+        run(x0, data).block_until_ready()
+        t = time.perf_counter()
+        run(x0, data).block_until_ready()
+        out.append((time.perf_counter() - t) / num)
+    return out[0], out[1]
 
 
 def main() -> None:
@@ -63,6 +103,7 @@ def main() -> None:
         lambda: jax.block_until_ready(model.grad_hessian_fn(x, model.data)), args.repeats
     )
     t_fsbm = _timeit(lambda: fit_fsbm(model, prior, mle=mle), args.repeats)
+    t_grad_lean, t_grad_plain = _gradient_in_loop(model)
     t_fits = _timeit(lambda: fit_mle(model, init=fit_regression(model, scale=prior.sd[:-1])), 5)
 
     cli_times = []
@@ -95,6 +136,11 @@ def main() -> None:
             "regression_plus_mle_warm": t_fits,
             "cli_calibrate_cold": t_cli,
         },
+        "gradient_in_compiled_loop": {
+            "lean_likelihood": t_grad_lean,
+            "plain_4x4_fk_reverse_mode": t_grad_plain,
+            "ratio_plain_over_lean": t_grad_plain / t_grad_lean,
+        },
         "ratio_to_log_likelihood": {
             "grad_hessian": t_gh / t_ll,
             "fsbm_update_warm": t_fsbm / t_ll,
@@ -106,6 +152,10 @@ def main() -> None:
     print(
         f"  FSBM update, warm           {t_fsbm * 1e3:9.3f} ms   ({t_fsbm / t_ll:.1f} x baseline;"
         f" target < 50 ms)"
+    )
+    print(
+        f"  gradient in a compiled loop: lean {t_grad_lean * 1e6:.1f} us, plain 4x4 FK "
+        f"{t_grad_plain * 1e6:.1f} us ({t_grad_plain / t_grad_lean:.1f} x)"
     )
     print(f"  regression + MLE, warm      {t_fits * 1e3:9.1f} ms")
     print(f"  bayesarm calibrate (cold)   {t_cli:9.2f} s    (median of {args.cli_repeats})")

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+import bayesarm.pipeline
 from bayesarm import NumericalError
 from bayesarm.cli import main
 
@@ -107,3 +108,46 @@ def test_k_and_level_are_exclusive(tmp_path, capsys):
         main(["calibrate", "--k", "2", "--level", "0.9", "--out", str(tmp_path)])
     assert exc.value.code == 2
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monkeypatch):
+    """A deliberately short NUTS run: compare.json has its keys, and the run is flagged (ESS)."""
+    monkeypatch.setenv("BAYESARM_CACHE_DIR", "")
+    seen, real = {}, bayesarm.pipeline.compare
+    monkeypatch.setattr(
+        bayesarm.pipeline, "compare", lambda *a, **kw: seen.setdefault("comp", real(*a, **kw))
+    )
+    out = tmp_path / "cmp"
+    argv = [
+        "compare",
+        "--chains",
+        "2",
+        "--warmup",
+        "150",
+        "--draws",
+        "100",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "NOT trustworthy" in captured.out
+    assert "warning: the NUTS run is not trustworthy" in captured.err and "ESS" in captured.err
+    rep = json.loads((out / "compare.json").read_text())
+    assert rep["param_names"] == PARAMS
+    for engine in ("fsbm", "nuts"):
+        assert set(rep[engine]["mean"]) == set(rep[engine]["sd"]) == set(PARAMS)
+        assert set(rep["coverage"][engine]) == {"calibration", "verification"}
+    diag = rep["nuts"]["diagnostics"]
+    assert {"rhat_max", "ess_bulk_min", "ess_tail_min", "divergences", "seconds"} <= set(diag)
+    assert diag["trustworthy"] is False and diag["problems"]
+    metrics = rep["metrics"]
+    assert set(metrics["z_error"]) == set(metrics["sd_ratio"]) == set(PARAMS)
+    assert {"corr_diff_max", "psis_khat", "w2", "kl"} <= set(metrics)
+    assert set(rep["noise_floor"]) >= {"z_error", "sd_ratio", "corr_diff_max", "psis_khat"}
+    for png in ("marginals.png", "pairs.png", "trace_rank.png", "coverage.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    # --strict turns the warning into exit status 3 (the same comparison, not sampled again).
+    monkeypatch.setattr(bayesarm.pipeline, "compare", lambda *a, **kw: seen["comp"])
+    assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 3

@@ -64,9 +64,11 @@ def test_fast_derivatives_equal_plain_autodiff_and_finite_differences(paper):
     def fast(p):
         return log_likelihood(p, arm, data, "gaussian")
 
-    g, h = jax.grad(fast)(x), jax.hessian(fast)(x)
-    np.testing.assert_allclose(g, jax.grad(plain)(x), rtol=1e-9, atol=1e-9 * np.abs(g).max())
-    np.testing.assert_allclose(h, jax.hessian(plain)(x), rtol=1e-9, atol=1e-9 * np.abs(h).max())
+    fast, plain = jax.jit(fast), jax.jit(plain)
+    g, h = jax.jit(jax.grad(fast))(x), jax.jit(jax.hessian(fast))(x)
+    g_ref, h_ref = jax.jit(jax.grad(plain))(x), jax.jit(jax.hessian(plain))(x)
+    np.testing.assert_allclose(g, g_ref, rtol=1e-9, atol=1e-9 * np.abs(g).max())
+    np.testing.assert_allclose(h, h_ref, rtol=1e-9, atol=1e-9 * np.abs(h).max())
     step = 1e-7
     fd = np.array([(fast(x + step * e) - fast(x - step * e)) / (2 * step) for e in np.eye(9)])
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(g).max())

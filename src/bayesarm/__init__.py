@@ -3,8 +3,8 @@
 The pipeline, one module per step::
 
     kinematics (Arm, FK) -> data / datasets (lengths, split) -> likelihood (THE log-likelihood)
-        -> regression, mle, fsbm (engines, each returns a Posterior) -> bounds (predict, coverage)
-        -> sensitivity, report, cli
+        -> regression, mle, fsbm, nuts (engines, each returns a Posterior) -> bounds (predict,
+        coverage) -> diagnostics (ArviZ), comparison -> pipeline, sensitivity, report, cli
 
 Importing bayesarm switches JAX to float64 (calibration lives at the micrometre level); every
 entry point refuses to run if x64 is switched off afterwards.
@@ -35,11 +35,30 @@ from bayesarm.likelihood import (  # noqa: E402
     predicted_lengths,
 )
 from bayesarm.mle import fit_mle  # noqa: E402
-from bayesarm.pipeline import Calibration, calibrate, prior_for  # noqa: E402
+from bayesarm.pipeline import Calibration, Comparison, calibrate, compare, prior_for  # noqa: E402
 from bayesarm.posterior import Posterior  # noqa: E402
 from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior  # noqa: E402
 from bayesarm.regression import fit_regression  # noqa: E402
 from bayesarm.sensitivity import sensitivity  # noqa: E402
+
+# NUTS and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
+_LAZY = {
+    "fit_nuts": "bayesarm.nuts",
+    "sample_nuts": "bayesarm.nuts",
+    "mcmc_diagnostics": "bayesarm.diagnostics",
+    "to_inference_data": "bayesarm.diagnostics",
+    "gaussian_metrics": "bayesarm.comparison",
+    "psis_khat": "bayesarm.comparison",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'bayesarm' has no attribute {name!r}")
+
 
 try:
     __version__ = version("bayesarm")
@@ -53,6 +72,7 @@ __all__ = [
     "Arm",
     "BayesarmError",
     "Calibration",
+    "Comparison",
     "DataError",
     "Dataset",
     "LengthData",
@@ -63,11 +83,14 @@ __all__ = [
     "Prior",
     "block_correlation",
     "calibrate",
+    "compare",
     "fit_fsbm",
     "fit_mle",
+    "fit_nuts",
     "fit_regression",
     "forward_kinematics",
     "fsbm_update",
+    "gaussian_metrics",
     "k_for_level",
     "lambda_prior",
     "length_residuals",
@@ -75,10 +98,14 @@ __all__ = [
     "load_dataset",
     "log_likelihood",
     "make_prior",
+    "mcmc_diagnostics",
     "paper_dataset",
     "predict",
     "predicted_lengths",
     "prior_for",
     "probe_positions",
+    "psis_khat",
+    "sample_nuts",
     "sensitivity",
+    "to_inference_data",
 ]

@@ -94,6 +94,10 @@ def psis_khat(
     log_w = log_p - log_q
     if not np.all(np.isfinite(log_w)):
         return float("inf")
+    if np.ptp(log_w) < 1e-6:
+        # Weights equal to 1e-6: the proposal is the target. ArviZ's tail fit is degenerate
+        # here (it returns inf); k-hat of an exact proposal is reported as 0.
+        return 0.0
     _, khat = az.psislw(log_w - log_w.max())
     return float(khat)
 

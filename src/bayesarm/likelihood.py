@@ -107,7 +107,9 @@ def log_likelihood(params, arm: Arm, data: LengthData, normalisation: str = "gau
 class LengthModel:
     """An arm, the calibration lengths and a normalisation: the likelihood that engines share.
 
-    Holds the jitted entry points (JAX compiles each once per model and data shape).
+    Its jitted entry points are shared by every model of the same arm and normalisation, and
+    take the data as an argument: JAX compiles each once per arm and data shape (a sensitivity
+    study or a second calibration of the same arm compiles nothing).
     """
 
     arm: Arm
@@ -136,33 +138,43 @@ class LengthModel:
     def num_params(self) -> int:
         return self.arm.num_free + 1
 
-    @functools.cached_property
+    @property
     def log_likelihood_fn(self):
         """``params, data -> scalar``, jitted."""
-        arm, normalisation = self.arm, self.normalisation
-        return jax.jit(lambda p, d: log_likelihood(p, arm, d, normalisation))
+        return _compiled(self.arm, self.normalisation)[0]
 
-    @functools.cached_property
+    @property
     def residuals_fn(self):
         """``deviation, data -> (m,)`` residuals, jitted."""
-        arm = self.arm
-        return jax.jit(lambda x, d: length_residuals(x, arm, d))
+        return _compiled(self.arm, self.normalisation)[1]
 
-    @functools.cached_property
+    @property
     def residuals_jacobian_fn(self):
         """``deviation, data -> (m, num_free)`` Jacobian of the residuals, jitted."""
-        arm = self.arm
-        return jax.jit(jax.jacfwd(lambda x, d: length_residuals(x, arm, d)))
+        return _compiled(self.arm, self.normalisation)[2]
 
-    @functools.cached_property
+    @property
     def grad_hessian_fn(self):
         """``params, data -> (gradient, Hessian)`` of the log-likelihood, exact, jitted."""
-        arm, normalisation = self.arm, self.normalisation
-
-        def f(p, d):
-            return log_likelihood(p, arm, d, normalisation)
-
-        return jax.jit(lambda p, d: (jax.grad(f)(p, d), jax.hessian(f)(p, d)))
+        return _compiled(self.arm, self.normalisation)[3]
 
     def log_likelihood(self, params) -> float:
         return float(self.log_likelihood_fn(jnp.asarray(params), self.data))
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(arm: Arm, normalisation: str):
+    """The jitted functions of a model: log-likelihood, residuals, their Jacobian, grad+Hessian."""
+
+    def f(p, d):
+        return log_likelihood(p, arm, d, normalisation)
+
+    def residuals(x, d):
+        return length_residuals(x, arm, d)
+
+    return (
+        jax.jit(f),
+        jax.jit(residuals),
+        jax.jit(jax.jacfwd(residuals)),
+        jax.jit(lambda p, d: (jax.grad(f)(p, d), jax.hessian(f)(p, d))),
+    )

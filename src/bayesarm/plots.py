@@ -49,6 +49,16 @@ def _shade_and_label(ax, sizes: list[int], labels: list[str]) -> None:
         start += size
 
 
+def _finish_splits(ax, sizes, labels, xlabel, ylabel, title) -> None:
+    """Shade alternate splits, label them, zero line, limits and axis labels."""
+    _shade_and_label(ax, sizes, labels)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlim(-0.5, sum(sizes) - 0.5)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+
+
 def plot_length_errors(preds: dict[str, LengthPrediction], title: str) -> Figure:
     """Length errors sorted by length, splits side by side (verification shaded), with the RMS of
     each artifact length as dashed lines (paper Fig. 5)."""
@@ -68,12 +78,14 @@ def plot_length_errors(preds: dict[str, LengthPrediction], title: str) -> Figure
         sizes.append(len(idx))
         labels.append(f"{split} (RMS {pred.rms_error() * 1e3:.3f} mm)")
         x0 += len(idx)
-    _shade_and_label(ax, sizes, labels)
-    ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlim(-0.5, x0 - 0.5)
-    ax.set_xlabel("measurement, sorted by artifact length (short to long)")
-    ax.set_ylabel("length error L - l (mm)")
-    ax.set_title(title)
+    _finish_splits(
+        ax,
+        sizes,
+        labels,
+        "measurement, sorted by artifact length (short to long)",
+        "length error L - l (mm)",
+        title,
+    )
     ax.legend(loc="lower left", fontsize=8)
     return fig
 
@@ -98,12 +110,14 @@ def plot_errors_with_bounds(preds: dict[str, LengthPrediction], title: str) -> F
         sizes.append(len(idx))
         labels.append(f"{split}: {100 * pred.coverage():.1f} % within")
         x0 += len(idx)
-    _shade_and_label(ax, sizes, labels)
-    ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlim(-0.5, x0 - 0.5)
-    ax.set_xlabel("measurement, sorted by artifact length, then bound width")
-    ax.set_ylabel("mean length error L - E l (mm)")
-    ax.set_title(f"{title}: errors and +-{k:g} sd bounds (band)")
+    _finish_splits(
+        ax,
+        sizes,
+        labels,
+        "measurement, sorted by artifact length, then bound width",
+        "mean length error L - E l (mm)",
+        f"{title}: errors and +-{k:g} sd bounds (band)",
+    )
     return fig
 
 
