@@ -15,16 +15,12 @@ Run: python benchmarks/bench_core.py [--repeats N]
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -39,8 +35,7 @@ from bayesarm import (
     log_likelihood,
     prior_for,
 )
-
-HERE = Path(__file__).parent
+from common import write_result
 
 
 def _timeit(fn, repeats: int) -> float:
@@ -119,15 +114,6 @@ def main() -> None:
     t_cli = statistics.median(cli_times)
 
     result = {
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "jax": jax.__version__,
-            "backend": jax.default_backend(),
-        },
         "num_lengths": model.data.num_lengths,
         "seconds": {
             "log_likelihood": t_ll,
@@ -159,9 +145,7 @@ def main() -> None:
     )
     print(f"  regression + MLE, warm      {t_fits * 1e3:9.1f} ms")
     print(f"  bayesarm calibrate (cold)   {t_cli:9.2f} s    (median of {args.cli_repeats})")
-    out = HERE / "results" / "bench_core.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result("bench_core", result)
     print(f"wrote {out}")
 
 

@@ -22,13 +22,9 @@ Run: python benchmarks/bench_nuts.py [--quick]
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
 import time
 import warnings
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -39,12 +35,11 @@ from numpyro.infer import MCMC, NUTS
 import bayesarm
 from bayesarm import Posterior, log_likelihood
 from bayesarm.nuts import fit_nuts
+from common import write_result
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="ArviZ is undergoing a major refactor")
     from bayesarm.diagnostics import mcmc_diagnostics
-
-HERE = Path(__file__).parent
 
 
 def newcomer_nuts(cal, seed, num_chains, num_warmup, num_samples):
@@ -127,15 +122,6 @@ def main() -> None:
     plain = [newcomer_nuts(cal, s, chains, warmup, samples) for s in (0, 1)]
     a, b = summarise(plain), summarise(shipped)
     result = {
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "jax": jax.__version__,
-            "numpyro": numpyro.__version__,
-            "backend": jax.default_backend(),
-        },
         "chains_warmup_draws": shape,
         "a_newcomer_numpyro": a,
         "b_bayesarm_nuts": b,
@@ -162,8 +148,7 @@ def main() -> None:
         f"  (b)/(a): ESS/s x{r['ess_bulk_min_per_second']:.1f} (sampling only), "
         f"x{r['ess_bulk_min_per_second_with_compile']:.1f} (with compilation)"
     )
-    out = HERE / "results" / ("bench_nuts_quick.json" if args.quick else "bench_nuts.json")
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result("bench_nuts_quick" if args.quick else "bench_nuts", result)
     print(f"wrote {out}")
 
 
