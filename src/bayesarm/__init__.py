@@ -21,6 +21,11 @@ from bayesarm.data import SPLITS, Dataset, LengthData  # noqa: E402
 from bayesarm.datasets import PAPER_DATASET, load_dataset, paper_dataset  # noqa: E402
 from bayesarm.errors import BayesarmError, DataError, NumericalError  # noqa: E402
 from bayesarm.fsbm import fit_fsbm, fsbm_update  # noqa: E402
+from bayesarm.identifiability import (  # noqa: E402
+    Identifiability,
+    free_set_advice,
+    identifiability,
+)
 from bayesarm.kinematics import (  # noqa: E402
     Arm,
     forward_kinematics,
@@ -74,6 +79,7 @@ __all__ = [
     "Calibration",
     "Comparison",
     "DataError",
+    "Identifiability",
     "Dataset",
     "LengthData",
     "LengthModel",
@@ -89,8 +95,10 @@ __all__ = [
     "fit_nuts",
     "fit_regression",
     "forward_kinematics",
+    "free_set_advice",
     "fsbm_update",
     "gaussian_metrics",
+    "identifiability",
     "k_for_level",
     "lambda_prior",
     "length_residuals",

@@ -116,7 +116,71 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="exit with status 3 when the NUTS run fails its diagnostics",
     )
+    ident = sub.add_parser(
+        "identify",
+        help="which kinematic parameters the data can identify; writes identify.json",
+        description="SVD of the prior-sd-scaled Jacobian of the calibration residuals at the "
+        "nominal arm: rank, parameters without effect, collinear groups, and parameters that "
+        "could be freed.",
+    )
+    ident.add_argument(
+        "dataset", nargs="?", default=None, help="dataset folder; default: the bundled paper data"
+    )
+    ident.add_argument(
+        "--params",
+        default="all",
+        help="comma-separated parameters to examine (default: all 5 per joint)",
+    )
+    ident.add_argument("--out", required=True, help="output folder")
     return parser
+
+
+def _identify(args) -> int:
+    import json
+
+    from bayesarm.datasets import load_dataset
+    from bayesarm.identifiability import free_set_advice, identifiability
+    from bayesarm.report import write_outputs
+
+    dataset = load_dataset(args.dataset)
+    names = None if args.params == "all" else [n.strip() for n in args.params.split(",")]
+    ident = identifiability(dataset, names)
+    advice = free_set_advice(dataset, ident)
+    report = {**ident.to_dict(), "free_set": advice}
+    write_outputs(args.out, {"identify.json": (json.dumps(report, indent=2) + "\n").encode()})
+    s = ident.singular_values / ident.singular_values[0]
+    print(
+        f"{len(ident.names)} parameters, rank {ident.rank} (relative singular values "
+        + " ".join(f"{v:.2g}" for v in s)
+        + ")"
+    )
+    print(
+        f"no effect on lengths (to first order at the nominal arm): "
+        f"{', '.join(ident.no_effect) or 'none'}"
+    )
+    for group in ident.collinear_groups:
+        print(f"collinear, only their combination is identifiable: {', '.join(group)}")
+    print(f"a maximal identifiable set: {', '.join(ident.identifiable_set)}")
+    free = ", ".join(advice["free"])
+    if advice["not_identifiable"]:
+        print(
+            f"the dataset's free set ({free}) has rank {advice['free_rank']}: "
+            f"{', '.join(advice['not_identifiable'])} cannot be separated"
+        )
+    else:
+        rms = advice["rms_mm"]
+        print(
+            f"the dataset's free set ({free}) is identifiable; regression RMS "
+            f"{rms['calibration']:.3f} / {rms['verification']:.3f} mm"
+        )
+    for name, c in advice["could_free"].items():
+        print(
+            f"{name} is identifiable too but not free: freeing it gives regression RMS "
+            f"{c['rms_mm']['calibration']:.3f} / {c['rms_mm']['verification']:.3f} mm, "
+            f"{name} = {c['deviation']:+.6g}"
+        )
+    print(f"wrote identify.json to {args.out}")
+    return 0
 
 
 def _k(args) -> float:
@@ -212,7 +276,8 @@ def main(argv: list[str] | None = None) -> int:
     from bayesarm.errors import DataError, NumericalError
 
     try:
-        return {"calibrate": _calibrate, "compare": _compare}[args.command](args)
+        commands = {"calibrate": _calibrate, "compare": _compare, "identify": _identify}
+        return commands[args.command](args)
     except Exception as err:
         if args.debug:
             traceback.print_exc()
