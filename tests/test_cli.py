@@ -151,3 +151,14 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     # --strict turns the warning into exit status 3 (the same comparison, not sampled again).
     monkeypatch.setattr(bayesarm.pipeline, "compare", lambda *a, **kw: seen["comp"])
     assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 3
+
+
+def test_unidentifiable_free_set_is_warned(tmp_path, capsys):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    toml = (folder / "dataset.toml").read_text().replace('"beta2"]', '"beta2", "d2"]', 1)
+    (folder / "dataset.toml").write_text(toml)
+    assert main(["calibrate", str(folder), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "identify only 8 of the 9 free parameters" in err and "bayesarm identify" in err
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert rep["regression"]["jacobian_rank"] == 8 and len(rep["warnings"]) == 1

@@ -226,6 +226,8 @@ def _calibrate(args) -> int:
     files = render(cal, sensitivity=sens)
     written = write_outputs(args.out, files)
     print(format_summary(cal))
+    for note in cal.warnings:
+        print(f"bayesarm: warning: {note}", file=sys.stderr)
     print(
         f"wrote {', '.join(p.name for p in written)} to {args.out} "
         f"({time.perf_counter() - start:.1f} s)"

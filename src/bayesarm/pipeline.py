@@ -28,6 +28,8 @@ class Calibration:
     """Everything one calibration run produced; beliefs are :class:`Posterior` objects.
 
     ``nominal`` is the nominal arm as a point estimate (zero deviations, prior lambda).
+    ``warnings`` are sentences about results that stand but need care (e.g. a free set the data
+    cannot identify).
     """
 
     dataset: Dataset
@@ -38,6 +40,7 @@ class Calibration:
     mle: Posterior
     fsbm: Posterior
     k: float
+    warnings: tuple[str, ...] = ()
 
     @property
     def beliefs(self) -> dict[str, Posterior]:
@@ -112,7 +115,18 @@ def calibrate(
         regression = fit_regression(model, init=mle.deviation, scale=prior.sd[:-1])
     fsbm = fit_fsbm(model, prior, mle=mle)
     nominal = Posterior(names=model.names, mean=prior.mean, engine="nominal")
-    return Calibration(dataset, model, prior, nominal, regression, mle, fsbm, float(k))
+    notes = []
+    rank, p = regression.diagnostics["jacobian_rank"], dataset.arm.num_free
+    if rank < p:
+        notes.append(
+            f"the calibration lengths identify only {rank} of the {p} free parameters (rank of "
+            "the residual Jacobian): regression and MLE are not unique, and FSBM's mean along "
+            "the unidentified directions rests on the prior and the expansion point; "
+            "`bayesarm identify` shows which parameters to fix"
+        )
+    return Calibration(
+        dataset, model, prior, nominal, regression, mle, fsbm, float(k), tuple(notes)
+    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -89,6 +89,7 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
             "log_likelihood": mle.diagnostics["log_likelihood"],
             "information": mle.diagnostics["information"],
         },
+        "warnings": list(cal.warnings),
         "prior": _belief_entry(cal, "prior", cal.prior.to_posterior()),
         "fsbm": _belief_entry(cal, "fsbm", cal.fsbm),
     }
