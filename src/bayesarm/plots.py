@@ -16,11 +16,14 @@ from bayesarm.bounds import LengthPrediction
 from bayesarm.posterior import Posterior
 
 __all__ = [
+    "plot_correlations",
     "plot_coverage",
     "plot_errors_with_bounds",
+    "plot_length_bounds",
     "plot_length_errors",
     "plot_marginals",
     "plot_pairs",
+    "plot_sd_components",
     "plot_trace_rank",
 ]
 
@@ -232,4 +235,63 @@ def plot_coverage(coverage: dict[str, dict[str, float]], level: float) -> Figure
     ax.set_ylabel("lengths within the bounds (%)")
     ax.set_ylim(min(70, ax.get_ylim()[0]), 100)
     ax.legend(fontsize=8, loc="lower right")
+    return fig
+
+
+def plot_correlations(beliefs: dict[str, Posterior]) -> Figure:
+    """Correlation matrices side by side (paper Fig. 6: prior and posterior)."""
+    fig = Figure(figsize=(5.2 * len(beliefs), 4.6), layout="constrained")
+    for k, (label, belief) in enumerate(beliefs.items()):
+        ax = fig.add_subplot(1, len(beliefs), k + 1)
+        im = ax.imshow(belief.corr, vmin=-1, vmax=1, cmap="RdBu_r")
+        names = belief.names
+        ax.set_xticks(range(len(names)), names, rotation=90, fontsize=8)
+        ax.set_yticks(range(len(names)), names, fontsize=8)
+        for i in range(len(names)):
+            for j in range(len(names)):
+                ax.text(j, i, f"{belief.corr[i, j]:.2f}", ha="center", va="center", fontsize=6)
+        ax.set_title(f"{label} correlation")
+    fig.colorbar(im, ax=fig.axes, shrink=0.8, label="correlation coefficient")
+    return fig
+
+
+def plot_length_bounds(preds: dict[str, LengthPrediction], hole_a: int, hole_b: int) -> Figure:
+    """Errors of one artifact length over all configurations with +-k sd bounds, in measurement
+    order and sorted by bound width, one row per belief (paper Fig. 7, L14)."""
+    fig = Figure(figsize=(11, 3.2 * len(preds)), layout="constrained")
+    for r, (label, pred) in enumerate(preds.items()):
+        sel = np.flatnonzero((pred.data.hole_a == hole_a) & (pred.data.hole_b == hole_b))
+        if sel.size == 0:
+            raise ValueError(f"no length between holes {hole_a} and {hole_b} in {label}")
+        err, half = pred.error[sel] * 1e3, pred.k * pred.sd[sel] * 1e3
+        inside = np.mean(np.abs(err) <= half)
+        for c, order in enumerate((np.arange(sel.size), np.argsort(half))):
+            ax = fig.add_subplot(len(preds), 2, 2 * r + c + 1)
+            x = np.arange(sel.size)
+            ax.errorbar(x, err[order], yerr=half[order], fmt="o", ms=3, capsize=2, lw=0.8)
+            ax.axhline(0, color="k", lw=0.5)
+            ax.set_ylabel("error L - E l (mm)")
+            ax.set_xlabel("configuration" if c == 0 else "configuration, sorted by bound width")
+            ax.set_title(
+                f"{label}: L{hole_a}{hole_b} = {float(pred.data.length[sel[0]]) * 1e3:.3f}"
+                f" mm, {100 * inside:.0f} % within +-{pred.k:g} sd",
+                fontsize=9,
+            )
+    return fig
+
+
+def plot_sd_components(preds: dict[str, dict[str, LengthPrediction]]) -> Figure:
+    """The sd components s1, sqrt(s2) and mean sqrt(s3) (mm) by belief and split (paper Fig. 10)."""
+    fig = Figure(figsize=(8, 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    groups = [(b, s) for b in preds for s in preds[b]]
+    keys = (("s1", "s1 = exp(E lambda)"), ("s2", "sqrt(s2): lambda"), ("s3", "mean sqrt(s3): arm"))
+    width = 0.8 / len(keys)
+    for k, (key, label) in enumerate(keys):
+        values = [preds[b][s].summary_mm()[key] for b, s in groups]
+        bars = ax.bar(np.arange(len(groups)) + (k - 1) * width, values, width, label=label)
+        ax.bar_label(bars, fmt="%.3f", fontsize=7)
+    ax.set_xticks(range(len(groups)), [f"{b}\n{s}" for b, s in groups], fontsize=8)
+    ax.set_ylabel("sd component (mm)")
+    ax.legend(fontsize=8)
     return fig
