@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import bayesarm.pipeline
@@ -162,3 +163,26 @@ def test_unidentifiable_free_set_is_warned(tmp_path, capsys):
     assert "identify only 8 of the 9 free parameters" in err and "bayesarm identify" in err
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
     assert rep["regression"]["jacobian_rank"] == 8 and len(rep["warnings"]) == 1
+
+
+def test_calibrated_arm_reloads_and_predicts_as_the_posterior_mean(tmp_path, cal_gaussian):
+    out = tmp_path / "out"
+    assert main(["calibrate", "--out", str(out)]) == 0
+    folder = copy_paper_dataset(tmp_path / "ds")
+    (folder / "calibrated_arm.toml").write_text((out / "calibrated_arm.toml").read_text())
+    text = (folder / "dataset.toml").read_text()
+    start, end = text.index("[arm]"), text.index("[prior]")
+    (folder / "dataset.toml").write_text(
+        text[:start] + '[arm]\nfile = "calibrated_arm.toml"\n\n' + text[end:]
+    )
+    from bayesarm import calibrate, load_dataset
+
+    again = calibrate(load_dataset(folder))
+    for split in ("calibration", "verification"):
+        # The reloaded arm's nominal lengths are the FSBM mean's predictions, to float64 precision.
+        np.testing.assert_allclose(
+            again.predictions["nominal"][split].mean,
+            cal_gaussian.predictions["fsbm"][split].mean,
+            rtol=0,
+            atol=1e-12,
+        )

@@ -13,6 +13,8 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from bayesarm.data import SPLITS
 from bayesarm.pipeline import Calibration, Comparison
 from bayesarm.plots import (
@@ -54,15 +56,19 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
     }
 
 
-def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict:
-    """The report as a JSON-ready dict (keys documented in the README)."""
+def _version() -> str:
     from bayesarm import __version__
 
+    return __version__
+
+
+def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict:
+    """The report as a JSON-ready dict (keys documented in the README)."""
     ds = cal.dataset
     names = list(cal.model.names)
     reg, mle = cal.regression, cal.mle
     report = {
-        "bayesarm_version": __version__,
+        "bayesarm_version": _version(),
         "dataset": {
             "name": ds.name,
             "source": ds.source,
@@ -147,10 +153,29 @@ def _render(name: str, report: dict, figures: dict) -> dict[str, bytes]:
     return files
 
 
+def calibrated_arm_toml(cal: Calibration) -> str:
+    """The arm with the FSBM posterior mean applied, in the dataset arm format (reloadable with
+    ``[arm] file = "calibrated_arm.toml"``); sds and correlations are in report.json."""
+    from bayesarm.datasets import arm_to_toml
+
+    ds, fsbm = cal.dataset, cal.fsbm
+    calibrated = ds.arm.with_nominal(np.asarray(ds.arm.table(fsbm.deviation)))
+    sd = ", ".join(f"{n} {v:.3g}" for n, v in zip(fsbm.names, fsbm.sd, strict=True))
+    header = (
+        f"Calibrated by bayesarm {_version()}: FSBM posterior mean ({cal.model.normalisation} "
+        f"likelihood) of dataset {ds.name!r}\n({ds.source}).\n"
+        f"Posterior sds (m, rad; lambda log m): {sd}\n"
+        f"The length sd exp(lambda) is {np.exp(fsbm.lam) * 1e3:.4f} mm."
+    )
+    return arm_to_toml(calibrated, header=header)
+
+
 def render(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict[str, bytes]:
-    """report.json and every figure, rendered in memory."""
+    """report.json, calibrated_arm.toml and every figure, rendered in memory."""
     report = calibration_report(cal, sensitivity=sensitivity)
-    return _render("report.json", report, calibration_figures(cal))
+    files = _render("report.json", report, calibration_figures(cal))
+    files["calibrated_arm.toml"] = calibrated_arm_toml(cal).encode()
+    return files
 
 
 def render_comparison(comp: Comparison) -> dict[str, bytes]:

@@ -8,6 +8,7 @@ package reads its own format. Every error names the file, row and column and wha
     name = "..."
     [arm]      convention = "generalized-dh", length_unit = "m"|"mm", angle_unit = "rad"|"deg",
                free = ["a2", ...], joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z]
+               or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
     [prior]    length_sd_mm, angle_sd_rad, sigma_mm, sigma_halfrange_mm, rho   (all optional)
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
@@ -173,7 +174,19 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     _check_keys(spec, "", where)
     for section in ("prior", "artifact", "readings", "split"):
         _check_keys(spec.get(section, {}), section, where)
-    arm = _load_arm(spec["arm"], where)
+    arm_spec, arm_where = spec["arm"], where
+    if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
+        arm_path = folder / str(arm_spec["file"])
+        if not arm_path.is_file():
+            raise DataError(f"{where}: [arm] file {arm_spec['file']!r} not found")
+        try:
+            arm_spec = tomllib.loads(arm_path.read_text()).get("arm")
+        except tomllib.TOMLDecodeError as err:
+            raise DataError(f"{arm_path}: not valid TOML ({err})") from None
+        if not isinstance(arm_spec, dict):
+            raise DataError(f"{arm_path}: expected an [arm] table")
+        arm_where = str(arm_path)
+    arm = _load_arm(arm_spec, arm_where)
 
     art = spec["artifact"]
     art_path = folder / art.get("file", "artifact.csv")
@@ -239,3 +252,26 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
 def paper_dataset() -> Dataset:
     """The bundled dataset of the paper: Table I arm, Table VII data, hole 6 for verification."""
     return load_dataset(PAPER_DATASET)
+
+
+def arm_to_toml(arm: Arm, *, header: str = "") -> str:
+    """An ``[arm]`` table (m, rad) that :func:`load_dataset` reads back, via ``[arm] file =``.
+
+    ``header`` is written as leading comment lines (provenance).
+    """
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines += [
+        "[arm]",
+        "# T_i = Rz(eta_i + gamma_i) Tz(d_i) Tx(a_i) Rx(alpha_i) Ry(beta_i)",
+        'convention = "generalized-dh"',
+        'length_unit = "m"',
+        'angle_unit = "rad"',
+        "free = [" + ", ".join(f'"{n}"' for n in arm.free) + "]",
+        "tool = [" + ", ".join(repr(float(v)) for v in arm.tool) + "]",
+        "joints = [",
+    ]
+    for row in arm.nominal:
+        cells = ", ".join(f"{f} = {float(v)!r}" for f, v in zip(FIELDS, row, strict=True))
+        lines.append(f"  {{ {cells} }},")
+    lines.append("]")
+    return "\n".join(lines) + "\n"
