@@ -186,3 +186,16 @@ def test_calibrated_arm_reloads_and_predicts_as_the_posterior_mean(tmp_path, cal
             rtol=0,
             atol=1e-12,
         )
+
+
+def test_init_writes_a_working_template_and_refuses_to_overwrite(tmp_path, capsys):
+    folder = tmp_path / "mine"
+    assert main(["init", str(folder)]) == 0
+    from bayesarm import load_dataset
+
+    ds = load_dataset(folder)
+    assert ds.lengths("calibration").num_lengths == 440
+    assert (folder / "dataset.toml").read_text().startswith("# A bayesarm dataset")
+    capsys.readouterr()
+    assert main(["init", str(folder)]) == 2
+    assert "already exist; not overwritten" in capsys.readouterr().err
