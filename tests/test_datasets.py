@@ -154,3 +154,33 @@ def test_from_pairs_shapes():
         LengthData.from_pairs(np.zeros((3, 3), np.float32), np.zeros((3, 3)), np.zeros(3))
     with pytest.raises(DataError, match="length must have 3 entries"):
         LengthData.from_pairs(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(2))
+
+
+def test_prior_settings_from_the_file(tmp_path):
+    folder = _corrupt(
+        tmp_path,
+        "dataset.toml",
+        "angle_sd_rad = 0.00314",
+        "encoder_resolution_rad = 0.00628\nsd = { a2 = 0.0005, gamma3 = 0.01 }",
+    )
+    from bayesarm import prior_for
+
+    ds = load_dataset(folder)
+    prior = prior_for(ds)
+    sd = dict(zip(prior.names, prior.sd, strict=True))
+    assert sd["a2"] == 0.0005 and sd["gamma3"] == 0.01
+    assert sd["alpha1"] == pytest.approx(0.00314, rel=1e-12) and sd["a3"] == 0.001
+
+
+@pytest.mark.parametrize(
+    ("new", "message"),
+    [
+        ("sd = { a1 = 0.001 }", r"sd names a1, which are not free parameters"),
+        ("sd = 3", r"\[prior\] sd must be a table"),
+        ("angle_sd_rad = 0.1\nencoder_resolution_rad = 0.2", "not both"),
+    ],
+)
+def test_bad_prior_settings(tmp_path, new, message):
+    folder = _corrupt(tmp_path, "dataset.toml", "angle_sd_rad = 0.00314", new)
+    with pytest.raises(DataError, match=message):
+        load_dataset(folder)

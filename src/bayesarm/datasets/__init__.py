@@ -9,7 +9,8 @@ package reads its own format. Every error names the file, row and column and wha
     [arm]      convention = "generalized-dh", length_unit = "m"|"mm", angle_unit = "rad"|"deg",
                free = ["a2", ...], joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z]
                or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
-    [prior]    length_sd_mm, angle_sd_rad, sigma_mm, sigma_halfrange_mm, rho   (all optional)
+    [prior]    length_sd_mm, angle_sd_rad (or encoder_resolution_rad: sd = half of it), sigma_mm,
+               sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
     [split]    verification_holes = [...]
@@ -36,7 +37,15 @@ _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _SCHEMA = {
     "": {"name", "description", "arm", "prior", "artifact", "readings", "split"},
     "arm": {"convention", "length_unit", "angle_unit", "free", "joints", "tool"},
-    "prior": {"length_sd_mm", "angle_sd_rad", "sigma_mm", "sigma_halfrange_mm", "rho"},
+    "prior": {
+        "length_sd_mm",
+        "angle_sd_rad",
+        "encoder_resolution_rad",
+        "sigma_mm",
+        "sigma_halfrange_mm",
+        "rho",
+        "sd",
+    },
     "artifact": {"file", "unit"},
     "readings": {"file", "unit"},
     "split": {"verification_holes"},
@@ -151,6 +160,32 @@ def _load_arm(spec: dict, where: str) -> Arm:
         raise DataError(str(err)) from None
 
 
+def _prior_settings(spec: dict, arm: Arm, where: str) -> dict:
+    """Keyword arguments of :func:`bayesarm.priors.make_prior` from a ``[prior]`` table."""
+    out = {}
+    for key, value in spec.items():
+        if key == "sd":
+            if not isinstance(value, dict):
+                raise DataError(f"{where}: [prior] sd must be a table {{name = sd}} (m, rad)")
+            unknown = sorted(set(value) - set(arm.free))
+            if unknown:
+                raise DataError(
+                    f"{where}: [prior] sd names {', '.join(unknown)}, which are not "
+                    f"free parameters ({', '.join(arm.free)})"
+                )
+            out["sd"] = {n: _number(v, f"{where}: [prior] sd.{n}") for n, v in value.items()}
+        else:
+            out[key] = _number(value, f"{where}: [prior] {key}")
+    if "encoder_resolution_rad" in out:
+        if "angle_sd_rad" in out:
+            raise DataError(
+                f"{where}: [prior] give angle_sd_rad or encoder_resolution_rad, not both"
+            )
+        # Sec. 4.1: half the encoder resolution.
+        out["angle_sd_rad"] = 0.5 * out.pop("encoder_resolution_rad")
+    return out
+
+
 def load_dataset(path: str | Path | None = None) -> Dataset:
     """Read a dataset folder (or its ``dataset.toml``); ``None`` gives the bundled paper data.
 
@@ -234,7 +269,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     ver = split.get("verification_holes", [])
     if not isinstance(ver, list) or not all(isinstance(h, int) for h in ver):
         raise DataError(f"{where}: [split] verification_holes must be a list of hole numbers")
-    prior = {k: _number(v, f"{where}: [prior] {k}") for k, v in spec.get("prior", {}).items()}
+    prior = _prior_settings(spec.get("prior", {}), arm, where)
     return Dataset(
         arm=arm,
         holes=holes,
