@@ -107,22 +107,25 @@ def test_metrics_pass_the_right_gaussian_and_flag_wrong_ones(linear_gaussian):
     assert all(v == pytest.approx(0.5, rel=0.05) for v in m["sd_ratio"].values())
 
 
+def _sample_2d(log_density, *, seed, **options):
+    """NUTS on a 2-parameter density, unwhitened, started at the origin."""
+    return sample_nuts(
+        jax.random.PRNGKey(seed),
+        log_density,
+        None,
+        ("v", "z"),
+        shift=np.zeros(2),
+        chol=np.eye(2),
+        **options,
+    )
+
+
 def test_nan_log_density_is_an_error():
     def log_density(x, data):
         return jnp.sum(x) * jnp.nan
 
     with pytest.raises(NumericalError, match="log density is nan at the starting point"):
-        sample_nuts(
-            jax.random.PRNGKey(0),
-            log_density,
-            None,
-            ("a", "b"),
-            shift=np.zeros(2),
-            chol=np.eye(2),
-            num_chains=1,
-            num_warmup=10,
-            num_samples=10,
-        )
+        _sample_2d(log_density, seed=0, num_chains=1, num_warmup=10, num_samples=10)
 
 
 def test_divergences_make_a_run_untrustworthy():
@@ -132,17 +135,7 @@ def test_divergences_make_a_run_untrustworthy():
         v, z = x[0], x[1]
         return -0.5 * v**2 / 9.0 - 0.5 * z**2 * jnp.exp(-v) - 0.5 * v
 
-    run = sample_nuts(
-        jax.random.PRNGKey(1),
-        funnel,
-        None,
-        ("v", "z"),
-        shift=np.zeros(2),
-        chol=np.eye(2),
-        num_chains=2,
-        num_warmup=200,
-        num_samples=500,
-    )
+    run = _sample_2d(funnel, seed=1, num_chains=2, num_warmup=200, num_samples=500)
     diag = mcmc_diagnostics(run)
     assert diag["divergences"] > 0
     assert not diag["trustworthy"]
