@@ -66,7 +66,7 @@ def reference_fk(table: np.ndarray, angles: np.ndarray, tool=None) -> np.ndarray
     return pose
 
 
-def six_joint_arm(free=None) -> Arm:
+def six_joint_arm(free=None, convention="generalized-dh") -> Arm:
     """A UR5-like arm in generalized DH (m, rad) with a probe offset, nine deviations free."""
     nominal = np.array(
         [
@@ -79,7 +79,16 @@ def six_joint_arm(free=None) -> Arm:
         ]
     )
     free = free or ("a2", "a3", "d4", "d5", "alpha2", "alpha3", "gamma2", "gamma3", "gamma4")
-    return Arm(nominal=nominal, free=tuple(free), tool=np.array([0.0, 0.0, 0.05]), name="six")
+    if convention == "modified-dh":
+        # The same kind of arm in Craig's form: row i holds alpha_{i-1}, a_{i-1}.
+        nominal = np.c_[np.r_[0.0, nominal[:-1, 0]], np.r_[0.0, nominal[:-1, 1]], nominal[:, 2:]]
+    return Arm(
+        nominal=nominal,
+        free=tuple(free),
+        tool=np.array([0.0, 0.0, 0.05]),
+        name="six",
+        convention=convention,
+    )
 
 
 def simulate_lengths(arm: Arm, true_params, *, num_lengths=400, seed=0, spread=1.0):
@@ -133,8 +142,10 @@ def write_simulated_dataset(
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
     import jax
 
-    pos_fn = jax.jit(lambda q: probe_positions(true_table, q, arm.tool))
-    jac_fn = jax.jit(jax.jacfwd(lambda q: probe_positions(true_table, q, arm.tool)))
+    def fk(q):
+        return probe_positions(true_table, q, arm.tool, arm.convention)
+
+    pos_fn, jac_fn = jax.jit(fk), jax.jit(jax.jacfwd(fk))
     rows, c = [], 0
     while c < num_configs:
         # A plate pose whose every hole the true arm reaches (else draw another pose).
@@ -172,6 +183,7 @@ def write_simulated_dataset(
     free = ", ".join(f'"{n}"' for n in arm.free)
     (folder / "dataset.toml").write_text(f"""name = "simulated"
 [arm]
+convention = "{arm.convention}"
 free = [{free}]
 tool = [{", ".join(repr(float(v)) for v in arm.tool)}]
 joints = [
@@ -204,3 +216,12 @@ verification_holes = [{num_holes}]
         )
     )
     return folder
+
+
+def reference_modified_link(alpha, a, d, theta) -> np.ndarray:
+    """Craig's Rx(alpha) Tx(a) Rz(theta) Tz(d) from pytransform3d's elementary transforms."""
+    rx = pt.transform_from(pr.active_matrix_from_angle(0, alpha), np.zeros(3))
+    tx = pt.transform_from(np.eye(3), [a, 0.0, 0.0])
+    rz = pt.transform_from(pr.active_matrix_from_angle(2, theta), np.zeros(3))
+    tz = pt.transform_from(np.eye(3), [0.0, 0.0, d])
+    return rx @ tx @ rz @ tz

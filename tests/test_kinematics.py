@@ -11,7 +11,7 @@ from hypothesis.extra.numpy import arrays
 from bayesarm import Arm, DataError, forward_kinematics, link_transforms, probe_positions
 from bayesarm.kinematics import parse_parameter_name
 
-from helpers import reference_fk, reference_link, six_joint_arm
+from helpers import reference_fk, reference_link, reference_modified_link, six_joint_arm
 
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
 length = st.floats(-1.0, 1.0, allow_nan=False)
@@ -126,3 +126,33 @@ def test_arm_validation():
         Arm(nominal=np.zeros((3, 5), dtype=np.float32), free=("a1",))
     with pytest.raises(DataError, match="non-finite"):
         Arm(nominal=np.full((3, 5), np.nan), free=("a1",))
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 6), data=st.data())
+def test_modified_dh_matches_independent_implementation(n, data):
+    table = data.draw(tables(n))
+    table[:, 4] = 0.0
+    q = data.draw(arrays(np.float64, n, elements=angle))
+    tool = data.draw(arrays(np.float64, 3, elements=length))
+    expected = np.eye(4)
+    for (alpha, a, d, gamma, _), eta in zip(table, q, strict=True):
+        expected = expected @ reference_modified_link(alpha, a, d, eta + gamma)
+    expected[:3, 3] += expected[:3, :3] @ tool
+    got = forward_kinematics(table, q, tool, convention="modified-dh")
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+    np.testing.assert_allclose(
+        probe_positions(table, q, tool, convention="modified-dh"), expected[:3, 3], atol=1e-12
+    )
+
+
+def test_conventions_are_validated():
+    with pytest.raises(DataError, match="beta is a generalized-DH parameter"):
+        Arm(nominal=np.zeros((2, 5)), free=("beta1",), convention="standard-dh")
+    with pytest.raises(DataError, match="convention 'craig'"):
+        Arm(nominal=np.zeros((2, 5)), free=("a1",), convention="craig")
+    arm = Arm(nominal=np.zeros((2, 5)), free=("a1",), convention="standard-dh")
+    q = np.array([0.3, -0.2])
+    np.testing.assert_array_equal(
+        probe_positions(arm.nominal, q, convention=arm.convention), probe_positions(arm.nominal, q)
+    )

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from bayesarm import calibrate, load_dataset, make_prior, predict
 from bayesarm.cli import main
@@ -12,8 +13,9 @@ from helpers import six_joint_arm, write_simulated_dataset
 PRIOR = "length_sd_mm = 1.0\nangle_sd_rad = 0.002\nsigma_mm = 0.02\nsigma_halfrange_mm = 0.01"
 
 
-def test_six_joint_dataset_recovers_the_true_deviations(tmp_path):
-    arm = six_joint_arm()
+@pytest.mark.parametrize("convention", ["generalized-dh", "modified-dh"])
+def test_six_joint_dataset_recovers_the_true_deviations(tmp_path, convention):
+    arm = six_joint_arm(convention=convention)
     prior = make_prior(
         arm, length_sd_mm=1.0, angle_sd_rad=0.002, sigma_mm=0.02, sigma_halfrange_mm=0.01
     )
@@ -21,6 +23,7 @@ def test_six_joint_dataset_recovers_the_true_deviations(tmp_path):
     folder = write_simulated_dataset(tmp_path / "six", arm, truth, prior_toml=PRIOR)
     ds = load_dataset(folder)
     assert ds.arm.num_joints == 6 and ds.num_configurations == 25
+    assert ds.arm.convention == convention
 
     cal = calibrate(ds)
     assert not cal.warnings, cal.warnings

@@ -26,9 +26,11 @@ from bayesarm.likelihood import length_residuals
 __all__ = ["Identifiability", "all_parameters", "free_set_advice", "identifiability"]
 
 
-def all_parameters(num_joints: int) -> tuple[str, ...]:
-    """Every generalized-DH parameter of an arm: alpha1, a1, d1, gamma1, beta1, alpha2, ..."""
-    return tuple(f"{field}{j + 1}" for j in range(num_joints) for field in FIELDS)
+def all_parameters(num_joints: int, convention: str = "generalized-dh") -> tuple[str, ...]:
+    """Every parameter of an arm: alpha1, a1, d1, gamma1, beta1, alpha2, ... (no beta outside
+    the generalized-DH convention)."""
+    fields = FIELDS if convention == "generalized-dh" else FIELDS[:4]
+    return tuple(f"{field}{j + 1}" for j in range(num_joints) for field in fields)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,7 +108,9 @@ def identifiability(
         A parameter belongs to a collinear group when its weight in the unidentified direction
         exceeds this.
     """
-    names = all_parameters(dataset.arm.num_joints) if names is None else tuple(names)
+    if names is None:
+        names = all_parameters(dataset.arm.num_joints, dataset.arm.convention)
+    names = tuple(names)
     arm = dataset.arm.with_free(names)
     data = dataset.lengths("calibration")
     jac_fn = jax.jit(jax.jacfwd(lambda x, d: length_residuals(x, arm, d)))

@@ -1,4 +1,5 @@
-"""Serial arms with revolute joints in the generalized Denavit-Hartenberg (Hayati) convention.
+"""Serial arms with revolute joints, in the generalized Denavit-Hartenberg (Hayati) convention
+(default), standard DH, or modified (Craig) DH.
 
 Per link ``i`` (paper sec. 5.2; factor order as in ``shared/REPRODUCTION.md``, which is the one
 that reproduces the published numbers, not the one eq. (28) prints)::
@@ -6,6 +7,9 @@ that reproduces the published numbers, not the one eq. (28) prints)::
     T_i = Rz(theta_i) . Tz(d_i) . Tx(a_i) . Rx(alpha_i) . Ry(beta_i),   theta_i = eta_i + gamma_i
 
 ``eta`` is the encoder reading (rad), ``gamma`` the encoder offset (level-1 model, eq. (1)).
+``"standard-dh"`` is the same with every beta zero; ``"modified-dh"`` (Craig) is
+``T_i = Rx(alpha_i) . Tx(a_i) . Rz(theta_i) . Tz(d_i)`` where row i's alpha and a are Craig's
+alpha_{i-1} and a_{i-1} (the twist and length of the link before joint i); beta must be zero.
 The chain is ``T = T_1 ... T_n`` and the probe centre is the origin of the last frame, plus an
 optional tool offset expressed in the last frame. Lengths are metres, angles radians.
 """
@@ -21,6 +25,7 @@ import numpy as np
 from bayesarm.errors import DataError, as_float64
 
 __all__ = [
+    "CONVENTIONS",
     "FIELDS",
     "Arm",
     "forward_kinematics",
@@ -31,6 +36,8 @@ __all__ = [
 
 #: Columns of a joint table, in this order.
 FIELDS = ("alpha", "a", "d", "gamma", "beta")
+#: Link conventions; only the generalized one uses beta.
+CONVENTIONS = ("generalized-dh", "standard-dh", "modified-dh")
 _LENGTH_FIELDS = frozenset({"a", "d"})
 
 
@@ -65,12 +72,15 @@ class Arm:
         Probe centre in the last link frame (m). The paper's arm has none.
     name : str
         For reports.
+    convention : str
+        One of :data:`CONVENTIONS`.
     """
 
     nominal: np.ndarray
     free: tuple[str, ...]
     tool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "arm"
+    convention: str = "generalized-dh"
 
     def __post_init__(self):
         nominal = as_float64(self.nominal, f"{self.name}: joint table")
@@ -89,6 +99,15 @@ class Arm:
         if not free:
             raise DataError(f"{self.name}: no free parameters to calibrate")
         index = np.array([parse_parameter_name(n, nominal.shape[0]) for n in free])
+        if self.convention not in CONVENTIONS:
+            expected = ", ".join(CONVENTIONS)
+            raise DataError(f"{self.name}: convention {self.convention!r}; expected {expected}")
+        if self.convention != "generalized-dh":
+            if np.any(nominal[:, 4] != 0.0) or any(n.startswith("beta") for n in free):
+                raise DataError(
+                    f"{self.name}: beta is a generalized-DH parameter; with {self.convention} "
+                    "every beta must be 0 and none free"
+                )
         nominal.setflags(write=False)
         tool.setflags(write=False)
         index.setflags(write=False)
@@ -131,7 +150,7 @@ class Arm:
         return dataclasses.replace(self, nominal=np.asarray(nominal))
 
 
-def _link_rotation_translation(table, angles):
+def _link_rotation_translation(table, angles, convention="generalized-dh"):
     """Rotation (..., n, 3, 3) and translation (..., n, 3) of every link for joint readings.
 
     ``angles`` has shape (..., n) (rad); ``table`` has shape (n, 5).
@@ -142,6 +161,18 @@ def _link_rotation_translation(table, angles):
     ca, sa = jnp.cos(alpha), jnp.sin(alpha)
     cb, sb = jnp.cos(beta), jnp.sin(beta)
     ca, sa, cb, sb = (jnp.broadcast_to(v, theta.shape) for v in (ca, sa, cb, sb))
+    if convention == "modified-dh":
+        # R = Rx(alpha) Rz(theta); t = Rx(alpha) (a, 0, d).
+        rot = jnp.stack(
+            [
+                jnp.stack([ct, -st, jnp.zeros_like(ct)], axis=-1),
+                jnp.stack([ca * st, ca * ct, -sa], axis=-1),
+                jnp.stack([sa * st, sa * ct, ca], axis=-1),
+            ],
+            axis=-2,
+        )
+        a_b, d_b = jnp.broadcast_to(a, theta.shape), jnp.broadcast_to(d, theta.shape)
+        return rot, jnp.stack([a_b, -sa * d_b, ca * d_b], axis=-1)
     # R = Rz(theta) Rx(alpha) Ry(beta), written out: one fused expression per entry.
     rot = jnp.stack(
         [
@@ -155,15 +186,15 @@ def _link_rotation_translation(table, angles):
     return rot, trans
 
 
-def link_transforms(table, angles):
+def link_transforms(table, angles, convention="generalized-dh"):
     """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad."""
-    rot, trans = _link_rotation_translation(table, angles)
+    rot, trans = _link_rotation_translation(table, angles, convention)
     top = jnp.concatenate([rot, trans[..., None]], axis=-1)
     bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), (*top.shape[:-2], 1, 4))
     return jnp.concatenate([top, bottom], axis=-2)
 
 
-def forward_kinematics(table, angles, tool=None):
+def forward_kinematics(table, angles, tool=None, convention="generalized-dh"):
     """Pose of the probe frame, shape (..., 4, 4): ``T_1 ... T_n`` with the tool offset applied.
 
     Parameters
@@ -174,8 +205,10 @@ def forward_kinematics(table, angles, tool=None):
         Encoder readings eta, rad.
     tool : array, shape (3,), optional
         Probe centre in the last frame, m.
+    convention : str
+        One of :data:`CONVENTIONS`.
     """
-    links = link_transforms(table, angles)
+    links = link_transforms(table, angles, convention)
     pose = links[..., 0, :, :]
     for i in range(1, links.shape[-3]):
         pose = pose @ links[..., i, :, :]
@@ -184,7 +217,7 @@ def forward_kinematics(table, angles, tool=None):
     return pose
 
 
-def probe_xyz(table, cos_eta, sin_eta, tool=None):
+def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh"):
     """x, y, z of the probe centre from the cosines and sines of the readings, each of shape
     ``cos_eta.shape[:-1]``.
 
@@ -201,23 +234,30 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None):
         x, y, z = (jnp.broadcast_to(tool[k], batch) for k in range(3))
     for i in range(table.shape[0] - 1, -1, -1):
         alpha, a, d, gamma, beta = (table[i, k] for k in range(5))
-        cb, sb = jnp.cos(beta), jnp.sin(beta)
-        x, z = cb * x + sb * z, cb * z - sb * x
-        ca, sa = jnp.cos(alpha), jnp.sin(alpha)
-        y, z = ca * y - sa * z, sa * y + ca * z
-        x, z = x + a, z + d
         cg, sg = jnp.cos(gamma), jnp.sin(gamma)
         ct = cos_eta[..., i] * cg - sin_eta[..., i] * sg
         st = sin_eta[..., i] * cg + cos_eta[..., i] * sg
+        ca, sa = jnp.cos(alpha), jnp.sin(alpha)
+        if convention == "modified-dh":  # p <- Rx(alpha) Tx(a) Rz(theta) Tz(d) p
+            z = z + d
+            x, y = ct * x - st * y, st * x + ct * y
+            x = x + a
+            y, z = ca * y - sa * z, sa * y + ca * z
+            continue
+        cb, sb = jnp.cos(beta), jnp.sin(beta)
+        x, z = cb * x + sb * z, cb * z - sb * x
+        y, z = ca * y - sa * z, sa * y + ca * z
+        x, z = x + a, z + d
         x, y = ct * x - st * y, st * x + ct * y
     return x, y, z
 
 
-def probe_positions(table, angles, tool=None):
+def probe_positions(table, angles, tool=None, convention="generalized-dh"):
     """Probe-centre positions, shape (..., 3) in m, for readings (..., n) in rad.
 
     The same kinematics as :func:`forward_kinematics` (tested against it), evaluated point-wise
     by :func:`probe_xyz`.
     """
     angles = jnp.asarray(angles)
-    return jnp.stack(probe_xyz(table, jnp.cos(angles), jnp.sin(angles), tool), axis=-1)
+    trig = jnp.cos(angles), jnp.sin(angles)
+    return jnp.stack(probe_xyz(table, *trig, tool, convention), axis=-1)

@@ -43,8 +43,8 @@ NORMALISATIONS = ("gaussian", "paper")
 
 def _lengths(deviation, arm: Arm, data: LengthData):
     table = arm.table(deviation)
-    xa, ya, za = probe_xyz(table, data.cos_a, data.sin_a, arm.tool)
-    xb, yb, zb = probe_xyz(table, data.cos_b, data.sin_b, arm.tool)
+    xa, ya, za = probe_xyz(table, data.cos_a, data.sin_a, arm.tool, arm.convention)
+    xb, yb, zb = probe_xyz(table, data.cos_b, data.sin_b, arm.tool, arm.convention)
     return jnp.sqrt((xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2)
 
 

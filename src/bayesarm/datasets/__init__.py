@@ -6,7 +6,8 @@ package reads its own format. Every error names the file, row and column and wha
 ``dataset.toml``::
 
     name = "..."
-    [arm]      convention = "generalized-dh", length_unit = "m"|"mm", angle_unit = "rad"|"deg",
+    [arm]      convention = "generalized-dh"|"standard-dh"|"modified-dh",
+               length_unit = "m"|"mm", angle_unit = "rad"|"deg",
                free = ["a2", ...], joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z]
                or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
     [prior]    length_sd_mm, angle_sd_rad (or encoder_resolution_rad: sd = half of it), sigma_mm,
@@ -28,7 +29,7 @@ import numpy as np
 
 from bayesarm.data import Dataset
 from bayesarm.errors import DataError
-from bayesarm.kinematics import FIELDS, Arm
+from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 
 __all__ = ["PAPER_DATASET", "load_dataset", "paper_dataset"]
 
@@ -129,8 +130,10 @@ def _read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dic
 def _load_arm(spec: dict, where: str) -> Arm:
     _check_keys(spec, "arm", where)
     convention = spec.get("convention", "generalized-dh")
-    if convention != "generalized-dh":
-        raise DataError(f"{where}: [arm] convention = {convention!r}; expected 'generalized-dh'")
+    if convention not in CONVENTIONS:
+        raise DataError(
+            f"{where}: [arm] convention = {convention!r}; expected one of {', '.join(CONVENTIONS)}"
+        )
     to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
     to_rad = _unit(spec, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [arm]")
     joints = spec["joints"]
@@ -155,7 +158,13 @@ def _load_arm(spec: dict, where: str) -> Arm:
         raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
     tool = np.array([_number(t, f"{where}: [arm] tool") for t in tool]) * to_m
     try:
-        return Arm(nominal=table, free=tuple(free), tool=tool, name=f"{where}: [arm]")
+        return Arm(
+            nominal=table,
+            free=tuple(free),
+            tool=tool,
+            name=f"{where}: [arm]",
+            convention=convention,
+        )
     except DataError as err:
         raise DataError(str(err)) from None
 
@@ -297,8 +306,7 @@ def arm_to_toml(arm: Arm, *, header: str = "") -> str:
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [
         "[arm]",
-        "# T_i = Rz(eta_i + gamma_i) Tz(d_i) Tx(a_i) Rx(alpha_i) Ry(beta_i)",
-        'convention = "generalized-dh"',
+        f'convention = "{arm.convention}"   # see bayesarm.kinematics',
         'length_unit = "m"',
         'angle_unit = "rad"',
         "free = [" + ", ".join(f'"{n}"' for n in arm.free) + "]",
