@@ -184,3 +184,24 @@ def test_bad_prior_settings(tmp_path, new, message):
     folder = _corrupt(tmp_path, "dataset.toml", "angle_sd_rad = 0.00314", new)
     with pytest.raises(DataError, match=message):
         load_dataset(folder)
+
+
+def test_verification_pairs(tmp_path):
+    folder = _corrupt(
+        tmp_path,
+        "dataset.toml",
+        "verification_holes = [6]",
+        "verification_holes = [6]\nverification_pairs = [[4, 1], [2, 5]]",
+    )
+    ds = load_dataset(folder)
+    assert (ds.lengths("calibration").num_lengths, ds.lengths("verification").num_lengths) == (
+        440 - 88,
+        220 + 88,
+    )
+    ver = ds.lengths("verification")
+    assert {(1, 4), (2, 5)} <= set(zip(ver.hole_a.tolist(), ver.hole_b.tolist(), strict=True))
+    bad = _corrupt(
+        tmp_path / "b", "dataset.toml", "verification_holes = [6]", "verification_pairs = [[1, 9]]"
+    )
+    with pytest.raises(DataError, match=r"verification pair \[1, 9\] is not two artifact holes"):
+        load_dataset(bad)

@@ -125,7 +125,9 @@ class Dataset:
     pose_config, pose_hole : (num_poses,) int
         Configuration number and hole number of each row of ``angles``.
     verification_holes : tuple of int
-        Hole numbers reserved for verification.
+        Hole numbers reserved for verification: every length that involves one is verification.
+    verification_pairs : tuple of (int, int)
+        Hole pairs whose lengths are verification data too.
     prior_settings : dict
         Keyword arguments for :func:`bayesarm.priors.make_prior` declared with the data.
     name, source : str
@@ -139,6 +141,7 @@ class Dataset:
     pose_config: np.ndarray
     pose_hole: np.ndarray
     verification_holes: tuple[int, ...] = ()
+    verification_pairs: tuple[tuple[int, int], ...] = ()
     prior_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
     source: str = "<memory>"
@@ -187,6 +190,14 @@ class Dataset:
         object.__setattr__(
             self, "verification_holes", tuple(int(h) for h in self.verification_holes)
         )
+        pairs = []
+        for pair in self.verification_pairs:
+            if len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(hole_ids.tolist()):
+                raise DataError(
+                    f"{where}: verification pair {list(pair)} is not two artifact holes"
+                )
+            pairs.append((min(map(int, pair)), max(map(int, pair))))
+        object.__setattr__(self, "verification_pairs", tuple(pairs))
         for split in SPLITS:
             if self.lengths(split).num_lengths == 0:
                 raise DataError(
@@ -211,14 +222,14 @@ class Dataset:
         if split not in (*SPLITS, "all"):
             raise DataError(f"unknown split {split!r}: expected one of {(*SPLITS, 'all')}")
         true = self.artifact_lengths()
-        ver = set(self.verification_holes)
+        ver, ver_pairs = set(self.verification_holes), set(self.verification_pairs)
         rows = []
         for config in np.unique(self.pose_config):
             poses = np.flatnonzero(self.pose_config == config)
             poses = poses[np.argsort(self.pose_hole[poses])]
             for pa, pb in itertools.combinations(poses.tolist(), 2):
                 ha, hb = int(self.pose_hole[pa]), int(self.pose_hole[pb])
-                is_ver = ha in ver or hb in ver
+                is_ver = ha in ver or hb in ver or (min(ha, hb), max(ha, hb)) in ver_pairs
                 if split == "all" or is_ver == (split == "verification"):
                     rows.append((pa, pb, true[(min(ha, hb), max(ha, hb))], int(config), ha, hb))
         cols = [np.array(c) for c in zip(*rows, strict=True)] if rows else [np.zeros(0, int)] * 6

@@ -14,7 +14,7 @@ package reads its own format. Every error names the file, row and column and wha
                sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
-    [split]    verification_holes = [...]
+    [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...]
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ _SCHEMA = {
     },
     "artifact": {"file", "unit"},
     "readings": {"file", "unit"},
-    "split": {"verification_holes"},
+    "split": {"verification_holes", "verification_pairs"},
 }
 _REQUIRED = {"": {"arm", "artifact", "readings"}, "arm": {"free", "joints"}}
 
@@ -278,6 +278,11 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     ver = split.get("verification_holes", [])
     if not isinstance(ver, list) or not all(isinstance(h, int) for h in ver):
         raise DataError(f"{where}: [split] verification_holes must be a list of hole numbers")
+    pairs = split.get("verification_pairs", [])
+    if not isinstance(pairs, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(h, int) for h in p) for p in pairs
+    ):
+        raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
     prior = _prior_settings(spec.get("prior", {}), arm, where)
     return Dataset(
         arm=arm,
@@ -287,6 +292,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         pose_config=np.array([r["configuration"] for r in rows]),
         pose_hole=np.array([r["hole"] for r in rows]),
         verification_holes=tuple(ver),
+        verification_pairs=tuple(tuple(p) for p in pairs),
         prior_settings=prior,
         name=str(spec.get("name", folder.name)),
         source=where,
