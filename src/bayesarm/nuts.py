@@ -6,8 +6,9 @@ nothing else. NUTS samples it in whitened coordinates ``x = m + L z`` where ``m`
 are the FSBM mean and covariance: an affine change of variables with a constant Jacobian, so the
 target is still the exact posterior; but in ``z`` it is close to a standard normal, the mass-matrix
 adaptation (which regularises toward ``1e-3 I`` in NumPyro) starts at the right scale, and every
-chain starts at the mode. Without it the parameters' variances of 1e-8 .. 1e-6 make the default
-adaptation 5-440x too wide and the trajectories ~40 leapfrog steps long.
+chain starts at the mode. Without it (posterior variances from 2e-8 to 1e-3 on the paper data,
+far from the 1e-3 the regularisation pulls toward) NumPyro's default set-up takes 46 leapfrog
+steps per iteration where the whitened sampler takes 6.6 (benchmarks/bench_nuts.py).
 
 NUTS is handed the potential ``-log p(m + L z)`` through NumPyro's ``potential_fn`` interface:
 on the paper data this samples 1.4x faster than the same density wrapped in a NumPyro model with
