@@ -190,39 +190,14 @@ def _identify(args) -> int:
     return 0
 
 
-_TEMPLATE_HEADER = """\
-# A bayesarm dataset: this file, artifact.csv (hole,x,y,z) and readings.csv
-# (configuration,hole,q1..qn). Written by `bayesarm init` from the bundled paper dataset, so it
-# runs as it is (`bayesarm calibrate THIS_FOLDER --out out`); replace the values with your arm's.
-#
-# [arm]      the nominal joint table, one { alpha, a, d, gamma, beta } per joint, in
-#            length_unit / angle_unit; `free` lists the deviations to calibrate (names: field +
-#            joint number); `tool` is the probe centre in the last frame. `bayesarm identify`
-#            tells which parameters your data can identify. Or: file = "arm.toml".
-# [prior]    sds of length (mm) and angle (rad) deviations, the central length sd sigma_mm with
-#            its +-2 sd half-range, and the correlation rho within lengths and within angles.
-# [artifact] hole coordinates in `unit`; [readings] encoder readings in `unit` (rad or deg), one
-#            row per (configuration, hole) measured; a configuration may miss holes.
-# [split]    holes reserved for verification: every length that involves one is verification.
-#
-"""
-
-
 def _init(args) -> int:
-    from pathlib import Path
+    from bayesarm.datasets import write_template
 
-    from bayesarm.datasets import PAPER_DATASET
-    from bayesarm.report import write_outputs
-
-    out = Path(args.dir)
-    names = ("dataset.toml", "artifact.csv", "readings.csv")
-    existing = [n for n in names if (out / n).exists()]
-    if existing:
-        raise FileExistsError(f"{out}: {', '.join(existing)} already exist; not overwritten")
-    files = {n: (PAPER_DATASET / n).read_bytes() for n in names}
-    files["dataset.toml"] = _TEMPLATE_HEADER.encode() + files["dataset.toml"]
-    write_outputs(out, files)
-    print(f"wrote a dataset template (the paper's data) to {out}: {', '.join(names)}")
+    written = write_template(args.dir)
+    print(
+        f"wrote a dataset template (the paper's data) to {args.dir}: "
+        f"{', '.join(p.name for p in written)}"
+    )
     return 0
 
 

@@ -324,3 +324,38 @@ def arm_to_toml(arm: Arm, *, header: str = "") -> str:
         lines.append(f"  {{ {cells} }},")
     lines.append("]")
     return "\n".join(lines) + "\n"
+
+
+_TEMPLATE_HEADER = """\
+# A bayesarm dataset: this file, artifact.csv (hole,x,y,z) and readings.csv
+# (configuration,hole,q1..qn). Written by `bayesarm init` from the bundled paper dataset, so it
+# runs as it is (`bayesarm calibrate THIS_FOLDER --out out`); replace the values with your arm's.
+#
+# [arm]      the nominal joint table, one { alpha, a, d, gamma, beta } per joint, in
+#            length_unit / angle_unit; `free` lists the deviations to calibrate (names: field +
+#            joint number); `tool` is the probe centre in the last frame. `bayesarm identify`
+#            tells which parameters your data can identify. Or: file = "arm.toml".
+# [prior]    sds of length (mm) and angle (rad) deviations, the central length sd sigma_mm with
+#            its +-2 sd half-range, and the correlation rho within lengths and within angles.
+# [artifact] hole coordinates in `unit`; [readings] encoder readings in `unit` (rad or deg), one
+#            row per (configuration, hole) measured; a configuration may miss holes.
+# [split]    holes reserved for verification: every length that involves one is verification.
+#
+"""
+
+
+def write_template(folder: str | Path) -> list[Path]:
+    """Write a dataset to edit into ``folder``: the bundled paper dataset with a commented header.
+
+    Raises ``FileExistsError`` rather than overwrite any of its three files.
+    """
+    from bayesarm.report import write_outputs
+
+    out = Path(folder)
+    names = ("dataset.toml", "artifact.csv", "readings.csv")
+    existing = [n for n in names if (out / n).exists()]
+    if existing:
+        raise FileExistsError(f"{out}: {', '.join(existing)} already exist; not overwritten")
+    files = {n: (PAPER_DATASET / n).read_bytes() for n in names}
+    files["dataset.toml"] = _TEMPLATE_HEADER.encode() + files["dataset.toml"]
+    return write_outputs(out, files)
