@@ -18,7 +18,7 @@ from bayesarm import (
     predict,
 )
 
-from helpers import simulate_lengths, six_joint_arm
+from helpers import reference_fk, simulate_lengths, six_joint_arm
 
 
 def test_paper_likelihood_reproduces_table_v_rho0(cal_paper):
@@ -30,7 +30,6 @@ def test_paper_likelihood_reproduces_table_v_rho0(cal_paper):
         # The paper prints 0.789: that follows from its rounded prior mean -5.521 of lambda
         # (4.0018 mm x 0.19711 = 0.7888); the exact ln(0.004) gives 0.78846.
         assert round(s_pri["s2"], 3) == 0.788
-        assert abs(math.exp(-5.521) * 0.19711 * 1e3 - 0.789) < 5e-4
     assert round(pos["calibration"].rms_error() * 1e3, 3) == 1.537
     assert round(pos["verification"].rms_error() * 1e3, 3) == 1.927
     assert round(100 * pos["calibration"].coverage(), 1) == 98.9  # as published
@@ -50,11 +49,39 @@ def test_gaussian_likelihood_coverage(cal_gaussian):
     assert round(100 * pos["verification"].coverage(), 1) == 88.2
 
 
-def test_components_add_up(cal_gaussian):
+def test_components_follow_eq_27_independently(cal_gaussian, paper):
+    """s1, s2, s3 recomputed without bayesarm's derivatives: finite-difference J of the lengths
+    from the independent FK (pytransform3d), then eq. (27)."""
+    fsbm, arm = cal_gaussian.fsbm, paper.arm
+    data = paper.lengths("verification")
+    rows = np.arange(0, data.num_lengths, 37)
+    qa, qb = np.asarray(data.angles_a)[rows], np.asarray(data.angles_b)[rows]
+
+    def lengths(dev):
+        table = np.asarray(arm.table(dev))
+        return np.array(
+            [
+                np.linalg.norm(reference_fk(table, a)[:3, 3] - reference_fk(table, b)[:3, 3])
+                for a, b in zip(qa, qb, strict=True)
+            ]
+        )
+
+    p, h = arm.num_free, 1e-7
+    jac = np.stack(
+        [
+            (lengths(fsbm.deviation + h * e) - lengths(fsbm.deviation - h * e)) / (2 * h)
+            for e in np.eye(p)
+        ],
+        axis=1,
+    )
+    s3 = np.einsum("mi,ij,mj->m", jac, fsbm.cov[:p, :p], jac)
+    s2 = np.exp(2 * fsbm.lam) * fsbm.cov[p, p]
     pred = cal_gaussian.predictions["fsbm"]["verification"]
-    np.testing.assert_allclose(pred.sd**2, pred.s1**2 + pred.s2 + pred.s3, rtol=1e-14)
-    np.testing.assert_allclose(pred.upper - pred.lower, 2 * pred.k * pred.sd, rtol=1e-12)
-    assert np.all(pred.covered == (np.abs(pred.error) <= 2 * pred.sd))
+    np.testing.assert_allclose(pred.mean[rows], lengths(fsbm.deviation), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pred.s1[rows], np.exp(fsbm.lam), rtol=1e-14)
+    np.testing.assert_allclose(pred.s2[rows], s2, rtol=1e-12)
+    np.testing.assert_allclose(pred.s3[rows], s3, rtol=1e-5)
+    np.testing.assert_allclose(pred.sd[rows], np.sqrt(np.exp(2 * fsbm.lam) + s2 + s3), rtol=1e-6)
 
 
 def test_draws_reproduce_second_moments_for_a_tight_posterior(cal_gaussian, paper):

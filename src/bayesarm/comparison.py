@@ -41,12 +41,9 @@ THRESHOLDS = {"z_error": 0.1, "sd_ratio": 0.1, "corr_diff_max": 0.1, "psis_khat"
 
 def moments(posterior: Posterior) -> tuple[np.ndarray, np.ndarray]:
     """Mean and covariance: the Gaussian's own, or those of the draws."""
-    if posterior.draws is not None:
-        flat = posterior.draws.reshape(-1, len(posterior.names))
-        return flat.mean(axis=0), np.cov(flat, rowvar=False)
-    if posterior.cov is None:
+    if posterior.covariance is None:
         raise ValueError(f"{posterior.engine} result has neither draws nor a covariance")
-    return posterior.mean, posterior.cov
+    return posterior.mean, posterior.covariance
 
 
 def gaussian_metrics(gaussian: Posterior, reference: Posterior) -> dict:

@@ -29,6 +29,7 @@ __all__ = [
     "FIELDS",
     "Arm",
     "forward_kinematics",
+    "is_length_parameter",
     "link_transforms",
     "parse_parameter_name",
     "probe_positions",
@@ -39,6 +40,12 @@ FIELDS = ("alpha", "a", "d", "gamma", "beta")
 #: Link conventions; only the generalized one uses beta.
 CONVENTIONS = ("generalized-dh", "standard-dh", "modified-dh")
 _LENGTH_FIELDS = frozenset({"a", "d"})
+
+
+def is_length_parameter(name: str) -> bool:
+    """True for a length deviation (``a``/``d`` + joint number), False for an angle or lambda."""
+    field = name.rstrip("0123456789")
+    return field in _LENGTH_FIELDS and field != name
 
 
 def parse_parameter_name(name: str, num_joints: int) -> tuple[int, int]:
@@ -131,7 +138,7 @@ class Arm:
 
     def is_length(self) -> np.ndarray:
         """Boolean mask over ``free``: True for lengths (a, d), False for angles."""
-        return np.array([FIELDS[c] in _LENGTH_FIELDS for _, c in self._index])
+        return np.array([is_length_parameter(n) for n in self.free])
 
     def table(self, deviation):
         """Joint table ``nominal + deviation`` scattered into the free cells (eq. (4)).

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 from scipy.stats import norm
 
 from bayesarm.bounds import LengthPrediction
+from bayesarm.kinematics import is_length_parameter
 from bayesarm.posterior import Posterior
 
 __all__ = [
@@ -128,7 +129,7 @@ def _display(name: str) -> tuple[float, str]:
     """Scale and unit for showing a parameter: mm for lengths, mrad for angles, lambda as is."""
     if name == "lambda":
         return 1.0, "log m"
-    if name[0] in "ad" and name.lstrip("ad").isdigit():
+    if is_length_parameter(name):
         return 1e3, "mm"
     return 1e3, "mrad"
 

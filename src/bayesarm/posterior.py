@@ -86,18 +86,22 @@ class Posterior:
         return float(self.mean[-1])
 
     @property
-    def sd(self) -> np.ndarray | None:
+    def covariance(self) -> np.ndarray | None:
+        """The covariance: ``cov`` if given, else that of the draws (ddof 1), else None."""
         if self.cov is not None:
-            return np.sqrt(np.diag(self.cov))
+            return self.cov
         if self.draws is not None:
-            return self.draws.reshape(-1, len(self.names)).std(axis=0, ddof=1)
+            return np.cov(self.draws.reshape(-1, len(self.names)), rowvar=False)
         return None
 
     @property
+    def sd(self) -> np.ndarray | None:
+        cov = self.covariance
+        return None if cov is None else np.sqrt(np.diag(cov))
+
+    @property
     def corr(self) -> np.ndarray | None:
-        cov = self.cov
-        if cov is None and self.draws is not None:
-            cov = np.cov(self.draws.reshape(-1, len(self.names)), rowvar=False)
+        cov = self.covariance
         if cov is None:
             return None
         sd = np.sqrt(np.diag(cov))

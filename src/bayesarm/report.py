@@ -227,7 +227,7 @@ def comparison_report(comp: Comparison) -> dict:
     """compare.json as a dict (keys documented in the README)."""
     cal, nuts = comp.calibration, comp.nuts
     names = list(nuts.names)
-    diag = {k: v for k, v in comp.diagnostics.items()}
+    diag = dict(comp.diagnostics)
     diag["seconds"] = nuts.diagnostics["seconds"]
     settings = {
         k: nuts.diagnostics[k]
