@@ -10,10 +10,13 @@ chain starts at the mode. Without it (posterior variances from 2e-8 to 1e-3 on t
 far from the 1e-3 the regularisation pulls toward) NumPyro's default set-up takes 46 leapfrog
 steps per iteration where the whitened sampler takes 6.6 (benchmarks/bench_nuts.py).
 
-NUTS is handed the potential ``-log p(m + L z)`` through NumPyro's ``potential_fn`` interface:
-on the paper data this samples 1.4x faster than the same density wrapped in a NumPyro model with
-``numpyro.factor`` (measured: 5.2 s vs 7.4 s warm for 4 x 2000 iterations). Chains run
-vectorised on one device (``chain_method="vectorized"``), one compiled program.
+NUTS is NumPyro's own kernel through its functional interface (:func:`numpyro.infer.hmc.hmc`
+with ``potential_fn_gen``): warm-up and sampling are one compiled program per arm, likelihood,
+prior and run shape, whose arguments are the data, the whitening and the key; chains are
+vectorised with ``vmap``. A second dataset of the same shape (another seed, another simulation of
+the validation suite) compiles nothing: on the paper data, 2 chains x (500 + 500) take 0.9 s
+after an 8.5 s first call, where :class:`numpyro.infer.MCMC` re-initialises for ~3.8 s on every
+run (benchmarks/bench_nuts.py).
 """
 
 from __future__ import annotations
@@ -23,27 +26,46 @@ import functools
 import time
 from collections.abc import Callable
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
-from numpyro.infer import MCMC, NUTS
+from jax import lax
+from numpyro.infer.hmc import hmc
 
 from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.likelihood import LengthModel, log_likelihood
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
-__all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
+__all__ = ["enable_compilation_cache", "fit_nuts", "posterior_log_density_fn", "sample_nuts"]
 
-_EXTRA_FIELDS = ("diverging", "num_steps", "energy", "potential_energy", "accept_prob")
+
+def enable_compilation_cache() -> None:
+    """Reuse XLA compilations across processes and runs (NUTS compiles for ~8 s on two cores):
+    the CLI and the validation suite's Dask workers call this. The folder is
+    $BAYESARM_CACHE_DIR, else ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
+    import os
+    from pathlib import Path
+
+    folder = os.environ.get("BAYESARM_CACHE_DIR")
+    if folder is None:
+        base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+        folder = str(base / "bayesarm" / "jax")
+    if folder:
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def posterior_log_density_fn(model: LengthModel, prior: Prior) -> Callable:
+    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a length
+    model. The same function object for every model of the same arm and normalisation with the
+    same prior, whatever its data, so the compiled sampler is reused."""
+    return _log_density_fn(model.arm, model.normalisation, prior)
 
 
 @functools.lru_cache(maxsize=16)
-def posterior_log_density_fn(model: LengthModel, prior: Prior) -> Callable:
-    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a length
-    model (the same function object for the same model and prior, so compiled samplers are
-    reused)."""
-    arm, normalisation = model.arm, model.normalisation
+def _log_density_fn(arm, normalisation: str, prior: Prior) -> Callable:
     prior_dist = dist.MultivariateNormal(jnp.asarray(prior.mean), jnp.asarray(prior.cov))
 
     def log_density(x, data):
@@ -52,22 +74,59 @@ def posterior_log_density_fn(model: LengthModel, prior: Prior) -> Callable:
     return log_density
 
 
-_POTENTIALS: dict = {}
+@functools.lru_cache(maxsize=16)
+def _sampler(
+    log_density_fn: Callable,
+    num_params: int,
+    num_chains: int,
+    num_warmup: int,
+    num_samples: int,
+    dense_mass: bool,
+    target_accept_prob: float,
+    max_tree_depth: int,
+) -> Callable:
+    """``(key, data, shift, chol) -> per-draw states`` (chains first): NUTS in ``x = shift +
+    chol z``, started at ``z = 0``, with NumPyro's window adaptation of step size and mass
+    matrix during warm-up; jitted once per arguments of this function."""
 
+    def potential_fn_gen(data, shift, chol):
+        return lambda z: -log_density_fn(shift + chol @ z, data)
 
-def _potential_fn(log_density_fn, data, shift, chol):
-    """``z -> -log p(shift + chol z)``, one function object per inputs: NumPyro (through jax.jit)
-    reuses its compiled sampler when it sees the same potential again (e.g. a second seed)."""
-    key = (log_density_fn, id(data), np.asarray(shift).tobytes(), np.asarray(chol).tobytes())
-    if key not in _POTENTIALS:
-        if len(_POTENTIALS) >= 16:
-            _POTENTIALS.pop(next(iter(_POTENTIALS)))
+    init_kernel, sample_kernel = hmc(potential_fn_gen=potential_fn_gen, algo="NUTS")
 
-        def potential_fn(params):
-            return -log_density_fn(shift + chol @ params["z"], data)
+    def chain(key, data, shift, chol):
+        args = (data, shift, chol)
+        state = init_kernel(
+            jnp.zeros(num_params),
+            num_warmup,
+            dense_mass=dense_mass,
+            target_accept_prob=target_accept_prob,
+            max_tree_depth=max_tree_depth,
+            model_args=args,
+            rng_key=key,
+        )
 
-        _POTENTIALS[key] = (potential_fn, data)
-    return _POTENTIALS[key][0]
+        def step(state, _):
+            state = sample_kernel(state, model_args=args)
+            stats = (
+                state.z,
+                state.diverging,
+                state.num_steps,
+                state.energy,
+                state.potential_energy,
+                state.accept_prob,
+            )
+            return state, stats
+
+        state, _ = lax.scan(step, state, None, length=num_warmup)
+        return lax.scan(step, state, None, length=num_samples)[1]
+
+    @jax.jit
+    def run(key, data, shift, chol):
+        keys = jax.random.split(key, num_chains)
+        return jax.vmap(chain, in_axes=(0, None, None, None))(keys, data, shift, chol)
+
+    return run
 
 
 def sample_nuts(
@@ -84,7 +143,6 @@ def sample_nuts(
     dense_mass: bool = True,
     target_accept_prob: float = 0.8,
     max_tree_depth: int = 10,
-    progress_bar: bool = False,
     engine: str = "nuts",
 ) -> Posterior:
     """NUTS on ``log_density_fn(x, data)`` in coordinates ``x = shift + chol @ z``.
@@ -133,42 +191,32 @@ def sample_nuts(
     if not np.isfinite(start_density):
         raise NumericalError(f"NUTS: the log density is {start_density} at the starting point")
 
-    potential_fn = _potential_fn(log_density_fn, data, shift, chol)
-    kernel = NUTS(
-        potential_fn=potential_fn,
-        dense_mass=dense_mass,
-        target_accept_prob=target_accept_prob,
-        max_tree_depth=max_tree_depth,
-    )
-    mcmc = MCMC(
-        kernel,
-        num_warmup=int(num_warmup),
-        num_samples=int(num_samples),
-        num_chains=int(num_chains),
-        chain_method="vectorized",
-        progress_bar=progress_bar,
+    run = _sampler(
+        log_density_fn,
+        p,
+        int(num_chains),
+        int(num_warmup),
+        int(num_samples),
+        bool(dense_mass),
+        float(target_accept_prob),
+        int(max_tree_depth),
     )
     start = time.perf_counter()
-    try:
-        mcmc.run(
-            rng_key, init_params={"z": jnp.zeros((int(num_chains), p))}, extra_fields=_EXTRA_FIELDS
-        )
-    except RuntimeError as err:  # numpyro: "Cannot find valid initial parameters"
-        raise NumericalError(f"NUTS failed to start: {err}") from None
-    z = np.asarray(mcmc.get_samples(group_by_chain=True)["z"])
+    z, diverging, num_steps, energy, potential, accept = (
+        np.asarray(v) for v in run(rng_key, data, shift, chol)
+    )
     seconds = time.perf_counter() - start
     draws = np.asarray(shift) + np.einsum("ij,cdj->cdi", np.asarray(chol), z)
     if not np.all(np.isfinite(draws)):
         raise NumericalError("NUTS produced non-finite draws")
-    extra = {k: np.asarray(v) for k, v in mcmc.get_extra_fields(group_by_chain=True).items()}
-    num_steps = extra["num_steps"].astype(int)
+    num_steps = num_steps.astype(int)
     stats = {
-        "diverging": extra["diverging"].astype(bool),
+        "diverging": diverging.astype(bool),
         "num_steps": num_steps,
         "tree_depth": np.ceil(np.log2(num_steps + 1)).astype(int),
-        "energy": extra["energy"],
-        "accept_prob": extra["accept_prob"],
-        "lp": -extra["potential_energy"],
+        "energy": energy,
+        "accept_prob": accept,
+        "lp": -potential,
     }
     return Posterior(
         names=tuple(names),
@@ -199,7 +247,7 @@ def fit_nuts(
     """NUTS on the posterior of a length model, whitened by (and started at) the FSBM result.
 
     ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
-    ``dense_mass``, ``progress_bar``, ...). The posterior targeted is exact whatever ``fsbm`` is;
+    ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is;
     a poor ``fsbm`` only makes sampling slower.
     """
     if prior.names != model.names or fsbm.names != model.names:

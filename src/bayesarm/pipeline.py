@@ -167,7 +167,6 @@ def compare(
     num_warmup: int = 1000,
     num_samples: int = 1000,
     dense_mass: bool = True,
-    progress_bar: bool = False,
     num_khat_draws: int = 4000,
     **prior_overrides,
 ) -> Comparison:
@@ -186,7 +185,6 @@ def compare(
         num_warmup=num_warmup,
         num_samples=num_samples,
         dense_mass=dense_mass,
-        progress_bar=progress_bar,
     )
     runs = [fit_nuts(key, cal.model, cal.prior, fsbm=cal.fsbm, **options) for key in keys[:2]]
     log_density = posterior_log_density_fn(cal.model, cal.prior)
