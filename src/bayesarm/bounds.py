@@ -31,7 +31,7 @@ from bayesarm.kinematics import Arm
 from bayesarm.likelihood import predicted_lengths
 from bayesarm.posterior import Posterior
 
-__all__ = ["LengthPrediction", "k_for_level", "predict"]
+__all__ = ["LengthPrediction", "gaussian_length_moments", "k_for_level", "predict"]
 
 
 def k_for_level(level: float) -> float:
@@ -107,15 +107,34 @@ class LengthPrediction:
         }
 
 
-@functools.lru_cache(maxsize=32)
-def _lengths_and_jacobian_fn(arm: Arm):
-    def f(x, data):
+def gaussian_length_moments(mean, cov, arm: Arm, data: LengthData):
+    """Eqs. (21)-(27) for a Gaussian belief, in JAX (traceable, vmappable).
+
+    ``mean`` (p + 1,) and ``cov`` (p + 1, p + 1) over ``(deviations, lambda)``; returns
+    ``(E l, s1, s2, s3)``, each (m,). A point estimate is ``cov = 0``.
+    """
+    p = arm.num_free
+    deviation, lam = mean[:p], mean[p]
+
+    def lengths(x):
         return predicted_lengths(x, arm, data)
 
-    def both(x, data):
-        return f(x, data), jax.jacfwd(f)(x, data)
+    length, jac = lengths(deviation), jax.jacfwd(lengths)(deviation)
+    s1 = jnp.full_like(length, jnp.exp(lam))
+    s2 = jnp.full_like(length, jnp.exp(2 * lam) * cov[p, p])
+    s3 = jnp.einsum("mi,ij,mj->m", jac, cov[:p, :p], jac)
+    return length, s1, s2, s3
 
-    return jax.jit(both), jax.jit(jax.vmap(f, in_axes=(0, None)))
+
+@functools.lru_cache(maxsize=32)
+def _moments_fns(arm: Arm):
+    def draws_lengths(x, data):
+        return predicted_lengths(x, arm, data)
+
+    return (
+        jax.jit(functools.partial(gaussian_length_moments, arm=arm)),
+        jax.jit(jax.vmap(draws_lengths, in_axes=(0, None))),
+    )
 
 
 def predict(arm: Arm, belief: Posterior, data: LengthData, *, k: float = 2.0) -> LengthPrediction:
@@ -140,7 +159,7 @@ def predict(arm: Arm, belief: Posterior, data: LengthData, *, k: float = 2.0) ->
         raise DataError(f"k must be a positive number of sds, got {k}")
     if data.num_joints != arm.num_joints:
         raise DataError(f"readings have {data.num_joints} joints, the arm {arm.num_joints}")
-    both_fn, batch_fn = _lengths_and_jacobian_fn(arm)
+    gaussian_fn, batch_fn = _moments_fns(arm)
     p = arm.num_free
     if belief.draws is not None:
         flat = belief.draws.reshape(-1, p + 1)
@@ -151,14 +170,11 @@ def predict(arm: Arm, belief: Posterior, data: LengthData, *, k: float = 2.0) ->
         s2 = np.full_like(mean, noise.var(ddof=1))
         s3 = lengths.var(axis=0, ddof=1)
     else:
-        length, jac = (np.asarray(v) for v in both_fn(jnp.asarray(belief.deviation), data))
-        mean = length
-        s1 = np.full_like(mean, np.exp(belief.lam))
-        if belief.cov is None:
-            s2 = s3 = np.zeros_like(mean)
-        else:
-            s2 = np.full_like(mean, np.exp(2 * belief.lam) * belief.cov[p, p])
-            s3 = np.einsum("mi,ij,mj->m", jac, belief.cov[:p, :p], jac)
+        cov = np.zeros((p + 1, p + 1)) if belief.cov is None else belief.cov
+        mean, s1, s2, s3 = (
+            np.asarray(v)
+            for v in gaussian_fn(jnp.asarray(belief.mean), jnp.asarray(cov), data=data)
+        )
     result = LengthPrediction(
         data=data, mean=mean, s1=s1, s2=s2, s3=s3, k=float(k), engine=belief.engine
     )

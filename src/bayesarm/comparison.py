@@ -33,7 +33,14 @@ with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message="ArviZ is undergoing a major refactor")
     import arviz as az
 
-__all__ = ["THRESHOLDS", "agreement", "gaussian_metrics", "moments", "psis_khat"]
+__all__ = [
+    "THRESHOLDS",
+    "agreement",
+    "gaussian_metrics",
+    "khat_from_log_weights",
+    "moments",
+    "psis_khat",
+]
 
 #: What "agrees" means in :func:`agreement`.
 THRESHOLDS = {"z_error": 0.1, "sd_ratio": 0.1, "corr_diff_max": 0.1, "psis_khat": 0.5}
@@ -88,7 +95,12 @@ def psis_khat(
     x = mean + z @ chol.T
     log_p = np.asarray(jax.jit(jax.vmap(log_density_fn))(jnp.asarray(x)))
     log_q = scipy.stats.multivariate_normal(mean, cov).logpdf(x)
-    log_w = log_p - log_q
+    return khat_from_log_weights(log_p - log_q)
+
+
+def khat_from_log_weights(log_w) -> float:
+    """PSIS Pareto k-hat (ArviZ) of importance log weights (any constant offset)."""
+    log_w = np.asarray(log_w, dtype=np.float64)
     if not np.all(np.isfinite(log_w)):
         return float("inf")
     if np.ptp(log_w) < 1e-6:

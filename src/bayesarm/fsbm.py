@@ -17,8 +17,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg
 import numpy as np
-import scipy.linalg
 
 from bayesarm.errors import DataError, NumericalError
 from bayesarm.likelihood import LengthModel
@@ -26,7 +28,26 @@ from bayesarm.mle import fit_mle
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
-__all__ = ["fit_fsbm", "fsbm_update"]
+__all__ = ["fit_fsbm", "fsbm_moments", "fsbm_update"]
+
+
+def fsbm_moments(g, h, expansion_point, prior_mean, prior_precision):
+    """Eqs. (19)-(20) in JAX (traceable, vmappable): ``(mean, cov, positive_definite)``.
+
+    ``positive_definite`` is False (and ``mean``, ``cov`` NaN) when ``Sigma_pri^-1 - H`` is not
+    positive definite. :func:`fsbm_update` and the vectorised validation both use this.
+    """
+    h = 0.5 * (h + h.T)
+    precision = prior_precision - h
+    chol = jnp.linalg.cholesky(precision)
+    ok = jnp.all(jnp.isfinite(chol))
+    cov = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(h.shape[0]))
+    cov = 0.5 * (cov + cov.T)
+    mean = cov @ (prior_precision @ prior_mean - h @ expansion_point + g)
+    return mean, cov, ok
+
+
+_fsbm_moments_jit = jax.jit(fsbm_moments)
 
 
 def fsbm_update(
@@ -63,19 +84,15 @@ def fsbm_update(
     if not (np.all(np.isfinite(g)) and np.all(np.isfinite(h))):
         raise NumericalError("FSBM: the log-likelihood's gradient or Hessian is not finite")
     h = 0.5 * (h + h.T)
-    prior_precision = prior.precision
-    precision = prior_precision - h
-    try:
-        factor = scipy.linalg.cho_factor(precision, lower=True)
-    except scipy.linalg.LinAlgError:
-        eig = np.linalg.eigvalsh(precision)
+    mean, cov, ok = (
+        np.asarray(v) for v in _fsbm_moments_jit(g, h, x_star, prior.mean, prior.precision)
+    )
+    if not ok:
+        eig = np.linalg.eigvalsh(prior.precision - h)
         raise NumericalError(
             f"FSBM: posterior precision Sigma_pri^-1 - H is not positive definite (smallest "
             f"eigenvalue {eig[0]:.3g}); the expansion point is not a maximum of the likelihood"
-        ) from None
-    cov = scipy.linalg.cho_solve(factor, np.eye(p))
-    cov = 0.5 * (cov + cov.T)
-    mean = cov @ (prior_precision @ prior.mean - h @ x_star + g)
+        )
     sd = np.sqrt(np.diag(cov))
     info_eig = np.linalg.eigvalsh(-h * np.outer(sd, sd))
     return Posterior(

@@ -4,22 +4,30 @@ Newton's method with a trust region (:func:`scipy.optimize.minimize`, ``"trust-e
 log-likelihood of :mod:`bayesarm.likelihood`, with its exact gradient and Hessian from JAX, in
 coordinates scaled by the curvature at the start. It starts from the regression solution with the
 profile value of lambda (eq. (B2): the kinematic part of the MLE equals the regression).
+
+:func:`mle_fn` is the same estimate as a JAX function (optimistix's Levenberg-Marquardt for the
+regression, then the profile lambda), for many datasets at once under ``vmap`` (the validation
+suite); the tests check that both give the same MLE.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import scipy.optimize
 
 from bayesarm.errors import NumericalError
-from bayesarm.likelihood import LengthModel
+from bayesarm.kinematics import Arm
+from bayesarm.likelihood import LengthModel, length_residuals, log_likelihood
 from bayesarm.posterior import Posterior
 from bayesarm.regression import fit_regression, rms
 
-__all__ = ["fit_mle", "profile_lambda"]
+__all__ = ["fit_mle", "mle_fn", "profile_lambda"]
 
 
 def profile_lambda(residual_rms: float, normalisation: str) -> float:
@@ -28,8 +36,47 @@ def profile_lambda(residual_rms: float, normalisation: str) -> float:
     ``d l / d lambda = exp(-2 lambda) sum Y^2 - c m = 0`` with ``c = 1`` ("gaussian") or ``1/2``
     ("paper"): ``exp(lambda) = RMS`` or ``sqrt(2) RMS``.
     """
-    c = {"gaussian": 1.0, "paper": 0.5}[normalisation]
-    return float(np.log(residual_rms / np.sqrt(c)))
+    return float(np.log(residual_rms / np.sqrt(_PROFILE_C[normalisation])))
+
+
+_PROFILE_C = {"gaussian": 1.0, "paper": 0.5}
+
+
+@functools.lru_cache(maxsize=16)
+def mle_fn(arm: Arm, normalisation: str, *, gtol: float = 1e-6, max_steps: int = 100):
+    """The MLE of one dataset as a JAX function, ``(data, scale) -> (x, g, H, ok)``.
+
+    ``scale`` (num_free,) is the typical size of each deviation (prior sds): the regression runs
+    in ``deviation / scale`` from the nominal arm (optimistix Levenberg-Marquardt), lambda is its
+    profile value. ``g``, ``H`` are the log-likelihood's exact gradient and Hessian at ``x``;
+    ``ok`` says the solver succeeded, everything is finite and the gradient times the curvature
+    scale ``1/sqrt(-H_ii)`` is below ``gtol`` (the same acceptance as :func:`fit_mle`).
+    Traceable and vmappable over ``data``; not jitted here.
+    """
+    solver = optx.LevenbergMarquardt(rtol=1e-11, atol=1e-11)
+    c = _PROFILE_C[normalisation]
+
+    def loglik(x, data):
+        return log_likelihood(x, arm, data, normalisation)
+
+    def fit(data, scale):
+        def residuals(u, d):
+            return length_residuals(scale * u, arm, d)
+
+        sol = optx.least_squares(
+            residuals, solver, jnp.zeros_like(scale), args=data, max_steps=max_steps, throw=False
+        )
+        deviation = scale * sol.value
+        y = length_residuals(deviation, arm, data)
+        x = jnp.append(deviation, 0.5 * jnp.log(jnp.mean(y * y) / c))
+        g, h = jax.grad(loglik)(x, data), jax.hessian(loglik)(x, data)
+        curv = -jnp.diag(h)
+        gmax = jnp.max(jnp.abs(g) / jnp.sqrt(jnp.where(curv > 0, curv, 1.0)))
+        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(h))
+        ok = (sol.result == optx.RESULTS.successful) & finite & (gmax < gtol)
+        return x, g, h, ok
+
+    return fit
 
 
 def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 1e-6) -> Posterior:

@@ -1,0 +1,104 @@
+"""The Laplace approximation at the posterior mode ("laplace-map"), next to FSBM.
+
+FSBM (:mod:`bayesarm.fsbm`) expands the log-likelihood at its maximum, the MLE, and adds the
+prior. The usual Laplace approximation expands the log posterior at ITS maximum, the mode (MAP).
+Both are eqs. (19)-(20) with a different expansion point: at the mode, the gradient of the
+log-likelihood equals ``Sigma_pri^-1 (x - mu_pri)``, eq. (19) returns the mode itself and eq. (20)
+the inverse curvature of the log posterior there. So this module only finds the mode and hands it
+to :func:`bayesarm.fsbm.fsbm_update`.
+
+The mode is found by Newton's method (optimistix) on the gradient of the log posterior, in
+coordinates whitened by a nearby Gaussian (FSBM's), starting at its mean; the result is accepted
+only if that gradient is below ``gtol`` and the curvature is negative definite.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from bayesarm.errors import DataError, NumericalError
+from bayesarm.fsbm import fsbm_update
+from bayesarm.kinematics import Arm
+from bayesarm.likelihood import LengthModel, log_likelihood
+from bayesarm.posterior import Posterior
+from bayesarm.priors import Prior
+
+__all__ = ["fit_laplace_map", "map_fn"]
+
+
+@functools.lru_cache(maxsize=16)
+def map_fn(arm: Arm, normalisation: str, *, gtol: float = 1e-6, max_steps: int = 50):
+    """The posterior mode as a JAX function, ``(data, prior_mean, prior_precision, x0, chol0)
+    -> (x, g, H, ok)``.
+
+    ``x0``, ``chol0``: start and whitening (a Gaussian near the posterior, e.g. FSBM's mean and
+    Cholesky factor). ``g``, ``H``: gradient and Hessian of the log-LIKELIHOOD at the mode (what
+    eqs. (19)-(20) take). ``ok``: solver success, finite values, whitened gradient of the log
+    posterior below ``gtol``. Traceable and vmappable; not jitted here.
+    """
+    solver = optx.Newton(rtol=1e-11, atol=1e-11)
+
+    def loglik(x, data):
+        return log_likelihood(x, arm, data, normalisation)
+
+    def fit(data, prior_mean, prior_precision, x0, chol0):
+        def grad_log_post(u, d):
+            x = x0 + chol0 @ u
+            g = jax.grad(loglik)(x, d) - prior_precision @ (x - prior_mean)
+            return chol0.T @ g
+
+        sol = optx.root_find(
+            grad_log_post,
+            solver,
+            jnp.zeros_like(x0),
+            args=data,
+            max_steps=max_steps,
+            throw=False,
+        )
+        x = x0 + chol0 @ sol.value
+        g, h = jax.grad(loglik)(x, data), jax.hessian(loglik)(x, data)
+        gmax = jnp.max(jnp.abs(grad_log_post(sol.value, data)))
+        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(h))
+        ok = (sol.result == optx.RESULTS.successful) & finite & (gmax < gtol)
+        return x, g, h, ok
+
+    return fit
+
+
+def fit_laplace_map(model: LengthModel, prior: Prior, *, init: Posterior) -> Posterior:
+    """The Laplace approximation at the posterior mode of a length model.
+
+    ``init`` is a Gaussian near the posterior (FSBM's result) to start from and whiten by.
+
+    Raises
+    ------
+    NumericalError
+        If the mode is not found or the curvature there is not negative definite.
+    """
+    if prior.names != model.names or init.names != model.names:
+        raise DataError(f"prior/init parameters differ from the model's {model.names}")
+    if init.cov is None:
+        raise DataError("fit_laplace_map needs a Gaussian (mean and covariance) to start from")
+    fit = jax.jit(map_fn(model.arm, model.normalisation))
+    x, _, _, ok = fit(
+        model.data,
+        jnp.asarray(prior.mean),
+        jnp.asarray(prior.precision),
+        jnp.asarray(init.mean),
+        jnp.asarray(np.linalg.cholesky(init.cov)),
+    )
+    if not bool(ok):
+        raise NumericalError("Laplace: the posterior mode was not found (Newton did not converge)")
+    data = model.data
+    return fsbm_update(
+        lambda v: model.grad_hessian_fn(v, data),
+        prior,
+        np.asarray(x),
+        engine="laplace-map",
+        normalisation=model.normalisation,
+    )
