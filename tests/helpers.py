@@ -11,6 +11,7 @@ import pytransform3d.transformations as pt
 
 from bayesarm import Arm
 from bayesarm.datasets import PAPER_DATASET
+from bayesarm.datasets.simulate import six_dof_arm
 
 # Published/reproduced figures (shared/REPRODUCTION.md and the paper's tables), mm unless noted.
 NOMINAL_RMS = {"calibration": 8.472, "verification": 10.397}
@@ -68,27 +69,7 @@ def reference_fk(table: np.ndarray, angles: np.ndarray, tool=None) -> np.ndarray
 
 def six_joint_arm(free=None, convention="generalized-dh") -> Arm:
     """A UR5-like arm in generalized DH (m, rad) with a probe offset, nine deviations free."""
-    nominal = np.array(
-        [
-            [np.pi / 2, 0.0, 0.089, 0.0, 0.0],
-            [0.0, -0.425, 0.0, 0.0, 0.0],
-            [0.0, -0.392, 0.0, 0.0, 0.0],
-            [np.pi / 2, 0.0, 0.109, 0.0, 0.0],
-            [-np.pi / 2, 0.0, 0.095, 0.0, 0.0],
-            [0.0, 0.0, 0.082, 0.0, 0.0],
-        ]
-    )
-    free = free or ("a2", "a3", "d4", "d5", "alpha2", "alpha3", "gamma2", "gamma3", "gamma4")
-    if convention == "modified-dh":
-        # The same kind of arm in Craig's form: row i holds alpha_{i-1}, a_{i-1}.
-        nominal = np.c_[np.r_[0.0, nominal[:-1, 0]], np.r_[0.0, nominal[:-1, 1]], nominal[:, 2:]]
-    return Arm(
-        nominal=nominal,
-        free=tuple(free),
-        tool=np.array([0.0, 0.0, 0.05]),
-        name="six",
-        convention=convention,
-    )
+    return six_dof_arm(free, convention)
 
 
 def simulate_lengths(arm: Arm, true_params, *, num_lengths=400, seed=0, spread=1.0):
@@ -116,106 +97,6 @@ def copy_paper_dataset(dest: Path) -> Path:
 
 def all_pairs(n: int):
     return list(itertools.combinations(range(n), 2))
-
-
-def write_simulated_dataset(
-    folder: Path,
-    arm: Arm,
-    true_deviation,
-    *,
-    num_configs=25,
-    num_holes=5,
-    reading_noise_rad=2e-6,
-    seed=0,
-    prior_toml="",
-) -> Path:
-    """Simulate an artifact campaign on ``arm`` with ``true_deviation`` and write it in the
-    dataset format (readings in degrees, holes in mm): a plate of holes placed in random
-    reachable poses, the readings that put the probe in each hole (inverse kinematics by least
-    squares on the TRUE arm), plus encoder noise. Verification hole: the last one."""
-    import scipy.optimize
-
-    from bayesarm.kinematics import probe_positions
-
-    rng = np.random.default_rng(seed)
-    true_table = np.asarray(arm.table(np.asarray(true_deviation)))
-    holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
-    import jax
-
-    def fk(q):
-        return probe_positions(true_table, q, arm.tool, arm.convention)
-
-    pos_fn, jac_fn = jax.jit(fk), jax.jit(jax.jacfwd(fk))
-    rows, c = [], 0
-    while c < num_configs:
-        # A plate pose whose every hole the true arm reaches (else draw another pose).
-        q0 = rng.uniform(-np.pi, np.pi, arm.num_joints)
-        centre = np.asarray(pos_fn(q0))
-        rot = pr.matrix_from_compact_axis_angle(rng.normal(size=3))
-        config = []
-        for h, hole in enumerate(holes):
-            target = centre + rot @ hole
-            sol = scipy.optimize.least_squares(
-                lambda q, t=target: np.asarray(pos_fn(q)) - t,
-                q0,
-                jac=lambda q, t=target: np.asarray(jac_fn(q)),
-                xtol=1e-15,
-                ftol=1e-15,
-                gtol=1e-15,
-            )
-            if np.max(np.abs(sol.fun)) > 1e-10:
-                break
-            q = sol.x + reading_noise_rad * rng.standard_normal(arm.num_joints)
-            config.append((c + 1, h + 1, *np.rad2deg(q)))
-        if len(config) == num_holes:
-            rows.extend(config)
-            c += 1
-    folder.mkdir(parents=True, exist_ok=True)
-    joints = ",\n".join(
-        "  { "
-        + ", ".join(
-            f"{f} = {float(v)!r}"
-            for f, v in zip(("alpha", "a", "d", "gamma", "beta"), row, strict=True)
-        )
-        + " }"
-        for row in arm.nominal
-    )
-    free = ", ".join(f'"{n}"' for n in arm.free)
-    (folder / "dataset.toml").write_text(f"""name = "simulated"
-[arm]
-convention = "{arm.convention}"
-free = [{free}]
-tool = [{", ".join(repr(float(v)) for v in arm.tool)}]
-joints = [
-{joints}
-]
-[prior]
-{prior_toml}
-[artifact]
-file = "artifact.csv"
-unit = "mm"
-[readings]
-file = "readings.csv"
-unit = "deg"
-[split]
-verification_holes = [{num_holes}]
-""")
-    (folder / "artifact.csv").write_text(
-        "hole,x,y,z\n"
-        + "".join(
-            f"{h + 1},{float(x) * 1e3!r},{float(y) * 1e3!r},{float(z) * 1e3!r}\n"
-            for h, (x, y, z) in enumerate(holes)
-        )
-    )
-    qcols = ",".join(f"q{i + 1}" for i in range(arm.num_joints))
-    (folder / "readings.csv").write_text(
-        f"configuration,hole,{qcols}\n"
-        + "".join(
-            ",".join(repr(float(v)) if isinstance(v, float) else str(v) for v in r) + "\n"
-            for r in rows
-        )
-    )
-    return folder
 
 
 def reference_modified_link(alpha, a, d, theta) -> np.ndarray:

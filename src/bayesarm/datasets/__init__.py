@@ -31,7 +31,7 @@ from bayesarm.data import Dataset
 from bayesarm.errors import DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 
-__all__ = ["PAPER_DATASET", "load_dataset", "paper_dataset"]
+__all__ = ["BUNDLED", "PAPER_DATASET", "load_dataset", "paper_dataset"]
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -60,6 +60,9 @@ def _paper_path() -> Path:
 
 #: Folder of the bundled dataset of the paper (Table I, Table VII).
 PAPER_DATASET = _paper_path()
+#: The bundled datasets by name: the paper's, and the simulated six-joint design of the
+#: validation suite (:mod:`bayesarm.datasets.simulate`).
+BUNDLED = {"paper": PAPER_DATASET, "six-dof": PAPER_DATASET.parent / "six_dof"}
 
 
 def _check_keys(table: dict, section: str, where: str) -> None:
