@@ -1,4 +1,4 @@
-"""Command line: ``bayesarm calibrate [DATASET] --out DIR`` and ``bayesarm compare ...``.
+"""Command line: ``bayesarm calibrate|compare|identify|validate|init``.
 
 Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error. Errors are
 one line on stderr (``--debug`` shows the traceback); nothing is written on error.
@@ -110,7 +110,6 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="diagonal instead of dense mass matrix adaptation",
     )
-    cmp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cmp.add_argument(
         "--strict",
         action="store_true",
@@ -139,7 +138,85 @@ def _parser() -> argparse.ArgumentParser:
         help="comma-separated parameters to examine (default: all 5 per joint)",
     )
     ident.add_argument("--out", required=True, help="output folder")
+    val = sub.add_parser(
+        "validate",
+        help="simulation-based calibration of the engines; writes validation.json and figures",
+        description="Draw parameters from the prior, simulate lengths for a fixed design, fit "
+        "every engine and check its calibration: SBC rank ECDFs with simultaneous bands, "
+        "coverage of parameter intervals and of held-out length bounds (Clopper-Pearson), "
+        "PSIS k-hat, errors against NUTS. NUTS runs as Dask tasks, resumable from --out.",
+    )
+    val.add_argument(
+        "--arm",
+        default="paper",
+        help="paper (Table VII's readings), six-dof (bundled UR5-like design) or a dataset folder",
+    )
+    val.add_argument(
+        "--engines",
+        default="fsbm,laplace-map",
+        help="comma-separated: fsbm, laplace-map, nuts (default fsbm,laplace-map)",
+    )
+    val.add_argument("--num-simulations", type=_positive_int, default=200)
+    val.add_argument(
+        "--likelihood",
+        choices=("gaussian", "paper"),
+        default="gaussian",
+        help="likelihood the engines fit with; data are always simulated from the gaussian one",
+    )
+    val.add_argument("--seed", type=int, default=0)
+    val.add_argument(
+        "--rank-draws",
+        type=_positive_int,
+        default=99,
+        help="posterior draws per simulation for the SBC ranks (+1 a multiple of 20)",
+    )
+    val.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    val.add_argument(
+        "--workers", type=_positive_int, default=2, help="LocalCluster worker processes"
+    )
+    val.add_argument("--chains", type=_positive_int, default=2, help="NUTS chains per simulation")
+    val.add_argument("--warmup", type=_positive_int, default=500)
+    val.add_argument("--draws", type=_positive_int, default=500)
+    val.add_argument("--no-progress", action="store_true", help="no progress bar for NUTS tasks")
+    val.add_argument(
+        "--strict", action="store_true", help="exit with status 3 when an engine is miscalibrated"
+    )
+    val.add_argument("--out", required=True, help="output folder (NUTS task results in out/tasks)")
     return parser
+
+
+def _validate(args) -> int:
+    from bayesarm.nuts import enable_compilation_cache
+    from bayesarm.report import format_validation, render_validation, write_outputs
+    from bayesarm.validation import load_problem, validate
+
+    start = time.perf_counter()
+    enable_compilation_cache()
+    problem = load_problem(args.arm)
+    result = validate(
+        problem,
+        engines=[e.strip() for e in args.engines.split(",") if e.strip()],
+        num_simulations=args.num_simulations,
+        normalisation=args.likelihood,
+        seed=args.seed,
+        num_rank_draws=args.rank_draws,
+        out=args.out,
+        scheduler=args.scheduler,
+        num_workers=args.workers,
+        num_chains=args.chains,
+        num_warmup=args.warmup,
+        num_samples=args.draws,
+        progress=not args.no_progress,
+    )
+    written = write_outputs(args.out, render_validation(result))
+    print(format_validation(result))
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+    if args.strict and not all(result.calibrated.values()):
+        return EXIT_NUMERICAL
+    return 0
 
 
 def _identify(args) -> int:
@@ -207,23 +284,6 @@ def _k(args) -> float:
     return k_for_level(args.level) if args.level is not None else (args.k or 2.0)
 
 
-def _enable_compilation_cache() -> None:
-    """Reuse XLA compilations across runs (NUTS compiles for ~6 s on two cores). The folder is
-    $BAYESARM_CACHE_DIR, else ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
-    import os
-    from pathlib import Path
-
-    import jax
-
-    folder = os.environ.get("BAYESARM_CACHE_DIR")
-    if folder is None:
-        base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-        folder = str(base / "bayesarm" / "jax")
-    if folder:
-        jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-
-
 def _calibrate(args) -> int:
     from bayesarm.datasets import load_dataset
     from bayesarm.pipeline import calibrate
@@ -259,7 +319,9 @@ def _compare(args) -> int:
     from bayesarm.report import format_comparison, render_comparison, write_outputs
 
     start = time.perf_counter()
-    _enable_compilation_cache()
+    from bayesarm.nuts import enable_compilation_cache
+
+    enable_compilation_cache()
     dataset = load_dataset(args.dataset)
     comp = compare(
         dataset,
@@ -270,7 +332,6 @@ def _compare(args) -> int:
         num_warmup=args.warmup,
         num_samples=args.draws,
         dense_mass=not args.diagonal_mass,
-        progress_bar=not args.no_progress,
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )
@@ -301,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
             "compare": _compare,
             "identify": _identify,
             "init": _init,
+            "validate": _validate,
         }
         return commands[args.command](args)
     except Exception as err:

@@ -1,0 +1,279 @@
+"""The posterior-validation suite: SBC ranks, coverage, the engines' calibration, Dask, resume."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+import scipy.optimize
+import scipy.stats
+
+import bayesarm
+from bayesarm import DataError
+from bayesarm.datasets import BUNDLED
+from bayesarm.datasets.simulate import write_six_dof_design
+from bayesarm.laplace import fit_laplace_map
+from bayesarm.mle import mle_fn
+from bayesarm.validation import (
+    clopper_pearson,
+    load_problem,
+    problem_from_dataset,
+    rank_ecdf,
+    simulate,
+    validate,
+)
+
+NUTS_FAST = dict(num_chains=2, num_warmup=150, num_samples=200)
+
+
+@pytest.fixture(scope="module")
+def paper_problem():
+    return load_problem("paper")
+
+
+def test_clopper_pearson_matches_scipy():
+    for k, n in ((0, 20), (7, 20), (20, 20), (190, 200)):
+        ci = scipy.stats.binomtest(k, n).proportion_ci(0.95, method="exact")
+        assert clopper_pearson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
+def test_rank_ecdf_passes_uniform_ranks_and_flags_skewed_ones():
+    rng = np.random.default_rng(0)
+    uniform = rng.integers(0, 100, size=(400, 3))
+    assert rank_ecdf(uniform, 99)["ok"].all()
+    # An overconfident posterior puts the truth in its tails: U-shaped ranks.
+    z = rng.standard_normal((400, 1)) * 1.5
+    draws = rng.standard_normal((400, 99))
+    u_shaped = np.sum(draws < z, axis=1, keepdims=True)
+    biased = np.minimum(rng.integers(0, 100, size=(400, 1)) + 15, 99)
+    result = rank_ecdf(np.hstack([u_shaped, biased]), 99)
+    assert not result["ok"].any()
+    with pytest.raises(DataError, match="multiple of 20"):
+        rank_ecdf(uniform, 50)
+
+
+def test_simulations_are_reproducible_per_index(paper_problem):
+    a = simulate(paper_problem, 3, [0, 1, 2, 3])
+    b = simulate(paper_problem, 3, [2, 3])
+    np.testing.assert_array_equal(a[1][2:], b[1])
+    theta = a[0]
+    # theta is a prior draw; lengths are near the true lengths of theta (noise exp(lambda)).
+    exact = bayesarm.predicted_lengths(theta[0, :-1], paper_problem.arm, paper_problem.design)
+    resid = a[1][0] - np.asarray(exact)
+    assert np.std(resid) == pytest.approx(np.exp(theta[0, -1]), rel=0.2)
+
+
+@pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
+def test_vectorised_mle_is_fit_mle(normalisation):
+    cal = bayesarm.calibrate(normalisation=normalisation)
+    x, _, _, ok = jax.jit(mle_fn(cal.dataset.arm, normalisation))(cal.model.data, cal.prior.sd[:-1])
+    assert bool(ok)
+    np.testing.assert_allclose((np.asarray(x) - cal.mle.mean) / cal.fsbm.sd, 0.0, atol=1e-5)
+
+
+def test_laplace_map_is_the_posterior_mode(cal_gaussian):
+    cal = cal_gaussian
+    lap = fit_laplace_map(cal.model, cal.prior, init=cal.fsbm)
+    assert lap.engine == "laplace-map"
+    sd = cal.fsbm.sd
+    prec = cal.prior.precision
+
+    def neg_log_post(u):
+        x = cal.fsbm.mean + sd * u
+        r = x - cal.prior.mean
+        return -cal.model.log_likelihood(x) + 0.5 * r @ prec @ r
+
+    sol = scipy.optimize.minimize(
+        neg_log_post,
+        np.zeros_like(sd),
+        method="Nelder-Mead",
+        options={"xatol": 1e-6, "fatol": 1e-10, "maxiter": 20000},
+    )
+    np.testing.assert_allclose((lap.mean - cal.fsbm.mean) / sd, sol.x, atol=2e-3)
+    # The mode differs from FSBM's mean (expanded at the MLE), most for lambda.
+    shift = (lap.mean - cal.fsbm.mean) / sd
+    assert abs(shift[-1]) > 0.3 and abs(shift[-1]) == pytest.approx(np.max(np.abs(shift)))
+
+
+@pytest.fixture(scope="module")
+def paper_gaussian(paper_problem):
+    return validate(paper_problem, engines=("fsbm", "laplace-map"), num_simulations=256)
+
+
+def test_laplace_map_is_calibrated_on_the_paper_arm(paper_gaussian):
+    s = paper_gaussian.summary["engines"]["laplace-map"]
+    assert s["num_failed"] == 0
+    assert s["calibrated"], s["problems"]
+    for kind in ("parameters", "lengths"):
+        for level, c in s["coverage"][kind].items():
+            assert c["lo"] <= float(level) <= c["hi"], (kind, level, c)
+    assert s["psis_khat"]["median"] < 0.5
+
+
+def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
+    """FSBM expands at the MLE, whose lambda ignores the fitted parameters' degrees of freedom
+    (m = 440, p = 8): lambda sits ~0.3 posterior sd below the truth on average. The kinematic
+    parameters and the length bounds are calibrated."""
+    s = paper_gaussian.summary["engines"]["fsbm"]
+    rec = paper_gaussian.records["fsbm"]
+    kinematic = [n for n in s["rank_ecdf_ok"] if n != "lambda"]
+    assert all(s["rank_ecdf_ok"][n] for n in kinematic)
+    c = s["coverage"]["lengths"]["0.95"]
+    assert c["lo"] <= 0.95 <= c["hi"]
+    z = (rec["theta"][:, -1] - rec["mean"][:, -1]) / rec["sd"][:, -1]
+    assert 0.15 < np.mean(z) < 0.5, np.mean(z)
+
+
+def test_misspecified_likelihood_is_flagged(paper_problem):
+    v = validate(
+        paper_problem, engines=("fsbm", "laplace-map"), num_simulations=128, normalisation="paper"
+    )
+    assert v.summary["misspecified"]
+    for engine, s in v.summary["engines"].items():
+        assert not s["calibrated"], engine
+        assert not s["rank_ecdf_ok"]["lambda"]
+        # sigma is overestimated by sqrt(2): the length bounds are far too wide.
+        assert s["coverage"]["lengths"]["0.5"]["lo"] > 0.5
+        assert any("coverage differs" in p for p in s["problems"])
+
+
+def test_bad_arguments_are_data_errors(paper_problem, tmp_path):
+    with pytest.raises(DataError, match="unknown engine"):
+        validate(paper_problem, engines=("mcmc",), num_simulations=4)
+    with pytest.raises(DataError, match="output folder"):
+        validate(paper_problem, engines=("nuts",), num_simulations=4)
+    with pytest.raises(DataError, match="expected paper, six-dof or the path"):
+        load_problem("no-such-arm")
+
+
+def test_six_dof_design_is_reproducible_and_validates(tmp_path):
+    write_six_dof_design(tmp_path)
+    for name in ("dataset.toml", "artifact.csv", "readings.csv"):
+        assert (tmp_path / name).read_text() == (BUNDLED["six-dof"] / name).read_text(), name
+    problem = load_problem("six-dof")
+    assert problem.arm.num_joints == 6 and problem.arm.num_free == 9
+    v = validate(problem, engines=("fsbm",), num_simulations=64)
+    for s in v.summary["engines"].values():
+        assert s["num_failed"] == 0
+        c = s["coverage"]["lengths"]["0.95"]
+        assert c["lo"] <= 0.95 <= c["hi"]
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "bayesarm.cli", *args]
+
+
+def test_nuts_on_a_dask_local_cluster_resumes_after_a_kill(paper_problem, tmp_path):
+    """Kill a NUTS validation run mid-way (process group, workers included); the rerun keeps
+    every finished task file as it was, computes only the rest, and the result is calibrated."""
+    out = tmp_path / "run"
+    n = 16
+    args = (
+        "validate",
+        "--engines",
+        "fsbm,nuts",
+        "--num-simulations",
+        str(n),
+        "--chains",
+        "2",
+        "--warmup",
+        str(NUTS_FAST["num_warmup"]),
+        "--draws",
+        str(NUTS_FAST["num_samples"]),
+        "--rank-draws",
+        "19",
+        "--workers",
+        "2",
+        "--no-progress",
+        "--out",
+        str(out),
+    )
+    proc = subprocess.Popen(
+        _cli(*args), start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 300
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            done = sorted((out / "tasks").glob("nuts-*.npz"))
+            if len(done) >= 3:
+                break
+            time.sleep(0.5)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    done = sorted((out / "tasks").glob("nuts-*.npz"))
+    assert 3 <= len(done) < n, "the run was not interrupted mid-way"
+    before = {p.name: p.stat().st_mtime_ns for p in done}
+    assert not (out / "validation.json").exists()
+
+    v = validate(
+        paper_problem,
+        engines=("fsbm", "nuts"),
+        num_simulations=n,
+        out=out,
+        num_rank_draws=19,
+        num_workers=2,
+        **NUTS_FAST,
+    )
+    assert v.summary["nuts_tasks_computed"] == n - len(before)
+    assert {p.name: p.stat().st_mtime_ns for p in done} == before
+    s = v.summary["engines"]["nuts"]
+    assert s["num_simulations"] == n and s["num_failed"] == 0
+    assert s["sampler"]["simulations_with_divergences"] == 0
+    assert all(s["rank_ecdf_ok"].values())
+    for kind in ("parameters", "lengths"):
+        c = s["coverage"][kind]["0.95"]
+        assert c["lo"] <= 0.95 <= c["hi"]
+    # NUTS sampled the posterior FSBM approximates, not something else (e.g. the prior).
+    vs = v.summary["engines"]["fsbm"]["vs_nuts"]
+    for name in paper_problem.prior.names[:-1]:
+        assert abs(vs["z_error"][name]["median"]) < 0.2, name
+        assert 0.85 < vs["sd_ratio"][name]["median"] < 1.15, name
+
+    # Another seed in the same folder would mix runs: refused.
+    with pytest.raises(DataError, match="different run"):
+        validate(
+            paper_problem,
+            engines=("nuts",),
+            num_simulations=n,
+            out=out,
+            seed=1,
+            num_rank_draws=19,
+            **NUTS_FAST,
+        )
+
+
+def test_cli_validate_writes_the_report(tmp_path):
+    out = tmp_path / "v"
+    done = subprocess.run(
+        _cli("validate", "--num-simulations", "40", "--engines", "fsbm", "--out", str(out)),
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    report = json.loads((out / "validation.json").read_text())
+    fsbm = report["engines"]["fsbm"]
+    assert set(fsbm["coverage"]) == {"parameters", "lengths", "per_parameter"}
+    assert set(fsbm["coverage"]["lengths"]) == {"0.5", "0.8", "0.9", "0.95"}
+    assert set(fsbm["rank_ecdf_ok"]) == set(bayesarm.paper_dataset().arm.free) | {"lambda"}
+    assert fsbm["num_simulations"] == 40 and fsbm["seconds"] > 0
+    for name in ("rank_ecdf_fsbm.png", "coverage.png", "khat.png"):
+        assert (out / name).stat().st_size > 1000
+    assert "fsbm:" in done.stdout
+    bad = subprocess.run(
+        _cli("validate", "--arm", str(tmp_path / "none"), "--out", str(out)),
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+
+
+def test_user_dataset_is_a_problem(tmp_path):
+    problem = problem_from_dataset(bayesarm.paper_dataset())
+    assert problem.design.num_lengths == 440 and problem.held_out.num_lengths == 220
