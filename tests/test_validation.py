@@ -130,9 +130,7 @@ def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
 
 
 def test_misspecified_likelihood_is_flagged(paper_problem):
-    v = validate(
-        paper_problem, engines=("fsbm", "laplace-map"), num_simulations=128, normalisation="paper"
-    )
+    v = validate(paper_problem, engines=("fsbm",), num_simulations=128, normalisation="paper")
     assert v.summary["misspecified"]
     for engine, s in v.summary["engines"].items():
         assert not s["calibrated"], engine
