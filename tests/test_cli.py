@@ -127,7 +127,6 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
         "150",
         "--draws",
         "100",
-        "--no-progress",
         "--out",
         str(out),
     ]

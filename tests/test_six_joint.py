@@ -7,8 +7,9 @@ import pytest
 
 from bayesarm import calibrate, load_dataset, make_prior, predict
 from bayesarm.cli import main
+from bayesarm.datasets.simulate import write_simulated_dataset
 
-from helpers import six_joint_arm, write_simulated_dataset
+from helpers import six_joint_arm
 
 PRIOR = "length_sd_mm = 1.0\nangle_sd_rad = 0.002\nsigma_mm = 0.02\nsigma_halfrange_mm = 0.01"
 

@@ -655,6 +655,7 @@ def _summarise(engine: str, rec: dict, names, num_rank_draws: int, reference=Non
             def stats(v):
                 return {
                     "mean": float(np.mean(v)),
+                    "mean_abs": float(np.mean(np.abs(v))),
                     "median": float(np.median(v)),
                     "p05": float(np.quantile(v, 0.05)),
                     "p95": float(np.quantile(v, 0.95)),
