@@ -105,14 +105,23 @@ def paper_gaussian(paper_problem):
     return validate(paper_problem, engines=("fsbm", "laplace-map"), num_simulations=256)
 
 
-def test_laplace_map_is_calibrated_on_the_paper_arm(paper_gaussian):
+def _lambda_bias(validation, engine):
+    """Mean over simulations of (truth - posterior mean) / posterior sd of lambda."""
+    rec = validation.records[engine]
+    return float(np.mean((rec["theta"][:, -1] - rec["mean"][:, -1]) / rec["sd"][:, -1]))
+
+
+def test_laplace_map_calibration_on_the_paper_arm(paper_gaussian):
+    """The mode's lambda is less biased than the MLE's (it still ignores the marginalisation
+    over the 8 kinematic parameters: at 1000 simulations SBC detects it, see the benchmark)."""
     s = paper_gaussian.summary["engines"]["laplace-map"]
     assert s["num_failed"] == 0
-    assert s["calibrated"], s["problems"]
+    assert all(s["rank_ecdf_ok"].values()), s["problems"]
     for kind in ("parameters", "lengths"):
         for level, c in s["coverage"][kind].items():
             assert c["lo"] <= float(level) <= c["hi"], (kind, level, c)
     assert s["psis_khat"]["median"] < 0.5
+    assert 0 < _lambda_bias(paper_gaussian, "laplace-map") < _lambda_bias(paper_gaussian, "fsbm")
 
 
 def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
@@ -120,13 +129,12 @@ def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
     (m = 440, p = 8): lambda sits ~0.3 posterior sd below the truth on average. The kinematic
     parameters and the length bounds are calibrated."""
     s = paper_gaussian.summary["engines"]["fsbm"]
-    rec = paper_gaussian.records["fsbm"]
     kinematic = [n for n in s["rank_ecdf_ok"] if n != "lambda"]
     assert all(s["rank_ecdf_ok"][n] for n in kinematic)
     c = s["coverage"]["lengths"]["0.95"]
     assert c["lo"] <= 0.95 <= c["hi"]
-    z = (rec["theta"][:, -1] - rec["mean"][:, -1]) / rec["sd"][:, -1]
-    assert 0.15 < np.mean(z) < 0.5, np.mean(z)
+    assert not s["rank_ecdf_ok"]["lambda"]
+    assert 0.15 < _lambda_bias(paper_gaussian, "fsbm") < 0.5
 
 
 def test_misspecified_likelihood_is_flagged(paper_problem):
