@@ -47,45 +47,21 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="bayesarm-bench-"))
     runs = {}
     try:
-        for label, kwargs in (
-            (
-                "paper_gaussian_fsbm_laplace",
-                dict(problem=paper, engines=("fsbm", "laplace-map"), num_simulations=n_gauss),
-            ),
-            (
-                "paper_gaussian_with_nuts",
-                dict(
-                    problem=paper,
-                    engines=("fsbm", "laplace-map", "nuts"),
-                    num_simulations=n_nuts,
-                    out=work / "paper",
-                    **nuts,
-                ),
-            ),
-            (
-                "paper_misspecified",
-                dict(
-                    problem=paper,
-                    engines=("fsbm", "laplace-map"),
-                    num_simulations=n_gauss,
-                    normalisation="paper",
-                ),
-            ),
-            (
-                "six_dof_fsbm_laplace",
-                dict(problem=six, engines=("fsbm", "laplace-map"), num_simulations=n_gauss),
-            ),
-            (
-                "six_dof_with_nuts",
-                dict(
-                    problem=six,
-                    engines=("fsbm", "laplace-map", "nuts"),
-                    num_simulations=n_six_nuts,
-                    out=work / "six",
-                    **nuts,
-                ),
-            ),
-        ):
+        gaussian = ("fsbm", "laplace-map")
+        with_nuts = (*gaussian, "nuts")
+        plan = [  # label, problem, engines, simulations, likelihood
+            ("paper_gaussian_fsbm_laplace", paper, gaussian, n_gauss, "gaussian"),
+            ("paper_gaussian_with_nuts", paper, with_nuts, n_nuts, "gaussian"),
+            ("paper_misspecified", paper, gaussian, n_gauss, "paper"),
+            ("six_dof_fsbm_laplace", six, gaussian, n_gauss, "gaussian"),
+            ("six_dof_with_nuts", six, with_nuts, n_six_nuts, "gaussian"),
+        ]
+        for label, problem, engines, n, likelihood in plan:
+            kwargs = dict(
+                problem=problem, engines=engines, num_simulations=n, normalisation=likelihood
+            )
+            if "nuts" in engines:
+                kwargs.update(out=work / label, **nuts)
             result, seconds = timed(label, **kwargs)
             files = render_validation(result)
             runs[label] = {"wall_seconds": seconds, "summary": json.loads(files["validation.json"])}

@@ -133,8 +133,10 @@ def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
     assert all(s["rank_ecdf_ok"][n] for n in kinematic)
     c = s["coverage"]["lengths"]["0.95"]
     assert c["lo"] <= 0.95 <= c["hi"]
-    assert not s["rank_ecdf_ok"]["lambda"]
-    assert 0.15 < _lambda_bias(paper_gaussian, "fsbm") < 0.5
+    # The bias, 3 standard errors (1 / sqrt(N)) from 0 at least. At N = 256 the ECDF test may
+    # not yet see it; at 1000 it does (benchmarks/results/bench_validation.json).
+    n = s["num_simulations"]
+    assert max(0.15, 3 / np.sqrt(n)) < _lambda_bias(paper_gaussian, "fsbm") < 0.5
 
 
 def test_misspecified_likelihood_is_flagged(paper_problem):

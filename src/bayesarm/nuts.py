@@ -8,7 +8,7 @@ target is still the exact posterior; but in ``z`` it is close to a standard norm
 adaptation (which regularises toward ``1e-3 I`` in NumPyro) starts at the right scale, and every
 chain starts at the mode. Without it (posterior variances from 2e-8 to 1e-3 on the paper data,
 far from the 1e-3 the regularisation pulls toward) NumPyro's default set-up takes 46 leapfrog
-steps per iteration where the whitened sampler takes 6.6 (benchmarks/bench_nuts.py).
+steps per iteration where the whitened sampler takes 6.5 (benchmarks/bench_nuts.py).
 
 NUTS is NumPyro's own kernel through its functional interface (:func:`numpyro.infer.hmc.hmc`
 with ``potential_fn_gen``): warm-up and sampling are one compiled program per arm, likelihood,
