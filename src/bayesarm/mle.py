@@ -18,7 +18,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 import scipy.optimize
 
 from bayesarm.errors import NumericalError
@@ -53,6 +52,8 @@ def mle_fn(arm: Arm, normalisation: str, *, gtol: float = 1e-6, max_steps: int =
     scale ``1/sqrt(-H_ii)`` is below ``gtol`` (the same acceptance as :func:`fit_mle`).
     Traceable and vmappable over ``data``; not jitted here.
     """
+    import optimistix as optx  # here: it costs ~1.5 s of import that `calibrate` does not need
+
     solver = optx.LevenbergMarquardt(rtol=1e-11, atol=1e-11)
     c = _PROFILE_C[normalisation]
 
