@@ -220,15 +220,19 @@ def test_nuts_on_a_dask_local_cluster_resumes_after_a_kill(paper_problem, tmp_pa
     before = {p.name: p.stat().st_mtime_ns for p in done}
     assert not (out / "validation.json").exists()
 
-    v = validate(
-        paper_problem,
-        engines=("fsbm", "nuts"),
-        num_simulations=n,
-        out=out,
-        num_rank_draws=19,
-        num_workers=2,
-        **NUTS_FAST,
-    )
+    # The rerun goes to a running cluster (``--scheduler``): the other path to Dask.
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
+        v = validate(
+            paper_problem,
+            engines=("fsbm", "nuts"),
+            num_simulations=n,
+            out=out,
+            num_rank_draws=19,
+            scheduler=cluster.scheduler_address,
+            **NUTS_FAST,
+        )
     assert v.summary["nuts_tasks_computed"] == n - len(before)
     assert {p.name: p.stat().st_mtime_ns for p in done} == before
     s = v.summary["engines"]["nuts"]

@@ -33,8 +33,9 @@ Metrics, per engine:
   as a proposal for the exact posterior.
 
 NUTS simulations are independent Dask tasks (a LocalCluster by default, or a running scheduler);
-each writes its result file atomically into ``out/tasks``, so an interrupted run resumes where it
-stopped. The Gaussian engines run as one vectorised JAX program over all simulations.
+the client writes each task's result file atomically into ``out/tasks`` as it arrives (workers
+need no shared filesystem), so an interrupted run resumes where it stopped. The Gaussian
+engines run as one vectorised JAX program over all simulations.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ from bayesarm.kinematics import Arm
 from bayesarm.laplace import map_fn
 from bayesarm.likelihood import NORMALISATIONS, LengthModel, log_likelihood, predicted_lengths
 from bayesarm.mle import mle_fn
+from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
 __all__ = [
@@ -353,13 +355,13 @@ def nuts_task(
     seed: int,
     index: int,
     options: dict,
-    folder: str,
     num_rank_draws: int,
-) -> str:
-    """One simulation with NUTS (a Dask task): simulate, whiten by FSBM, sample, record.
+) -> dict[str, np.ndarray]:
+    """One simulation with NUTS (a Dask task): simulate, whiten by FSBM, sample, summarise.
 
-    A numerical failure (FSBM and NUTS) is recorded in the file, not raised, so a resumed run
-    does not redo it; any other exception fails the task (and the run).
+    Returns the record (small arrays); the client writes it, so workers need no shared
+    filesystem. A numerical failure is recorded (``ok`` False, ``message``), not raised, so a
+    resumed run does not redo it; any other exception fails the task (and the run).
     """
     from bayesarm.diagnostics import mcmc_diagnostics
     from bayesarm.nuts import enable_compilation_cache, fit_nuts
@@ -367,7 +369,6 @@ def nuts_task(
     enable_compilation_cache()
     # One Problem object per worker and fingerprint: compiled functions are cached by identity.
     problem = _WORKER_PROBLEMS.setdefault(problem.fingerprint, problem)
-    path = _task_path(Path(folder), index)
     theta, lengths, held = (v[0] for v in simulate(problem, seed, [index]))
     p1 = theta.shape[0]
     record = {"index": index, "theta": theta, "ok": False, "message": ""}
@@ -380,8 +381,6 @@ def nuts_task(
             np.asarray(v[0])
             for v in _gaussian_fits_fn(problem, normalisation)(lengths[None])["fsbm"]
         )
-        from bayesarm.posterior import Posterior
-
         if not ok:
             mean, cov = problem.prior.mean, problem.prior.cov
         whiten = Posterior(names=model.names, mean=mean, cov=cov, engine="whitening")
@@ -409,8 +408,7 @@ def nuts_task(
     except NumericalError as err:
         record["message"] = str(err)
     record["seconds"] = time.perf_counter() - start
-    _save_npz(path, **{k: np.asarray(v) for k, v in record.items()})
-    return str(path)
+    return {k: np.asarray(v) for k, v in record.items()}
 
 
 def _load_task(path: Path, p1: int) -> dict:
@@ -499,7 +497,6 @@ def _run_nuts(
                     seed,
                     i,
                     options,
-                    str(folder),
                     num_rank_draws,
                     key=f"bayesarm-nuts-{problem.fingerprint}-{seed}-{i}",
                     pure=False,
@@ -515,7 +512,8 @@ def _run_nuts(
                 file=sys.stderr,
             ) as bar:
                 for future in as_completed(futures):
-                    future.result()
+                    record = future.result()
+                    _save_npz(_task_path(folder, int(record["index"])), **record)
                     bar.update(1)
         finally:
             client.close()
