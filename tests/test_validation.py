@@ -289,3 +289,16 @@ def test_cli_validate_writes_the_report(tmp_path):
 def test_user_dataset_is_a_problem(tmp_path):
     problem = problem_from_dataset(bayesarm.paper_dataset())
     assert problem.design.num_lengths == 440 and problem.held_out.num_lengths == 220
+
+
+def test_ctrl_c_is_one_line_and_says_how_to_resume(monkeypatch, tmp_path, capsys):
+    import bayesarm.validation
+    from bayesarm.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bayesarm.validation, "validate", interrupted)
+    assert main(["validate", "--engines", "nuts", "--out", str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "rerun the same command to resume" in err

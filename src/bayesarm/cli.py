@@ -1,7 +1,8 @@
 """Command line: ``bayesarm calibrate|compare|identify|validate|init``.
 
-Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error. Errors are
-one line on stderr (``--debug`` shows the traceback); nothing is written on error.
+Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error, 130
+interrupted (Ctrl-C). Errors are one line on stderr (``--debug`` shows the traceback); nothing is
+written on error (``validate`` keeps its finished NUTS simulations, to resume).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import traceback
 
 __all__ = ["main"]
 
-EXIT_DATA, EXIT_NUMERICAL, EXIT_INTERNAL = 2, 3, 1
+EXIT_DATA, EXIT_NUMERICAL, EXIT_INTERNAL, EXIT_INTERRUPTED = 2, 3, 1, 130
 
 
 def _positive_float(text: str) -> float:
@@ -365,6 +366,13 @@ def main(argv: list[str] | None = None) -> int:
             "validate": _validate,
         }
         return commands[args.command](args)
+    except KeyboardInterrupt:
+        code, message = EXIT_INTERRUPTED, "interrupted; nothing was written"
+        if args.command == "validate":
+            message = (
+                "interrupted; finished NUTS simulations are kept in OUT/tasks: rerun the same "
+                "command to resume"
+            )
     except Exception as err:
         if args.debug:
             traceback.print_exc()
