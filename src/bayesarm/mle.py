@@ -26,7 +26,7 @@ from bayesarm.likelihood import LengthModel, length_residuals, log_likelihood
 from bayesarm.posterior import Posterior
 from bayesarm.regression import fit_regression, rms
 
-__all__ = ["fit_mle", "mle_fn", "profile_lambda"]
+__all__ = ["fit_mle", "maximise_log_likelihood", "mle_fn", "profile_lambda"]
 
 
 def profile_lambda(residual_rms: float, normalisation: str) -> float:
@@ -116,36 +116,70 @@ def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 
         g, h = model.grad_hessian_fn(jnp.asarray(x), data)
         return np.asarray(g), np.asarray(h)
 
-    _, h0 = grad_hess(x0)
-    curv = -np.diag(h0)
-    scale = np.where(curv > 0, 1.0 / np.sqrt(np.where(curv > 0, curv, 1.0)), 1.0)
+    return maximise_log_likelihood(
+        model.log_likelihood,
+        grad_hess,
+        x0,
+        model.names,
+        normalisation=model.normalisation,
+        gtol=gtol,
+    )
 
-    def negll(z):
-        return -model.log_likelihood(x0 + scale * z)
 
-    def neg_grad(z):
-        return -grad_hess(x0 + scale * z)[0] * scale
+def maximise_log_likelihood(
+    log_likelihood, grad_hess, x0, names, *, normalisation=None, gtol: float = 1e-6
+) -> Posterior:
+    """Newton with a trust region (scipy "trust-exact") from ``x0``, in coordinates scaled by the
+    curvature there; the core of :func:`fit_mle`, for any model with an exact gradient and
+    Hessian (``grad_hess(x) -> (g, H)``, numpy). Acceptance, returns and errors as
+    :func:`fit_mle`."""
+    x = np.asarray(x0, dtype=np.float64)
 
-    def neg_hess(z):
-        return -grad_hess(x0 + scale * z)[1] * np.outer(scale, scale)
+    def curvature_scale(v):
+        curv = -np.diag(grad_hess(v)[1])
+        return np.where(curv > 0, 1.0 / np.sqrt(np.where(curv > 0, curv, 1.0)), 1.0)
 
     start = time.perf_counter()
-    sol = scipy.optimize.minimize(
-        negll,
-        np.zeros_like(x0),
-        method="trust-exact",
-        jac=neg_grad,
-        hess=neg_hess,
-        options={"gtol": 0.1 * gtol, "maxiter": 200},
-    )
+    nit, scale = 0, curvature_scale(x)
+    # A start far from the maximum (e.g. a noise level fitted before the arm) has a curvature
+    # scale far from the solution's: pass again from the solution, rescaled, until the gradient
+    # is below gtol in the solution's own scale (one pass when starting near it).
+    for _ in range(3):
+        origin = x
+
+        def negll(z, origin=origin, scale=scale):
+            return -log_likelihood(origin + scale * z)
+
+        def neg_grad(z, origin=origin, scale=scale):
+            return -grad_hess(origin + scale * z)[0] * scale
+
+        def neg_hess(z, origin=origin, scale=scale):
+            return -grad_hess(origin + scale * z)[1] * np.outer(scale, scale)
+
+        sol = scipy.optimize.minimize(
+            negll,
+            np.zeros_like(x),
+            method="trust-exact",
+            jac=neg_grad,
+            hess=neg_hess,
+            options={"gtol": 0.1 * gtol, "maxiter": 200},
+        )
+        nit += sol.nit
+        x = origin + scale * sol.x
+        if not (np.all(np.isfinite(x)) and np.isfinite(sol.fun)):
+            break
+        scale = curvature_scale(x)
+        g, h = grad_hess(x)
+        gmax = float(np.max(np.abs(g * scale)))
+        if gmax <= gtol:
+            break
     seconds = time.perf_counter() - start
-    x = x0 + scale * sol.x
     g, h = grad_hess(x)
     gmax = float(np.max(np.abs(g * scale)))
     if not (np.all(np.isfinite(x)) and np.isfinite(sol.fun)) or gmax > gtol:
         raise NumericalError(
             f"maximum-likelihood fit did not converge ({sol.message}; scaled gradient {gmax:.2e}, "
-            f"{sol.nit} iterations)"
+            f"{nit} iterations)"
         )
     info = -h
     eig = np.linalg.eigvalsh(info * np.outer(scale, scale))
@@ -159,15 +193,15 @@ def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 
             "parameters are not identifiable from these data"
         )
     return Posterior(
-        names=model.names,
+        names=tuple(names),
         mean=x,
         cov=cov,
         engine="mle",
-        normalisation=model.normalisation,
+        normalisation=normalisation,
         diagnostics={
             "log_likelihood": float(-sol.fun),
             "scaled_gradient_max": gmax,
-            "iterations": int(sol.nit),
+            "iterations": int(nit),
             "message": str(sol.message),
             "information": information,
             "seconds": seconds,

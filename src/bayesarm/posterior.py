@@ -70,6 +70,8 @@ class Posterior:
             object.__setattr__(self, "draws", draws)
         object.__setattr__(self, "diagnostics", MappingProxyType(dict(self.diagnostics)))
 
+    # The three below assume the length layout (deviations..., lambda); for other layouts
+    # (bayesarm.points) take ``marginal`` first.
     @property
     def num_kinematic(self) -> int:
         """Number of kinematic deviations (all parameters but the trailing lambda)."""
@@ -106,6 +108,26 @@ class Posterior:
             return None
         sd = np.sqrt(np.diag(cov))
         return cov / np.outer(sd, sd)
+
+    def marginal(self, names) -> Posterior:
+        """The belief over a subset of the parameters, in the order of ``names`` (e.g. the
+        ``(deviations..., "lambda")`` block of a mixed point + length posterior, which is what
+        length predictions take)."""
+        names = tuple(names)
+        missing = [n for n in names if n not in self.names]
+        if missing:
+            raise KeyError(f"{self.engine} result has no parameter(s) {missing}")
+        idx = [self.names.index(n) for n in names]
+        return Posterior(
+            names=names,
+            mean=self.mean[idx],
+            cov=None if self.cov is None else self.cov[np.ix_(idx, idx)],
+            draws=None if self.draws is None else self.draws[..., idx],
+            engine=self.engine,
+            normalisation=self.normalisation,
+            converged=self.converged,
+            diagnostics=self.diagnostics,
+        )
 
     def as_dict(self, values: np.ndarray) -> dict[str, float]:
         """``{name: value}`` for a vector in parameter order."""

@@ -1,0 +1,279 @@
+"""Point measurements: probe positions measured by an external instrument (laser tracker, CMM)
+in its own frame, with the unknown base transform estimated jointly; alone or mixed with lengths.
+
+Model: a measured point is ``y = R(omega) p(phi, q) + t + e``, ``e ~ N(0, exp(2 lambda_points) I3)``
+independently per coordinate, where ``p`` is the probe position in the arm's base frame (the same
+:func:`bayesarm.kinematics.probe_xyz` the lengths use), ``omega`` a rotation vector and ``t`` a
+translation (m) from the base frame to the instrument's. Its log-likelihood is added to the
+length log-likelihood of :mod:`bayesarm.likelihood` (the lengths do not see the base), so a
+mixed dataset is weighed by the two noise levels, each estimated: never an unweighted sum of
+residuals.
+
+Parameter vector of a :class:`PointModel`::
+
+    (deviations..., [lambda,] base_rx, base_ry, base_rz, base_tx, base_ty, base_tz, lambda_points)
+
+with ``lambda`` only when there are lengths. :func:`fit_points` starts at the nominal (or
+length-regressed) arm, the base from a Kabsch fit of the predicted to the measured points and the
+profile lambdas, maximises the likelihood (:func:`bayesarm.mle.maximise_log_likelihood`) and
+applies FSBM (:func:`bayesarm.fsbm.fsbm_update`); ``Posterior.marginal`` gives the block that
+length predictions (:func:`bayesarm.bounds.predict`) take.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.data import LengthData
+from bayesarm.errors import DataError, as_float64, require_x64
+from bayesarm.fsbm import fsbm_update
+from bayesarm.kinematics import Arm, probe_xyz
+from bayesarm.likelihood import NORMALISATIONS, log_likelihood
+from bayesarm.mle import maximise_log_likelihood, profile_lambda
+from bayesarm.posterior import Posterior
+from bayesarm.priors import Prior, lambda_prior, make_prior
+
+__all__ = [
+    "BASE_NAMES",
+    "PointData",
+    "PointModel",
+    "fit_points",
+    "kabsch",
+    "make_point_prior",
+    "point_log_likelihood",
+    "predicted_points",
+    "rotation_matrix",
+]
+
+BASE_NAMES = ("base_rx", "base_ry", "base_rz", "base_tx", "base_ty", "base_tz")
+
+
+class PointData(NamedTuple):
+    """Measured probe positions (a pytree of arrays).
+
+    Attributes
+    ----------
+    angles, cos, sin : (n, num_joints) float64
+        Encoder readings (rad), their cosines and sines.
+    xyz : (n, 3) float64
+        Measured positions in the instrument's frame, m.
+    point : (n,) int
+        Labels, for reports.
+    """
+
+    angles: jnp.ndarray
+    cos: jnp.ndarray
+    sin: jnp.ndarray
+    xyz: jnp.ndarray
+    point: np.ndarray
+
+    @property
+    def num_points(self) -> int:
+        return int(self.xyz.shape[0])
+
+    @classmethod
+    def from_arrays(cls, angles, xyz, point=None) -> PointData:
+        """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m."""
+        angles = as_float64(angles, "point readings")
+        xyz = as_float64(xyz, "measured points")
+        if angles.ndim != 2 or xyz.shape != (angles.shape[0], 3):
+            raise DataError(
+                f"points: readings must be (n, num_joints) and positions (n, 3); got "
+                f"{angles.shape} and {xyz.shape}"
+            )
+        if angles.shape[0] == 0:
+            raise DataError("points: no measured points")
+        point = np.arange(1, angles.shape[0] + 1) if point is None else np.asarray(point, int)
+        return cls(
+            jnp.asarray(angles),
+            jnp.asarray(np.cos(angles)),
+            jnp.asarray(np.sin(angles)),
+            jnp.asarray(xyz),
+            point,
+        )
+
+
+def rotation_matrix(rotvec):
+    """Rodrigues' formula, differentiable everywhere (a series near zero)."""
+    theta2 = rotvec @ rotvec
+    small = theta2 < 1e-12
+    theta = jnp.sqrt(jnp.where(small, 1.0, theta2))
+    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(theta) / theta)
+    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(theta)) / theta**2)
+    x, y, z = rotvec
+    k = jnp.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return jnp.eye(3) + a * k + b * (k @ k)
+
+
+def predicted_points(deviation, base, arm: Arm, points: PointData):
+    """``R(omega) p(phi, q) + t`` for every measured point; (n, 3), m."""
+    table = arm.table(deviation)
+    p = jnp.stack(probe_xyz(table, points.cos, points.sin, arm.tool, arm.convention), axis=-1)
+    return p @ rotation_matrix(base[:3]).T + base[3:6]
+
+
+def point_log_likelihood(params, arm: Arm, points: PointData):
+    """Log-likelihood of the points at ``params = (deviation..., base (6), lambda_points)``."""
+    p = arm.num_free
+    r = points.xyz - predicted_points(params[:p], params[p : p + 6], arm, points)
+    n = r.size
+    lam = params[p + 6]
+    return -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(r * r) - n * lam - 0.5 * n * jnp.log(2 * jnp.pi)
+
+
+def kabsch(source, target) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, t)`` minimising ``sum |R source_i + t - target_i|^2`` (proper rotation)."""
+    source, target = np.asarray(source), np.asarray(target)
+    ms, mt = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - ms).T @ (target - mt))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, mt - rot @ ms
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PointModel:
+    """An arm, measured points and optionally lengths: one log-likelihood, their sum."""
+
+    arm: Arm
+    points: PointData
+    lengths: LengthData | None = None
+    normalisation: str = "gaussian"
+
+    def __post_init__(self):
+        require_x64()
+        if self.normalisation not in NORMALISATIONS:
+            raise DataError(f"unknown likelihood normalisation {self.normalisation!r}")
+        for label, n in (
+            ("points", self.points.angles.shape[-1]),
+            ("lengths", None if self.lengths is None else self.lengths.num_joints),
+        ):
+            if n is not None and n != self.arm.num_joints:
+                raise DataError(f"{label} have {n} joints, the arm {self.arm.num_joints}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        lam = ("lambda",) if self.lengths is not None else ()
+        return (*self.arm.free, *lam, *BASE_NAMES, "lambda_points")
+
+    @property
+    def data(self):
+        return (self.points, self.lengths)
+
+    @property
+    def log_likelihood_fn(self):
+        return _compiled(self.arm, self.normalisation, self.lengths is not None)[0]
+
+    @property
+    def grad_hessian_fn(self):
+        return _compiled(self.arm, self.normalisation, self.lengths is not None)[1]
+
+    def log_likelihood(self, params) -> float:
+        return float(self.log_likelihood_fn(jnp.asarray(params), self.data))
+
+
+def _log_likelihood(x, data, arm, normalisation, with_lengths):
+    points, lengths = data
+    p = arm.num_free
+    if not with_lengths:
+        return point_log_likelihood(x, arm, points)
+    length_part = log_likelihood(x[: p + 1], arm, lengths, normalisation)
+    return length_part + point_log_likelihood(jnp.concatenate([x[:p], x[p + 1 :]]), arm, points)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled(arm: Arm, normalisation: str, with_lengths: bool):
+    f = functools.partial(
+        _log_likelihood, arm=arm, normalisation=normalisation, with_lengths=with_lengths
+    )
+    return jax.jit(f), jax.jit(lambda x, d: (jax.grad(f)(x, d), jax.hessian(f)(x, d)))
+
+
+def make_point_prior(
+    arm: Arm,
+    *,
+    with_lengths: bool,
+    base_rotation_sd_rad: float = math.pi / 2,
+    base_translation_sd_m: float = 10.0,
+    sigma_points_mm: float = 0.05,
+    sigma_points_halfrange_mm: float = 0.025,
+    **length_prior,
+) -> Prior:
+    """The kinematic (and length lambda) prior of :func:`bayesarm.priors.make_prior`, a wide
+    zero-mean prior on the base transform (the instrument is placed anywhere), and lambda_points
+    from ``sigma_points_mm +- sigma_points_halfrange_mm`` (+- 2 sd, as for lengths)."""
+    kin = make_prior(arm, **length_prior)
+    keep = len(kin.names) if with_lengths else len(kin.names) - 1
+    lam_mean, lam_sd = lambda_prior(sigma_points_mm, sigma_points_halfrange_mm)
+    for label, v in (
+        ("base_rotation_sd_rad", base_rotation_sd_rad),
+        ("base_translation_sd_m", base_translation_sd_m),
+    ):
+        if not (math.isfinite(v) and v > 0):
+            raise DataError(f"prior {label} must be a positive number, got {v}")
+    sds = np.r_[[base_rotation_sd_rad] * 3, [base_translation_sd_m] * 3, lam_sd]
+    cov = np.zeros((keep + 7, keep + 7))
+    cov[:keep, :keep] = kin.cov[:keep, :keep]
+    cov[keep:, keep:] = np.diag(sds**2)
+    mean = np.r_[kin.mean[:keep], np.zeros(6), lam_mean]
+    return Prior(names=(*kin.names[:keep], *BASE_NAMES, "lambda_points"), mean=mean, cov=cov)
+
+
+def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
+    """MLE and FSBM posterior of a point (or mixed) model: ``(mle, fsbm)``.
+
+    Starts at the nominal arm (with lengths: the length regression), the base from a Kabsch fit
+    of the predicted to the measured points and the profile lambdas.
+
+    Raises
+    ------
+    DataError
+        Too few points to fix the base (3 non-collinear at least), or a prior over other names.
+    NumericalError
+        From the MLE or FSBM (non-convergence, non-positive-definite curvature).
+    """
+    if prior.names != model.names:
+        raise DataError(
+            f"the prior is over {prior.names}, the model's parameters are {model.names}"
+        )
+    arm, points = model.arm, model.points
+    p = arm.num_free
+    deviation = np.zeros(p)
+    head = []
+    if model.lengths is not None:
+        from bayesarm.likelihood import LengthModel
+        from bayesarm.regression import fit_regression, rms
+
+        lengths = LengthModel(arm, model.lengths, model.normalisation)
+        reg = fit_regression(lengths, scale=prior.sd[:p])
+        deviation = reg.deviation
+        resid = np.asarray(lengths.residuals_fn(jnp.asarray(deviation), model.lengths))
+        head = [profile_lambda(rms(resid), model.normalisation)]
+    nominal = predicted_points(jnp.asarray(deviation), jnp.zeros(6), arm, points)
+    centred = np.asarray(nominal) - np.asarray(nominal).mean(axis=0)
+    if points.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
+        raise DataError("points: at least 3 non-collinear probe positions are needed for the base")
+    rot, trans = kabsch(nominal, points.xyz)
+    from scipy.spatial.transform import Rotation
+
+    base = np.r_[Rotation.from_matrix(rot).as_rotvec(), trans]
+    resid = np.asarray(points.xyz - predicted_points(jnp.asarray(deviation), base, arm, points))
+    x0 = np.r_[deviation, head, base, np.log(np.sqrt(np.mean(resid**2)))]
+    data = model.data
+
+    def grad_hess(x):
+        g, h = model.grad_hessian_fn(jnp.asarray(x), data)
+        return np.asarray(g), np.asarray(h)
+
+    mle = maximise_log_likelihood(
+        model.log_likelihood, grad_hess, x0, model.names, normalisation=model.normalisation
+    )
+    fsbm = fsbm_update(grad_hess, prior, mle.mean, normalisation=model.normalisation)
+    return mle, fsbm

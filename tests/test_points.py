@@ -1,0 +1,116 @@
+"""Point measurements with an unknown base transform, alone and mixed with lengths."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bayesarm import DataError, predict
+from bayesarm.kinematics import probe_positions
+from bayesarm.points import (
+    PointData,
+    PointModel,
+    fit_points,
+    kabsch,
+    make_point_prior,
+    predicted_points,
+    rotation_matrix,
+)
+
+from helpers import simulate_lengths, six_joint_arm
+
+BASE = np.r_[Rotation.from_euler("xyz", [25, -40, 110], degrees=True).as_rotvec(), 1.2, -0.4, 0.3]
+NOISE_M = 30e-6
+
+
+def test_rotation_matrix_is_rodrigues():
+    rng = np.random.default_rng(0)
+    for v in [*rng.normal(size=(5, 3)), np.zeros(3), np.array([1e-9, 0, 0])]:
+        np.testing.assert_allclose(
+            rotation_matrix(jnp.asarray(v)), Rotation.from_rotvec(v).as_matrix(), atol=1e-14
+        )
+
+
+def test_kabsch_recovers_a_rigid_motion():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(20, 3))
+    rot = Rotation.from_rotvec(BASE[:3]).as_matrix()
+    r, t = kabsch(a, a @ rot.T + BASE[3:])
+    np.testing.assert_allclose(r, rot, atol=1e-12)
+    np.testing.assert_allclose(t, BASE[3:], atol=1e-12)
+
+
+def _simulate_points(arm, deviation, n, seed):
+    """Probe positions of the true arm in the instrument frame (rotated, shifted) plus noise,
+    computed with the 4x4-transform FK (not the point-wise path the likelihood uses)."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-np.pi, np.pi, (n, arm.num_joints))
+    p = np.asarray(probe_positions(arm.table(jnp.asarray(deviation)), q, arm.tool, arm.convention))
+    rot = Rotation.from_rotvec(BASE[:3]).as_matrix()
+    xyz = p @ rot.T + BASE[3:] + NOISE_M * rng.standard_normal(p.shape)
+    return PointData.from_arrays(q, xyz)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    arm = six_joint_arm()
+    rng = np.random.default_rng(7)
+    sd = np.where(arm.is_length(), 1e-3, 2e-3)
+    return arm, sd * rng.standard_normal(arm.num_free)
+
+
+@pytest.fixture(scope="module")
+def points_only(truth):
+    arm, deviation = truth
+    points = _simulate_points(arm, deviation, 80, seed=2)
+    model = PointModel(arm, points)
+    return model, *fit_points(model, make_point_prior(arm, with_lengths=False))
+
+
+def test_points_alone_recover_arm_and_base(truth, points_only):
+    arm, deviation = truth
+    model, mle, fsbm = points_only
+    points = model.points
+    true = np.r_[deviation, BASE, np.log(NOISE_M)]
+    z = (fsbm.mean - true) / fsbm.sd
+    assert np.all(np.abs(z) < 4), dict(zip(model.names, z.round(2), strict=True))
+    # 30 um noise, 80 points: the base is found to micrometres, lambda_points to its truth.
+    assert np.all(fsbm.sd[-4:-1] < 2e-5)
+    assert np.exp(fsbm.mean[-1]) == pytest.approx(NOISE_M, rel=0.15)
+    assert mle.diagnostics["scaled_gradient_max"] < 1e-6
+    pred = predicted_points(jnp.asarray(fsbm.mean[: arm.num_free]), fsbm.mean[-7:-1], arm, points)
+    rms = np.sqrt(np.mean((np.asarray(points.xyz) - np.asarray(pred)) ** 2))
+    assert rms == pytest.approx(NOISE_M, rel=0.15)
+
+
+def test_mixed_lengths_and_points_add_information(truth, points_only):
+    arm, deviation = truth
+    true_lengths = np.r_[deviation, np.log(2e-4)]
+    lengths = simulate_lengths(arm, true_lengths, num_lengths=200, seed=3)
+    points = points_only[0].points
+    both = PointModel(arm, points, lengths)
+    # The length noise prior declared for this arm (0.2 +- 0.1 mm, not the paper's 4 mm).
+    prior = make_point_prior(arm, with_lengths=True, sigma_mm=0.2, sigma_halfrange_mm=0.1)
+    _, fsbm = fit_points(both, prior)
+    alone = points_only[2]
+    p = arm.num_free
+    assert both.names[p] == "lambda" and both.names[-1] == "lambda_points"
+    assert np.all(fsbm.sd[:p] < alone.sd[:p])
+    # Each noise level is estimated from its own data: 0.2 mm lengths, 30 um points.
+    assert np.exp(fsbm.mean[p]) == pytest.approx(2e-4, rel=0.2)
+    assert np.exp(fsbm.mean[-1]) == pytest.approx(NOISE_M, rel=0.15)
+    z = (fsbm.mean[:p] - deviation) / fsbm.sd[:p]
+    assert np.all(np.abs(z) < 4)
+    # Length predictions take the (deviations, lambda) block.
+    block = fsbm.marginal((*arm.free, "lambda"))
+    pred = predict(arm, block, lengths)
+    assert pred.coverage() > 0.9
+
+
+def test_too_few_points_for_the_base_is_a_clear_error(truth):
+    arm, deviation = truth
+    points = _simulate_points(arm, deviation, 2, seed=5)
+    with pytest.raises(DataError, match="at least 3 non-collinear"):
+        fit_points(PointModel(arm, points), make_point_prior(arm, with_lengths=False))
+    with pytest.raises(DataError, match=r"\(n, 3\)"):
+        PointData.from_arrays(np.zeros((4, 6)), np.zeros((4, 2)))
