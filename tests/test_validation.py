@@ -65,7 +65,8 @@ def test_simulations_are_reproducible_per_index(paper_problem):
     # theta is a prior draw; lengths are near the true lengths of theta (noise exp(lambda)).
     exact = bayesarm.predicted_lengths(theta[0, :-1], paper_problem.arm, paper_problem.design)
     resid = a[1][0] - np.asarray(exact)
-    assert np.std(resid) == pytest.approx(np.exp(theta[0, -1]), rel=0.2)
+    # 440 lengths: the sample sd is within 3.5 of its relative standard errors (3.4 %).
+    assert np.std(resid) == pytest.approx(np.exp(theta[0, -1]), rel=0.12)
 
 
 @pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
@@ -106,9 +107,14 @@ def paper_gaussian(paper_problem):
 
 
 def _lambda_bias(validation, engine):
-    """Mean over simulations of (truth - posterior mean) / posterior sd of lambda."""
+    """Mean over simulations of (truth - posterior mean) / posterior sd of lambda, as reported,
+    checked against the records."""
     rec = validation.records[engine]
-    return float(np.mean((rec["theta"][:, -1] - rec["mean"][:, -1]) / rec["sd"][:, -1]))
+    z = (rec["theta"][:, -1] - rec["mean"][:, -1]) / rec["sd"][:, -1]
+    reported = validation.summary["engines"][engine]["truth_z"]["lambda"]
+    assert reported["mean"] == pytest.approx(np.mean(z), rel=1e-12)
+    assert reported["se"] == pytest.approx(np.std(z, ddof=1) / np.sqrt(z.size), rel=1e-12)
+    return reported["mean"]
 
 
 def test_laplace_map_calibration_on_the_paper_arm(paper_gaussian):

@@ -2,7 +2,8 @@
 
 Newton's method with a trust region (:func:`scipy.optimize.minimize`, ``"trust-exact"``) on the
 log-likelihood of :mod:`bayesarm.likelihood`, with its exact gradient and Hessian from JAX, in
-coordinates scaled by the curvature at the start. It starts from the regression solution with the
+coordinates scaled by the curvature (:func:`maximise_log_likelihood`, shared with
+:mod:`bayesarm.points`). It starts from the regression solution with the
 profile value of lambda (eq. (B2): the kinematic part of the MLE equals the regression).
 
 :func:`mle_fn` is the same estimate as a JAX function (optimistix's Levenberg-Marquardt for the
@@ -126,26 +127,28 @@ def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 
     )
 
 
+def _curvature_scale(h) -> np.ndarray:
+    """About one sd per parameter: ``1 / sqrt(-H_ii)`` where the curvature is negative, else 1."""
+    curv = -np.diag(h)
+    return np.where(curv > 0, 1.0 / np.sqrt(np.where(curv > 0, curv, 1.0)), 1.0)
+
+
 def maximise_log_likelihood(
     log_likelihood, grad_hess, x0, names, *, normalisation=None, gtol: float = 1e-6
 ) -> Posterior:
     """Newton with a trust region (scipy "trust-exact") from ``x0``, in coordinates scaled by the
-    curvature there; the core of :func:`fit_mle`, for any model with an exact gradient and
-    Hessian (``grad_hess(x) -> (g, H)``, numpy). Acceptance, returns and errors as
-    :func:`fit_mle`."""
+    curvature (re-scaled at the solution, see below); the core of :func:`fit_mle`, for any
+    model with an exact gradient and Hessian (``grad_hess(x) -> (g, H)``, numpy). Acceptance,
+    returns and errors as :func:`fit_mle`."""
     x = np.asarray(x0, dtype=np.float64)
-
-    def curvature_scale(v):
-        curv = -np.diag(grad_hess(v)[1])
-        return np.where(curv > 0, 1.0 / np.sqrt(np.where(curv > 0, curv, 1.0)), 1.0)
-
     start = time.perf_counter()
-    nit, scale = 0, curvature_scale(x)
+    g, h = grad_hess(x)
+    nit = 0
     # A start far from the maximum (e.g. a noise level fitted before the arm) has a curvature
     # scale far from the solution's: pass again from the solution, rescaled, until the gradient
     # is below gtol in the solution's own scale (one pass when starting near it).
     for _ in range(3):
-        origin = x
+        origin, scale = x, _curvature_scale(h)
 
         def negll(z, origin=origin, scale=scale):
             return -log_likelihood(origin + scale * z)
@@ -166,19 +169,18 @@ def maximise_log_likelihood(
         )
         nit += sol.nit
         x = origin + scale * sol.x
-        if not (np.all(np.isfinite(x)) and np.isfinite(sol.fun)):
-            break
-        scale = curvature_scale(x)
-        g, h = grad_hess(x)
-        gmax = float(np.max(np.abs(g * scale)))
-        if gmax <= gtol:
+        finite = np.all(np.isfinite(x)) and np.isfinite(sol.fun)
+        if finite:
+            g, h = grad_hess(x)
+            scale = _curvature_scale(h)
+            gmax = float(np.max(np.abs(g * scale)))
+        if not finite or gmax <= gtol:
             break
     seconds = time.perf_counter() - start
-    g, h = grad_hess(x)
-    gmax = float(np.max(np.abs(g * scale)))
-    if not (np.all(np.isfinite(x)) and np.isfinite(sol.fun)) or gmax > gtol:
+    if not finite or gmax > gtol:
+        gtext = f"{gmax:.2e}" if finite else "not finite"
         raise NumericalError(
-            f"maximum-likelihood fit did not converge ({sol.message}; scaled gradient {gmax:.2e}, "
+            f"maximum-likelihood fit did not converge ({sol.message}; scaled gradient {gtext}, "
             f"{nit} iterations)"
         )
     info = -h

@@ -30,15 +30,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from bayesarm.data import LengthData
 from bayesarm.errors import DataError, as_float64, require_x64
 from bayesarm.fsbm import fsbm_update
 from bayesarm.kinematics import Arm, probe_xyz
-from bayesarm.likelihood import NORMALISATIONS, log_likelihood
+from bayesarm.likelihood import NORMALISATIONS, LengthModel, log_likelihood
 from bayesarm.mle import maximise_log_likelihood, profile_lambda
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior, lambda_prior, make_prior
+from bayesarm.regression import fit_regression, rms
 
 __all__ = [
     "BASE_NAMES",
@@ -248,9 +250,6 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
     deviation = np.zeros(p)
     head = []
     if model.lengths is not None:
-        from bayesarm.likelihood import LengthModel
-        from bayesarm.regression import fit_regression, rms
-
         lengths = LengthModel(arm, model.lengths, model.normalisation)
         reg = fit_regression(lengths, scale=prior.sd[:p])
         deviation = reg.deviation
@@ -261,8 +260,6 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
     if points.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
         raise DataError("points: at least 3 non-collinear probe positions are needed for the base")
     rot, trans = kabsch(nominal, points.xyz)
-    from scipy.spatial.transform import Rotation
-
     base = np.r_[Rotation.from_matrix(rot).as_rotvec(), trans]
     resid = np.asarray(points.xyz - predicted_points(jnp.asarray(deviation), base, arm, points))
     x0 = np.r_[deviation, head, base, np.log(np.sqrt(np.mean(resid**2)))]

@@ -59,12 +59,11 @@ import scipy.stats
 from bayesarm.bounds import gaussian_length_moments, k_for_level, predict
 from bayesarm.data import Dataset, LengthData
 from bayesarm.errors import DataError, NumericalError, require_x64
-from bayesarm.fsbm import fsbm_moments
+from bayesarm.fsbm import fit_fsbm, fsbm_moments
 from bayesarm.kinematics import Arm
 from bayesarm.laplace import map_fn
 from bayesarm.likelihood import NORMALISATIONS, LengthModel, log_likelihood, predicted_lengths
 from bayesarm.mle import mle_fn
-from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
 __all__ = [
@@ -205,7 +204,7 @@ def _gaussian_fits_fn(problem: Problem, normalisation: str, engines=GAUSSIAN_ENG
             return {"fsbm": (mean, cov, ok_fsbm)}
         # Laplace starts at and whitens by FSBM's result (the prior's where FSBM failed).
         start = jnp.where(ok_fsbm, mean, prior_mean)
-        whiten = jnp.linalg.cholesky(jnp.where(ok_fsbm, cov, jnp.linalg.inv(prior_precision)))
+        whiten = jnp.linalg.cholesky(jnp.where(ok_fsbm, cov, jnp.asarray(problem.prior.cov)))
         xm, gm, hm, ok_map = mode(data, prior_mean, prior_precision, start, whiten)
         mean_l, cov_l, pd_l = fsbm_moments(gm, hm, xm, prior_mean, prior_precision)
         return {
@@ -357,7 +356,8 @@ def nuts_task(
     options: dict,
     num_rank_draws: int,
 ) -> dict[str, np.ndarray]:
-    """One simulation with NUTS (a Dask task): simulate, whiten by FSBM, sample, summarise.
+    """One simulation with NUTS (a Dask task): simulate, whiten by FSBM (:func:`fit_fsbm`, the
+    prior where it fails), sample, summarise.
 
     Returns the record (small arrays); the client writes it, so workers need no shared
     filesystem. A numerical failure is recorded (``ok`` False, ``message``), not raised, so a
@@ -377,13 +377,10 @@ def nuts_task(
         model = LengthModel(
             problem.arm, problem.design._replace(length=jnp.asarray(lengths)), normalisation
         )
-        mean, cov, ok = (
-            np.asarray(v[0])
-            for v in _gaussian_fits_fn(problem, normalisation)(lengths[None])["fsbm"]
-        )
-        if not ok:
-            mean, cov = problem.prior.mean, problem.prior.cov
-        whiten = Posterior(names=model.names, mean=mean, cov=cov, engine="whitening")
+        try:
+            whiten = fit_fsbm(model, problem.prior)
+        except NumericalError:  # NUTS targets the exact posterior whatever it is whitened by
+            whiten = problem.prior.to_posterior()
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 3), index)
         run = fit_nuts(key, model, problem.prior, fsbm=whiten, **options)
         diag = mcmc_diagnostics(run)
@@ -577,7 +574,7 @@ def rank_ecdf(ranks, num_rank_draws: int, *, prob: float = 0.95) -> dict:
     return {"z": z, "ecdf": ecdf, "lower": lower, "upper": upper, "ok": ok}
 
 
-def _summarise(engine: str, rec: dict, names, num_rank_draws: int, reference=None) -> dict:
+def _summarise(rec: dict, names, num_rank_draws: int, reference=None) -> dict:
     ok = rec["ok"]
     n_total, n = int(ok.size), int(ok.sum())
     p1 = len(names)
@@ -591,9 +588,11 @@ def _summarise(engine: str, rec: dict, names, num_rank_draws: int, reference=Non
         # The Gaussian engines are fitted by one program: its time is in each engine's seconds.
         out["seconds_shared_fit"] = float(rec["seconds_shared_fit"])
     if n_total - n:
+        reasons = sorted({m for m in rec.get("messages", []) if m})
+        why = f" ({'; '.join(reasons[:3])})" if reasons else ""
         out["problems"].append(
             f"{n_total - n} of {n_total} simulations failed (non-convergence or a non-positive-"
-            "definite curvature); the metrics below exclude them, which can bias them"
+            f"definite curvature){why}; the metrics below exclude them, which can bias them"
         )
     if n < 2:
         out["problems"].append("fewer than two successful simulations: nothing to summarise")
@@ -608,6 +607,13 @@ def _summarise(engine: str, rec: dict, names, num_rank_draws: int, reference=Non
         for i, name in enumerate(names):
             coverage["per_parameter"][name][key] = _coverage_entry(float(inside[:, j, i].mean()), n)
     out["coverage"] = coverage
+    # Where the truth sits, in posterior sds: 0 +- se for a calibrated engine; the sign and size
+    # of a bias the rank test may not yet resolve.
+    z = (rec["theta"][ok] - rec["mean"][ok]) / rec["sd"][ok]
+    out["truth_z"] = {
+        name: {"mean": float(np.mean(z[:, i])), "se": float(np.std(z[:, i], ddof=1) / np.sqrt(n))}
+        for i, name in enumerate(names)
+    }
     ecdf = rank_ecdf(rec["ranks"][ok], num_rank_draws, prob=1.0 - 0.05 / p1)
     out["rank_ecdf_ok"] = dict(zip(names, map(bool, ecdf["ok"]), strict=True))
     out["rank_ecdf_band_level"] = 1.0 - 0.05 / p1
@@ -680,7 +686,10 @@ class Validation:
     problem: Problem
     summary: dict
     records: dict
-    num_rank_draws: int
+
+    @property
+    def num_rank_draws(self) -> int:
+        return self.summary["num_rank_draws"]
 
     @property
     def calibrated(self) -> dict[str, bool]:
@@ -797,7 +806,6 @@ def validate(
         "levels": list(LEVELS),
         "engines": {
             e: _summarise(
-                e,
                 records[e],
                 names,
                 num_rank_draws,
@@ -808,4 +816,4 @@ def validate(
         "nuts_tasks_computed": computed,
         "seconds": time.perf_counter() - start,
     }
-    return Validation(problem, summary, records, int(num_rank_draws))
+    return Validation(problem, summary, records)
