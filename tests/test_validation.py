@@ -161,7 +161,7 @@ def test_bad_arguments_are_data_errors(paper_problem, tmp_path):
         validate(paper_problem, engines=("mcmc",), num_simulations=4)
     with pytest.raises(DataError, match="output folder"):
         validate(paper_problem, engines=("nuts",), num_simulations=4)
-    with pytest.raises(DataError, match="expected paper, six-dof or the path"):
+    with pytest.raises(DataError, match="expected paper, six-dof, six-dof-tracker or the path"):
         load_problem("no-such-arm")
 
 

@@ -1,10 +1,14 @@
-"""Artifact length data: holes, encoder readings, and the calibration/verification split.
+"""Measurements in memory: artifact lengths, probe points, and the calibration/verification split.
 
 A measurement is one placement of the probe in one hole of the artifact, for one artifact
 configuration (a placement of the plate in the workspace). Within a configuration, every pair of
 measured holes gives one length whose true value is the distance between the holes (eq. (5)-(6)).
 A pair that involves a verification hole is verification data, all others calibration data
 (paper sec. 5.5: hole 6 is the verification hole).
+
+Points are probe positions measured by an external instrument (laser tracker, CMM) in its own
+frame, each with the readings it was taken at (:mod:`bayesarm.points`); a point listed for
+verification is held out of the fit.
 
 Files on disk are read by :mod:`bayesarm.datasets`; this module holds the in-memory form.
 """
@@ -21,7 +25,7 @@ import numpy as np
 from bayesarm.errors import DataError, as_float64
 from bayesarm.kinematics import Arm
 
-__all__ = ["SPLITS", "Dataset", "LengthData"]
+__all__ = ["SPLITS", "Dataset", "LengthData", "PointData"]
 
 SPLITS = ("calibration", "verification")
 
@@ -109,14 +113,62 @@ class LengthData(NamedTuple):
         return cls.create(angles_a, angles_b, length, config=np.arange(1, m + 1))
 
 
+class PointData(NamedTuple):
+    """Measured probe positions (a pytree of arrays).
+
+    Attributes
+    ----------
+    angles, cos, sin : (n, num_joints) float64
+        Encoder readings (rad), their cosines and sines.
+    xyz : (n, 3) float64
+        Measured positions in the instrument's frame, m.
+    point : (n,) int
+        Labels, for reports.
+    """
+
+    angles: jnp.ndarray
+    cos: jnp.ndarray
+    sin: jnp.ndarray
+    xyz: jnp.ndarray
+    point: np.ndarray
+
+    @property
+    def num_points(self) -> int:
+        return int(self.xyz.shape[0])
+
+    @classmethod
+    def from_arrays(cls, angles, xyz, point=None) -> PointData:
+        """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m."""
+        angles = as_float64(angles, "point readings")
+        xyz = as_float64(xyz, "measured points")
+        if angles.ndim != 2 or xyz.shape != (angles.shape[0], 3):
+            raise DataError(
+                f"points: readings must be (n, num_joints) and positions (n, 3); got "
+                f"{angles.shape} and {xyz.shape}"
+            )
+        if angles.shape[0] == 0:
+            raise DataError("points: no measured points")
+        point = np.arange(1, angles.shape[0] + 1) if point is None else np.asarray(point, int)
+        return cls(
+            jnp.asarray(angles),
+            jnp.asarray(np.cos(angles)),
+            jnp.asarray(np.sin(angles)),
+            jnp.asarray(xyz),
+            point,
+        )
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Dataset:
-    """An arm, an artifact, the readings taken on it and the split into calibration/verification.
+    """An arm, what was measured with it, and the split into calibration/verification.
+
+    Two kinds of measurement, either or both: artifact lengths (an artifact's holes and the
+    readings taken in them) and points (probe positions measured by an external instrument).
 
     Parameters
     ----------
     arm : Arm
-    holes : (num_holes, 3) float64
+    holes : (num_holes, 3) float64, optional
         Hole centres in the artifact's frame, m.
     hole_ids : (num_holes,) int
         Hole numbers as the files use them.
@@ -128,25 +180,51 @@ class Dataset:
         Hole numbers reserved for verification: every length that involves one is verification.
     verification_pairs : tuple of (int, int)
         Hole pairs whose lengths are verification data too.
+    measured_points : PointData, optional
+        Probe positions in the instrument's frame (m) with their readings; ``None`` if none.
+    verification_points : tuple of int
+        Point numbers reserved for verification.
     prior_settings : dict
-        Keyword arguments for :func:`bayesarm.priors.make_prior` declared with the data.
+        Keyword arguments for :func:`bayesarm.priors.make_prior` (and, with points,
+        :func:`bayesarm.points.make_point_prior`) declared with the data.
     name, source : str
         For reports and messages.
     """
 
     arm: Arm
-    holes: np.ndarray
-    hole_ids: np.ndarray
-    angles: np.ndarray
-    pose_config: np.ndarray
-    pose_hole: np.ndarray
+    holes: np.ndarray | None = None
+    hole_ids: np.ndarray | None = None
+    angles: np.ndarray | None = None
+    pose_config: np.ndarray | None = None
+    pose_hole: np.ndarray | None = None
     verification_holes: tuple[int, ...] = ()
     verification_pairs: tuple[tuple[int, int], ...] = ()
+    measured_points: PointData | None = None
+    verification_points: tuple[int, ...] = ()
     prior_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
     source: str = "<memory>"
 
     def __post_init__(self):
+        length_fields = (self.holes, self.hole_ids, self.angles, self.pose_config, self.pose_hole)
+        if all(v is None for v in length_fields):
+            if self.measured_points is None:
+                raise DataError(f"{self.source}: no measurements (neither lengths nor points)")
+            if self.verification_holes or self.verification_pairs:
+                raise DataError(f"{self.source}: verification holes given, but no artifact")
+        elif any(v is None for v in length_fields):
+            raise DataError(
+                f"{self.source}: length data need holes, hole_ids, angles, pose_config and "
+                "pose_hole together"
+            )
+        else:
+            self._check_lengths()
+        if self.measured_points is not None:
+            self._check_points()
+        elif self.verification_points:
+            raise DataError(f"{self.source}: verification points given, but no points")
+
+    def _check_lengths(self):
         where = self.source
         holes = as_float64(self.holes, f"{where}: hole coordinates")
         angles = as_float64(self.angles, f"{where}: encoder readings")
@@ -206,9 +284,55 @@ class Dataset:
                     f"holes for a {split} length)"
                 )
 
+    def _check_points(self):
+        where, points = self.source, self.measured_points
+        if points.angles.shape[-1] != self.arm.num_joints:
+            raise DataError(
+                f"{where}: point readings have {points.angles.shape[-1]} joints, the arm "
+                f"{self.arm.num_joints}"
+            )
+        ids = points.point.tolist()
+        if len(set(ids)) != len(ids):
+            dup = next(i for i in ids if ids.count(i) > 1)
+            raise DataError(f"{where}: point {dup} is measured twice")
+        ver = tuple(int(v) for v in self.verification_points)
+        unknown = sorted(set(ver) - set(ids))
+        if unknown:
+            raise DataError(f"{where}: verification point(s) {unknown} are not measured points")
+        object.__setattr__(self, "verification_points", ver)
+        for split in SPLITS:
+            if self.point_data(split) is None:
+                raise DataError(
+                    f"{where}: the {split} split of the points is empty ({len(ids)} points, "
+                    f"verification points {list(ver)})"
+                )
+
+    @property
+    def has_lengths(self) -> bool:
+        return self.holes is not None
+
+    @property
+    def has_points(self) -> bool:
+        return self.measured_points is not None
+
     @property
     def num_configurations(self) -> int:
-        return len(np.unique(self.pose_config))
+        """Number of artifact configurations (0 without lengths)."""
+        return len(np.unique(self.pose_config)) if self.has_lengths else 0
+
+    def point_data(self, split: str = "calibration") -> PointData | None:
+        """The points of one split (``"calibration"``, ``"verification"`` or ``"all"``); None
+        when the dataset has no points, or none in that split."""
+        if split not in (*SPLITS, "all"):
+            raise DataError(f"unknown split {split!r}: expected one of {(*SPLITS, 'all')}")
+        if self.measured_points is None:
+            return None
+        points = self.measured_points
+        is_ver = np.isin(points.point, self.verification_points)
+        keep = np.ones_like(is_ver) if split == "all" else is_ver == (split == "verification")
+        if not keep.any():
+            return None
+        return PointData(*(v[keep] for v in points))
 
     def artifact_lengths(self) -> dict[tuple[int, int], float]:
         """True length of every hole pair (m), keyed by (hole_a, hole_b) with hole_a < hole_b."""
@@ -221,6 +345,8 @@ class Dataset:
         """The lengths of one split (``"calibration"``, ``"verification"`` or ``"all"``)."""
         if split not in (*SPLITS, "all"):
             raise DataError(f"unknown split {split!r}: expected one of {(*SPLITS, 'all')}")
+        if not self.has_lengths:
+            raise DataError(f"{self.source}: the dataset has no artifact lengths (points only)")
         true = self.artifact_lengths()
         ver, ver_pairs = set(self.verification_holes), set(self.verification_pairs)
         rows = []

@@ -176,6 +176,25 @@ def maximise_log_likelihood(
             gmax = float(np.max(np.abs(g * scale)))
         if not finite or gmax <= gtol:
             break
+    polish = 0
+    if finite and gmax > gtol and np.linalg.eigvalsh(-h)[0] > 0:
+        # Very precise data (um noise on metre-sized positions) resolve the log-likelihood only
+        # to ~1e-9 absolute, so the trust region, which compares function values, can stop
+        # short of gtol; the exact gradient is resolved far better. Finish with plain Newton
+        # steps, each kept only if it lowers the scaled gradient (quadratic convergence when
+        # -H is positive definite near the maximum).
+        for _ in range(5):
+            try:
+                step = np.linalg.solve(h, -g)
+            except np.linalg.LinAlgError:
+                break
+            g_new, h_new = grad_hess(x + step)
+            g_scaled = float(np.max(np.abs(g_new * _curvature_scale(h_new))))
+            if not (np.all(np.isfinite(g_new)) and g_scaled < gmax):
+                break
+            x, g, h, gmax, polish = x + step, g_new, h_new, g_scaled, polish + 1
+            if gmax <= gtol:
+                break
     seconds = time.perf_counter() - start
     if not finite or gmax > gtol:
         gtext = f"{gmax:.2e}" if finite else "not finite"
@@ -201,10 +220,11 @@ def maximise_log_likelihood(
         engine="mle",
         normalisation=normalisation,
         diagnostics={
-            "log_likelihood": float(-sol.fun),
+            "log_likelihood": float(log_likelihood(x)),
             "scaled_gradient_max": gmax,
             "iterations": int(nit),
             "message": str(sol.message),
+            "newton_polish_steps": polish,
             "information": information,
             "seconds": seconds,
         },

@@ -1,7 +1,10 @@
 """The pipelines end to end: the paper's (regression, MLE, prior, FSBM, bounds on both splits),
 and the comparison of FSBM with NUTS on the same likelihood.
 
-``calibrate(dataset)`` is what ``bayesarm calibrate`` runs and what reports are made from.
+``calibrate(dataset)`` is what ``bayesarm calibrate`` runs and what reports are made from. A
+dataset with points (alone or with lengths) goes through the same steps on a
+:class:`bayesarm.points.PointModel` (base transform estimated jointly); it has no regression
+step (the unweighted least squares of the paper would mix lengths and points).
 """
 
 from __future__ import annotations
@@ -16,6 +19,15 @@ from bayesarm.errors import DataError
 from bayesarm.fsbm import fit_fsbm
 from bayesarm.likelihood import LengthModel
 from bayesarm.mle import fit_mle
+from bayesarm.points import (
+    PointModel,
+    PointPrediction,
+    fit_points,
+    make_point_prior,
+    nominal_points_fit,
+    point_names,
+    predict_points,
+)
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior, make_prior
 from bayesarm.regression import fit_regression
@@ -27,16 +39,17 @@ __all__ = ["Calibration", "Comparison", "calibrate", "compare", "prior_for"]
 class Calibration:
     """Everything one calibration run produced; beliefs are :class:`Posterior` objects.
 
-    ``nominal`` is the nominal arm as a point estimate (zero deviations, prior lambda).
+    ``nominal`` is the nominal arm as a point estimate (zero deviations, prior lambda; with
+    points, the base placed by a Kabsch fit). ``regression`` is None for a dataset with points.
     ``warnings`` are sentences about results that stand but need care (e.g. a free set the data
     cannot identify).
     """
 
     dataset: Dataset
-    model: LengthModel
+    model: LengthModel | PointModel
     prior: Prior
     nominal: Posterior
-    regression: Posterior
+    regression: Posterior | None
     mle: Posterior
     fsbm: Posterior
     k: float
@@ -44,29 +57,63 @@ class Calibration:
 
     @property
     def beliefs(self) -> dict[str, Posterior]:
-        return {
+        beliefs = {
             "nominal": self.nominal,
             "regression": self.regression,
             "prior": self.prior.to_posterior(),
             "mle": self.mle,
             "fsbm": self.fsbm,
         }
+        return {name: b for name, b in beliefs.items() if b is not None}
+
+    def predict_lengths(self, belief: Posterior) -> dict[str, LengthPrediction]:
+        """``{split: LengthPrediction}`` of the dataset's lengths under ``belief`` (over the
+        model's parameters, or only the length block); empty without lengths."""
+        if not self.dataset.has_lengths:
+            return {}
+        arm = self.dataset.arm
+        block = belief.marginal((*arm.free, "lambda"))
+        return {s: predict(arm, block, self.dataset.lengths(s), k=self.k) for s in SPLITS}
+
+    def predict_points(self, belief: Posterior) -> dict[str, PointPrediction]:
+        """``{split: PointPrediction}`` of the dataset's points under ``belief``; empty without
+        points."""
+        if not self.dataset.has_points:
+            return {}
+        arm = self.dataset.arm
+        block = belief.marginal(point_names(arm))
+        return {s: predict_points(arm, block, self.dataset.point_data(s), k=self.k) for s in SPLITS}
 
     @functools.cached_property
     def predictions(self) -> dict[str, dict[str, LengthPrediction]]:
-        """``{belief: {split: LengthPrediction}}`` for every belief and both splits."""
-        arm = self.dataset.arm
-        data = {split: self.dataset.lengths(split) for split in SPLITS}
-        return {
-            name: {split: predict(arm, belief, data[split], k=self.k) for split in SPLITS}
-            for name, belief in self.beliefs.items()
-        }
+        """``{belief: {split: LengthPrediction}}`` for every belief and both splits (empty for a
+        points-only dataset)."""
+        if not self.dataset.has_lengths:
+            return {}
+        return {name: self.predict_lengths(b) for name, b in self.beliefs.items()}
+
+    @functools.cached_property
+    def point_predictions(self) -> dict[str, dict[str, PointPrediction]]:
+        """``{belief: {split: PointPrediction}}`` for every belief that places the base (not the
+        prior: its base is unknown) and both splits; empty without points."""
+        if not self.dataset.has_points:
+            return {}
+        return {name: self.predict_points(b) for name, b in self.beliefs.items() if name != "prior"}
 
 
 def prior_for(dataset: Dataset, **overrides) -> Prior:
-    """The prior declared with the dataset, with keyword overrides (None = keep)."""
+    """The prior declared with the dataset, with keyword overrides (None = keep); with points,
+    :func:`bayesarm.points.make_point_prior` (the base and the point noise level too)."""
     settings = dict(dataset.prior_settings)
-    settings.update({k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if not dataset.has_lengths and "sigma_mm" in overrides:
+        raise DataError(
+            f"{dataset.source}: the prior sigma of a length was given, but the dataset has no "
+            "lengths (set sigma_points_mm in [prior] for the point noise)"
+        )
+    settings.update(overrides)
+    if dataset.has_points:
+        return make_point_prior(dataset.arm, with_lengths=dataset.has_lengths, **settings)
     return make_prior(dataset.arm, **settings)
 
 
@@ -101,9 +148,11 @@ def calibrate(
         On bad input or a failed fit; nothing is returned half-done.
     """
     dataset = paper_dataset() if dataset is None else dataset
-    model = LengthModel(dataset.arm, dataset.lengths("calibration"), normalisation)
     if prior is None:
         prior = prior_for(dataset, **prior_overrides)
+    if dataset.has_points:
+        return _calibrate_points(dataset, normalisation, k, prior)
+    model = LengthModel(dataset.arm, dataset.lengths("calibration"), normalisation)
     if prior.names != model.names:
         raise DataError(
             f"the prior is over {prior.names}, the model's parameters are {model.names}"
@@ -129,6 +178,22 @@ def calibrate(
     )
 
 
+def _calibrate_points(dataset: Dataset, normalisation: str, k: float, prior: Prior) -> Calibration:
+    """MLE and FSBM of a dataset with points (and perhaps lengths), see :func:`fit_points`."""
+    lengths = dataset.lengths("calibration") if dataset.has_lengths else None
+    model = PointModel(dataset.arm, dataset.point_data("calibration"), lengths, normalisation)
+    mle, fsbm = fit_points(model, prior)
+    nominal = nominal_points_fit(model, prior)
+    notes = []
+    if mle.cov is None:
+        notes.append(
+            f"the information matrix at the MLE is {mle.diagnostics['information']}: FSBM's "
+            "mean along the unidentified directions rests on the prior; `bayesarm identify` "
+            "shows which parameters to fix"
+        )
+    return Calibration(dataset, model, prior, nominal, None, mle, fsbm, float(k), tuple(notes))
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Comparison:
     """FSBM (and the prior) against NUTS on the same likelihood, with a NUTS-vs-NUTS noise floor.
@@ -149,12 +214,20 @@ class Comparison:
 
     @functools.cached_property
     def predictions(self) -> dict[str, dict[str, LengthPrediction]]:
-        """``{"fsbm"|"nuts": {split: LengthPrediction}}``; NUTS's from its posterior predictive."""
-        ds, k = self.calibration.dataset, self.calibration.k
-        return {
-            "fsbm": self.calibration.predictions["fsbm"],
-            "nuts": {s: predict(ds.arm, self.nuts, ds.lengths(s), k=k) for s in SPLITS},
-        }
+        """``{"fsbm"|"nuts": {split: LengthPrediction}}``; NUTS's from its posterior predictive
+        (empty for a points-only dataset)."""
+        cal = self.calibration
+        if not cal.dataset.has_lengths:
+            return {}
+        return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict_lengths(self.nuts)}
+
+    @functools.cached_property
+    def point_predictions(self) -> dict[str, dict[str, PointPrediction]]:
+        """As :attr:`predictions`, for the points (empty without points)."""
+        cal = self.calibration
+        if not cal.dataset.has_points:
+            return {}
+        return {"fsbm": cal.point_predictions["fsbm"], "nuts": cal.predict_points(self.nuts)}
 
 
 def compare(

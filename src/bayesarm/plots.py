@@ -25,6 +25,7 @@ __all__ = [
     "plot_length_errors",
     "plot_marginals",
     "plot_pairs",
+    "plot_point_errors",
     "plot_rank_ecdf",
     "plot_sd_components",
     "plot_trace_rank",
@@ -128,11 +129,43 @@ def plot_errors_with_bounds(preds: dict[str, LengthPrediction], title: str) -> F
     return fig
 
 
+def plot_point_errors(preds: dict, title: str) -> Figure:
+    """Measured minus predicted coordinates of every point with their +-k sd bounds, one panel
+    per axis, splits side by side (verification shaded); coordinates outside in red."""
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for c, ax in enumerate(axes):
+        x0, sizes, labels, k = 0, [], [], None
+        for split, pred in preds.items():
+            k = pred.k
+            err = pred.error[:, c] * 1e3
+            half = pred.k * pred.sd[:, c] * 1e3
+            x = np.arange(x0, x0 + len(err))
+            ax.fill_between(x, -half, half, step="mid", color="C0", alpha=0.25, lw=0)
+            inside = np.abs(err) <= half
+            ax.plot(x[inside], err[inside], ".", ms=4, color="C0")
+            ax.plot(x[~inside], err[~inside], "x", ms=5, color="C3")
+            sizes.append(len(err))
+            within = 100 * np.mean(pred.covered[:, c])
+            labels.append(f"{split}: {within:.1f} % within")
+            x0 += len(err)
+        _finish_splits(
+            ax,
+            sizes,
+            labels,
+            "point (file order)" if c == 2 else "",
+            f"{'xyz'[c]} error (mm)",
+            f"{title}: measured - predicted, +-{k:g} sd bounds (band)" if c == 0 else "",
+        )
+    return fig
+
+
 def _display(name: str) -> tuple[float, str]:
-    """Scale and unit for showing a parameter: mm for lengths, mrad for angles, lambda as is."""
-    if name == "lambda":
+    """Scale and unit for showing a parameter: mm for lengths, mrad for angles, log m for the
+    noise levels."""
+    if name in ("lambda", "lambda_points"):
         return 1.0, "log m"
-    if is_length_parameter(name):
+    if is_length_parameter(name) or name.startswith("base_t"):
         return 1e3, "mm"
     return 1e3, "mrad"
 

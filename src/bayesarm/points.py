@@ -25,15 +25,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bayesarm.data import LengthData
-from bayesarm.errors import DataError, as_float64, require_x64
+from bayesarm.data import LengthData, PointData
+from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.fsbm import fsbm_update
 from bayesarm.kinematics import Arm, probe_xyz
 from bayesarm.likelihood import NORMALISATIONS, LengthModel, log_likelihood
@@ -46,10 +45,14 @@ __all__ = [
     "BASE_NAMES",
     "PointData",
     "PointModel",
+    "PointPrediction",
     "fit_points",
     "kabsch",
     "make_point_prior",
+    "nominal_points_fit",
     "point_log_likelihood",
+    "point_names",
+    "predict_points",
     "predicted_points",
     "rotation_matrix",
 ]
@@ -57,49 +60,10 @@ __all__ = [
 BASE_NAMES = ("base_rx", "base_ry", "base_rz", "base_tx", "base_ty", "base_tz")
 
 
-class PointData(NamedTuple):
-    """Measured probe positions (a pytree of arrays).
-
-    Attributes
-    ----------
-    angles, cos, sin : (n, num_joints) float64
-        Encoder readings (rad), their cosines and sines.
-    xyz : (n, 3) float64
-        Measured positions in the instrument's frame, m.
-    point : (n,) int
-        Labels, for reports.
-    """
-
-    angles: jnp.ndarray
-    cos: jnp.ndarray
-    sin: jnp.ndarray
-    xyz: jnp.ndarray
-    point: np.ndarray
-
-    @property
-    def num_points(self) -> int:
-        return int(self.xyz.shape[0])
-
-    @classmethod
-    def from_arrays(cls, angles, xyz, point=None) -> PointData:
-        """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m."""
-        angles = as_float64(angles, "point readings")
-        xyz = as_float64(xyz, "measured points")
-        if angles.ndim != 2 or xyz.shape != (angles.shape[0], 3):
-            raise DataError(
-                f"points: readings must be (n, num_joints) and positions (n, 3); got "
-                f"{angles.shape} and {xyz.shape}"
-            )
-        if angles.shape[0] == 0:
-            raise DataError("points: no measured points")
-        point = np.arange(1, angles.shape[0] + 1) if point is None else np.asarray(point, int)
-        return cls(
-            jnp.asarray(angles),
-            jnp.asarray(np.cos(angles)),
-            jnp.asarray(np.sin(angles)),
-            jnp.asarray(xyz),
-            point,
-        )
+def point_names(arm: Arm) -> tuple[str, ...]:
+    """The parameters a point prediction takes: ``(deviations..., base (6), lambda_points)``
+    (``Posterior.marginal`` of a mixed result gives them)."""
+    return (*arm.free, *BASE_NAMES, "lambda_points")
 
 
 def rotation_matrix(rotvec):
@@ -228,6 +192,29 @@ def make_point_prior(
     return Prior(names=(*kin.names[:keep], *BASE_NAMES, "lambda_points"), mean=mean, cov=cov)
 
 
+def _place_base(arm: Arm, points: PointData, deviation) -> tuple[np.ndarray, float]:
+    """The base transform (rotation vector, translation) that best places the arm's predicted
+    points on the measured ones (Kabsch), and the log RMS coordinate residual there."""
+    nominal = np.asarray(predicted_points(jnp.asarray(deviation), jnp.zeros(6), arm, points))
+    centred = nominal - nominal.mean(axis=0)
+    if points.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
+        raise DataError("points: at least 3 non-collinear probe positions are needed for the base")
+    rot, trans = kabsch(nominal, points.xyz)
+    base = np.r_[Rotation.from_matrix(rot).as_rotvec(), trans]
+    resid = np.asarray(points.xyz - predicted_points(jnp.asarray(deviation), base, arm, points))
+    return base, float(np.log(np.sqrt(np.mean(resid**2))))
+
+
+def nominal_points_fit(model: PointModel, prior: Prior) -> Posterior:
+    """The nominal arm placed as well as it can be: zero deviations, the base fitted to the
+    measured points (Kabsch), lambda_points from their RMS residual, the length lambda at its
+    prior mean. A point estimate (``engine="nominal"``), what calibration improves on."""
+    base, lam_points = _place_base(model.arm, model.points, np.zeros(model.arm.num_free))
+    lam = [prior.mean[model.names.index("lambda")]] if model.lengths is not None else []
+    mean = np.r_[np.zeros(model.arm.num_free), lam, base, lam_points]
+    return Posterior(names=model.names, mean=mean, engine="nominal")
+
+
 def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
     """MLE and FSBM posterior of a point (or mixed) model: ``(mle, fsbm)``.
 
@@ -255,14 +242,8 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
         deviation = reg.deviation
         resid = np.asarray(lengths.residuals_fn(jnp.asarray(deviation), model.lengths))
         head = [profile_lambda(rms(resid), model.normalisation)]
-    nominal = predicted_points(jnp.asarray(deviation), jnp.zeros(6), arm, points)
-    centred = np.asarray(nominal) - np.asarray(nominal).mean(axis=0)
-    if points.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
-        raise DataError("points: at least 3 non-collinear probe positions are needed for the base")
-    rot, trans = kabsch(nominal, points.xyz)
-    base = np.r_[Rotation.from_matrix(rot).as_rotvec(), trans]
-    resid = np.asarray(points.xyz - predicted_points(jnp.asarray(deviation), base, arm, points))
-    x0 = np.r_[deviation, head, base, np.log(np.sqrt(np.mean(resid**2)))]
+    base, lam_points = _place_base(arm, points, deviation)
+    x0 = np.r_[deviation, head, base, lam_points]
     data = model.data
 
     def grad_hess(x):
@@ -274,3 +255,106 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
     )
     fsbm = fsbm_update(grad_hess, prior, mle.mean, normalisation=model.normalisation)
     return mle, fsbm
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PointPrediction:
+    """Predicted positions of measured points in the instrument's frame, with uncertainty (m).
+
+    Per coordinate, as for lengths (eq. (27)): ``sd^2 = s1^2 + s2 + s3`` with ``s1`` the noise
+    sd ``exp(E lambda_points)``, ``s2`` its uncertainty and ``s3`` (n, 3) the variance from the
+    arm and base (first order for a Gaussian belief, exact over draws). Bounds are
+    ``mean +- k sd`` per coordinate.
+    """
+
+    data: PointData
+    mean: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    s3: np.ndarray
+    k: float
+    engine: str
+
+    @property
+    def sd(self) -> np.ndarray:
+        return np.sqrt(self.s1**2 + self.s2 + self.s3)
+
+    @property
+    def error(self) -> np.ndarray:
+        """Measured minus predicted position, (n, 3), m."""
+        return np.asarray(self.data.xyz) - self.mean
+
+    @property
+    def covered(self) -> np.ndarray:
+        """(n, 3): whether each measured coordinate lies within its bounds."""
+        return np.abs(self.error) <= self.k * self.sd
+
+    def coverage(self) -> float:
+        """Fraction of measured coordinates within the +-k sd bounds."""
+        return float(np.mean(self.covered))
+
+    def rms_error(self) -> float:
+        """RMS of the 3-D distance between measured and predicted points (m)."""
+        return float(np.sqrt(np.mean(np.sum(self.error**2, axis=-1))))
+
+    def summary_mm(self) -> dict[str, float]:
+        """Per coordinate, mm: s1, sqrt(mean s2), mean sqrt(s3), mean total sd."""
+        return {
+            "s1": float(np.mean(self.s1) * 1e3),
+            "s2": float(np.sqrt(np.mean(self.s2)) * 1e3),
+            "s3": float(np.mean(np.sqrt(self.s3)) * 1e3),
+            "total_mean": float(np.mean(self.sd) * 1e3),
+        }
+
+
+@functools.lru_cache(maxsize=16)
+def _point_moment_fns(arm: Arm):
+    p = arm.num_free
+
+    def positions(x, points):
+        return predicted_points(x[:p], x[p : p + 6], arm, points)
+
+    def gaussian(mean, cov, points):
+        xyz = positions(mean, points)
+        jac = jax.jacfwd(positions)(mean, points)[..., : p + 6]  # (n, 3, p + 6)
+        s3 = jnp.einsum("nci,ij,ncj->nc", jac, cov[: p + 6, : p + 6], jac)
+        lam = mean[p + 6]
+        s1 = jnp.full_like(xyz, jnp.exp(lam))
+        s2 = jnp.full_like(xyz, jnp.exp(2 * lam) * cov[p + 6, p + 6])
+        return xyz, s1, s2, s3
+
+    return jax.jit(gaussian), jax.jit(jax.vmap(positions, in_axes=(0, None)))
+
+
+def predict_points(
+    arm: Arm, belief: Posterior, points: PointData, *, k: float = 2.0
+) -> PointPrediction:
+    """Predicted positions of ``points`` with per-coordinate sds and +-k sd bounds.
+
+    ``belief`` is over :func:`point_names` (take ``marginal`` of a mixed result); draws are used
+    if present, else the covariance, else the mean as a point estimate.
+    """
+    require_x64()
+    names = point_names(arm)
+    if belief.names != names:
+        raise DataError(f"belief is over {belief.names}; point predictions take {names}")
+    if not (np.isfinite(k) and k > 0):
+        raise DataError(f"k must be a positive number of sds, got {k}")
+    gaussian_fn, batch_fn = _point_moment_fns(arm)
+    if belief.draws is not None:
+        flat = belief.draws.reshape(-1, len(names))
+        xyz = np.asarray(batch_fn(jnp.asarray(flat), points))
+        noise = np.exp(flat[:, -1])
+        mean = xyz.mean(axis=0)
+        s1 = np.full_like(mean, noise.mean())
+        s2 = np.full_like(mean, noise.var(ddof=1))
+        s3 = xyz.var(axis=0, ddof=1)
+    else:
+        cov = np.zeros((len(names),) * 2) if belief.cov is None else belief.cov
+        mean, s1, s2, s3 = (
+            np.asarray(v) for v in gaussian_fn(jnp.asarray(belief.mean), jnp.asarray(cov), points)
+        )
+    result = PointPrediction(points, mean, s1, s2, s3, float(k), belief.engine)
+    if not (np.all(np.isfinite(result.sd)) and np.all(np.isfinite(mean))):
+        raise NumericalError(f"{belief.engine}: predicted points or sds are not finite")
+    return result

@@ -23,8 +23,10 @@ from bayesarm.plots import (
     plot_length_errors,
     plot_marginals,
     plot_pairs,
+    plot_point_errors,
     plot_trace_rank,
 )
+from bayesarm.points import BASE_NAMES, rotation_matrix
 from bayesarm.posterior import Posterior
 
 __all__ = [
@@ -42,19 +44,45 @@ __all__ = [
 ]
 
 
-def _rms_mm(cal: Calibration, belief: str) -> dict[str, float]:
-    return {s: cal.predictions[belief][s].rms_error() * 1e3 for s in SPLITS}
+def _length_entry(preds: dict) -> dict:
+    """RMS error, sd components and coverage of the lengths of both splits (mm)."""
+    return {
+        "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
+        "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
+        "coverage": {s: preds[s].coverage() for s in SPLITS},
+    }
+
+
+def _point_entry(preds: dict) -> dict:
+    """RMS 3-D error, per-coordinate sd components and coverage of the points (mm)."""
+    return {
+        "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
+        "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
+        "coverage": {s: preds[s].coverage() for s in SPLITS},
+    }
 
 
 def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
-    preds = cal.predictions[name]
-    return {
+    entry = {
         "mean": belief.as_dict(belief.mean),
         "sd": belief.as_dict(belief.sd),
         "corr": belief.corr.tolist(),
-        "rms_mm": _rms_mm(cal, name),
-        "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
-        "coverage": {s: preds[s].coverage() for s in SPLITS},
+    }
+    if name in cal.predictions:
+        entry.update(_length_entry(cal.predictions[name]))
+    if name in cal.point_predictions:
+        entry["points"] = _point_entry(cal.point_predictions[name])
+    return entry
+
+
+def _base_entry(belief: Posterior) -> dict:
+    """The instrument frame from the arm's base: ``y = R x + t``, with sds (rad, m)."""
+    rotvec = belief.marginal(BASE_NAMES[:3]).mean
+    return {
+        "rotation_vector_rad": rotvec.tolist(),
+        "matrix": np.asarray(rotation_matrix(rotvec)).tolist(),
+        "translation_m": belief.marginal(BASE_NAMES[3:]).mean.tolist(),
+        "sd": belief.marginal(BASE_NAMES).as_dict(belief.marginal(BASE_NAMES).sd),
     }
 
 
@@ -68,39 +96,53 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
     """The report as a JSON-ready dict (keys documented in the README)."""
     ds = cal.dataset
     names = list(cal.model.names)
+    free = ds.arm.free
     reg, mle = cal.regression, cal.mle
+    dataset = {"name": ds.name, "source": ds.source}
+    if ds.has_lengths:
+        dataset["num_lengths"] = {s: ds.lengths(s).num_lengths for s in SPLITS}
+        dataset["num_configurations"] = ds.num_configurations
+        dataset["verification_holes"] = list(ds.verification_holes)
+    if ds.has_points:
+        dataset["num_points"] = {s: ds.point_data(s).num_points for s in SPLITS}
+        dataset["verification_points"] = list(ds.verification_points)
+    nominal = {}
+    if ds.has_lengths:
+        nominal["rms_mm"] = _length_entry(cal.predictions["nominal"])["rms_mm"]
+    if ds.has_points:
+        nominal["points"] = {"rms_mm": _point_entry(cal.point_predictions["nominal"])["rms_mm"]}
     report = {
         "bayesarm_version": _version(),
-        "dataset": {
-            "name": ds.name,
-            "source": ds.source,
-            "num_lengths": {s: ds.lengths(s).num_lengths for s in SPLITS},
-            "num_configurations": ds.num_configurations,
-            "verification_holes": list(ds.verification_holes),
-        },
+        "dataset": dataset,
         "likelihood": cal.model.normalisation,
         "k": cal.k,
         "level": math.erf(cal.k / math.sqrt(2.0)),
         "param_names": names,
-        "nominal": {"rms_mm": _rms_mm(cal, "nominal")},
-        "regression": {
-            "deviation": dict(zip(names[:-1], reg.deviation.tolist(), strict=True)),
-            "rms_mm": _rms_mm(cal, "regression"),
+        "nominal": nominal,
+    }
+    if reg is not None:
+        report["regression"] = {
+            "deviation": dict(zip(free, reg.deviation.tolist(), strict=True)),
+            "rms_mm": _length_entry(cal.predictions["regression"])["rms_mm"],
             "converged": reg.converged,
             "nfev": reg.diagnostics["nfev"],
             "jacobian_rank": reg.diagnostics["jacobian_rank"],
-        },
-        "mle": {
-            "deviation": dict(zip(names[:-1], mle.deviation.tolist(), strict=True)),
-            "lambda": mle.lam,
-            "sigma_mm": math.exp(mle.lam) * 1e3,
-            "log_likelihood": mle.diagnostics["log_likelihood"],
-            "information": mle.diagnostics["information"],
-        },
-        "warnings": list(cal.warnings),
-        "prior": _belief_entry(cal, "prior", cal.prior.to_posterior()),
-        "fsbm": _belief_entry(cal, "fsbm", cal.fsbm),
+        }
+    report["mle"] = {
+        "deviation": mle.marginal(free).as_dict(mle.marginal(free).mean),
+        "log_likelihood": mle.diagnostics["log_likelihood"],
+        "information": mle.diagnostics["information"],
     }
+    if ds.has_lengths:
+        lam = float(mle.marginal(["lambda"]).mean[0])
+        report["mle"].update({"lambda": lam, "sigma_mm": math.exp(lam) * 1e3})
+    if ds.has_points:
+        lam = float(mle.marginal(["lambda_points"]).mean[0])
+        report["mle"].update({"lambda_points": lam, "sigma_points_mm": math.exp(lam) * 1e3})
+        report["base"] = _base_entry(cal.fsbm)
+    report["warnings"] = list(cal.warnings)
+    report["prior"] = _belief_entry(cal, "prior", cal.prior.to_posterior())
+    report["fsbm"] = _belief_entry(cal, "fsbm", cal.fsbm)
     if sensitivity is not None:
         report["sensitivity"] = sensitivity
     return report
@@ -108,18 +150,24 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
 
 def calibration_figures(cal: Calibration) -> dict[str, object]:
     """``{file name: matplotlib Figure}``: Fig. 5 (regression errors), Figs. 8 and 9 (prior and
-    FSBM errors with bounds)."""
+    FSBM errors with bounds) for lengths; FSBM point errors with bounds for points."""
     preds = cal.predictions
     norm = cal.model.normalisation
-    return {
-        "regression_errors.png": plot_length_errors(
+    figures = {}
+    if "regression" in preds:
+        figures["regression_errors.png"] = plot_length_errors(
             preds["regression"], "Regression length errors"
-        ),
-        "prior_bounds.png": plot_errors_with_bounds(preds["prior"], "Prior"),
-        "fsbm_bounds.png": plot_errors_with_bounds(
+        )
+    if preds:
+        figures["prior_bounds.png"] = plot_errors_with_bounds(preds["prior"], "Prior")
+        figures["fsbm_bounds.png"] = plot_errors_with_bounds(
             preds["fsbm"], f"FSBM posterior ({norm} likelihood)"
-        ),
-    }
+        )
+    if cal.point_predictions:
+        figures["fsbm_point_errors.png"] = plot_point_errors(
+            cal.point_predictions["fsbm"], "FSBM posterior, points"
+        )
+    return figures
 
 
 def write_outputs(out_dir: str | Path, files: dict[str, bytes]) -> list[Path]:
@@ -161,15 +209,31 @@ def calibrated_arm_toml(cal: Calibration) -> str:
     from bayesarm.datasets import arm_to_toml
 
     ds, fsbm = cal.dataset, cal.fsbm
-    calibrated = ds.arm.with_nominal(np.asarray(ds.arm.table(fsbm.deviation)))
+    deviation = fsbm.marginal(ds.arm.free).mean
+    calibrated = ds.arm.with_nominal(np.asarray(ds.arm.table(deviation)))
     sd = ", ".join(f"{n} {v:.3g}" for n, v in zip(fsbm.names, fsbm.sd, strict=True))
     header = (
         f"Calibrated by bayesarm {_version()}: FSBM posterior mean ({cal.model.normalisation} "
         f"likelihood) of dataset {ds.name!r}\n({ds.source}).\n"
-        f"Posterior sds (m, rad; lambda log m): {sd}\n"
-        f"The length sd exp(lambda) is {np.exp(fsbm.lam) * 1e3:.4f} mm."
+        f"Posterior sds (m, rad; lambda log m): {sd}"
     )
-    return arm_to_toml(calibrated, header=header)
+    for name, label in (("lambda", "a length"), ("lambda_points", "a point coordinate")):
+        if name in fsbm.names:
+            sigma = math.exp(fsbm.marginal([name]).mean[0]) * 1e3
+            header += f"\nThe sd of {label}, exp({name}), is {sigma:.4f} mm."
+    text = arm_to_toml(calibrated, header=header)
+    if ds.has_points:
+        base = _base_entry(fsbm)
+        rows = ",\n".join(f"  {json.dumps(r)}" for r in base["matrix"])
+        text += (
+            "\n# The instrument's frame from the arm's base, y = R x + t (FSBM mean; sds in\n"
+            "# report.json). The arm loader ignores it: new points re-estimate the base.\n"
+            "[base]\n"
+            f"rotation_vector_rad = {json.dumps(base['rotation_vector_rad'])}\n"
+            f"translation_m = {json.dumps(base['translation_m'])}\n"
+            f"matrix = [\n{rows},\n]\n"
+        )
+    return text
 
 
 def render(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict[str, bytes]:
@@ -188,29 +252,57 @@ def render_comparison(comp: Comparison) -> dict[str, bytes]:
 def format_summary(cal: Calibration) -> str:
     """A short human summary of a calibration (what the CLI prints)."""
     rep = calibration_report(cal)
+    ds = rep["dataset"]
+    what = []
+    if "num_lengths" in ds:
+        n = ds["num_lengths"]
+        what.append(f"{n['calibration']} calibration, {n['verification']} verification lengths")
+    if "num_points" in ds:
+        n = ds["num_points"]
+        what.append(f"{n['calibration']} calibration, {n['verification']} verification points")
     lines = [
-        f"bayesarm calibrate: {rep['dataset']['name']} "
-        f"({rep['dataset']['num_lengths']['calibration']} calibration, "
-        f"{rep['dataset']['num_lengths']['verification']} verification lengths), "
-        f"{rep['likelihood']} likelihood, bounds +-{cal.k:g} sd ({100 * rep['level']:.1f} %)",
-        f"{'':14s}{'RMS cal':>9s}{'RMS ver':>9s}{'s1':>8s}{'sqrt s2':>9s}{'s3':>7s}"
-        f"{'cover cal':>11s}{'cover ver':>11s}   (mm, %)",
+        f"bayesarm calibrate: {ds['name']} ({'; '.join(what)}), {rep['likelihood']} likelihood, "
+        f"bounds +-{cal.k:g} sd ({100 * rep['level']:.1f} %)"
     ]
-    for key in ("nominal", "regression", "prior", "fsbm"):
-        r = rep[key]["rms_mm"]
-        row = f"{key:14s}{r['calibration']:9.3f}{r['verification']:9.3f}"
-        if key in ("prior", "fsbm"):
-            sig = rep[key]["sigma_mm"]["verification"]
-            cov = rep[key]["coverage"]
-            row += (
+    header = (
+        f"{'':14s}{'RMS cal':>9s}{'RMS ver':>9s}{'s1':>8s}{'sqrt s2':>9s}{'s3':>7s}"
+        f"{'cover cal':>11s}{'cover ver':>11s}   (mm, %)"
+    )
+
+    def row(key, entry, bounds):
+        r = entry["rms_mm"]
+        text = f"{key:14s}{r['calibration']:9.3f}{r['verification']:9.3f}"
+        if bounds:
+            sig, cov = entry["sigma_mm"]["verification"], entry["coverage"]
+            text += (
                 f"{sig['s1']:8.3f}{sig['s2']:9.3f}{sig['s3']:7.3f}"
                 f"{100 * cov['calibration']:11.1f}{100 * cov['verification']:11.1f}"
             )
-        lines.append(row)
-    lines.append(f"MLE sigma {rep['mle']['sigma_mm']:.3f} mm; FSBM posterior:")
+        return text
+
+    if "num_lengths" in ds:
+        lines += ["lengths:", header]
+        for key in ("nominal", "regression", "prior", "fsbm"):
+            if key in rep:
+                lines.append(row(key, rep[key], key in ("prior", "fsbm")))
+        lines.append(f"MLE sigma {rep['mle']['sigma_mm']:.4g} mm")
+    if "num_points" in ds:
+        lines += ["points (RMS of 3-D errors; s1, s2, s3 and coverage per coordinate):", header]
+        lines.append(row("nominal", rep["nominal"]["points"], False))
+        lines.append(row("fsbm", rep["fsbm"]["points"], True))
+        base = rep["base"]
+        lines.append(
+            f"MLE sigma of a coordinate {rep['mle']['sigma_points_mm']:.4f} mm; instrument frame "
+            "(FSBM): rotation vector "
+            + " ".join(f"{v:.6f}" for v in base["rotation_vector_rad"])
+            + " rad, translation "
+            + " ".join(f"{v:.6f}" for v in base["translation_m"])
+            + " m"
+        )
+    lines.append("FSBM posterior (m, rad; lambdas log m):")
     fs = rep["fsbm"]
     for name in rep["param_names"]:
-        lines.append(f"  {name:8s} {fs['mean'][name]: .6f} +- {fs['sd'][name]:.6f}")
+        lines.append(f"  {name:13s} {fs['mean'][name]: .8g} +- {fs['sd'][name]:.3g}")
     return "\n".join(lines)
 
 

@@ -125,6 +125,13 @@ def problem_from_dataset(dataset: Dataset, name: str | None = None) -> Problem:
     prior declared with it."""
     from bayesarm.pipeline import prior_for
 
+    if dataset.has_points:
+        kind = "points and lengths" if dataset.has_lengths else "points only"
+        raise DataError(
+            f"{dataset.source}: validation simulates artifact length designs; this dataset has "
+            f"{kind} (the point model is checked against simulated truth in the tests, not "
+            "by SBC)"
+        )
     return Problem(
         name=name or dataset.name,
         arm=dataset.arm,

@@ -1,4 +1,4 @@
-"""Datasets on disk: a folder with ``dataset.toml`` (arm, prior, units, split) and two CSV files.
+"""Datasets on disk: a folder with ``dataset.toml`` (arm, prior, units, split) and CSV files.
 
 The bundled paper dataset (``bayesarm/datasets/paper``) is written in the same format, so the
 package reads its own format. Every error names the file, row and column and what was expected.
@@ -14,7 +14,15 @@ package reads its own format. Every error names the file, row and column and wha
                sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
-    [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...]
+    [points]   file = "points.csv" (columns point,x,y,z,q1..qn), unit = "m"|"mm" (of x, y, z),
+               angle_unit = "rad"|"deg" (of q): probe positions measured by an instrument
+    [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
+               verification_points = [...]
+
+A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
+base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm
+and sigma_points_halfrange_mm (noise of one coordinate), see
+:func:`bayesarm.points.make_point_prior`.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesarm.data import Dataset
+from bayesarm.data import Dataset, PointData
 from bayesarm.errors import DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 
@@ -35,8 +43,15 @@ __all__ = ["BUNDLED", "PAPER_DATASET", "load_dataset", "paper_dataset"]
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+_POINT_PRIOR = {
+    "base_rotation_sd_rad",
+    "base_translation_sd_m",
+    "sigma_points_mm",
+    "sigma_points_halfrange_mm",
+}
+_LENGTH_PRIOR = {"sigma_mm", "sigma_halfrange_mm"}
 _SCHEMA = {
-    "": {"name", "description", "arm", "prior", "artifact", "readings", "split"},
+    "": {"name", "description", "arm", "prior", "artifact", "readings", "points", "split"},
     "arm": {"convention", "length_unit", "angle_unit", "free", "joints", "tool"},
     "prior": {
         "length_sd_mm",
@@ -46,12 +61,14 @@ _SCHEMA = {
         "sigma_halfrange_mm",
         "rho",
         "sd",
+        *_POINT_PRIOR,
     },
     "artifact": {"file", "unit"},
     "readings": {"file", "unit"},
-    "split": {"verification_holes", "verification_pairs"},
+    "points": {"file", "unit", "angle_unit"},
+    "split": {"verification_holes", "verification_pairs", "verification_points"},
 }
-_REQUIRED = {"": {"arm", "artifact", "readings"}, "arm": {"free", "joints"}}
+_REQUIRED = {"": {"arm"}, "arm": {"free", "joints"}}
 
 
 def _paper_path() -> Path:
@@ -60,9 +77,14 @@ def _paper_path() -> Path:
 
 #: Folder of the bundled dataset of the paper (Table I, Table VII).
 PAPER_DATASET = _paper_path()
-#: The bundled datasets by name: the paper's, and the simulated six-joint design of the
-#: validation suite (:mod:`bayesarm.datasets.simulate`).
-BUNDLED = {"paper": PAPER_DATASET, "six-dof": PAPER_DATASET.parent / "six_dof"}
+#: The bundled datasets by name: the paper's, the simulated six-joint design of the validation
+#: suite, and the same arm measured by a (simulated) laser tracker, points only
+#: (:mod:`bayesarm.datasets.simulate`).
+BUNDLED = {
+    "paper": PAPER_DATASET,
+    "six-dof": PAPER_DATASET.parent / "six_dof",
+    "six-dof-tracker": PAPER_DATASET.parent / "six_dof_tracker",
+}
 
 
 def _check_keys(table: dict, section: str, where: str) -> None:
@@ -128,6 +150,112 @@ def _read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dic
     if not rows:
         raise DataError(f"{path}: no data rows")
     return rows
+
+
+def _check_radians(path: Path, lineno: int, row: dict, qcols: list[str], key: str) -> None:
+    for q in qcols:
+        if abs(row[q]) > 2 * math.pi + 1e-9:
+            raise DataError(
+                f"{path}, row {lineno}, column {q}: {row[q]} exceeds 2 pi, but readings are "
+                f'declared in rad (set {key} = "deg"?)'
+            )
+
+
+def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
+    values = split.get(key, [])
+    if not isinstance(values, list) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in values
+    ):
+        raise DataError(f"{where}: [split] {key} must be a list of {what} numbers")
+    return values
+
+
+def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
+    """The Dataset fields of the artifact and its readings."""
+    art = spec["artifact"]
+    art_path = folder / art.get("file", "artifact.csv")
+    to_m = _unit(art, "unit", _LENGTH_UNITS, "m", f"{where}: [artifact]")
+    rows = _read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
+    hole_ids = np.array([r["hole"] for r in rows])
+    holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
+    seen = set()
+    for lineno, h in enumerate(hole_ids.tolist(), start=2):
+        if h in seen:
+            raise DataError(f"{art_path}, row {lineno}, column hole: hole {h} is listed twice")
+        seen.add(h)
+    if len(hole_ids) < 2:
+        raise DataError(f"{art_path}: the artifact needs at least two holes, got {len(hole_ids)}")
+
+    rd = spec["readings"]
+    rd_path = folder / rd.get("file", "readings.csv")
+    to_rad = _unit(rd, "unit", _ANGLE_UNITS, "rad", f"{where}: [readings]")
+    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
+    rows = _read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
+    seen = {}
+    for lineno, r in enumerate(rows, start=2):
+        if r["hole"] not in set(hole_ids.tolist()):
+            raise DataError(
+                f"{rd_path}, row {lineno}, column hole: hole {r['hole']} is not in {art_path.name} "
+                f"(holes {sorted(hole_ids.tolist())})"
+            )
+        key = (r["configuration"], r["hole"])
+        if key in seen:
+            raise DataError(
+                f"{rd_path}, row {lineno}: configuration {key[0]}, hole {key[1]} already read "
+                f"in row {seen[key]}"
+            )
+        seen[key] = lineno
+        if to_rad == 1.0:
+            _check_radians(rd_path, lineno, r, qcols, "[readings] unit")
+    split = spec.get("split", {})
+    pairs = split.get("verification_pairs", [])
+    if not isinstance(pairs, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(h, int) for h in p) for p in pairs
+    ):
+        raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
+    return dict(
+        holes=holes,
+        hole_ids=hole_ids,
+        angles=np.array([[r[q] for q in qcols] for r in rows]) * to_rad,
+        pose_config=np.array([r["configuration"] for r in rows]),
+        pose_hole=np.array([r["hole"] for r in rows]),
+        verification_holes=tuple(_int_list(split, "verification_holes", "hole", where)),
+        verification_pairs=tuple(tuple(p) for p in pairs),
+    )
+
+
+def _load_points(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
+    """The Dataset fields of the measured points."""
+    pts = spec["points"]
+    path = folder / pts.get("file", "points.csv")
+    to_m = _unit(pts, "unit", _LENGTH_UNITS, "m", f"{where}: [points]")
+    to_rad = _unit(pts, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [points]")
+    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
+    rows = _read_csv(path, ["point", "x", "y", "z", *qcols], {"point"})
+    seen = {}
+    for lineno, r in enumerate(rows, start=2):
+        if r["point"] in seen:
+            raise DataError(
+                f"{path}, row {lineno}, column point: point {r['point']} is already measured "
+                f"in row {seen[r['point']]}"
+            )
+        seen[r["point"]] = lineno
+        if to_rad == 1.0:
+            _check_radians(path, lineno, r, qcols, "[points] angle_unit")
+    ids = [r["point"] for r in rows]
+    ver = _int_list(spec.get("split", {}), "verification_points", "point", where)
+    unknown = sorted(set(ver) - set(ids))
+    if unknown:
+        raise DataError(
+            f"{where}: [split] verification_points {unknown} are not in {path.name} "
+            f"(points {min(ids)}..{max(ids)})"
+        )
+    points = PointData.from_arrays(
+        np.array([[r[q] for q in qcols] for r in rows]) * to_rad,
+        np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m,
+        np.array(ids),
+    )
+    return dict(measured_points=points, verification_points=tuple(ver))
 
 
 def _load_arm(spec: dict, where: str) -> Arm:
@@ -219,7 +347,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         raise DataError(f"{toml_path}: not valid TOML ({err})") from None
     where = str(toml_path)
     _check_keys(spec, "", where)
-    for section in ("prior", "artifact", "readings", "split"):
+    for section in ("prior", "artifact", "readings", "points", "split"):
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
@@ -235,68 +363,37 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         arm_where = str(arm_path)
     arm = _load_arm(arm_spec, arm_where)
 
-    art = spec["artifact"]
-    art_path = folder / art.get("file", "artifact.csv")
-    to_m = _unit(art, "unit", _LENGTH_UNITS, "m", f"{where}: [artifact]")
-    rows = _read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
-    hole_ids = np.array([r["hole"] for r in rows])
-    holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
-    seen = set()
-    for lineno, h in enumerate(hole_ids.tolist(), start=2):
-        if h in seen:
-            raise DataError(f"{art_path}, row {lineno}, column hole: hole {h} is listed twice")
-        seen.add(h)
-    if len(hole_ids) < 2:
-        raise DataError(f"{art_path}: the artifact needs at least two holes, got {len(hole_ids)}")
-
-    rd = spec["readings"]
-    rd_path = folder / rd.get("file", "readings.csv")
-    to_rad = _unit(rd, "unit", _ANGLE_UNITS, "rad", f"{where}: [readings]")
-    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
-    rows = _read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
-    seen = {}
-    for lineno, r in enumerate(rows, start=2):
-        if r["hole"] not in set(hole_ids.tolist()):
-            raise DataError(
-                f"{rd_path}, row {lineno}, column hole: hole {r['hole']} is not in {art_path.name} "
-                f"(holes {sorted(hole_ids.tolist())})"
-            )
-        key = (r["configuration"], r["hole"])
-        if key in seen:
-            raise DataError(
-                f"{rd_path}, row {lineno}: configuration {key[0]}, hole {key[1]} already read "
-                f"in row {seen[key]}"
-            )
-        seen[key] = lineno
-        if to_rad == 1.0:
-            for q in qcols:
-                if abs(r[q]) > 2 * math.pi + 1e-9:
-                    raise DataError(
-                        f"{rd_path}, row {lineno}, column {q}: {r[q]} exceeds 2 pi, but "
-                        f'readings are declared in rad (set [readings] unit = "deg"?)'
-                    )
-    angles = np.array([[r[q] for q in qcols] for r in rows]) * to_rad
-
+    has_lengths = "artifact" in spec or "readings" in spec
+    if has_lengths and not ("artifact" in spec and "readings" in spec):
+        missing = "readings" if "artifact" in spec else "artifact"
+        raise DataError(f"{where}: [artifact] and [readings] go together; [{missing}] is missing")
+    if not has_lengths and "points" not in spec:
+        raise DataError(
+            f"{where}: no measurements: give [artifact] + [readings] (lengths), [points], or both"
+        )
     split = spec.get("split", {})
-    ver = split.get("verification_holes", [])
-    if not isinstance(ver, list) or not all(isinstance(h, int) for h in ver):
-        raise DataError(f"{where}: [split] verification_holes must be a list of hole numbers")
-    pairs = split.get("verification_pairs", [])
-    if not isinstance(pairs, list) or not all(
-        isinstance(p, list) and len(p) == 2 and all(isinstance(h, int) for h in p) for p in pairs
+    if not has_lengths and ("verification_holes" in split or "verification_pairs" in split):
+        raise DataError(f"{where}: [split] names verification holes, but there is no [artifact]")
+    if "points" not in spec and "verification_points" in split:
+        raise DataError(f"{where}: [split] names verification_points, but there is no [points]")
+    fields = _load_lengths(spec, folder, arm, where) if has_lengths else {}
+    if "points" in spec:
+        fields.update(_load_points(spec, folder, arm, where))
+    prior_spec = spec.get("prior", {})
+    for keys, needed, label in (
+        (_POINT_PRIOR, "points" in spec, "[points]"),
+        (_LENGTH_PRIOR, has_lengths, "[artifact] lengths"),
     ):
-        raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
-    prior = _prior_settings(spec.get("prior", {}), arm, where)
+        stray = sorted(set(prior_spec) & keys)
+        if stray and not needed:
+            raise DataError(
+                f"{where}: [prior] {', '.join(stray)} only apply to {label}, which this "
+                "dataset does not have"
+            )
     return Dataset(
         arm=arm,
-        holes=holes,
-        hole_ids=hole_ids,
-        angles=angles,
-        pose_config=np.array([r["configuration"] for r in rows]),
-        pose_hole=np.array([r["hole"] for r in rows]),
-        verification_holes=tuple(ver),
-        verification_pairs=tuple(tuple(p) for p in pairs),
-        prior_settings=prior,
+        **fields,
+        prior_settings=_prior_settings(prior_spec, arm, where),
         name=str(spec.get("name", folder.name)),
         source=where,
     )

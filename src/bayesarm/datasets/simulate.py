@@ -5,9 +5,15 @@ solves the inverse kinematics of the TRUE arm (nominal table plus given deviatio
 hole, adds encoder noise and writes ``dataset.toml``, ``artifact.csv`` and ``readings.csv``: a
 campaign as a user would record it, for tests and for validation designs.
 
+:func:`write_simulated_points` does the same for an external instrument (laser tracker): probe
+positions of the true arm at random readings, moved into the instrument's frame by a base
+transform, plus instrument noise, written as ``[points]`` + ``points.csv`` (alone, or added to a
+length campaign for a mixed dataset).
+
 ``python -m bayesarm.datasets.simulate`` regenerates the bundled ``six_dof`` design (a UR5-like
-arm in generalized DH with a 50 mm probe, 30 plate poses x 5 holes); the tests check that it
-reproduces the shipped files.
+arm in generalized DH with a 50 mm probe, 30 plate poses x 5 holes) and the ``six_dof_tracker``
+dataset (the same arm, 9 deviations, 60 tracker points of which 20 for verification); the tests
+check that it reproduces the shipped files.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from bayesarm.kinematics import Arm, probe_positions
 
-__all__ = ["SIX_DOF_FREE", "six_dof_arm", "write_simulated_dataset"]
+__all__ = ["SIX_DOF_FREE", "six_dof_arm", "write_simulated_dataset", "write_simulated_points"]
 
 #: UR5-like nominal table (alpha, a, d, gamma, beta; rad, m).
 SIX_DOF_NOMINAL = np.array(
@@ -103,26 +109,9 @@ def write_simulated_dataset(
             c += 1
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    joints = ",\n".join(
-        "  { "
-        + ", ".join(
-            f"{f} = {float(v)!r}"
-            for f, v in zip(("alpha", "a", "d", "gamma", "beta"), row, strict=True)
-        )
-        + " }"
-        for row in arm.nominal
-    )
-    free = ", ".join(f'"{n}"' for n in arm.free)
-    (folder / "dataset.toml").write_text(f"""name = "{name}"
-[arm]
-convention = "{arm.convention}"
-free = [{free}]
-tool = [{", ".join(repr(float(v)) for v in arm.tool)}]
-joints = [
-{joints}
-]
-[prior]
-{prior_toml}
+    (folder / "dataset.toml").write_text(
+        _arm_toml(arm, name, prior_toml)
+        + f"""
 [artifact]
 file = "artifact.csv"
 unit = "mm"
@@ -131,7 +120,8 @@ file = "readings.csv"
 unit = "deg"
 [split]
 verification_holes = [{num_holes}]
-""")
+"""
+    )
     (folder / "artifact.csv").write_text(
         "hole,x,y,z\n"
         + "".join(
@@ -150,6 +140,119 @@ verification_holes = [{num_holes}]
     return folder
 
 
+def _arm_toml(arm: Arm, name: str, prior_toml: str, description: str = "") -> str:
+    joints = ",\n".join(
+        "  { "
+        + ", ".join(
+            f"{f} = {float(v)!r}"
+            for f, v in zip(("alpha", "a", "d", "gamma", "beta"), row, strict=True)
+        )
+        + " }"
+        for row in arm.nominal
+    )
+    free = ", ".join(f'"{n}"' for n in arm.free)
+    desc = f'description = "{description}"\n' if description else ""
+    return f"""name = "{name}"
+{desc}[arm]
+convention = "{arm.convention}"
+free = [{free}]
+tool = [{", ".join(repr(float(v)) for v in arm.tool)}]
+joints = [
+{joints}
+]
+[prior]
+{prior_toml}"""
+
+
+def write_simulated_points(
+    folder: Path,
+    arm: Arm,
+    true_deviation,
+    base,
+    *,
+    num_points: int = 60,
+    num_verification: int = 20,
+    noise_m: float = 20e-6,
+    reading_noise_rad: float = 2e-6,
+    seed: int = 0,
+    prior_toml: str = "",
+    name: str = "simulated-points",
+    description: str = "",
+) -> Path:
+    """Simulate instrument measurements of the probe and write them in the dataset format
+    (positions in mm, readings in degrees): random readings (uniform in +-pi), the TRUE arm's
+    probe positions moved by ``base`` = (rotation vector (3), translation (3), m) into the
+    instrument's frame, plus ``noise_m`` per coordinate; the readings written get encoder noise.
+    The last ``num_verification`` points are for verification.
+
+    If ``folder`` already holds a dataset written by :func:`write_simulated_dataset`, the points
+    are added to it (a mixed dataset); otherwise a points-only dataset is written.
+    """
+    rng = np.random.default_rng(seed)
+    true_table = np.asarray(arm.table(np.asarray(true_deviation)))
+    q = rng.uniform(-np.pi, np.pi, (num_points, arm.num_joints))
+    p = np.asarray(probe_positions(true_table, q, arm.tool, arm.convention))
+    base = np.asarray(base, dtype=np.float64)
+    rot = Rotation.from_rotvec(base[:3]).as_matrix()
+    xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
+    readings = q + reading_noise_rad * rng.standard_normal(q.shape)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    ver = ", ".join(str(i) for i in range(num_points - num_verification + 1, num_points + 1))
+    points_toml = '[points]\nfile = "points.csv"\nunit = "mm"\nangle_unit = "deg"\n'
+    toml_path = folder / "dataset.toml"
+    if toml_path.exists():
+        text = toml_path.read_text()
+        assert text.rstrip().splitlines()[-2] == "[split]", "expected [split] last"
+        toml_path.write_text(f"{text}verification_points = [{ver}]\n{points_toml}")
+    else:
+        toml_path.write_text(
+            _arm_toml(arm, name, prior_toml, description)
+            + f"{points_toml}[split]\nverification_points = [{ver}]\n"
+        )
+    qcols = ",".join(f"q{i + 1}" for i in range(arm.num_joints))
+    (folder / "points.csv").write_text(
+        f"point,x,y,z,{qcols}\n"
+        + "".join(
+            ",".join([str(i + 1), *(repr(float(v)) for v in (*x * 1e3, *np.rad2deg(r)))]) + "\n"
+            for i, (x, r) in enumerate(zip(xyz, readings, strict=True))
+        )
+    )
+    return folder
+
+
+#: The bundled tracker dataset's simulated truth (m, rad): deviations of SIX_DOF_FREE and the
+#: instrument placement (rotation vector, translation).
+TRACKER_TRUE_DEVIATION = np.array(
+    [0.8e-3, -0.6e-3, 0.5e-3, -0.4e-3, 1.5e-3, -1.0e-3, 2.0e-3, -1.5e-3, 1.0e-3]
+)
+TRACKER_BASE = np.r_[
+    Rotation.from_euler("xyz", [5.0, -10.0, 120.0], degrees=True).as_rotvec(), 2.1, -0.8, 0.35
+]
+
+
+def write_six_dof_tracker(folder: Path) -> Path:
+    """The bundled points-only dataset: the six-dof arm measured by a laser tracker placed 2.3 m
+    away, turned 120 deg (20 um per coordinate), true deviations ``TRACKER_TRUE_DEVIATION``."""
+    arm = six_dof_arm()
+    truth = ", ".join(
+        f"{n} {v:+.4g}" for n, v in zip(arm.free, TRACKER_TRUE_DEVIATION, strict=True)
+    )
+    return write_simulated_points(
+        folder,
+        arm,
+        TRACKER_TRUE_DEVIATION,
+        TRACKER_BASE,
+        num_points=60,
+        num_verification=20,
+        noise_m=20e-6,
+        seed=1,
+        prior_toml="sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
+        name="six-dof-tracker",
+        description=f"Simulated by bayesarm.datasets.simulate: true deviations (m, rad) {truth}",
+    )
+
+
 def write_six_dof_design(folder: Path) -> Path:
     """The bundled six-joint validation design (nominal arm, seed 0)."""
     arm = six_dof_arm()
@@ -166,5 +269,9 @@ def write_six_dof_design(folder: Path) -> Path:
 
 
 if __name__ == "__main__":
-    out = write_six_dof_design(Path(__file__).parent / "six_dof")
-    print(f"wrote {out}")
+    here = Path(__file__).parent
+    for out in (
+        write_six_dof_design(here / "six_dof"),
+        write_six_dof_tracker(here / "six_dof_tracker"),
+    ):
+        print(f"wrote {out}")
