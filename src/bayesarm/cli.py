@@ -240,7 +240,7 @@ def _identify(args) -> int:
         + ")"
     )
     print(
-        f"no effect on lengths (to first order at the nominal arm): "
+        f"no effect on the data (to first order at the nominal arm): "
         f"{', '.join(ident.no_effect) or 'none'}"
     )
     for group in ident.collinear_groups:
@@ -252,18 +252,23 @@ def _identify(args) -> int:
             f"the dataset's free set ({free}) has rank {advice['free_rank']}: "
             f"{', '.join(advice['not_identifiable'])} cannot be separated"
         )
-    else:
+    elif "rms_mm" in advice:
         rms = advice["rms_mm"]
         print(
             f"the dataset's free set ({free}) is identifiable; regression RMS "
             f"{rms['calibration']:.3f} / {rms['verification']:.3f} mm"
         )
+    else:
+        print(f"the dataset's free set ({free}) is identifiable")
     for name, c in advice["could_free"].items():
-        print(
-            f"{name} is identifiable too but not free: freeing it gives regression RMS "
-            f"{c['rms_mm']['calibration']:.3f} / {c['rms_mm']['verification']:.3f} mm, "
-            f"{name} = {c['deviation']:+.6g}"
-        )
+        if c:
+            print(
+                f"{name} is identifiable too but not free: freeing it gives regression RMS "
+                f"{c['rms_mm']['calibration']:.3f} / {c['rms_mm']['verification']:.3f} mm, "
+                f"{name} = {c['deviation']:+.6g}"
+            )
+        else:
+            print(f"{name} is identifiable too but not free")
     print(f"wrote identify.json to {args.out}")
     return 0
 

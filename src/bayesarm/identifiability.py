@@ -22,6 +22,7 @@ import scipy.linalg
 from bayesarm.data import Dataset
 from bayesarm.kinematics import FIELDS
 from bayesarm.likelihood import length_residuals
+from bayesarm.points import BASE_NAMES, place_base, predicted_points
 
 __all__ = ["Identifiability", "all_parameters", "free_set_advice", "identifiability"]
 
@@ -83,6 +84,27 @@ class Identifiability:
         }
 
 
+def _jacobian(dataset: Dataset, arm) -> np.ndarray:
+    """Residual Jacobian of the calibration data at the nominal arm: the lengths' (m, p), then
+    with points the points' (3n, p + 6) (columns: deviations, base; length rows padded)."""
+    p = arm.num_free
+    blocks = []
+    if dataset.has_lengths:
+        jac_fn = jax.jit(jax.jacfwd(lambda x, d: length_residuals(x, arm, d)))
+        jac = np.asarray(jac_fn(jnp.zeros(p), dataset.lengths("calibration")))
+        blocks.append(np.c_[jac, np.zeros((len(jac), 6))] if dataset.has_points else jac)
+    if dataset.has_points:
+        points = dataset.point_data("calibration")
+        base, _ = place_base(arm, points, np.zeros(p))
+
+        def positions(x, pts):
+            return predicted_points(x[:p], x[p:], arm, pts).reshape(-1)
+
+        jac_fn = jax.jit(jax.jacfwd(positions))
+        blocks.append(np.asarray(jac_fn(jnp.asarray(np.r_[np.zeros(p), base]), points)))
+    return np.concatenate(blocks, axis=0)
+
+
 def identifiability(
     dataset: Dataset,
     names=None,
@@ -92,8 +114,8 @@ def identifiability(
     rtol: float = 1e-5,
     loading: float = 0.1,
 ) -> Identifiability:
-    """Identifiability of ``names`` (default: every generalized-DH parameter) from the dataset's
-    calibration lengths, at the nominal arm.
+    """Identifiability of ``names`` (default: every generalized-DH parameter; with points, the
+    six base parameters too) from the dataset's calibration data, at the nominal arm.
 
     Parameters
     ----------
@@ -110,12 +132,11 @@ def identifiability(
     """
     if names is None:
         names = all_parameters(dataset.arm.num_joints, dataset.arm.convention)
-    names = tuple(names)
-    arm = dataset.arm.with_free(names)
-    data = dataset.lengths("calibration")
-    jac_fn = jax.jit(jax.jacfwd(lambda x, d: length_residuals(x, arm, d)))
-    jac = np.asarray(jac_fn(jnp.zeros(len(names)), data))
-    scale = np.where(arm.is_length(), length_sd_mm * 1e-3, angle_sd_rad)
+    arm = dataset.arm.with_free(tuple(names))
+    jac = _jacobian(dataset, arm)
+    names = (*arm.free, *BASE_NAMES) if dataset.has_points else arm.free
+    is_length = np.r_[arm.is_length(), [False] * 3, [True] * 3][: len(names)]
+    scale = np.where(is_length, length_sd_mm * 1e-3, angle_sd_rad)
     scaled = jac * scale
     s = np.linalg.svd(scaled, compute_uv=False)
     tol = rtol * s[0]
@@ -158,13 +179,15 @@ def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
     {"rms_mm": {"calibration", "verification"}, "deviation": value}}, "rms_mm": {...}}``:
     free parameters the data cannot separate (when the free set is rank deficient), and
     parameters outside the free set whose addition keeps it identifiable, each with the
-    regression RMS (mm) and its fitted deviation when freed.
+    regression RMS (mm) and its fitted deviation when freed (lengths only: with points the
+    entries are empty and there is no ``rms_mm``; the base parameters count as free).
     """
     from bayesarm.bounds import predict
     from bayesarm.likelihood import LengthModel
     from bayesarm.regression import fit_regression
 
-    free = dataset.arm.free
+    base = BASE_NAMES if dataset.has_points else ()
+    free = (*dataset.arm.free, *base)
     free_rank = ident.rank_of(free)
     not_identifiable = []
     if free_rank < len(free):
@@ -178,6 +201,9 @@ def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
         ver = predict(arm, reg, dataset.lengths("verification")).rms_error()
         return reg, {"calibration": reg.diagnostics["rms"] * 1e3, "verification": ver * 1e3}
 
+    # Regression RMS values are those of the paper's least squares on lengths; with points
+    # (where a refit per candidate means a new compiled point model) only the ranks are given.
+    refit = not dataset.has_points
     advice = {
         "free": list(free),
         "free_rank": free_rank,
@@ -185,13 +211,13 @@ def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
         "could_free": {},
     }
     if free_rank == len(free):
-        advice["rms_mm"] = regression_rms(dataset.arm)[1]
+        if refit:
+            advice["rms_mm"] = regression_rms(dataset.arm)[1]
         for name in ident.names:
             if name not in free and ident.rank_of([*free, name]) == len(free) + 1:
-                arm = dataset.arm.with_free([*free, name])
-                reg, rms_mm = regression_rms(arm)
-                advice["could_free"][name] = {
-                    "rms_mm": rms_mm,
-                    "deviation": float(reg.deviation[-1]),
-                }
+                entry = {}
+                if refit:
+                    reg, rms_mm = regression_rms(dataset.arm.with_free([*dataset.arm.free, name]))
+                    entry = {"rms_mm": rms_mm, "deviation": float(reg.deviation[-1])}
+                advice["could_free"][name] = entry
     return advice

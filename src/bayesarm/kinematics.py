@@ -123,6 +123,23 @@ class Arm:
         object.__setattr__(self, "free", free)
         object.__setattr__(self, "_index", index)
 
+    def _key(self):
+        return (
+            self.nominal.tobytes(),
+            self.nominal.shape,
+            self.free,
+            self.tool.tobytes(),
+            self.convention,
+        )
+
+    # Equal by value (the name aside), so that compiled functions cached per arm are reused by
+    # every equal arm: a dataset loaded twice, or the same arm built in two places.
+    def __eq__(self, other):
+        return isinstance(other, Arm) and self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
+
     @property
     def num_joints(self) -> int:
         return self.nominal.shape[0]

@@ -34,7 +34,6 @@ from jax import lax
 from numpyro.infer.hmc import hmc
 
 from bayesarm.errors import DataError, NumericalError, require_x64
-from bayesarm.likelihood import LengthModel, log_likelihood
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
@@ -57,19 +56,20 @@ def enable_compilation_cache() -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
-def posterior_log_density_fn(model: LengthModel, prior: Prior) -> Callable:
-    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a length
-    model. The same function object for every model of the same arm and normalisation with the
-    same prior, whatever its data, so the compiled sampler is reused."""
-    return _log_density_fn(model.arm, model.normalisation, prior)
+def posterior_log_density_fn(model, prior: Prior) -> Callable:
+    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a model
+    (:class:`~bayesarm.likelihood.LengthModel` or :class:`~bayesarm.points.PointModel`: its one
+    log-likelihood). The same function object for every model of the same arm and normalisation
+    with the same prior, whatever its data, so the compiled sampler is reused."""
+    return _log_density_fn(model.log_likelihood_fn, prior)
 
 
 @functools.lru_cache(maxsize=16)
-def _log_density_fn(arm, normalisation: str, prior: Prior) -> Callable:
+def _log_density_fn(log_likelihood_fn: Callable, prior: Prior) -> Callable:
     prior_dist = dist.MultivariateNormal(jnp.asarray(prior.mean), jnp.asarray(prior.cov))
 
     def log_density(x, data):
-        return log_likelihood(x, arm, data, normalisation) + prior_dist.log_prob(x)
+        return log_likelihood_fn(x, data) + prior_dist.log_prob(x)
 
     return log_density
 
@@ -238,13 +238,14 @@ def sample_nuts(
 
 def fit_nuts(
     rng_key,
-    model: LengthModel,
+    model,
     prior: Prior,
     *,
     fsbm: Posterior,
     **nuts_options,
 ) -> Posterior:
-    """NUTS on the posterior of a length model, whitened by (and started at) the FSBM result.
+    """NUTS on the posterior of a model (lengths, points or both), whitened by (and started at)
+    the FSBM result.
 
     ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
     ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is;

@@ -255,8 +255,10 @@ def plot_trace_rank(draws: Posterior) -> Figure:
     return fig
 
 
-def plot_coverage(coverage: dict[str, dict[str, float]], level: float) -> Figure:
-    """Coverage of calibration and verification lengths under each engine's bounds."""
+def plot_coverage(
+    coverage: dict[str, dict[str, float]], level: float, what: str = "lengths"
+) -> Figure:
+    """Coverage of calibration and verification ``what`` under each engine's bounds."""
     fig = Figure(figsize=(6, 3.5), layout="constrained")
     ax = fig.add_subplot()
     engines = list(coverage)
@@ -269,7 +271,7 @@ def plot_coverage(coverage: dict[str, dict[str, float]], level: float) -> Figure
         ax.bar_label(bars, fmt="%.1f", fontsize=8)
     ax.axhline(100 * level, color="k", ls="--", lw=0.8, label=f"nominal {100 * level:.1f} %")
     ax.set_xticks([0, 1], ["calibration", "verification"])
-    ax.set_ylabel("lengths within the bounds (%)")
+    ax.set_ylabel(f"{what} within the bounds (%)")
     ax.set_ylim(min(70, ax.get_ylim()[0]), 100)
     ax.legend(fontsize=8, loc="lower right")
     return fig

@@ -50,6 +50,7 @@ __all__ = [
     "kabsch",
     "make_point_prior",
     "nominal_points_fit",
+    "place_base",
     "point_log_likelihood",
     "point_names",
     "predict_points",
@@ -192,7 +193,7 @@ def make_point_prior(
     return Prior(names=(*kin.names[:keep], *BASE_NAMES, "lambda_points"), mean=mean, cov=cov)
 
 
-def _place_base(arm: Arm, points: PointData, deviation) -> tuple[np.ndarray, float]:
+def place_base(arm: Arm, points: PointData, deviation) -> tuple[np.ndarray, float]:
     """The base transform (rotation vector, translation) that best places the arm's predicted
     points on the measured ones (Kabsch), and the log RMS coordinate residual there."""
     nominal = np.asarray(predicted_points(jnp.asarray(deviation), jnp.zeros(6), arm, points))
@@ -209,7 +210,7 @@ def nominal_points_fit(model: PointModel, prior: Prior) -> Posterior:
     """The nominal arm placed as well as it can be: zero deviations, the base fitted to the
     measured points (Kabsch), lambda_points from their RMS residual, the length lambda at its
     prior mean. A point estimate (``engine="nominal"``), what calibration improves on."""
-    base, lam_points = _place_base(model.arm, model.points, np.zeros(model.arm.num_free))
+    base, lam_points = place_base(model.arm, model.points, np.zeros(model.arm.num_free))
     lam = [prior.mean[model.names.index("lambda")]] if model.lengths is not None else []
     mean = np.r_[np.zeros(model.arm.num_free), lam, base, lam_points]
     return Posterior(names=model.names, mean=mean, engine="nominal")
@@ -242,7 +243,7 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
         deviation = reg.deviation
         resid = np.asarray(lengths.residuals_fn(jnp.asarray(deviation), model.lengths))
         head = [profile_lambda(rms(resid), model.normalisation)]
-    base, lam_points = _place_base(arm, points, deviation)
+    base, lam_points = place_base(arm, points, deviation)
     x0 = np.r_[deviation, head, base, lam_points]
     data = model.data
 

@@ -346,18 +346,30 @@ def comparison_report(comp: Comparison) -> dict:
             "noise_floor": comp.floor,
             "prior_vs_nuts": comp.prior_metrics,
             "agreement": comp.agreement,
-            "coverage": {e: {s: preds[e][s].coverage() for s in SPLITS} for e in preds},
-            "rms_mm": {e: {s: preds[e][s].rms_error() * 1e3 for s in SPLITS} for e in preds},
-            "sigma_mm": {e: {s: preds[e][s].summary_mm() for s in SPLITS} for e in preds},
+            **_prediction_entries(preds),
+            **(
+                {"points": _prediction_entries(comp.point_predictions)}
+                if comp.point_predictions
+                else {}
+            ),
         }
     )
+
+
+def _prediction_entries(preds: dict) -> dict:
+    """``coverage``, ``rms_mm`` and ``sigma_mm`` by engine and split (empty without data)."""
+    return {
+        "coverage": {e: {s: preds[e][s].coverage() for s in SPLITS} for e in preds},
+        "rms_mm": {e: {s: preds[e][s].rms_error() * 1e3 for s in SPLITS} for e in preds},
+        "sigma_mm": {e: {s: preds[e][s].summary_mm() for s in SPLITS} for e in preds},
+    }
 
 
 def comparison_figures(comp: Comparison) -> dict[str, object]:
     """Marginals, pairs with FSBM ellipses, trace/rank plots and coverage side by side."""
     cal = comp.calibration
-    cov = {e: {s: p[s].coverage() for s in SPLITS} for e, p in comp.predictions.items()}
-    return {
+    level = math.erf(cal.k / math.sqrt(2.0))
+    figures = {
         "marginals.png": plot_marginals(
             cal.fsbm,
             comp.nuts,
@@ -365,8 +377,15 @@ def comparison_figures(comp: Comparison) -> dict[str, object]:
         ),
         "pairs.png": plot_pairs(cal.fsbm, comp.nuts),
         "trace_rank.png": plot_trace_rank(comp.nuts),
-        "coverage.png": plot_coverage(cov, math.erf(cal.k / math.sqrt(2.0))),
     }
+    for name, preds, what in (
+        ("coverage.png", comp.predictions, "lengths"),
+        ("point_coverage.png", comp.point_predictions, "point coordinates"),
+    ):
+        if preds:
+            cov = {e: {s: p[s].coverage() for s in SPLITS} for e, p in preds.items()}
+            figures[name] = plot_coverage(cov, level, what)
+    return figures
 
 
 def format_comparison(comp: Comparison) -> str:
@@ -374,6 +393,7 @@ def format_comparison(comp: Comparison) -> str:
     d = comp.diagnostics
     nuts, fsbm = comp.nuts, comp.calibration.fsbm
     verdict = "passes its diagnostics" if d["trustworthy"] else "is NOT trustworthy"
+    w = max(8, *(len(n) + 1 for n in nuts.names))
     lines = [
         f"NUTS ({nuts.diagnostics['num_chains']} x {nuts.diagnostics['num_warmup']} + "
         f"{nuts.diagnostics['num_samples']}, {nuts.diagnostics['seconds']:.1f} s) {verdict}: "
@@ -382,14 +402,14 @@ def format_comparison(comp: Comparison) -> str:
         f"{d['mean_steps']:.1f} leapfrog steps per draw",
         *(f"  problem: {p}" for p in d["problems"]),
         *(f"  warning: {w}" for w in d["warnings"]),
-        f"{'':8s}{'FSBM mean':>12s}{'NUTS mean':>12s}{'z':>7s}{'FSBM sd':>11s}{'NUTS sd':>11s}"
+        f"{'':{w}s}{'FSBM mean':>12s}{'NUTS mean':>12s}{'z':>7s}{'FSBM sd':>11s}{'NUTS sd':>11s}"
         f"{'ratio':>7s}{'floor z':>9s}",
     ]
     m, f = comp.metrics, comp.floor
     for i, n in enumerate(nuts.names):
         lines.append(
-            f"{n:8s}{fsbm.mean[i]:12.6f}{nuts.mean[i]:12.6f}{m['z_error'][n]:7.2f}"
-            f"{fsbm.sd[i]:11.6f}{nuts.sd[i]:11.6f}{m['sd_ratio'][n]:7.3f}"
+            f"{n:{w}s}{fsbm.mean[i]:12.6g}{nuts.mean[i]:12.6g}{m['z_error'][n]:7.2f}"
+            f"{fsbm.sd[i]:11.3g}{nuts.sd[i]:11.3g}{m['sd_ratio'][n]:7.3f}"
             f"{f['z_error'][n]:9.3f}"
         )
     lines.append(
@@ -397,12 +417,16 @@ def format_comparison(comp: Comparison) -> str:
         f"(floor {f['kl']:.3f}), PSIS k-hat {m['psis_khat']:.2f} "
         f"(another seed {f['psis_khat']:.2f})"
     )
-    cov = {e: {s: 100 * p[s].coverage() for s in SPLITS} for e, p in comp.predictions.items()}
-    lines.append(
-        f"coverage at +-{comp.calibration.k:g} sd: FSBM {cov['fsbm']['calibration']:.1f} "
-        f"/ {cov['fsbm']['verification']:.1f} %, NUTS {cov['nuts']['calibration']:.1f} / "
-        f"{cov['nuts']['verification']:.1f} % (calibration / verification)"
-    )
+    for preds, what in ((comp.predictions, "lengths"), (comp.point_predictions, "coordinates")):
+        if not preds:
+            continue
+        cov = {e: {s: 100 * p[s].coverage() for s in SPLITS} for e, p in preds.items()}
+        lines.append(
+            f"coverage of {what} at +-{comp.calibration.k:g} sd: FSBM "
+            f"{cov['fsbm']['calibration']:.1f} / {cov['fsbm']['verification']:.1f} %, NUTS "
+            f"{cov['nuts']['calibration']:.1f} / {cov['nuts']['verification']:.1f} % "
+            "(calibration / verification)"
+        )
     lines.extend(f"- {s}" for s in comp.agreement["statements"])
     return "\n".join(lines)
 
