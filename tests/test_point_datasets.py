@@ -1,0 +1,254 @@
+"""Point datasets on disk (issue 6, part 4): the bundled tracker dataset and a mixed one calibrate
+end to end, recovering the simulated truth; compare and identify take them; bad files fail with
+one line naming the file, row and column."""
+
+import json
+import shutil
+import tomllib
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bayesarm import DataError, calibrate, load_dataset
+from bayesarm.cli import main
+from bayesarm.datasets import BUNDLED
+from bayesarm.datasets.simulate import (
+    TRACKER_BASE,
+    TRACKER_TRUE_DEVIATION,
+    six_dof_arm,
+    write_simulated_dataset,
+    write_simulated_points,
+    write_six_dof_tracker,
+)
+from bayesarm.identifiability import free_set_advice, identifiability
+from bayesarm.points import BASE_NAMES, predicted_points
+from bayesarm.validation import load_problem
+
+TRACKER = BUNDLED["six-dof-tracker"]
+NOISE_M = 20e-6  # of the bundled tracker dataset, per coordinate
+
+
+def test_tracker_dataset_is_reproducible(tmp_path):
+    write_six_dof_tracker(tmp_path)
+    for name in ("dataset.toml", "points.csv"):
+        assert (tmp_path / name).read_text() == (TRACKER / name).read_text(), name
+
+
+def test_tracker_dataset_loads_points_only():
+    ds = load_dataset(TRACKER)
+    assert ds.has_points and not ds.has_lengths and ds.num_configurations == 0
+    assert ds.point_data("calibration").num_points == 40
+    assert ds.point_data("verification").point.tolist() == list(range(41, 61))
+    assert ds.point_data("all").num_points == 60
+    with pytest.raises(DataError, match="no artifact lengths"):
+        ds.lengths()
+
+
+@pytest.fixture(scope="module")
+def tracker_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tracker")
+    assert main(["calibrate", str(TRACKER), "--out", str(out)]) == 0
+    return out, json.loads((out / "report.json").read_text())
+
+
+def test_tracker_calibration_recovers_the_truth(tracker_run):
+    _, rep = tracker_run
+    names = rep["param_names"]
+    assert names == [*six_dof_arm().free, *BASE_NAMES, "lambda_points"]
+    truth = dict(zip(names, np.r_[TRACKER_TRUE_DEVIATION, TRACKER_BASE], strict=False))
+    z = {n: (rep["fsbm"]["mean"][n] - truth[n]) / rep["fsbm"]["sd"][n] for n in truth}
+    assert max(abs(v) for v in z.values()) < 4, z
+    # 40 points x 3 coordinates, 16 parameters: the noise sd within ~3 standard errors.
+    assert rep["mle"]["sigma_points_mm"] == pytest.approx(NOISE_M * 1e3, rel=0.25)
+    pts = rep["fsbm"]["points"]
+    assert rep["nominal"]["points"]["rms_mm"]["verification"] > 1.0
+    # Held-out points: the 3-D error is at the noise level (sqrt(3) x 20 um) ...
+    assert pts["rms_mm"]["verification"] < 2 * np.sqrt(3) * NOISE_M * 1e3
+    # ... and the +-2 sd bounds hold (60 coordinates: 95.4 % expected, 85 % is 3.7 se low).
+    assert pts["coverage"]["verification"] >= 0.85
+    assert rep["dataset"]["num_points"] == {"calibration": 40, "verification": 20}
+    assert "regression" not in rep and "num_lengths" not in rep["dataset"]
+    np.testing.assert_allclose(rep["base"]["translation_m"], TRACKER_BASE[3:], atol=2e-5)
+
+
+def test_tracker_outputs_and_the_exported_arm_reload(tracker_run, tmp_path):
+    out, rep = tracker_run
+    assert {p.name for p in out.iterdir()} == {
+        "report.json",
+        "calibrated_arm.toml",
+        "fsbm_point_errors.png",
+    }
+    exported = tomllib.loads((out / "calibrated_arm.toml").read_text())
+    base = np.r_[exported["base"]["rotation_vector_rad"], exported["base"]["translation_m"]]
+    # The calibrated table and base, reloaded through the dataset format, place the held-out
+    # points as the FSBM mean does.
+    folder = tmp_path / "reloaded"
+    folder.mkdir()
+    shutil.copy(TRACKER / "points.csv", folder)
+    shutil.copy(out / "calibrated_arm.toml", folder)
+    text = (TRACKER / "dataset.toml").read_text()
+    start, end = text.index("[arm]"), text.index("[prior]")
+    (folder / "dataset.toml").write_text(
+        text[:start] + '[arm]\nfile = "calibrated_arm.toml"\n' + text[end:]
+    )
+    ds = load_dataset(folder)
+    ver = ds.point_data("verification")
+    xyz = predicted_points(jnp.zeros(ds.arm.num_free), jnp.asarray(base), ds.arm, ver)
+    rms = np.sqrt(np.mean(np.sum((np.asarray(ver.xyz) - np.asarray(xyz)) ** 2, axis=-1)))
+    assert rms * 1e3 == pytest.approx(rep["fsbm"]["points"]["rms_mm"]["verification"], rel=1e-6)
+
+
+def test_mixed_dataset_calibrates_with_both_noise_levels(tmp_path):
+    arm = six_dof_arm()
+    # Lengths to ~1 um (encoder noise only) and tracker points to 20 um: two noise levels three
+    # orders apart, each estimated (the MLE needs its Newton finish at this precision).
+    write_simulated_dataset(
+        tmp_path,
+        arm,
+        TRACKER_TRUE_DEVIATION,
+        num_configs=20,
+        seed=3,
+        prior_toml="sigma_mm = 0.05\nsigma_halfrange_mm = 0.025\n",
+        name="mixed",
+    )
+    write_simulated_points(
+        tmp_path, arm, TRACKER_TRUE_DEVIATION, TRACKER_BASE, num_points=30, num_verification=10
+    )
+    ds = load_dataset(tmp_path)
+    assert ds.has_lengths and ds.has_points
+    cal = calibrate(ds)
+    names = cal.fsbm.names
+    assert names == (*arm.free, "lambda", *BASE_NAMES, "lambda_points")
+    truth = np.r_[TRACKER_TRUE_DEVIATION, TRACKER_BASE]
+    est = cal.fsbm.marginal((*arm.free, *BASE_NAMES))
+    z = (est.mean - truth) / est.sd
+    assert np.max(np.abs(z)) < 4, z
+    sigma = {n: float(np.exp(cal.mle.marginal([n]).mean[0])) for n in ("lambda", "lambda_points")}
+    assert 0.3e-6 < sigma["lambda"] < 3e-6
+    assert sigma["lambda_points"] == pytest.approx(NOISE_M, rel=0.3)
+    # Lengths and points are both predicted, each with its own bounds.
+    lengths, points = cal.predictions["fsbm"], cal.point_predictions["fsbm"]
+    assert lengths["verification"].coverage() > 0.85
+    assert points["verification"].coverage() > 0.8
+    assert set(cal.point_predictions) == {"nominal", "mle", "fsbm"}
+
+
+def test_compare_runs_nuts_on_points(tmp_path):
+    out = tmp_path / "cmp"
+    args = ["compare", str(TRACKER), "--chains", "2", "--warmup", "300", "--draws", "300"]
+    assert main([*args, "--out", str(out)]) == 0
+    rep = json.loads((out / "compare.json").read_text())
+    assert "lambda_points" in rep["param_names"]
+    assert rep["nuts"]["diagnostics"]["divergences"] == 0
+    # The kinematic and base means agree with FSBM's to a fraction of a posterior sd.
+    z = rep["metrics"]["z_error"]
+    assert max(abs(z[n]) for n in (*six_dof_arm().free, *BASE_NAMES)) < 0.5, z
+    assert set(rep["points"]["coverage"]) == {"fsbm", "nuts"}
+    assert "coverage" not in rep or rep["coverage"] == {}
+    assert (out / "point_coverage.png").is_file()
+
+
+def test_identify_points_sees_the_base():
+    ds = load_dataset(TRACKER)
+    ident = identifiability(ds)
+    assert ident.names[-6:] == BASE_NAMES
+    assert "gamma6" in ident.no_effect  # the probe lies on the last joint axis
+    advice = free_set_advice(ds, ident)
+    assert advice["free_rank"] == 15 and advice["not_identifiable"] == []
+    assert "rms_mm" not in advice
+    # d1 moves every point along the base z axis, as base_tz does: not separable.
+    with_d1 = ds.with_arm(ds.arm.with_free((*ds.arm.free, "d1")))
+    advice = free_set_advice(with_d1, identifiability(with_d1))
+    assert {"d1", "base_tz"} <= set(advice["not_identifiable"])
+
+
+def test_validation_refuses_point_datasets():
+    with pytest.raises(DataError, match="validation simulates artifact length designs"):
+        load_problem(str(TRACKER))
+
+
+def _edit(tmp_path, file, old, new):
+    folder = tmp_path / "ds"
+    shutil.copytree(TRACKER, folder)
+    text = (folder / file).read_text()
+    assert old in text, old
+    (folder / file).write_text(text.replace(old, new, 1))
+    return folder
+
+
+FIRST = "1,2233.416420304004,-739.1818576968922,"
+
+
+@pytest.mark.parametrize(
+    ("file", "old", "new", "message"),
+    [
+        ("points.csv", FIRST, "1,nan,-739.1818576968922,", r"points.csv, row 2, column x: nan"),
+        ("points.csv", "\n2,", "\n1,", r"points.csv, row 3, column point: point 1 is already"),
+        ("points.csv", "q5,q6\n", "q5\n", r"points.csv: header is point,x,y,z,q1,q2,q3,q4,q5;"),
+        (
+            "dataset.toml",
+            'angle_unit = "deg"',
+            'angle_unit = "rad"',
+            r"points.csv, row 2, column q2: 162.16\d* exceeds 2 pi, but readings are declared in "
+            r'rad \(set \[points\] angle_unit = "deg"\?\)',
+        ),
+        (
+            "dataset.toml",
+            "verification_points = [41,",
+            "verification_points = [99, 41,",
+            r"\[split\] verification_points \[99\] are not in points.csv",
+        ),
+        (
+            "dataset.toml",
+            "verification_points = [",
+            "verification_points = [" + ", ".join(str(i) for i in range(1, 41)) + ", ",
+            r"the calibration split of the points is empty",
+        ),
+        ("dataset.toml", 'unit = "mm"', 'unit = "inch"', r"\[points\]: unit = 'inch'"),
+        ("dataset.toml", 'file = "points.csv"', 'file = "pts.csv"', r"pts.csv: file not found"),
+        ("dataset.toml", "[points]", "[points]\nscale = 2", r"unknown key\(s\) scale in \[points"),
+        (
+            "dataset.toml",
+            "[points]",
+            '[artifact]\nfile = "artifact.csv"\n[points]',
+            r"\[artifact\] and \[readings\] go together; \[readings\] is missing",
+        ),
+        (
+            "dataset.toml",
+            "sigma_points_mm = 0.02",
+            "sigma_points_mm = 0.02\nsigma_mm = 1.0",
+            r"\[prior\] sigma_mm only apply to \[artifact\] lengths",
+        ),
+    ],
+)
+def test_bad_point_files_name_the_place(tmp_path, file, old, new, message):
+    folder = _edit(tmp_path, file, old, new)
+    with pytest.raises(DataError, match=message):
+        load_dataset(folder)
+
+
+def test_no_measurements_and_stray_point_settings(tmp_path):
+    folder = _edit(tmp_path, "dataset.toml", "[points]", "[unused]")
+    text = (folder / "dataset.toml").read_text()
+    start = text.index("[unused]")
+    (folder / "dataset.toml").write_text(text[:start])
+    with pytest.raises(DataError, match=r"no measurements: give \[artifact\] \+ \[readings\]"):
+        load_dataset(folder)
+    paper = tmp_path / "paper"
+    shutil.copytree(BUNDLED["paper"], paper)
+    text = (paper / "dataset.toml").read_text()
+    (paper / "dataset.toml").write_text(text.replace("[prior]", "[prior]\nsigma_points_mm = 1", 1))
+    with pytest.raises(DataError, match=r"sigma_points_mm only apply to \[points\]"):
+        load_dataset(paper)
+
+
+def test_cli_bad_points_file_is_one_line(tmp_path, capsys):
+    folder = _edit(tmp_path, "points.csv", FIRST, "1,abc,-739.1818576968922,")
+    out = tmp_path / "out"
+    assert main(["calibrate", str(folder), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "points.csv, row 2, column x: 'abc' is not a number" in err[0]
+    assert not out.exists()
+    assert main(["calibrate", str(TRACKER), "--prior-sigma-mm", "1", "--out", str(out)]) == 2
+    assert "no lengths" in capsys.readouterr().err and not out.exists()
