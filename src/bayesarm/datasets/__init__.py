@@ -440,6 +440,10 @@ _TEMPLATE_HEADER = """\
 # [artifact] hole coordinates in `unit`; [readings] encoder readings in `unit` (rad or deg), one
 #            row per (configuration, hole) measured; a configuration may miss holes.
 # [split]    holes reserved for verification: every length that involves one is verification.
+# [points]   (optional; with or instead of [artifact] + [readings]) probe positions measured by a
+#            laser tracker / CMM in its own frame: file = "points.csv" (point,x,y,z,q1..qn),
+#            unit = "mm", angle_unit = "deg"; [split] verification_points = [...] holds some
+#            out; the instrument's placement (base transform) is estimated with the arm.
 #
 """
 
