@@ -31,7 +31,7 @@ from bayesarm.kinematics import Arm
 from bayesarm.likelihood import predicted_lengths
 from bayesarm.posterior import Posterior
 
-__all__ = ["LengthPrediction", "gaussian_length_moments", "k_for_level", "predict"]
+__all__ = ["LengthPrediction", "Prediction", "gaussian_length_moments", "k_for_level", "predict"]
 
 
 def k_for_level(level: float) -> float:
@@ -42,7 +42,53 @@ def k_for_level(level: float) -> float:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class LengthPrediction:
+class Prediction:
+    """Predicted values with their sd components and +-k sd bounds (m): what lengths and
+    point coordinates share. ``sd^2 = s1^2 + s2 + s3`` (eq. (27)); ``error`` is measured minus
+    predicted, ``covered`` whether the measured value lies within the bounds."""
+
+    data: object
+    mean: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    s3: np.ndarray
+    k: float
+    engine: str
+
+    @property
+    def measured(self) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def sd(self) -> np.ndarray:
+        """Total sd of each predicted value, eq. (27)."""
+        return np.sqrt(self.s1**2 + self.s2 + self.s3)
+
+    @property
+    def lower(self) -> np.ndarray:
+        return self.mean - self.k * self.sd
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.mean + self.k * self.sd
+
+    @property
+    def error(self) -> np.ndarray:
+        """Measured minus predicted (for lengths ``L - E l``, eq. (6))."""
+        return np.asarray(self.measured) - self.mean
+
+    @property
+    def covered(self) -> np.ndarray:
+        """Whether each measured value lies within the bounds."""
+        return np.abs(self.error) <= self.k * self.sd
+
+    def coverage(self) -> float:
+        """Fraction of measured values within the +-k sd bounds."""
+        return float(np.mean(self.covered))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LengthPrediction(Prediction):
     """Predicted lengths of a set of measurements and their uncertainty (all in m).
 
     Attributes
@@ -58,39 +104,11 @@ class LengthPrediction:
     """
 
     data: LengthData
-    mean: np.ndarray
-    s1: np.ndarray
-    s2: np.ndarray
-    s3: np.ndarray
-    k: float
-    engine: str
 
     @property
-    def sd(self) -> np.ndarray:
-        """Total sd of each predicted length, eq. (27)."""
-        return np.sqrt(self.s1**2 + self.s2 + self.s3)
-
-    @property
-    def lower(self) -> np.ndarray:
-        return self.mean - self.k * self.sd
-
-    @property
-    def upper(self) -> np.ndarray:
-        return self.mean + self.k * self.sd
-
-    @property
-    def error(self) -> np.ndarray:
-        """Length errors ``L - E l`` (eq. (6)) against the true lengths of the data."""
-        return np.asarray(self.data.length) - self.mean
-
-    @property
-    def covered(self) -> np.ndarray:
-        """Whether each true length lies within the bounds."""
-        return np.abs(self.error) <= self.k * self.sd
-
-    def coverage(self) -> float:
-        """Fraction of true lengths within the +-k sd bounds."""
-        return float(np.mean(self.covered))
+    def measured(self) -> np.ndarray:
+        """The true (artifact) lengths."""
+        return self.data.length
 
     def rms_error(self) -> float:
         """RMS of ``L - E l`` (m): the paper's Err of the mean prediction."""

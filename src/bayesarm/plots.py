@@ -98,6 +98,14 @@ def plot_length_errors(preds: dict[str, LengthPrediction], title: str) -> Figure
     return fig
 
 
+def _errors_in_band(ax, x, err, half, ms) -> None:
+    """The +-half band (shaded) and the errors: inside as dots, outside as red crosses."""
+    ax.fill_between(x, -half, half, step="mid", color="C0", alpha=0.25, lw=0)
+    inside = np.abs(err) <= half
+    ax.plot(x[inside], err[inside], ".", ms=ms, color="C0")
+    ax.plot(x[~inside], err[~inside], "x", ms=ms + 1, color="C3")
+
+
 def plot_errors_with_bounds(preds: dict[str, LengthPrediction], title: str) -> Figure:
     """Mean length errors with their +-k sd bounds, sorted by length then bound width, splits side
     by side (verification shaded); points outside their bounds in red (paper Figs. 8-9)."""
@@ -110,11 +118,7 @@ def plot_errors_with_bounds(preds: dict[str, LengthPrediction], title: str) -> F
         idx = _order(pred)
         err = pred.error[idx] * 1e3
         half = pred.k * pred.sd[idx] * 1e3
-        x = np.arange(x0, x0 + len(idx))
-        ax.fill_between(x, -half, half, step="mid", color="C0", alpha=0.25, lw=0)
-        inside = np.abs(err) <= half
-        ax.plot(x[inside], err[inside], ".", ms=3, color="C0")
-        ax.plot(x[~inside], err[~inside], "x", ms=4, color="C3")
+        _errors_in_band(ax, np.arange(x0, x0 + len(idx)), err, half, ms=3)
         sizes.append(len(idx))
         labels.append(f"{split}: {100 * pred.coverage():.1f} % within")
         x0 += len(idx)
@@ -140,11 +144,7 @@ def plot_point_errors(preds: dict, title: str) -> Figure:
             k = pred.k
             err = pred.error[:, c] * 1e3
             half = pred.k * pred.sd[:, c] * 1e3
-            x = np.arange(x0, x0 + len(err))
-            ax.fill_between(x, -half, half, step="mid", color="C0", alpha=0.25, lw=0)
-            inside = np.abs(err) <= half
-            ax.plot(x[inside], err[inside], ".", ms=4, color="C0")
-            ax.plot(x[~inside], err[~inside], "x", ms=5, color="C3")
+            _errors_in_band(ax, np.arange(x0, x0 + len(err)), err, half, ms=4)
             sizes.append(len(err))
             within = 100 * np.mean(pred.covered[:, c])
             labels.append(f"{split}: {within:.1f} % within")

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bayesarm.bounds import Prediction
 from bayesarm.data import LengthData, PointData
 from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.fsbm import fsbm_update
@@ -259,40 +260,21 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class PointPrediction:
+class PointPrediction(Prediction):
     """Predicted positions of measured points in the instrument's frame, with uncertainty (m).
 
     Per coordinate, as for lengths (eq. (27)): ``sd^2 = s1^2 + s2 + s3`` with ``s1`` the noise
     sd ``exp(E lambda_points)``, ``s2`` its uncertainty and ``s3`` (n, 3) the variance from the
     arm and base (first order for a Gaussian belief, exact over draws). Bounds are
-    ``mean +- k sd`` per coordinate.
+    ``mean +- k sd`` per coordinate; ``error`` and ``covered`` are (n, 3).
     """
 
     data: PointData
-    mean: np.ndarray
-    s1: np.ndarray
-    s2: np.ndarray
-    s3: np.ndarray
-    k: float
-    engine: str
 
     @property
-    def sd(self) -> np.ndarray:
-        return np.sqrt(self.s1**2 + self.s2 + self.s3)
-
-    @property
-    def error(self) -> np.ndarray:
-        """Measured minus predicted position, (n, 3), m."""
-        return np.asarray(self.data.xyz) - self.mean
-
-    @property
-    def covered(self) -> np.ndarray:
-        """(n, 3): whether each measured coordinate lies within its bounds."""
-        return np.abs(self.error) <= self.k * self.sd
-
-    def coverage(self) -> float:
-        """Fraction of measured coordinates within the +-k sd bounds."""
-        return float(np.mean(self.covered))
+    def measured(self) -> np.ndarray:
+        """The measured positions, (n, 3)."""
+        return self.data.xyz
 
     def rms_error(self) -> float:
         """RMS of the 3-D distance between measured and predicted points (m)."""

@@ -44,17 +44,9 @@ __all__ = [
 ]
 
 
-def _length_entry(preds: dict) -> dict:
-    """RMS error, sd components and coverage of the lengths of both splits (mm)."""
-    return {
-        "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
-        "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
-        "coverage": {s: preds[s].coverage() for s in SPLITS},
-    }
-
-
-def _point_entry(preds: dict) -> dict:
-    """RMS 3-D error, per-coordinate sd components and coverage of the points (mm)."""
+def _prediction_entry(preds: dict) -> dict:
+    """RMS error, sd components and coverage of both splits (mm): of lengths, or of points
+    (RMS of 3-D errors; sd components and coverage per coordinate)."""
     return {
         "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
         "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
@@ -69,9 +61,9 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
         "corr": belief.corr.tolist(),
     }
     if name in cal.predictions:
-        entry.update(_length_entry(cal.predictions[name]))
+        entry.update(_prediction_entry(cal.predictions[name]))
     if name in cal.point_predictions:
-        entry["points"] = _point_entry(cal.point_predictions[name])
+        entry["points"] = _prediction_entry(cal.point_predictions[name])
     return entry
 
 
@@ -108,9 +100,11 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
         dataset["verification_points"] = list(ds.verification_points)
     nominal = {}
     if ds.has_lengths:
-        nominal["rms_mm"] = _length_entry(cal.predictions["nominal"])["rms_mm"]
+        nominal["rms_mm"] = _prediction_entry(cal.predictions["nominal"])["rms_mm"]
     if ds.has_points:
-        nominal["points"] = {"rms_mm": _point_entry(cal.point_predictions["nominal"])["rms_mm"]}
+        nominal["points"] = {
+            "rms_mm": _prediction_entry(cal.point_predictions["nominal"])["rms_mm"]
+        }
     report = {
         "bayesarm_version": _version(),
         "dataset": dataset,
@@ -123,7 +117,7 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
     if reg is not None:
         report["regression"] = {
             "deviation": dict(zip(free, reg.deviation.tolist(), strict=True)),
-            "rms_mm": _length_entry(cal.predictions["regression"])["rms_mm"],
+            "rms_mm": _prediction_entry(cal.predictions["regression"])["rms_mm"],
             "converged": reg.converged,
             "nfev": reg.diagnostics["nfev"],
             "jacobian_rank": reg.diagnostics["jacobian_rank"],
@@ -346,23 +340,17 @@ def comparison_report(comp: Comparison) -> dict:
             "noise_floor": comp.floor,
             "prior_vs_nuts": comp.prior_metrics,
             "agreement": comp.agreement,
-            **_prediction_entries(preds),
-            **(
-                {"points": _prediction_entries(comp.point_predictions)}
-                if comp.point_predictions
-                else {}
-            ),
+            **_by_engine(preds),
+            **({"points": _by_engine(comp.point_predictions)} if comp.point_predictions else {}),
         }
     )
 
 
-def _prediction_entries(preds: dict) -> dict:
-    """``coverage``, ``rms_mm`` and ``sigma_mm`` by engine and split (empty without data)."""
-    return {
-        "coverage": {e: {s: preds[e][s].coverage() for s in SPLITS} for e in preds},
-        "rms_mm": {e: {s: preds[e][s].rms_error() * 1e3 for s in SPLITS} for e in preds},
-        "sigma_mm": {e: {s: preds[e][s].summary_mm() for s in SPLITS} for e in preds},
-    }
+def _by_engine(preds: dict) -> dict:
+    """``{coverage|rms_mm|sigma_mm: {engine: {split: value}}}`` (empty without data)."""
+    entry_keys = ("coverage", "rms_mm", "sigma_mm")
+    entries = {e: _prediction_entry(p) for e, p in preds.items()}
+    return {key: {e: entry[key] for e, entry in entries.items()} for key in entry_keys}
 
 
 def comparison_figures(comp: Comparison) -> dict[str, object]:
