@@ -23,6 +23,7 @@ from bayesarm.datasets.simulate import (
 )
 from bayesarm.identifiability import free_set_advice, identifiability
 from bayesarm.points import BASE_NAMES, predicted_points
+from bayesarm.sensitivity import sensitivity
 from bayesarm.validation import load_problem
 
 TRACKER = BUNDLED["six-dof-tracker"]
@@ -252,3 +253,17 @@ def test_cli_bad_points_file_is_one_line(tmp_path, capsys):
     assert not out.exists()
     assert main(["calibrate", str(TRACKER), "--prior-sigma-mm", "1", "--out", str(out)]) == 2
     assert "no lengths" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_given_mle_is_reused_and_sensitivity_needs_lengths(tmp_path, capsys):
+    ds = load_dataset(TRACKER)
+    cal = calibrate(ds)
+    wider = calibrate(ds, mle=cal.mle, sigma_points_mm=0.05, sigma_points_halfrange_mm=0.04)
+    assert wider.mle is cal.mle
+    assert wider.prior.names == cal.prior.names and not np.allclose(wider.prior.cov, cal.prior.cov)
+    assert not np.array_equal(wider.fsbm.mean, cal.fsbm.mean)  # the prior enters the update
+    with pytest.raises(DataError, match="points only"):
+        sensitivity(ds)
+    out = tmp_path / "out"
+    assert main(["calibrate", str(TRACKER), "--sensitivity", "--out", str(out)]) == 2
+    assert "points only" in capsys.readouterr().err and not out.exists()

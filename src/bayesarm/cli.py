@@ -294,11 +294,13 @@ def _calibrate(args) -> int:
     from bayesarm.datasets import load_dataset
     from bayesarm.pipeline import calibrate
     from bayesarm.report import format_summary, render, write_outputs
-    from bayesarm.sensitivity import sensitivity
+    from bayesarm.sensitivity import check_dataset, sensitivity
 
     start = time.perf_counter()
     k = _k(args)
     dataset = load_dataset(args.dataset)
+    if args.sensitivity:
+        check_dataset(dataset)  # before the fit, not after it
     cal = calibrate(
         dataset,
         normalisation=args.likelihood,

@@ -151,7 +151,7 @@ def calibrate(
     if prior is None:
         prior = prior_for(dataset, **prior_overrides)
     if dataset.has_points:
-        return _calibrate_points(dataset, normalisation, k, prior)
+        return _calibrate_points(dataset, normalisation, k, prior, mle)
     model = LengthModel(dataset.arm, dataset.lengths("calibration"), normalisation)
     if prior.names != model.names:
         raise DataError(
@@ -178,11 +178,13 @@ def calibrate(
     )
 
 
-def _calibrate_points(dataset: Dataset, normalisation: str, k: float, prior: Prior) -> Calibration:
+def _calibrate_points(
+    dataset: Dataset, normalisation: str, k: float, prior: Prior, mle: Posterior | None
+) -> Calibration:
     """MLE and FSBM of a dataset with points (and perhaps lengths), see :func:`fit_points`."""
     lengths = dataset.lengths("calibration") if dataset.has_lengths else None
     model = PointModel(dataset.arm, dataset.point_data("calibration"), lengths, normalisation)
-    mle, fsbm = fit_points(model, prior)
+    mle, fsbm = fit_points(model, prior, mle=mle)
     nominal = nominal_points_fit(model, prior)
     notes = []
     if mle.cov is None:

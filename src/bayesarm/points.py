@@ -217,11 +217,14 @@ def nominal_points_fit(model: PointModel, prior: Prior) -> Posterior:
     return Posterior(names=model.names, mean=mean, engine="nominal")
 
 
-def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
+def fit_points(
+    model: PointModel, prior: Prior, *, mle: Posterior | None = None
+) -> tuple[Posterior, Posterior]:
     """MLE and FSBM posterior of a point (or mixed) model: ``(mle, fsbm)``.
 
     Starts at the nominal arm (with lengths: the length regression), the base from a Kabsch fit
-    of the predicted to the measured points and the profile lambdas.
+    of the predicted to the measured points and the profile lambdas. A previous ``mle`` of the
+    same model (it does not depend on the prior) skips the fit.
 
     Raises
     ------
@@ -234,6 +237,21 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
         raise DataError(
             f"the prior is over {prior.names}, the model's parameters are {model.names}"
         )
+    data = model.data
+
+    def grad_hess(x):
+        g, h = model.grad_hessian_fn(jnp.asarray(x), data)
+        return np.asarray(g), np.asarray(h)
+
+    if mle is None:
+        mle = _point_mle(model, prior, grad_hess)
+    elif mle.names != model.names:
+        raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
+    fsbm = fsbm_update(grad_hess, prior, mle.mean, normalisation=model.normalisation)
+    return mle, fsbm
+
+
+def _point_mle(model: PointModel, prior: Prior, grad_hess) -> Posterior:
     arm, points = model.arm, model.points
     p = arm.num_free
     deviation = np.zeros(p)
@@ -246,17 +264,9 @@ def fit_points(model: PointModel, prior: Prior) -> tuple[Posterior, Posterior]:
         head = [profile_lambda(rms(resid), model.normalisation)]
     base, lam_points = place_base(arm, points, deviation)
     x0 = np.r_[deviation, head, base, lam_points]
-    data = model.data
-
-    def grad_hess(x):
-        g, h = model.grad_hessian_fn(jnp.asarray(x), data)
-        return np.asarray(g), np.asarray(h)
-
-    mle = maximise_log_likelihood(
+    return maximise_log_likelihood(
         model.log_likelihood, grad_hess, x0, model.names, normalisation=model.normalisation
     )
-    fsbm = fsbm_update(grad_hess, prior, mle.mean, normalisation=model.normalisation)
-    return mle, fsbm
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

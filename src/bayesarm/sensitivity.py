@@ -11,9 +11,19 @@ from collections.abc import Sequence
 
 from bayesarm.data import SPLITS, Dataset
 from bayesarm.datasets import paper_dataset
+from bayesarm.errors import DataError
 from bayesarm.pipeline import calibrate
 
-__all__ = ["sensitivity"]
+__all__ = ["check_dataset", "sensitivity"]
+
+
+def check_dataset(dataset: Dataset) -> None:
+    """Raise DataError unless the dataset has lengths (the study varies the length prior)."""
+    if not dataset.has_lengths:
+        raise DataError(
+            f"{dataset.source}: the sensitivity study (Tables V-VI) varies the prior of the "
+            "length model; this dataset has points only"
+        )
 
 
 def sensitivity(
@@ -33,6 +43,7 @@ def sensitivity(
         {"rms_mm", "s1", "s2", "s3", "coverage"}}}``, sds in mm as in the paper's tables.
     """
     dataset = paper_dataset() if dataset is None else dataset
+    check_dataset(dataset)
     settings = [("rho", r) for r in rhos] + [("sigma_mm", s) for s in sigmas_mm]
     rows, mle = [], None
     for vary, value in settings:
