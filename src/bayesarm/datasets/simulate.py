@@ -27,7 +27,13 @@ from scipy.spatial.transform import Rotation
 
 from bayesarm.kinematics import Arm, probe_positions
 
-__all__ = ["SIX_DOF_FREE", "six_dof_arm", "write_simulated_dataset", "write_simulated_points"]
+__all__ = [
+    "SIX_DOF_FREE",
+    "simulate_points",
+    "six_dof_arm",
+    "write_simulated_dataset",
+    "write_simulated_points",
+]
 
 #: UR5-like nominal table (alpha, a, d, gamma, beta; rad, m).
 SIX_DOF_NOMINAL = np.array(
@@ -164,6 +170,29 @@ joints = [
 {prior_toml}"""
 
 
+def simulate_points(
+    arm: Arm,
+    true_deviation,
+    base,
+    num_points: int,
+    noise_m: float,
+    reading_noise_rad: float = 2e-6,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(readings (n, joints) rad, xyz (n, 3) m)``: random readings (uniform in +-pi), the TRUE
+    arm's probe positions (4x4-transform FK) moved by ``base`` = (rotation vector, translation)
+    into the instrument's frame plus ``noise_m`` per coordinate; the readings returned carry
+    encoder noise."""
+    rng = np.random.default_rng(seed)
+    true_table = np.asarray(arm.table(np.asarray(true_deviation)))
+    q = rng.uniform(-np.pi, np.pi, (num_points, arm.num_joints))
+    p = np.asarray(probe_positions(true_table, q, arm.tool, arm.convention))
+    base = np.asarray(base, dtype=np.float64)
+    rot = Rotation.from_rotvec(base[:3]).as_matrix()
+    xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
+    return q + reading_noise_rad * rng.standard_normal(q.shape), xyz
+
+
 def write_simulated_points(
     folder: Path,
     arm: Arm,
@@ -179,23 +208,16 @@ def write_simulated_points(
     name: str = "simulated-points",
     description: str = "",
 ) -> Path:
-    """Simulate instrument measurements of the probe and write them in the dataset format
-    (positions in mm, readings in degrees): random readings (uniform in +-pi), the TRUE arm's
-    probe positions moved by ``base`` = (rotation vector (3), translation (3), m) into the
-    instrument's frame, plus ``noise_m`` per coordinate; the readings written get encoder noise.
-    The last ``num_verification`` points are for verification.
+    """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
+    the dataset format (positions in mm, readings in degrees). The last ``num_verification``
+    points are for verification.
 
     If ``folder`` already holds a dataset written by :func:`write_simulated_dataset`, the points
     are added to it (a mixed dataset); otherwise a points-only dataset is written.
     """
-    rng = np.random.default_rng(seed)
-    true_table = np.asarray(arm.table(np.asarray(true_deviation)))
-    q = rng.uniform(-np.pi, np.pi, (num_points, arm.num_joints))
-    p = np.asarray(probe_positions(true_table, q, arm.tool, arm.convention))
-    base = np.asarray(base, dtype=np.float64)
-    rot = Rotation.from_rotvec(base[:3]).as_matrix()
-    xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
-    readings = q + reading_noise_rad * rng.standard_normal(q.shape)
+    readings, xyz = simulate_points(
+        arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed
+    )
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     ver = ", ".join(str(i) for i in range(num_points - num_verification + 1, num_points + 1))
