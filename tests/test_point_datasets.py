@@ -9,6 +9,7 @@ import tomllib
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from bayesarm import DataError, calibrate, load_dataset
 from bayesarm.cli import main
@@ -16,13 +17,21 @@ from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.simulate import (
     TRACKER_BASE,
     TRACKER_TRUE_DEVIATION,
+    simulate_points,
     six_dof_arm,
     write_simulated_dataset,
     write_simulated_points,
     write_six_dof_tracker,
 )
 from bayesarm.identifiability import free_set_advice, identifiability
-from bayesarm.points import BASE_NAMES, predicted_points
+from bayesarm.points import (
+    BASE_NAMES,
+    PointData,
+    PointModel,
+    fit_points,
+    make_point_prior,
+    predicted_points,
+)
 from bayesarm.sensitivity import sensitivity
 from bayesarm.validation import load_problem
 
@@ -267,3 +276,20 @@ def test_a_given_mle_is_reused_and_sensitivity_needs_lengths(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["calibrate", str(TRACKER), "--sensitivity", "--out", str(out)]) == 2
     assert "points only" in capsys.readouterr().err and not out.exists()
+
+
+def test_an_instrument_turned_half_a_turn_is_recovered():
+    # The rotation vector's chart is regular at |omega| = pi (singular only at 2 pi).
+    arm = six_dof_arm()
+    rot = Rotation.from_euler("xyz", [3.0, -2.0, 180.0], degrees=True)
+    base = np.r_[rot.as_rotvec(), 2.1, -0.8, 0.35]
+    q, xyz = simulate_points(arm, TRACKER_TRUE_DEVIATION, base, 40, NOISE_M, seed=5)
+    prior = make_point_prior(
+        arm, with_lengths=False, sigma_points_mm=0.02, sigma_points_halfrange_mm=0.01
+    )
+    _, post = fit_points(PointModel(arm, PointData.from_arrays(q, xyz)), prior)
+    omega = np.array(post.marginal(BASE_NAMES[:3]).mean)
+    assert np.linalg.norm(omega) > 0.99 * np.pi
+    assert (Rotation.from_rotvec(omega) * rot.inv()).magnitude() < 5e-5
+    est = post.marginal(arm.free)
+    assert np.max(np.abs((est.mean - TRACKER_TRUE_DEVIATION) / est.sd)) < 4
