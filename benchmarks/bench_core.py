@@ -6,8 +6,9 @@ Prints, and writes to benchmarks/results/bench_core.json with the date and machi
 - one FSBM update, eqs. (15)-(20), given the MLE (warm, after compilation), and its ratio to the
   baseline;
 - the regression + MLE fits (warm);
-- the whole ``bayesarm calibrate`` command on the bundled data (fresh process: import, compile,
-  fits, figures), median of a few runs.
+- the whole ``bayesarm calibrate`` command on the bundled paper and tracker data (fresh process:
+  import, compile, fits, figures), median of a few runs, cold (no persistent compilation cache)
+  and with the cache filled by an earlier run.
 
 Run: python benchmarks/bench_core.py [--repeats N]
 """
@@ -35,6 +36,7 @@ from bayesarm import (
     log_likelihood,
     prior_for,
 )
+from bayesarm.datasets import BUNDLED
 from common import write_result
 
 
@@ -46,6 +48,25 @@ def _timeit(fn, repeats: int) -> float:
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def _cli_seconds(dataset, cache: str | None, repeats: int) -> float:
+    """Median wall time of ``bayesarm calibrate [dataset]`` in fresh processes: with the
+    persistent compilation cache off (``cache=""``), or (``None``) in a new cache folder filled
+    by one untimed run first."""
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryDirectory() as cache_dir:
+        env = {**os.environ, "BAYESARM_CACHE_DIR": cache_dir if cache is None else cache}
+        argv = [sys.executable, "-m", "bayesarm.cli", "calibrate", "--out", tmp]
+        if dataset is not None:
+            argv.insert(4, str(dataset))
+        if cache is None:
+            subprocess.run(argv, check=True, capture_output=True, env=env)
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            subprocess.run(argv, check=True, capture_output=True, env=env)
+            times.append(time.perf_counter() - t)
     return statistics.median(times)
 
 
@@ -101,17 +122,14 @@ def main() -> None:
     t_grad_lean, t_grad_plain = _gradient_in_loop(model)
     t_fits = _timeit(lambda: fit_mle(model, init=fit_regression(model, scale=prior.sd[:-1])), 5)
 
-    cli_times = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(args.cli_repeats):
-            t = time.perf_counter()
-            subprocess.run(
-                [sys.executable, "-m", "bayesarm.cli", "calibrate", "--out", tmp],
-                check=True,
-                capture_output=True,
-            )
-            cli_times.append(time.perf_counter() - t)
-    t_cli = statistics.median(cli_times)
+    cli = {
+        name: {
+            "cold": _cli_seconds(dataset, "", args.cli_repeats),
+            "cached": _cli_seconds(dataset, None, args.cli_repeats),
+        }
+        for name, dataset in (("paper", None), ("six-dof-tracker", BUNDLED["six-dof-tracker"]))
+    }
+    t_cli = cli["paper"]["cold"]
 
     result = {
         "num_lengths": model.data.num_lengths,
@@ -122,6 +140,7 @@ def main() -> None:
             "regression_plus_mle_warm": t_fits,
             "cli_calibrate_cold": t_cli,
         },
+        "cli_calibrate_seconds": cli,
         "gradient_in_compiled_loop": {
             "lean_likelihood": t_grad_lean,
             "plain_4x4_fk_reverse_mode": t_grad_plain,
@@ -144,7 +163,11 @@ def main() -> None:
         f"{t_grad_plain * 1e6:.1f} us ({t_grad_plain / t_grad_lean:.1f} x)"
     )
     print(f"  regression + MLE, warm      {t_fits * 1e3:9.1f} ms")
-    print(f"  bayesarm calibrate (cold)   {t_cli:9.2f} s    (median of {args.cli_repeats})")
+    for name, t in cli.items():
+        print(
+            f"  bayesarm calibrate {name}: {t['cold']:.2f} s cold, {t['cached']:.2f} s with the "
+            f"compilation cache filled (medians of {args.cli_repeats} fresh processes)"
+        )
     out = write_result("bench_core", result)
     print(f"wrote {out}")
 

@@ -187,12 +187,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _validate(args) -> int:
-    from bayesarm.nuts import enable_compilation_cache
     from bayesarm.report import format_validation, render_validation, write_outputs
     from bayesarm.validation import load_problem, validate
 
     start = time.perf_counter()
-    enable_compilation_cache()
     problem = load_problem(args.arm)
     result = validate(
         problem,
@@ -327,9 +325,6 @@ def _compare(args) -> int:
     from bayesarm.report import format_comparison, render_comparison, write_outputs
 
     start = time.perf_counter()
-    from bayesarm.nuts import enable_compilation_cache
-
-    enable_compilation_cache()
     dataset = load_dataset(args.dataset)
     comp = compare(
         dataset,
@@ -365,6 +360,10 @@ def main(argv: list[str] | None = None) -> int:
     from bayesarm.errors import DataError, NumericalError
 
     try:
+        if args.command != "init":
+            from bayesarm.compilation import enable_compilation_cache
+
+            enable_compilation_cache()
         commands = {
             "calibrate": _calibrate,
             "compare": _compare,

@@ -37,23 +37,7 @@ from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
-__all__ = ["enable_compilation_cache", "fit_nuts", "posterior_log_density_fn", "sample_nuts"]
-
-
-def enable_compilation_cache() -> None:
-    """Reuse XLA compilations across processes and runs (NUTS compiles for ~8 s on two cores):
-    the CLI and the validation suite's Dask workers call this. The folder is
-    $BAYESARM_CACHE_DIR, else ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
-    import os
-    from pathlib import Path
-
-    folder = os.environ.get("BAYESARM_CACHE_DIR")
-    if folder is None:
-        base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-        folder = str(base / "bayesarm" / "jax")
-    if folder:
-        jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+__all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
 
 
 def posterior_log_density_fn(model, prior: Prior) -> Callable:

@@ -370,8 +370,9 @@ def nuts_task(
     filesystem. A numerical failure is recorded (``ok`` False, ``message``), not raised, so a
     resumed run does not redo it; any other exception fails the task (and the run).
     """
+    from bayesarm.compilation import enable_compilation_cache
     from bayesarm.diagnostics import mcmc_diagnostics
-    from bayesarm.nuts import enable_compilation_cache, fit_nuts
+    from bayesarm.nuts import fit_nuts
 
     enable_compilation_cache()
     # One Problem object per worker and fingerprint: compiled functions are cached by identity.
