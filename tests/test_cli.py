@@ -198,3 +198,9 @@ def test_init_writes_a_working_template_and_refuses_to_overwrite(tmp_path, capsy
     capsys.readouterr()
     assert main(["init", str(folder)]) == 2
     assert "already exist; not overwritten" in capsys.readouterr().err
+    tracker = tmp_path / "tracker"
+    assert main(["init", str(tracker), "--example", "six-dof-tracker"]) == 0
+    assert sorted(p.name for p in tracker.iterdir()) == ["dataset.toml", "points.csv"]
+    assert load_dataset(tracker).point_data("verification").num_points == 20
+    assert main(["init", str(tmp_path / "x"), "--example", "ur10"]) == 2
+    assert "no bundled dataset 'ur10'" in capsys.readouterr().err

@@ -118,11 +118,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     init = sub.add_parser(
         "init",
-        help="write a dataset folder to edit: the bundled paper dataset, commented",
-        description="Write DIR/dataset.toml, artifact.csv and readings.csv: the paper's dataset "
-        "as a working, commented example of the format. Refuses to overwrite.",
+        help="write a dataset folder to edit: a bundled dataset, commented",
+        description="Write DIR/dataset.toml and its CSV files: a bundled dataset (the paper's "
+        "by default) as a working, commented example of the format. Refuses to overwrite.",
     )
     init.add_argument("dir", help="folder to create or fill")
+    init.add_argument(
+        "--example",
+        default="paper",
+        help="bundled dataset to start from: paper (artifact lengths, default), six-dof, or "
+        "six-dof-tracker (laser tracker points)",
+    )
     ident = sub.add_parser(
         "identify",
         help="which kinematic parameters the data can identify; writes identify.json",
@@ -274,9 +280,9 @@ def _identify(args) -> int:
 def _init(args) -> int:
     from bayesarm.datasets import write_template
 
-    written = write_template(args.dir)
+    written = write_template(args.dir, args.example)
     print(
-        f"wrote a dataset template (the paper's data) to {args.dir}: "
+        f"wrote a dataset template ({args.example} data) to {args.dir}: "
         f"{', '.join(p.name for p in written)}"
     )
     return 0

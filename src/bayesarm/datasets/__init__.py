@@ -428,8 +428,9 @@ def arm_to_toml(arm: Arm, *, header: str = "") -> str:
 
 _TEMPLATE_HEADER = """\
 # A bayesarm dataset: this file, artifact.csv (hole,x,y,z) and readings.csv
-# (configuration,hole,q1..qn). Written by `bayesarm init` from the bundled paper dataset, so it
-# runs as it is (`bayesarm calibrate THIS_FOLDER --out out`); replace the values with your arm's.
+# (configuration,hole,q1..qn), and/or points.csv (point,x,y,z,q1..qn). Written by `bayesarm init`
+# from a bundled dataset, so it runs as it is (`bayesarm calibrate THIS_FOLDER --out out`);
+# replace the values with your arm's.
 #
 # [arm]      the nominal joint table, one { alpha, a, d, gamma, beta } per joint, in
 #            length_unit / angle_unit; `free` lists the deviations to calibrate (names: field +
@@ -448,18 +449,21 @@ _TEMPLATE_HEADER = """\
 """
 
 
-def write_template(folder: str | Path) -> list[Path]:
-    """Write a dataset to edit into ``folder``: the bundled paper dataset with a commented header.
-
-    Raises ``FileExistsError`` rather than overwrite any of its three files.
+def write_template(folder: str | Path, example: str = "paper") -> list[Path]:
+    """Write a dataset to edit into ``folder``: a bundled dataset (``example``, a name in
+    :data:`BUNDLED`; the paper's by default, ``"six-dof-tracker"`` for points) with a commented
+    header. Raises ``FileExistsError`` rather than overwrite any of its files.
     """
     from bayesarm.report import write_outputs
 
+    if example not in BUNDLED:
+        raise DataError(f"no bundled dataset {example!r}; expected one of {', '.join(BUNDLED)}")
+    source = BUNDLED[example]
     out = Path(folder)
-    names = ("dataset.toml", "artifact.csv", "readings.csv")
+    names = sorted(p.name for p in source.iterdir() if p.suffix in (".toml", ".csv"))
     existing = [n for n in names if (out / n).exists()]
     if existing:
         raise FileExistsError(f"{out}: {', '.join(existing)} already exist; not overwritten")
-    files = {n: (PAPER_DATASET / n).read_bytes() for n in names}
+    files = {n: (source / n).read_bytes() for n in names}
     files["dataset.toml"] = _TEMPLATE_HEADER.encode() + files["dataset.toml"]
     return write_outputs(out, files)
