@@ -79,6 +79,8 @@ def test_tracker_calibration_recovers_the_truth(tracker_run):
     assert pts["coverage"]["verification"] >= 0.85
     assert rep["dataset"]["num_points"] == {"calibration": 40, "verification": 20}
     assert "regression" not in rep and "num_lengths" not in rep["dataset"]
+    # 120 coordinates for 15 parameters: FSBM is expected too narrow, and says so.
+    assert [w for w in rep["warnings"] if w.startswith("120 point coordinates for 15")]
     np.testing.assert_allclose(rep["base"]["translation_m"], TRACKER_BASE[3:], atol=2e-5)
 
 

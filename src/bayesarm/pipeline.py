@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 from bayesarm.bounds import LengthPrediction, predict
 from bayesarm.data import SPLITS, Dataset
@@ -164,7 +165,7 @@ def calibrate(
         regression = fit_regression(model, init=mle.deviation, scale=prior.sd[:-1])
     fsbm = fit_fsbm(model, prior, mle=mle)
     nominal = Posterior(names=model.names, mean=prior.mean, engine="nominal")
-    notes = []
+    notes = _few_residuals("lengths", model.data.num_lengths, dataset.arm.num_free)
     rank, p = regression.diagnostics["jacobian_rank"], dataset.arm.num_free
     if rank < p:
         notes.append(
@@ -178,6 +179,23 @@ def calibrate(
     )
 
 
+def _few_residuals(what: str, n: int, p: int) -> list[str]:
+    """A warning when ``n`` residuals fit ``p`` parameters that move them with ``p / n`` large
+    enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
+    (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by about as much
+    (benchmarks/bench_points.py: 91 % coverage of 95 % intervals at 120 coordinates, 16
+    parameters)."""
+    factor = math.sqrt(max(n - p, 0) / n)
+    if factor >= 0.95:
+        return []
+    return [
+        f"{n} {what} for {p} parameters that move them: the MLE noise level FSBM expands at is "
+        f"expected low by ~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with "
+        "it (simulated: 14 % with 120 coordinates for 15 parameters, "
+        "benchmarks/bench_points.py); check with `bayesarm compare` (NUTS) or measure more"
+    ]
+
+
 def _calibrate_points(
     dataset: Dataset, normalisation: str, k: float, prior: Prior, mle: Posterior | None
 ) -> Calibration:
@@ -186,7 +204,10 @@ def _calibrate_points(
     model = PointModel(dataset.arm, dataset.point_data("calibration"), lengths, normalisation)
     mle, fsbm = fit_points(model, prior, mle=mle)
     nominal = nominal_points_fit(model, prior)
-    notes = []
+    p = dataset.arm.num_free
+    notes = _few_residuals("point coordinates", 3 * model.points.num_points, p + 6)
+    if lengths is not None:
+        notes += _few_residuals("lengths", lengths.num_lengths, p)
     if mle.cov is None:
         notes.append(
             f"the information matrix at the MLE is {mle.diagnostics['information']}: FSBM's "
