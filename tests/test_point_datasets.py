@@ -58,7 +58,7 @@ def test_tracker_dataset_loads_points_only():
 @pytest.fixture(scope="module")
 def tracker_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("tracker")
-    assert main(["calibrate", str(TRACKER), "--out", str(out)]) == 0
+    assert main(["calibrate", "six-dof-tracker", "--out", str(out)]) == 0  # a bundled name
     return out, json.loads((out / "report.json").read_text())
 
 
@@ -157,7 +157,7 @@ def test_compare_runs_nuts_on_points(tmp_path):
     z = rep["metrics"]["z_error"]
     assert max(abs(z[n]) for n in (*six_dof_arm().free, *BASE_NAMES)) < 0.5, z
     assert set(rep["points"]["coverage"]) == {"fsbm", "nuts"}
-    assert "coverage" not in rep or rep["coverage"] == {}
+    assert rep["coverage"] == {}  # no lengths to cover
     assert (out / "point_coverage.png").is_file()
 
 

@@ -42,7 +42,8 @@ def _add_common(cmd: argparse.ArgumentParser) -> None:
         "dataset",
         nargs="?",
         default=None,
-        help="dataset folder (dataset.toml + CSVs); default: the bundled paper data",
+        help="dataset folder (dataset.toml + CSVs) or a bundled name (paper, six-dof, "
+        "six-dof-tracker); default: the bundled paper data",
     )
     cmd.add_argument(
         "--likelihood",
@@ -137,7 +138,10 @@ def _parser() -> argparse.ArgumentParser:
         "could be freed.",
     )
     ident.add_argument(
-        "dataset", nargs="?", default=None, help="dataset folder; default: the bundled paper data"
+        "dataset",
+        nargs="?",
+        default=None,
+        help="dataset folder or bundled name; default: the bundled paper data",
     )
     ident.add_argument(
         "--params",

@@ -134,8 +134,9 @@ def identifiability(
         names = all_parameters(dataset.arm.num_joints, dataset.arm.convention)
     arm = dataset.arm.with_free(tuple(names))
     jac = _jacobian(dataset, arm)
-    names = (*arm.free, *BASE_NAMES) if dataset.has_points else arm.free
-    is_length = np.r_[arm.is_length(), [False] * 3, [True] * 3][: len(names)]
+    names, is_length = arm.free, arm.is_length()
+    if dataset.has_points:  # the base: three rotations, then three translations
+        names, is_length = (*names, *BASE_NAMES), np.r_[is_length, [False] * 3, [True] * 3]
     scale = np.where(is_length, length_sd_mm * 1e-3, angle_sd_rad)
     scaled = jac * scale
     s = np.linalg.svd(scaled, compute_uv=False)

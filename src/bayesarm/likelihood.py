@@ -33,6 +33,7 @@ from bayesarm.kinematics import Arm, probe_xyz
 __all__ = [
     "NORMALISATIONS",
     "LengthModel",
+    "gaussian_log_likelihood",
     "length_residuals",
     "log_likelihood",
     "predicted_lengths",
@@ -95,11 +96,19 @@ def log_likelihood(params, arm: Arm, data: LengthData, normalisation: str = "gau
     """
     assert params.shape == (arm.num_free + 1,), params.shape
     deviation, lam = params[:-1], params[-1]
-    y = length_residuals(deviation, arm, data)
-    m = y.shape[0]
+    return gaussian_log_likelihood(length_residuals(deviation, arm, data), lam, normalisation)
+
+
+def gaussian_log_likelihood(residuals, lam, normalisation: str = "gaussian"):
+    """``sum log N(r_i; 0, exp(2 lam))`` over all entries of ``residuals`` (any shape); with the
+    "paper" normalisation the ``lam`` term weighs half (see the module docstring). The core of
+    the length log-likelihood and of the point one (:mod:`bayesarm.points`)."""
+    m = residuals.size
     weight = {"gaussian": m, "paper": 0.5 * m}[normalisation]
     return (
-        -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(y * y) - weight * lam - 0.5 * m * jnp.log(2 * jnp.pi)
+        -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(residuals * residuals)
+        - weight * lam
+        - 0.5 * m * jnp.log(2 * jnp.pi)
     )
 
 

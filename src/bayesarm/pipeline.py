@@ -182,17 +182,16 @@ def calibrate(
 def _few_residuals(what: str, n: int, p: int) -> list[str]:
     """A warning when ``n`` residuals fit ``p`` parameters that move them with ``p / n`` large
     enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
-    (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by about as much
-    (benchmarks/bench_points.py: 91 % coverage of 95 % intervals at 120 coordinates, 16
-    parameters)."""
+    (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by at least as
+    much (see benchmarks/bench_points.py)."""
     factor = math.sqrt(max(n - p, 0) / n)
     if factor >= 0.95:
         return []
     return [
         f"{n} {what} for {p} parameters that move them: the MLE noise level FSBM expands at is "
         f"expected low by ~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with "
-        "it (simulated: 14 % with 120 coordinates for 15 parameters, "
-        "benchmarks/bench_points.py); check with `bayesarm compare` (NUTS) or measure more"
+        "it (benchmarks/bench_points.py measures how far); check with `bayesarm compare` "
+        "(NUTS) or measure more"
     ]
 
 

@@ -36,7 +36,12 @@ from bayesarm.data import LengthData, PointData
 from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.fsbm import fsbm_update
 from bayesarm.kinematics import Arm, probe_xyz
-from bayesarm.likelihood import NORMALISATIONS, LengthModel, log_likelihood
+from bayesarm.likelihood import (
+    NORMALISATIONS,
+    LengthModel,
+    gaussian_log_likelihood,
+    log_likelihood,
+)
 from bayesarm.mle import maximise_log_likelihood, profile_lambda
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior, lambda_prior, make_prior
@@ -91,9 +96,7 @@ def point_log_likelihood(params, arm: Arm, points: PointData):
     """Log-likelihood of the points at ``params = (deviation..., base (6), lambda_points)``."""
     p = arm.num_free
     r = points.xyz - predicted_points(params[:p], params[p : p + 6], arm, points)
-    n = r.size
-    lam = params[p + 6]
-    return -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(r * r) - n * lam - 0.5 * n * jnp.log(2 * jnp.pi)
+    return gaussian_log_likelihood(r, params[p + 6])
 
 
 def kabsch(source, target) -> tuple[np.ndarray, np.ndarray]:

@@ -69,12 +69,12 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
 
 def _base_entry(belief: Posterior) -> dict:
     """The instrument frame from the arm's base: ``y = R x + t``, with sds (rad, m)."""
-    rotvec = belief.marginal(BASE_NAMES[:3]).mean
+    base = belief.marginal(BASE_NAMES)
     return {
-        "rotation_vector_rad": rotvec.tolist(),
-        "matrix": np.asarray(rotation_matrix(rotvec)).tolist(),
-        "translation_m": belief.marginal(BASE_NAMES[3:]).mean.tolist(),
-        "sd": belief.marginal(BASE_NAMES).as_dict(belief.marginal(BASE_NAMES).sd),
+        "rotation_vector_rad": base.mean[:3].tolist(),
+        "matrix": np.asarray(rotation_matrix(base.mean[:3])).tolist(),
+        "translation_m": base.mean[3:].tolist(),
+        "sd": base.as_dict(base.sd),
     }
 
 

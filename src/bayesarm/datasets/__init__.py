@@ -327,18 +327,25 @@ def _prior_settings(spec: dict, arm: Arm, where: str) -> dict:
 
 
 def load_dataset(path: str | Path | None = None) -> Dataset:
-    """Read a dataset folder (or its ``dataset.toml``); ``None`` gives the bundled paper data.
+    """Read a dataset folder (or its ``dataset.toml``); ``None`` gives the bundled paper data,
+    and a name in :data:`BUNDLED` (``"six-dof-tracker"``, ...) that is not also a path gives that
+    bundled dataset.
 
     Raises
     ------
     DataError
         Naming the file, row and column, for anything missing, malformed or inconsistent.
     """
-    path = PAPER_DATASET if path is None else Path(path)
+    if path is None:
+        path = PAPER_DATASET
+    elif str(path) in BUNDLED and not Path(path).exists():
+        path = BUNDLED[str(path)]
+    path = Path(path)
     toml_path = path / "dataset.toml" if path.is_dir() else path
     if not toml_path.is_file():
         raise DataError(
-            f"{toml_path}: dataset file not found (expected a folder with dataset.toml)"
+            f"{toml_path}: dataset file not found (expected a folder with dataset.toml, or a "
+            f"bundled dataset: {', '.join(BUNDLED)})"
         )
     folder = toml_path.parent
     try:
