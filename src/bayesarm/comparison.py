@@ -18,7 +18,6 @@ the Monte Carlo noise floor of the moment metrics.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 
 import jax
@@ -27,11 +26,8 @@ import numpy as np
 import scipy.linalg
 import scipy.stats
 
+from bayesarm._arviz import az
 from bayesarm.posterior import Posterior
-
-with warnings.catch_warnings():
-    warnings.filterwarnings("ignore", message="ArviZ is undergoing a major refactor")
-    import arviz as az
 
 __all__ = [
     "THRESHOLDS",

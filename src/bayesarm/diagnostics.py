@@ -8,15 +8,10 @@ reported as warnings. The verdict is given in words in ``problems``.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
+from bayesarm._arviz import az
 from bayesarm.posterior import Posterior
-
-with warnings.catch_warnings():
-    warnings.filterwarnings("ignore", message="ArviZ is undergoing a major refactor")
-    import arviz as az
 
 __all__ = ["EBFMI_MIN", "ESS_MIN", "RHAT_MAX", "mcmc_diagnostics", "to_inference_data"]
 

@@ -553,11 +553,7 @@ def _coverage_entry(fraction: float, trials: int) -> dict:
 
 @functools.lru_cache(maxsize=32)
 def _ecdf_band(num_simulations: int, prob: float) -> tuple[np.ndarray, np.ndarray]:
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="ArviZ is undergoing a major refactor")
-        from arviz.stats.ecdf_utils import ecdf_confidence_band
+    from bayesarm._arviz import ecdf_confidence_band
 
     z = np.arange(1, ECDF_POINTS) / ECDF_POINTS
     lo, hi = ecdf_confidence_band(num_simulations, z, z, prob=prob, method="optimized")
