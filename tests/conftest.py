@@ -8,12 +8,17 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-# The CLI keeps XLA compilations in a persistent cache (bayesarm.compilation): in the tests, one
-# of their own (shared by Dask workers and subprocesses through the environment), not ~/.cache.
+# One persistent XLA compilation cache for the session, shared through the environment by this
+# process, the CLI's subprocesses, notebook kernels and Dask workers (JAX reads
+# JAX_COMPILATION_CACHE_DIR when it is imported): a program any of them compiled is not compiled
+# again. Not ~/.cache: the tests leave nothing behind.
 if "BAYESARM_CACHE_DIR" not in os.environ:
     _cache = tempfile.mkdtemp(prefix="bayesarm-test-jax-")
     os.environ["BAYESARM_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+if os.environ["BAYESARM_CACHE_DIR"]:
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["BAYESARM_CACHE_DIR"])
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import bayesarm
 

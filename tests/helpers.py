@@ -9,9 +9,13 @@ import numpy as np
 import pytransform3d.rotations as pr
 import pytransform3d.transformations as pt
 
-from bayesarm import Arm
+from bayesarm import Arm, LengthTerm, Model, PointTerm
 from bayesarm.datasets import PAPER_DATASET
 from bayesarm.datasets.simulate import six_dof_arm
+
+#: The short NUTS run every quick test uses (one compiled sampler per model, shared by the tests,
+#: the notebooks' small runs and the CLI's subprocesses through the compilation cache).
+NUTS_SHORT = dict(num_chains=2, num_warmup=150, num_samples=150)
 
 # Published/reproduced figures (shared/REPRODUCTION.md and the paper's tables), mm unless noted.
 NOMINAL_RMS = {"calibration": 8.472, "verification": 10.397}
@@ -70,6 +74,16 @@ def reference_fk(table: np.ndarray, angles: np.ndarray, tool=None) -> np.ndarray
 def six_joint_arm(free=None, convention="generalized-dh") -> Arm:
     """A UR5-like arm in generalized DH (m, rad) with a probe offset, nine deviations free."""
     return six_dof_arm(free, convention)
+
+
+def length_model(arm: Arm, normalisation: str = "gaussian") -> Model:
+    """The model of length measurements on ``arm``."""
+    return Model(arm, (LengthTerm(),), normalisation)
+
+
+def point_model(arm: Arm, with_lengths: bool = False) -> Model:
+    """The model of point measurements (and lengths) on ``arm``."""
+    return Model(arm, (LengthTerm(), PointTerm()) if with_lengths else (PointTerm(),))
 
 
 def simulate_lengths(arm: Arm, true_params, *, num_lengths=400, seed=0, spread=1.0):

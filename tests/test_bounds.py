@@ -8,21 +8,21 @@ import pytest
 from bayesarm import (
     DataError,
     LengthData,
-    LengthModel,
     Posterior,
     calibrate,
     fit_fsbm,
     fit_mle,
     k_for_level,
     make_prior,
+    model_for,
     predict,
 )
 
-from helpers import reference_fk, simulate_lengths, six_joint_arm
+from helpers import length_model, reference_fk, simulate_lengths, six_joint_arm
 
 
 def test_paper_likelihood_reproduces_table_v_rho0(cal_paper):
-    pri, pos = cal_paper.predictions["prior"], cal_paper.predictions["fsbm"]
+    pri, pos = cal_paper.predictions["prior"]["lengths"], cal_paper.predictions["fsbm"]["lengths"]
     for split in ("calibration", "verification"):
         s_pri, s_pos = pri[split].summary_mm(), pos[split].summary_mm()
         assert round(s_pri["s1"], 3) == 4.000 and round(s_pos["s1"], 3) == 2.177
@@ -44,7 +44,7 @@ def test_paper_likelihood_reproduces_table_v_rho0(cal_paper):
 
 
 def test_gaussian_likelihood_coverage(cal_gaussian):
-    pos = cal_gaussian.predictions["fsbm"]
+    pos = cal_gaussian.predictions["fsbm"]["lengths"]
     assert round(100 * pos["calibration"].coverage(), 1) == 94.1
     assert round(100 * pos["verification"].coverage(), 1) == 88.2
 
@@ -76,7 +76,7 @@ def test_components_follow_eq_27_independently(cal_gaussian, paper):
     )
     s3 = np.einsum("mi,ij,mj->m", jac, fsbm.cov[:p, :p], jac)
     s2 = np.exp(2 * fsbm.lam) * fsbm.cov[p, p]
-    pred = cal_gaussian.predictions["fsbm"]["verification"]
+    pred = cal_gaussian.predictions["fsbm"]["lengths"]["verification"]
     np.testing.assert_allclose(pred.mean[rows], lengths(fsbm.deviation), rtol=0, atol=1e-12)
     np.testing.assert_allclose(pred.s1[rows], np.exp(fsbm.lam), rtol=1e-14)
     np.testing.assert_allclose(pred.s2[rows], s2, rtol=1e-12)
@@ -92,8 +92,9 @@ def test_draws_reproduce_second_moments_for_a_tight_posterior(cal_gaussian, pape
     draws = rng.multivariate_normal(fsbm.mean, fsbm.cov, size=(2, n))
     sampled = Posterior(names=fsbm.names, mean=draws.mean(axis=(0, 1)), draws=draws, engine="mc")
     data = paper.lengths("verification")
-    a = predict(paper.arm, fsbm, data)
-    b = predict(paper.arm, sampled, data)
+    model = model_for(paper)
+    a = predict(model, fsbm, data)
+    b = predict(model, sampled, data)
     # s3 is a variance: relative MC sd of a sample variance is sqrt(2 / N).
     rel = math.sqrt(2 / (2 * n))
     np.testing.assert_allclose(b.s3, a.s3, rtol=5 * rel)
@@ -106,7 +107,7 @@ def test_draws_reproduce_second_moments_for_a_tight_posterior(cal_gaussian, pape
 
 
 def test_point_estimate_has_only_noise(cal_gaussian, paper):
-    pred = predict(paper.arm, cal_gaussian.regression, paper.lengths("calibration"))
+    pred = predict(model_for(paper), cal_gaussian.regression, paper.lengths("calibration"))
     assert np.all(pred.s2 == 0) and np.all(pred.s3 == 0)
     np.testing.assert_allclose(pred.s1, cal_gaussian.regression.diagnostics["rms"])
 
@@ -116,8 +117,8 @@ def test_predict_new_encoder_pairs(cal_gaussian, paper):
     ver = paper.lengths("verification")
     qa, qb = np.asarray(ver.angles_a)[:3], np.asarray(ver.angles_b)[:3]
     new = LengthData.from_pairs(qa, qb, np.asarray(ver.length)[:3])
-    pred = predict(paper.arm, cal_gaussian.fsbm, new, k=k_for_level(0.95))
-    ref = cal_gaussian.predictions["fsbm"]["verification"]
+    pred = predict(model_for(paper), cal_gaussian.fsbm, new, k=k_for_level(0.95))
+    ref = cal_gaussian.predictions["fsbm"]["lengths"]["verification"]
     np.testing.assert_allclose(pred.mean, ref.mean[:3], rtol=1e-14)
     np.testing.assert_allclose(pred.sd, ref.sd[:3], rtol=1e-12)
     np.testing.assert_allclose(pred.upper - pred.mean, 1.959963984540054 * pred.sd, rtol=1e-12)
@@ -125,30 +126,34 @@ def test_predict_new_encoder_pairs(cal_gaussian, paper):
 
 def test_recovers_a_six_joint_arm_within_bounds():
     arm = six_joint_arm()
+    model = length_model(arm)
     rng = np.random.default_rng(5)
     prior = make_prior(
-        arm, length_sd_mm=1.0, angle_sd_rad=2e-3, sigma_mm=0.05, sigma_halfrange_mm=0.02
+        model, length_sd_mm=1.0, angle_sd_rad=2e-3, sigma_mm=0.05, sigma_halfrange_mm=0.02
     )
     truth = rng.multivariate_normal(prior.mean, prior.cov)
     data = simulate_lengths(arm, truth, num_lengths=600, seed=6)
-    model = LengthModel(arm, data)
-    post = fit_fsbm(model, prior, mle=fit_mle(model))
+    post = fit_fsbm(model, data, prior, mle=fit_mle(model, data))
     z = (post.mean - truth) / post.sd
     assert np.all(np.abs(z) < 4), z  # 4 sd: a 1-in-16000 event per parameter if calibrated
     fresh = simulate_lengths(arm, truth, num_lengths=400, seed=7)
-    assert predict(arm, post, fresh).coverage() > 0.9  # +-2 sd: 95.4 % expected
+    assert predict(model, post, fresh).coverage() > 0.9  # +-2 sd: 95.4 % expected
 
 
 def test_bad_arguments(cal_gaussian, paper):
     data = paper.lengths("calibration")
+    model = model_for(paper)
     with pytest.raises(DataError, match="confidence level must lie in"):
         k_for_level(1.5)
     with pytest.raises(DataError, match="positive number of sds"):
-        predict(paper.arm, cal_gaussian.fsbm, data, k=-1)
-    with pytest.raises(DataError, match="belief is over"):
-        predict(six_joint_arm(), cal_gaussian.fsbm, data)
+        predict(model, cal_gaussian.fsbm, data, k=-1)
+    with pytest.raises(DataError, match="readings have 3 joints, the arm 6"):
+        predict(length_model(six_joint_arm()), cal_gaussian.fsbm, data)
+    other = length_model(paper.arm.with_free(("a1", "a2")))
+    with pytest.raises(DataError, match=r"needs \['a1'\] too"):
+        predict(other, cal_gaussian.fsbm, data)
 
 
 def test_calibrate_rejects_a_prior_for_other_parameters(paper):
     with pytest.raises(DataError, match="the prior is over"):
-        calibrate(paper, prior=make_prior(six_joint_arm()))
+        calibrate(paper, prior=make_prior(length_model(six_joint_arm())))

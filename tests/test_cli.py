@@ -11,7 +11,7 @@ import bayesarm.pipeline
 from bayesarm import NumericalError
 from bayesarm.cli import main
 
-from helpers import EQ34, copy_paper_dataset
+from helpers import EQ34, NUTS_SHORT, copy_paper_dataset
 
 PARAMS = ["a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", "beta2", "lambda"]
 
@@ -38,22 +38,26 @@ def test_calibrate_bundled_data_writes_report_and_figures(tmp_path):
     rep = json.loads((out / "report.json").read_text())
     assert rep["param_names"] == PARAMS
     assert rep["k"] == 2.0 and rep["likelihood"] == "paper"
-    assert round(rep["nominal"]["rms_mm"]["calibration"], 3) == 8.472
-    assert round(rep["regression"]["rms_mm"]["verification"], 3) == 1.805
+    assert round(rep["nominal"]["lengths"]["rms_mm"]["calibration"], 3) == 8.472
+    assert round(rep["regression"]["lengths"]["rms_mm"]["verification"], 3) == 1.805
     assert rep["regression"]["converged"] is True
     assert set(rep["regression"]["deviation"]) == set(PARAMS[:-1])
-    assert set(rep["mle"]) >= {"deviation", "sigma_mm"}
+    assert set(rep["mle"]) >= {"deviation", "noise"}
+    assert rep["mle"]["noise"]["lengths"]["parameter"] == "lambda"
+    assert (
+        rep["model"]["kinds"] == ["lengths"] and rep["dataset"]["num_lengths"]["calibration"] == 440
+    )
     for key in ("prior", "fsbm"):
         entry = rep[key]
         assert set(entry["mean"]) == set(entry["sd"]) == set(PARAMS)
         assert len(entry["corr"]) == 9 and all(len(r) == 9 for r in entry["corr"])
         for split in ("calibration", "verification"):
-            assert set(entry["sigma_mm"][split]) >= {"s1", "s2", "s3"}
-            assert 0.0 <= entry["coverage"][split] <= 1.0
-            assert entry["rms_mm"][split] > 0
+            assert set(entry["lengths"]["sigma_mm"][split]) >= {"s1", "s2", "s3"}
+            assert 0.0 <= entry["lengths"]["coverage"][split] <= 1.0
+            assert entry["lengths"]["rms_mm"][split] > 0
     assert round(rep["fsbm"]["mean"]["lambda"], 5) == EQ34["lambda"][0]
-    assert round(rep["fsbm"]["sigma_mm"]["calibration"]["s1"], 3) == 2.177
-    for png in ("regression_errors.png", "prior_bounds.png", "fsbm_bounds.png"):
+    assert round(rep["fsbm"]["lengths"]["sigma_mm"]["calibration"]["s1"], 3) == 2.177
+    for png in ("regression_lengths.png", "prior_lengths.png", "fsbm_lengths.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -124,9 +128,9 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
         "--chains",
         "2",
         "--warmup",
-        "150",
+        str(NUTS_SHORT["num_warmup"]),
         "--draws",
-        "100",
+        str(NUTS_SHORT["num_samples"]),
         "--out",
         str(out),
     ]
@@ -138,7 +142,7 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     assert rep["param_names"] == PARAMS
     for engine in ("fsbm", "nuts"):
         assert set(rep[engine]["mean"]) == set(rep[engine]["sd"]) == set(PARAMS)
-        assert set(rep["coverage"][engine]) == {"calibration", "verification"}
+        assert set(rep["lengths"]["coverage"][engine]) == {"calibration", "verification"}
     diag = rep["nuts"]["diagnostics"]
     assert {"rhat_max", "ess_bulk_min", "ess_tail_min", "divergences", "seconds"} <= set(diag)
     assert diag["trustworthy"] is False and diag["problems"]
@@ -146,7 +150,7 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     assert set(metrics["z_error"]) == set(metrics["sd_ratio"]) == set(PARAMS)
     assert {"corr_diff_max", "psis_khat", "w2", "kl"} <= set(metrics)
     assert set(rep["noise_floor"]) >= {"z_error", "sd_ratio", "corr_diff_max", "psis_khat"}
-    for png in ("marginals.png", "pairs.png", "trace_rank.png", "coverage.png"):
+    for png in ("marginals.png", "pairs.png", "trace_rank.png", "coverage_lengths.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
     # --strict turns the warning into exit status 3 (the same comparison, not sampled again).
     monkeypatch.setattr(bayesarm.pipeline, "compare", lambda *a, **kw: seen["comp"])
@@ -180,8 +184,8 @@ def test_calibrated_arm_reloads_and_predicts_as_the_posterior_mean(tmp_path, cal
     for split in ("calibration", "verification"):
         # The reloaded arm's nominal lengths are the FSBM mean's predictions, to float64 precision.
         np.testing.assert_allclose(
-            again.predictions["nominal"][split].mean,
-            cal_gaussian.predictions["fsbm"][split].mean,
+            again.predictions["nominal"]["lengths"][split].mean,
+            cal_gaussian.predictions["fsbm"]["lengths"][split].mean,
             rtol=0,
             atol=1e-12,
         )

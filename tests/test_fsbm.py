@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from bayesarm import NumericalError, Prior, fsbm_update
+from bayesarm.model import compiled
 
 from helpers import EQ34, MIRRORED, half_unit
 
@@ -86,7 +87,7 @@ def test_fsbm_gaussian_likelihood_gives_its_own_posterior(cal_gaussian, cal_pape
     h = {}
     for cal in (cal_gaussian, cal_paper):
         h[cal.model.normalisation] = np.asarray(
-            cal.model.grad_hessian_fn(jnp.asarray(cal.mle.mean), cal.model.data)[1]
+            compiled(cal.model).grad_hessian(jnp.asarray(cal.mle.mean), cal.data)[1]
         )
     np.testing.assert_allclose(
         h["paper"], 0.5 * h["gaussian"], rtol=1e-6, atol=1e-6 * np.abs(h["gaussian"]).max()

@@ -92,6 +92,22 @@ def test_autodiff_jacobian_matches_finite_differences():
     np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-9)
 
 
+def test_unrolled_and_rolled_joint_loops_agree():
+    """The joint loop's compilation strategy changes speed, not values."""
+    arm = six_joint_arm()
+    q = np.random.default_rng(4).uniform(-3, 3, (9, 6))
+    dev = jnp.asarray(np.random.default_rng(5).normal(scale=1e-3, size=arm.num_free))
+    rolled = arm.probe(dev, np.cos(q), np.sin(q))
+    unrolled = arm.unrolled().probe(dev, np.cos(q), np.sin(q))
+    assert arm.unrolled() != arm and arm.unrolled().unroll
+    np.testing.assert_allclose(np.asarray(unrolled), np.asarray(rolled), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        np.stack(rolled, axis=-1),
+        [reference_fk(np.asarray(arm.table(dev)), qi, arm.tool)[:3, 3] for qi in q],
+        atol=1e-12,
+    )
+
+
 def test_arm_table_scatters_free_deviations():
     arm = six_joint_arm(free=("a2", "gamma6", "beta1"))
     table = np.asarray(arm.table(jnp.array([0.1, 0.2, 0.3])))

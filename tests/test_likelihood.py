@@ -1,4 +1,4 @@
-"""The one log-likelihood: its value, its two normalisations, and its refusal of float32."""
+"""The one log-likelihood: its value, its two normalisations, its derivatives, float64 only."""
 
 import jax
 import jax.numpy as jnp
@@ -6,9 +6,14 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from bayesarm import DataError, LengthModel, NumericalError, log_likelihood, predicted_lengths
+from bayesarm import DataError, LengthTerm, Model, NumericalError, predicted_lengths
+from bayesarm.lengths import _distances
 
-from helpers import simulate_lengths, six_joint_arm
+from helpers import length_model, simulate_lengths, six_joint_arm
+
+
+def _loglik(arm, params, data, normalisation="gaussian"):
+    return length_model(arm, normalisation).log_likelihood(jnp.asarray(params), {"lengths": data})
 
 
 def test_gaussian_normalisation_is_the_normal_log_density():
@@ -18,8 +23,7 @@ def test_gaussian_normalisation_is_the_normal_log_density():
     params = truth + 1e-4
     resid = np.asarray(data.length) - np.asarray(predicted_lengths(params[:-1], arm, data))
     expected = scipy.stats.norm.logpdf(resid, scale=np.exp(params[-1])).sum()
-    got = float(log_likelihood(jnp.asarray(params), arm, data, "gaussian"))
-    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    np.testing.assert_allclose(float(_loglik(arm, params, data)), expected, rtol=1e-12)
 
 
 def test_paper_normalisation_differs_by_half_m_lambda():
@@ -27,42 +31,44 @@ def test_paper_normalisation_differs_by_half_m_lambda():
     truth = np.append(np.zeros(arm.num_free), np.log(1e-3))
     data = simulate_lengths(arm, truth, num_lengths=30)
     for lam in (-7.0, -5.0):
-        p = jnp.asarray(np.append(np.zeros(arm.num_free), lam))
-        diff = log_likelihood(p, arm, data, "paper") - log_likelihood(p, arm, data, "gaussian")
+        p = np.append(np.zeros(arm.num_free), lam)
+        diff = _loglik(arm, p, data, "paper") - _loglik(arm, p, data, "gaussian")
         np.testing.assert_allclose(float(diff), 0.5 * 30 * lam, rtol=1e-12)
 
 
 def test_model_validation(paper):
     data = paper.lengths("calibration")
     with pytest.raises(DataError, match="unknown likelihood normalisation 'gauss'"):
-        LengthModel(paper.arm, data, "gauss")
+        Model(paper.arm, (LengthTerm(),), "gauss")
     with pytest.raises(DataError, match="readings have 3 joints, the arm 6"):
-        LengthModel(six_joint_arm(), data)
+        length_model(six_joint_arm()).check_data(data)
+    with pytest.raises(DataError, match="no lengths measurements given"):
+        Model(paper.arm, (LengthTerm(),)).check_data({})
+    with pytest.raises(DataError, match="listed twice"):
+        Model(paper.arm, (LengthTerm(), LengthTerm()))
 
 
 def test_float32_jax_is_refused(paper):
     jax.config.update("jax_enable_x64", False)
     try:
         with pytest.raises(NumericalError, match="float32"):
-            LengthModel(paper.arm, paper.lengths("calibration"))
+            Model(paper.arm, (LengthTerm(),))
     finally:
         jax.config.update("jax_enable_x64", True)
     assert jnp.zeros(1).dtype == jnp.float64
 
 
 def test_fast_derivatives_equal_plain_autodiff_and_finite_differences(paper):
-    """predicted_lengths' custom JVP (forward-mode Jacobian) changes speed, not values."""
-    from bayesarm.likelihood import _lengths
-
+    """The forward-Jacobian JVP of every prediction changes speed, not values."""
     arm, data = paper.arm, paper.lengths("calibration")
     x = jnp.asarray(np.append(np.random.default_rng(4).normal(scale=2e-3, size=8), -6.3))
 
     def plain(p):
-        y = data.length - _lengths(p[:-1], arm, data)
+        y = data.length - _distances(arm, p[:-1], data)
         return -0.5 * jnp.exp(-2 * p[-1]) * jnp.sum(y * y) - data.num_lengths * p[-1]
 
     def fast(p):
-        return log_likelihood(p, arm, data, "gaussian")
+        return _loglik(arm, p, data) + 0.5 * data.num_lengths * jnp.log(2 * jnp.pi)
 
     fast, plain = jax.jit(fast), jax.jit(plain)
     g, h = jax.jit(jax.grad(fast))(x), jax.jit(jax.hessian(fast))(x)
@@ -72,7 +78,7 @@ def test_fast_derivatives_equal_plain_autodiff_and_finite_differences(paper):
     step = 1e-7
     fd = np.array([(fast(x + step * e) - fast(x - step * e)) / (2 * step) for e in np.eye(9)])
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(g).max())
-    with pytest.raises(NotImplementedError, match="deviations only"):
+    with pytest.raises(NotImplementedError, match="in the parameters only"):
         jax.jvp(
             lambda ca: predicted_lengths(x[:-1], arm, data._replace(cos_a=ca)),
             (data.cos_a,),

@@ -1,5 +1,7 @@
-"""Every notebook in notebooks/ runs top to bottom (they call the library; outputs not kept)."""
+"""Every notebook in notebooks/ runs top to bottom (they call the library; outputs not kept):
+small in the default tier (its ``parameters`` cell overridden), as committed in the slow tier."""
 
+import json
 from pathlib import Path
 
 import nbformat
@@ -7,24 +9,57 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
+#: What the default tier runs instead of each notebook's ``parameters`` cell.
+SMALL = {
+    "02_fsbm_vs_nuts": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
+    "03_posterior_validation": {
+        "NUM_SIMULATIONS": 24,
+        "NUM_NUTS_SIMULATIONS": 2,
+        "NUTS_WARMUP": 150,
+        "NUTS_DRAWS": 150,
+    },
+}
 
 
-def test_notebooks_exist():
+def test_notebooks_exist_and_declare_their_parameters():
     assert [p.name for p in NOTEBOOKS][:2] == [
         "01_paper_reproduction.ipynb",
         "02_fsbm_vs_nuts.ipynb",
     ]
+    for path in NOTEBOOKS:
+        book = nbformat.read(path, as_version=4)
+        assert all(not c.get("outputs") for c in book.cells if c.cell_type == "code"), (
+            f"{path.name} is committed with outputs; clear them"
+        )
+        tagged = [c for c in book.cells if "parameters" in c.metadata.get("tags", [])]
+        names = set(SMALL.get(path.stem, {}))
+        assert len(tagged) == (1 if names else 0), path.name
+        for name in names:
+            assert f"{name} = " in tagged[0].source or f"{name}," in tagged[0].source, name
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs(path, tmp_path, monkeypatch):
-    monkeypatch.setenv("BAYESARM_CACHE_DIR", "")
+def _run(path: Path, tmp_path: Path, small: bool) -> None:
     book = nbformat.read(path, as_version=4)
-    assert all(not c.get("outputs") for c in book.cells if c.cell_type == "code"), (
-        f"{path.name} is committed with outputs; clear them"
-    )
+    if small and path.stem in SMALL:
+        where = next(
+            i for i, c in enumerate(book.cells) if "parameters" in c.metadata.get("tags", [])
+        )
+        values = "\n".join(f"{k} = {json.dumps(v)}" for k, v in SMALL[path.stem].items())
+        injected = nbformat.v4.new_code_cell(f"# injected by the tests\n{values}")
+        book.cells.insert(where + 1, injected)
     NotebookClient(
-        book, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+        book, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     ).execute()
     errors = [o for c in book.cells for o in c.get("outputs", []) if o["output_type"] == "error"]
     assert not errors
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs_small(path, tmp_path):
+    _run(path, tmp_path, small=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs_at_full_size(path, tmp_path):
+    _run(path, tmp_path, small=False)

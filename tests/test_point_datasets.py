@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bayesarm import DataError, calibrate, load_dataset
+from bayesarm import DataError, PointData, calibrate, fit_fsbm, fit_mle, load_dataset, make_prior
 from bayesarm.cli import main
 from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.simulate import (
@@ -19,21 +19,15 @@ from bayesarm.datasets.simulate import (
     TRACKER_TRUE_DEVIATION,
     simulate_points,
     six_dof_arm,
-    write_simulated_dataset,
-    write_simulated_points,
+    write_six_dof_mixed,
     write_six_dof_tracker,
 )
 from bayesarm.identifiability import free_set_advice, identifiability
-from bayesarm.points import (
-    BASE_NAMES,
-    PointData,
-    PointModel,
-    fit_points,
-    make_point_prior,
-    predicted_points,
-)
+from bayesarm.points import BASE_NAMES, predicted_points
 from bayesarm.sensitivity import sensitivity
 from bayesarm.validation import load_problem
+
+from helpers import point_model
 
 TRACKER = BUNDLED["six-dof-tracker"]
 NOISE_M = 20e-6  # of the bundled tracker dataset, per coordinate
@@ -70,7 +64,7 @@ def test_tracker_calibration_recovers_the_truth(tracker_run):
     z = {n: (rep["fsbm"]["mean"][n] - truth[n]) / rep["fsbm"]["sd"][n] for n in truth}
     assert max(abs(v) for v in z.values()) < 4, z
     # 40 points x 3 coordinates, 16 parameters: the noise sd within ~3 standard errors.
-    assert rep["mle"]["sigma_points_mm"] == pytest.approx(NOISE_M * 1e3, rel=0.25)
+    assert rep["mle"]["noise"]["points"]["sigma_mm"] == pytest.approx(NOISE_M * 1e3, rel=0.25)
     pts = rep["fsbm"]["points"]
     assert rep["nominal"]["points"]["rms_mm"]["verification"] > 1.0
     # Held-out points: the 3-D error is at the noise level (sqrt(3) x 20 um) ...
@@ -78,18 +72,24 @@ def test_tracker_calibration_recovers_the_truth(tracker_run):
     # ... and the +-2 sd bounds hold (60 coordinates: 95.4 % expected, 85 % is 3.7 se low).
     assert pts["coverage"]["verification"] >= 0.85
     assert rep["dataset"]["num_points"] == {"calibration": 40, "verification": 20}
-    assert "regression" not in rep and "num_lengths" not in rep["dataset"]
+    assert "num_lengths" not in rep["dataset"] and rep["model"]["kinds"] == ["points"]
+    # One kind of measurement: the regression (deviations and base) exists, and places the
+    # held-out points nearly as well as FSBM's mean.
+    reg = rep["regression"]["points"]["rms_mm"]["verification"]
+    assert reg == pytest.approx(pts["rms_mm"]["verification"], rel=0.2)
     # 120 coordinates for 15 parameters: FSBM is expected too narrow, and says so.
-    assert [w for w in rep["warnings"] if w.startswith("120 point coordinates for 15")]
+    assert [w for w in rep["warnings"] if w.startswith("120 coordinate values (points) for 15")]
     np.testing.assert_allclose(rep["base"]["translation_m"], TRACKER_BASE[3:], atol=2e-5)
 
 
 def test_tracker_outputs_and_the_exported_arm_reload(tracker_run, tmp_path):
     out, rep = tracker_run
+    # No prior figure: the prior does not know where the tracker stands.
     assert {p.name for p in out.iterdir()} == {
         "report.json",
         "calibrated_arm.toml",
-        "fsbm_point_errors.png",
+        "regression_points.png",
+        "fsbm_points.png",
     }
     exported = tomllib.loads((out / "calibrated_arm.toml").read_text())
     base = np.r_[exported["base"]["rotation_vector_rad"], exported["base"]["translation_m"]]
@@ -111,23 +111,14 @@ def test_tracker_outputs_and_the_exported_arm_reload(tracker_run, tmp_path):
     assert rms * 1e3 == pytest.approx(rep["fsbm"]["points"]["rms_mm"]["verification"], rel=1e-6)
 
 
-def test_mixed_dataset_calibrates_with_both_noise_levels(tmp_path):
+def test_mixed_dataset_is_reproducible_and_calibrates_with_both_noise_levels(tmp_path):
+    # Lengths to ~2 um (encoder noise only) and tracker points to 20 um: two noise levels an
+    # order apart, each estimated (the MLE needs its Newton finish at this precision).
+    write_six_dof_mixed(tmp_path)
+    for name in ("dataset.toml", "artifact.csv", "readings.csv", "points.csv"):
+        assert (tmp_path / name).read_text() == (BUNDLED["six-dof-mixed"] / name).read_text()
     arm = six_dof_arm()
-    # Lengths to ~1 um (encoder noise only) and tracker points to 20 um: two noise levels three
-    # orders apart, each estimated (the MLE needs its Newton finish at this precision).
-    write_simulated_dataset(
-        tmp_path,
-        arm,
-        TRACKER_TRUE_DEVIATION,
-        num_configs=20,
-        seed=3,
-        prior_toml="sigma_mm = 0.05\nsigma_halfrange_mm = 0.025\n",
-        name="mixed",
-    )
-    write_simulated_points(
-        tmp_path, arm, TRACKER_TRUE_DEVIATION, TRACKER_BASE, num_points=30, num_verification=10
-    )
-    ds = load_dataset(tmp_path)
+    ds = load_dataset("six-dof-mixed")
     assert ds.has_lengths and ds.has_points
     cal = calibrate(ds)
     names = cal.fsbm.names
@@ -140,12 +131,16 @@ def test_mixed_dataset_calibrates_with_both_noise_levels(tmp_path):
     assert 0.3e-6 < sigma["lambda"] < 3e-6
     assert sigma["lambda_points"] == pytest.approx(NOISE_M, rel=0.3)
     # Lengths and points are both predicted, each with its own bounds.
-    lengths, points = cal.predictions["fsbm"], cal.point_predictions["fsbm"]
+    lengths, points = cal.predictions["fsbm"]["lengths"], cal.predictions["fsbm"]["points"]
     assert lengths["verification"].coverage() > 0.85
     assert points["verification"].coverage() > 0.8
-    assert set(cal.point_predictions) == {"nominal", "mle", "fsbm"}
+    # Two noise levels: no regression; the prior predicts the lengths, not the points.
+    assert cal.regression is None
+    assert {b for b, p in cal.predictions.items() if "points" in p} == {"nominal", "mle", "fsbm"}
+    assert set(cal.predictions["prior"]) == {"lengths"}
 
 
+@pytest.mark.slow
 def test_compare_runs_nuts_on_points(tmp_path):
     out = tmp_path / "cmp"
     args = ["compare", str(TRACKER), "--chains", "2", "--warmup", "300", "--draws", "300"]
@@ -157,8 +152,8 @@ def test_compare_runs_nuts_on_points(tmp_path):
     z = rep["metrics"]["z_error"]
     assert max(abs(z[n]) for n in (*six_dof_arm().free, *BASE_NAMES)) < 0.5, z
     assert set(rep["points"]["coverage"]) == {"fsbm", "nuts"}
-    assert rep["coverage"] == {}  # no lengths to cover
-    assert (out / "point_coverage.png").is_file()
+    assert "lengths" not in rep  # no lengths to cover
+    assert (out / "coverage_points.png").is_file()
 
 
 def test_identify_points_sees_the_base():
@@ -168,16 +163,24 @@ def test_identify_points_sees_the_base():
     assert "gamma6" in ident.no_effect  # the probe lies on the last joint axis
     advice = free_set_advice(ds, ident)
     assert advice["free_rank"] == 15 and advice["not_identifiable"] == []
-    assert "rms_mm" not in advice
+    # Points alone have a regression: its RMS 3-D error on held-out points is 20-odd um.
+    assert advice["rms_mm"]["verification"] < 2 * np.sqrt(3) * NOISE_M * 1e3
     # d1 moves every point along the base z axis, as base_tz does: not separable.
     with_d1 = ds.with_arm(ds.arm.with_free((*ds.arm.free, "d1")))
     advice = free_set_advice(with_d1, identifiability(with_d1))
     assert {"d1", "base_tz"} <= set(advice["not_identifiable"])
 
 
-def test_validation_refuses_point_datasets():
-    with pytest.raises(DataError, match="validation simulates artifact length designs"):
-        load_problem(str(TRACKER))
+def test_validation_of_a_point_design_centres_the_base_prior(tmp_path):
+    problem = load_problem("six-dof-tracker")
+    assert problem.model.keys == ("points",)
+    base = problem.prior.to_posterior().block("base")
+    # About the design's own placement (the truth lies within ~mm of it), 0.05 rad / 0.05 m.
+    np.testing.assert_allclose(base.mean[3:], TRACKER_BASE[3:], atol=5e-3)
+    np.testing.assert_allclose(base.sd, 0.05)
+    wide = _edit(tmp_path, "dataset.toml", "[prior]", "[prior]\nbase_rotation_sd_rad = 1.0")
+    with pytest.raises(DataError, match="too wide to validate on"):
+        load_problem(str(wide))
 
 
 def _edit(tmp_path, file, old, new):
@@ -189,13 +192,13 @@ def _edit(tmp_path, file, old, new):
     return folder
 
 
-FIRST = "1,2233.416420304004,-739.1818576968922,"
+FIRST = "1,2233.416420304004,"
 
 
 @pytest.mark.parametrize(
     ("file", "old", "new", "message"),
     [
-        ("points.csv", FIRST, "1,nan,-739.1818576968922,", r"points.csv, row 2, column x: nan"),
+        ("points.csv", FIRST, "1,nan,", r"points.csv, row 2, column x: nan"),
         ("points.csv", "\n2,", "\n1,", r"points.csv, row 3, column point: point 1 is already"),
         ("points.csv", "q5,q6\n", "q5\n", r"points.csv: header is point,x,y,z,q1,q2,q3,q4,q5;"),
         (
@@ -256,28 +259,31 @@ def test_no_measurements_and_stray_point_settings(tmp_path):
 
 
 def test_cli_bad_points_file_is_one_line(tmp_path, capsys):
-    folder = _edit(tmp_path, "points.csv", FIRST, "1,abc,-739.1818576968922,")
+    folder = _edit(tmp_path, "points.csv", FIRST, "1,abc,")
     out = tmp_path / "out"
     assert main(["calibrate", str(folder), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "points.csv, row 2, column x: 'abc' is not a number" in err[0]
     assert not out.exists()
     assert main(["calibrate", str(TRACKER), "--prior-sigma-mm", "1", "--out", str(out)]) == 2
-    assert "no lengths" in capsys.readouterr().err and not out.exists()
+    err = capsys.readouterr().err
+    assert "sigma_mm do not apply to this model (kinds points)" in err and not out.exists()
 
 
-def test_a_given_mle_is_reused_and_sensitivity_needs_lengths(tmp_path, capsys):
+def test_a_given_mle_is_reused_and_the_sensitivity_study(tmp_path):
     ds = load_dataset(TRACKER)
     cal = calibrate(ds)
     wider = calibrate(ds, mle=cal.mle, sigma_points_mm=0.05, sigma_points_halfrange_mm=0.04)
     assert wider.mle is cal.mle
     assert wider.prior.names == cal.prior.names and not np.allclose(wider.prior.cov, cal.prior.cov)
     assert not np.array_equal(wider.fsbm.mean, cal.fsbm.mean)  # the prior enters the update
-    with pytest.raises(DataError, match="points only"):
-        sensitivity(ds)
-    out = tmp_path / "out"
-    assert main(["calibrate", str(TRACKER), "--sensitivity", "--out", str(out)]) == 2
-    assert "points only" in capsys.readouterr().err and not out.exists()
+    rows = sensitivity(ds, rhos=(0.0, 0.5), sigma_factors=(0.5, 1.5))
+    # 0.5 x 0.02 mm is not above the 0.01 mm half-range: skipped; 1.5 x is run.
+    assert [r["vary"] for r in rows] == ["rho", "rho", "sigma_points_mm", "sigma_points_mm"]
+    assert "skipped" in rows[2] and rows[3]["value"] == pytest.approx(0.03)
+    assert set(rows[3]["fsbm"]) == {"points"} and rows[3]["prior"] == {}
+    held = [r["fsbm"]["points"]["verification"]["rms_mm"] for r in (rows[0], rows[3])]
+    assert held[0] == pytest.approx(held[1], rel=0.05)  # the noise prior barely moves the mean
 
 
 def test_an_instrument_turned_half_a_turn_is_recovered():
@@ -286,10 +292,10 @@ def test_an_instrument_turned_half_a_turn_is_recovered():
     rot = Rotation.from_euler("xyz", [3.0, -2.0, 180.0], degrees=True)
     base = np.r_[rot.as_rotvec(), 2.1, -0.8, 0.35]
     q, xyz = simulate_points(arm, TRACKER_TRUE_DEVIATION, base, 40, NOISE_M, seed=5)
-    prior = make_point_prior(
-        arm, with_lengths=False, sigma_points_mm=0.02, sigma_points_halfrange_mm=0.01
-    )
-    _, post = fit_points(PointModel(arm, PointData.from_arrays(q, xyz)), prior)
+    model = point_model(arm)
+    prior = make_prior(model, sigma_points_mm=0.02, sigma_points_halfrange_mm=0.01)
+    data = {"points": PointData.from_arrays(q, xyz)}
+    post = fit_fsbm(model, data, prior, mle=fit_mle(model, data))
     omega = np.array(post.marginal(BASE_NAMES[:3]).mean)
     assert np.linalg.norm(omega) > 0.99 * np.pi
     assert (Rotation.from_rotvec(omega) * rot.inv()).magnitude() < 5e-5

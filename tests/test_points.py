@@ -5,19 +5,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bayesarm import DataError, predict
+from bayesarm import DataError, PointData, fit_fsbm, fit_mle, make_prior, predict
 from bayesarm.kinematics import probe_positions
-from bayesarm.points import (
-    PointData,
-    PointModel,
-    fit_points,
-    kabsch,
-    make_point_prior,
-    predicted_points,
-    rotation_matrix,
-)
+from bayesarm.points import kabsch, predicted_points, rotation_matrix, rotation_vector_near
 
-from helpers import simulate_lengths, six_joint_arm
+from helpers import length_model, point_model, simulate_lengths, six_joint_arm
 
 BASE = np.r_[Rotation.from_euler("xyz", [25, -40, 110], degrees=True).as_rotvec(), 1.2, -0.4, 0.3]
 NOISE_M = 30e-6
@@ -38,6 +30,21 @@ def test_kabsch_recovers_a_rigid_motion():
     r, t = kabsch(a, a @ rot.T + BASE[3:])
     np.testing.assert_allclose(r, rot, atol=1e-12)
     np.testing.assert_allclose(t, BASE[3:], atol=1e-12)
+
+
+def test_rotation_vector_near_picks_the_representation():
+    rot = Rotation.from_rotvec([0.0, 0.0, 3.0])
+    principal = rotation_vector_near(rot.as_matrix(), np.zeros(3))
+    np.testing.assert_allclose(principal, [0.0, 0.0, 3.0], atol=1e-12)
+    # The same rotation, 2 pi - 3 the other way round, is nearer a prior mean at -3 about z.
+    other = rotation_vector_near(rot.as_matrix(), np.array([0.0, 0.0, -3.0]))
+    np.testing.assert_allclose(other, [0.0, 0.0, 3.0 - 2 * np.pi], atol=1e-12)
+    np.testing.assert_allclose(Rotation.from_rotvec(other).as_matrix(), rot.as_matrix(), atol=1e-12)
+
+
+def _fit(model, data, prior):
+    mle = fit_mle(model, data)
+    return mle, fit_fsbm(model, data, prior, mle=mle)
 
 
 def _simulate_points(arm, deviation, n, seed):
@@ -62,23 +69,23 @@ def truth():
 @pytest.fixture(scope="module")
 def points_only(truth):
     arm, deviation = truth
-    points = _simulate_points(arm, deviation, 80, seed=2)
-    model = PointModel(arm, points)
-    return model, *fit_points(model, make_point_prior(arm, with_lengths=False))
+    points = _simulate_points(arm, deviation, 40, seed=2)  # the bundled tracker's shape
+    model = point_model(arm)
+    return model, points, *_fit(model, {"points": points}, make_prior(model))
 
 
 def test_points_alone_recover_arm_and_base(truth, points_only):
     arm, deviation = truth
-    model, mle, fsbm = points_only
-    points = model.points
+    model, points, mle, fsbm = points_only
     true = np.r_[deviation, BASE, np.log(NOISE_M)]
     z = (fsbm.mean - true) / fsbm.sd
     assert np.all(np.abs(z) < 4), dict(zip(model.names, z.round(2), strict=True))
-    # 30 um noise, 80 points: the base is found to micrometres, lambda_points to its truth.
-    assert np.all(fsbm.sd[-4:-1] < 2e-5)
-    assert np.exp(fsbm.mean[-1]) == pytest.approx(NOISE_M, rel=0.15)
+    # 30 um noise, 40 points: the base is found to micrometres, lambda_points to its truth.
+    base = fsbm.block("base")
+    assert np.all(base.sd[3:] < 2e-5)
+    assert np.exp(fsbm.value("lambda_points")) == pytest.approx(NOISE_M, rel=0.15)
     assert mle.diagnostics["scaled_gradient_max"] < 1e-6
-    pred = predicted_points(jnp.asarray(fsbm.mean[: arm.num_free]), fsbm.mean[-7:-1], arm, points)
+    pred = predicted_points(fsbm.deviation, base.mean, arm, points)
     rms = np.sqrt(np.mean((np.asarray(points.xyz) - np.asarray(pred)) ** 2))
     assert rms == pytest.approx(NOISE_M, rel=0.15)
 
@@ -87,23 +94,22 @@ def test_mixed_lengths_and_points_add_information(truth, points_only):
     arm, deviation = truth
     true_lengths = np.r_[deviation, np.log(2e-4)]
     lengths = simulate_lengths(arm, true_lengths, num_lengths=200, seed=3)
-    points = points_only[0].points
-    both = PointModel(arm, points, lengths)
+    points = points_only[1]
+    both = point_model(arm, with_lengths=True)
     # The length noise prior declared for this arm (0.2 +- 0.1 mm, not the paper's 4 mm).
-    prior = make_point_prior(arm, with_lengths=True, sigma_mm=0.2, sigma_halfrange_mm=0.1)
-    _, fsbm = fit_points(both, prior)
-    alone = points_only[2]
+    prior = make_prior(both, sigma_mm=0.2, sigma_halfrange_mm=0.1)
+    _, fsbm = _fit(both, {"lengths": lengths, "points": points}, prior)
+    alone = points_only[3]
     p = arm.num_free
     assert both.names[p] == "lambda" and both.names[-1] == "lambda_points"
-    assert np.all(fsbm.sd[:p] < alone.sd[:p])
+    assert np.all(fsbm.block("deviation").sd < alone.block("deviation").sd)
     # Each noise level is estimated from its own data: 0.2 mm lengths, 30 um points.
-    assert np.exp(fsbm.mean[p]) == pytest.approx(2e-4, rel=0.2)
-    assert np.exp(fsbm.mean[-1]) == pytest.approx(NOISE_M, rel=0.15)
-    z = (fsbm.mean[:p] - deviation) / fsbm.sd[:p]
-    assert np.all(np.abs(z) < 4)
-    # Length predictions take the (deviations, lambda) block.
-    block = fsbm.marginal((*arm.free, "lambda"))
-    pred = predict(arm, block, lengths)
+    assert np.exp(fsbm.value("lambda")) == pytest.approx(2e-4, rel=0.2)
+    assert np.exp(fsbm.value("lambda_points")) == pytest.approx(NOISE_M, rel=0.15)
+    dev = fsbm.block("deviation")
+    assert np.all(np.abs((dev.mean - deviation) / dev.sd) < 4)
+    # Length predictions take the (deviations, lambda) block of the mixed posterior.
+    pred = predict(length_model(arm), fsbm, lengths)
     assert pred.coverage() > 0.9
 
 
@@ -111,6 +117,6 @@ def test_too_few_points_for_the_base_is_a_clear_error(truth):
     arm, deviation = truth
     points = _simulate_points(arm, deviation, 2, seed=5)
     with pytest.raises(DataError, match="at least 3 non-collinear"):
-        fit_points(PointModel(arm, points), make_point_prior(arm, with_lengths=False))
+        fit_mle(point_model(arm), {"points": points})
     with pytest.raises(DataError, match=r"\(n, 3\)"):
         PointData.from_arrays(np.zeros((4, 6)), np.zeros((4, 2)))

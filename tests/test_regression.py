@@ -3,16 +3,15 @@
 import numpy as np
 import pytest
 
-from bayesarm import LengthModel, NumericalError, fit_mle, fit_regression
-from bayesarm.mle import profile_lambda
+from bayesarm import NumericalError, fit_mle, fit_regression, model_for
 
 from helpers import NOMINAL_RMS, REGRESSION_DEVIATION, REGRESSION_RMS
 
 
 def test_nominal_and_regression_rms_reproduce_table_iv(cal_gaussian):
     for split in ("calibration", "verification"):
-        nominal = cal_gaussian.predictions["nominal"][split].rms_error() * 1e3
-        reg = cal_gaussian.predictions["regression"][split].rms_error() * 1e3
+        nominal = cal_gaussian.predictions["nominal"]["lengths"][split].rms_error() * 1e3
+        reg = cal_gaussian.predictions["regression"]["lengths"][split].rms_error() * 1e3
         assert round(nominal, 3) == NOMINAL_RMS[split]
         assert round(reg, 3) == REGRESSION_RMS[split]
 
@@ -25,9 +24,8 @@ def test_regression_deviations(cal_gaussian):
 
 
 def test_regression_reports_non_convergence(paper):
-    model = LengthModel(paper.arm, paper.lengths("calibration"))
-    with pytest.raises(NumericalError, match="regression did not converge"):
-        fit_regression(model, max_nfev=2)
+    with pytest.raises(NumericalError, match="regression did not converge after 2 steps"):
+        fit_regression(model_for(paper), paper.measurements(), max_steps=2)
 
 
 @pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
@@ -37,14 +35,14 @@ def test_mle_kinematics_equal_regression_and_lambda_is_profile(
     # Eq. (B2): the kinematic MLE is the regression solution; lambda* from d l / d lambda = 0.
     cal = cal_gaussian if normalisation == "gaussian" else cal_paper
     np.testing.assert_allclose(cal.mle.deviation, cal.regression.deviation, rtol=0, atol=1e-9)
+    # d l / d lambda = 0: exp(lambda) = RMS ("gaussian") or sqrt(2) RMS ("paper").
     rms = cal.regression.diagnostics["rms"]
-    np.testing.assert_allclose(cal.mle.lam, profile_lambda(rms, normalisation), atol=1e-8)
     factor = 1.0 if normalisation == "gaussian" else np.sqrt(2.0)
     np.testing.assert_allclose(np.exp(cal.mle.lam), factor * rms, rtol=1e-7)
+    assert cal.regression.lam == pytest.approx(np.log(rms), abs=1e-12)
     assert cal.mle.cov is not None and cal.mle.diagnostics["information"] == "positive definite"
 
 
 def test_mle_reports_non_convergence(paper):
-    model = LengthModel(paper.arm, paper.lengths("calibration"))
     with pytest.raises(NumericalError, match="maximum-likelihood fit did not converge"):
-        fit_mle(model, gtol=1e-30)
+        fit_mle(model_for(paper), paper.measurements(), gtol=1e-30)

@@ -18,7 +18,7 @@ from bayesarm import DataError
 from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.simulate import write_six_dof_design
 from bayesarm.laplace import fit_laplace_map
-from bayesarm.mle import mle_fn
+from bayesarm.model import compiled
 from bayesarm.validation import (
     clopper_pearson,
     load_problem,
@@ -28,7 +28,7 @@ from bayesarm.validation import (
     validate,
 )
 
-NUTS_FAST = dict(num_chains=2, num_warmup=150, num_samples=200)
+NUTS_FAST = dict(num_chains=2, num_warmup=150, num_samples=200)  # slow tier: enough ESS
 
 
 @pytest.fixture(scope="module")
@@ -60,26 +60,37 @@ def test_rank_ecdf_passes_uniform_ranks_and_flags_skewed_ones():
 def test_simulations_are_reproducible_per_index(paper_problem):
     a = simulate(paper_problem, 3, [0, 1, 2, 3])
     b = simulate(paper_problem, 3, [2, 3])
-    np.testing.assert_array_equal(a[1][2:], b[1])
+    (lengths_a,), (lengths_b,) = a[1]["lengths"], b[1]["lengths"]
+    np.testing.assert_array_equal(lengths_a[2:], lengths_b)
     theta = a[0]
     # theta is a prior draw; lengths are near the true lengths of theta (noise exp(lambda)).
-    exact = bayesarm.predicted_lengths(theta[0, :-1], paper_problem.arm, paper_problem.design)
-    resid = a[1][0] - np.asarray(exact)
+    design = paper_problem.design["lengths"]
+    exact = bayesarm.predicted_lengths(theta[0, :-1], paper_problem.model.arm, design)
+    resid = lengths_a[0] - np.asarray(exact)
     # 440 lengths: the sample sd is within 3.5 of its relative standard errors (3.4 %).
     assert np.std(resid) == pytest.approx(np.exp(theta[0, -1]), rel=0.12)
 
 
 @pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
-def test_vectorised_mle_is_fit_mle(normalisation):
+def test_vectorised_engines_are_the_single_dataset_ones(paper_problem, normalisation):
+    """The validation suite's batched path (vmap) on the paper's own data gives the MLE and the
+    FSBM posterior of :func:`bayesarm.calibrate`."""
+    from bayesarm.validation.gaussian import _fit
+
     cal = bayesarm.calibrate(normalisation=normalisation)
-    x, _, _, ok = jax.jit(mle_fn(cal.dataset.arm, normalisation))(cal.model.data, cal.prior.sd[:-1])
+    observed = jax.tree_util.tree_map(lambda v: np.asarray(v)[None], cal.model.observed(cal.data))
+    x0 = cal.model.initial_point(cal.data)[None]
+    fits = _fit(paper_problem, cal.model, ("fsbm",), observed, x0)
+    mean, cov, ok = (v[0] for v in fits["fsbm"])
     assert bool(ok)
-    np.testing.assert_allclose((np.asarray(x) - cal.mle.mean) / cal.fsbm.sd, 0.0, atol=1e-5)
+    np.testing.assert_allclose((mean - cal.fsbm.mean) / cal.fsbm.sd, 0.0, atol=1e-6)
+    scale = np.outer(cal.fsbm.sd, cal.fsbm.sd)
+    np.testing.assert_allclose(cov / scale, cal.fsbm.cov / scale, rtol=0, atol=1e-6)
 
 
 def test_laplace_map_is_the_posterior_mode(cal_gaussian):
     cal = cal_gaussian
-    lap = fit_laplace_map(cal.model, cal.prior, init=cal.fsbm)
+    lap = fit_laplace_map(cal.model, cal.data, cal.prior, init=cal.fsbm)
     assert lap.engine == "laplace-map"
     sd = cal.fsbm.sd
     prec = cal.prior.precision
@@ -87,7 +98,7 @@ def test_laplace_map_is_the_posterior_mode(cal_gaussian):
     def neg_log_post(u):
         x = cal.fsbm.mean + sd * u
         r = x - cal.prior.mean
-        return -cal.model.log_likelihood(x) + 0.5 * r @ prec @ r
+        return -float(compiled(cal.model).log_likelihood(x, cal.data)) + 0.5 * r @ prec @ r
 
     sol = scipy.optimize.minimize(
         neg_log_post,
@@ -117,6 +128,7 @@ def _lambda_bias(validation, engine):
     return reported["mean"]
 
 
+@pytest.mark.slow
 def test_laplace_map_calibration_on_the_paper_arm(paper_gaussian):
     """The mode's lambda is less biased than the MLE's (it still ignores the marginalisation
     over the 8 kinematic parameters: at 1000 simulations SBC detects it, see the benchmark)."""
@@ -130,6 +142,7 @@ def test_laplace_map_calibration_on_the_paper_arm(paper_gaussian):
     assert 0 < _lambda_bias(paper_gaussian, "laplace-map") < _lambda_bias(paper_gaussian, "fsbm")
 
 
+@pytest.mark.slow
 def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
     """FSBM expands at the MLE, whose lambda ignores the fitted parameters' degrees of freedom
     (m = 440, p = 8): lambda sits ~0.3 posterior sd below the truth on average. The kinematic
@@ -145,6 +158,7 @@ def test_fsbm_calibration_is_measured_as_it_is(paper_gaussian):
     assert max(0.15, 3 / np.sqrt(n)) < _lambda_bias(paper_gaussian, "fsbm") < 0.5
 
 
+@pytest.mark.slow
 def test_misspecified_likelihood_is_flagged(paper_problem):
     v = validate(paper_problem, engines=("fsbm",), num_simulations=128, normalisation="paper")
     assert v.summary["misspecified"]
@@ -161,16 +175,22 @@ def test_bad_arguments_are_data_errors(paper_problem, tmp_path):
         validate(paper_problem, engines=("mcmc",), num_simulations=4)
     with pytest.raises(DataError, match="output folder"):
         validate(paper_problem, engines=("nuts",), num_simulations=4)
-    with pytest.raises(DataError, match="expected paper, six-dof, six-dof-tracker or the path"):
+    with pytest.raises(
+        DataError, match="expected paper, six-dof, six-dof-tracker, six-dof-mixed or the path"
+    ):
         load_problem("no-such-arm")
 
 
-def test_six_dof_design_is_reproducible_and_validates(tmp_path):
+def test_six_dof_design_is_reproducible(tmp_path):
     write_six_dof_design(tmp_path)
     for name in ("dataset.toml", "artifact.csv", "readings.csv"):
         assert (tmp_path / name).read_text() == (BUNDLED["six-dof"] / name).read_text(), name
+
+
+@pytest.mark.slow
+def test_six_dof_design_validates():
     problem = load_problem("six-dof")
-    assert problem.arm.num_joints == 6 and problem.arm.num_free == 9
+    assert problem.model.arm.num_joints == 6 and problem.model.arm.num_free == 9
     v = validate(problem, engines=("fsbm",), num_simulations=64)
     for s in v.summary["engines"].values():
         assert s["num_failed"] == 0
@@ -182,6 +202,7 @@ def _cli(*args):
     return [sys.executable, "-m", "bayesarm.cli", *args]
 
 
+@pytest.mark.slow
 def test_nuts_on_a_dask_local_cluster_resumes_after_a_kill(paper_problem, tmp_path):
     """Kill a NUTS validation run mid-way (process group, workers included); the rerun keeps
     every finished task file as it was, computes only the rest, and the result is calibrated."""
@@ -294,7 +315,10 @@ def test_cli_validate_writes_the_report(tmp_path):
 
 def test_user_dataset_is_a_problem(tmp_path):
     problem = problem_from_dataset(bayesarm.paper_dataset())
-    assert problem.design.num_lengths == 440 and problem.held_out.num_lengths == 220
+    assert problem.design["lengths"].num_lengths == 440
+    assert problem.held_out["lengths"].num_lengths == 220
+    # Equal problems are one problem (their compiled programs are shared).
+    assert problem == load_problem("paper") and hash(problem) == hash(load_problem("paper"))
 
 
 def test_ctrl_c_is_one_line_and_says_how_to_resume(monkeypatch, tmp_path, capsys):

@@ -2,9 +2,13 @@
 
 The pipeline, one module per step::
 
-    kinematics (Arm, FK) -> data / datasets (lengths, split) -> likelihood (THE log-likelihood)
-        -> regression, mle, fsbm, nuts (engines, each returns a Posterior) -> bounds (predict,
-        coverage) -> diagnostics (ArviZ), comparison -> pipeline, sensitivity, report, cli
+    kinematics (Arm, FK) -> data, dataset, datasets (measurements, split, files)
+        -> likelihood (THE log-likelihood core, Term) -> lengths, points (kinds of measurement)
+        -> model (Model: the one interface every engine takes), parameters (named blocks)
+        -> priors -> regression, mle, fsbm, laplace, nuts (engines, each returns a Posterior)
+        -> bounds (predict, coverage) -> diagnostics (ArviZ), comparison
+        -> pipeline (calibrate, compare), sensitivity, identifiability, validation (SBC)
+        -> report, plots, files -> cli
 
 Importing bayesarm switches JAX to float64 (calibration lives at the micrometre level); every
 entry point refuses to run if x64 is switched off afterwards.
@@ -16,8 +20,9 @@ jax.config.update("jax_enable_x64", True)
 
 from importlib.metadata import PackageNotFoundError, version  # noqa: E402
 
-from bayesarm.bounds import LengthPrediction, k_for_level, predict  # noqa: E402
-from bayesarm.data import SPLITS, Dataset, LengthData  # noqa: E402
+from bayesarm.bounds import Prediction, k_for_level, predict  # noqa: E402
+from bayesarm.data import LengthData, PointData  # noqa: E402
+from bayesarm.dataset import SPLITS, Dataset  # noqa: E402
 from bayesarm.datasets import PAPER_DATASET, load_dataset, paper_dataset  # noqa: E402
 from bayesarm.errors import BayesarmError, DataError, NumericalError  # noqa: E402
 from bayesarm.fsbm import fit_fsbm, fsbm_update  # noqa: E402
@@ -32,17 +37,16 @@ from bayesarm.kinematics import (  # noqa: E402
     link_transforms,
     probe_positions,
 )
-from bayesarm.likelihood import (  # noqa: E402
-    NORMALISATIONS,
-    LengthModel,
-    length_residuals,
-    log_likelihood,
-    predicted_lengths,
-)
+from bayesarm.laplace import fit_laplace_map  # noqa: E402
+from bayesarm.lengths import LengthTerm, length_residuals, predicted_lengths  # noqa: E402
+from bayesarm.likelihood import NORMALISATIONS, Term  # noqa: E402
 from bayesarm.mle import fit_mle  # noqa: E402
-from bayesarm.pipeline import Calibration, Comparison, calibrate, compare, prior_for  # noqa: E402
+from bayesarm.model import KINDS, Model, model_for  # noqa: E402
+from bayesarm.parameters import Block, Layout  # noqa: E402
+from bayesarm.pipeline import Calibration, Comparison, calibrate, compare  # noqa: E402
+from bayesarm.points import PointTerm, predicted_points  # noqa: E402
 from bayesarm.posterior import Posterior  # noqa: E402
-from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior  # noqa: E402
+from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
 from bayesarm.regression import fit_regression  # noqa: E402
 from bayesarm.sensitivity import sensitivity  # noqa: E402
 
@@ -71,26 +75,34 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0+unknown"
 
 __all__ = [
+    "KINDS",
     "NORMALISATIONS",
     "PAPER_DATASET",
     "SPLITS",
     "Arm",
     "BayesarmError",
+    "Block",
     "Calibration",
     "Comparison",
     "DataError",
     "Dataset",
     "Identifiability",
+    "Layout",
     "LengthData",
-    "LengthModel",
-    "LengthPrediction",
+    "LengthTerm",
+    "Model",
     "NumericalError",
+    "PointData",
+    "PointTerm",
     "Posterior",
+    "Prediction",
     "Prior",
+    "Term",
     "block_correlation",
     "calibrate",
     "compare",
     "fit_fsbm",
+    "fit_laplace_map",
     "fit_mle",
     "fit_nuts",
     "fit_regression",
@@ -104,12 +116,13 @@ __all__ = [
     "length_residuals",
     "link_transforms",
     "load_dataset",
-    "log_likelihood",
     "make_prior",
     "mcmc_diagnostics",
+    "model_for",
     "paper_dataset",
     "predict",
     "predicted_lengths",
+    "predicted_points",
     "prior_for",
     "probe_positions",
     "psis_khat",

@@ -23,8 +23,8 @@ import jax.scipy.linalg
 import numpy as np
 
 from bayesarm.errors import DataError, NumericalError
-from bayesarm.likelihood import LengthModel
 from bayesarm.mle import fit_mle
+from bayesarm.model import Model, compiled
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
@@ -101,6 +101,7 @@ def fsbm_update(
         cov=cov,
         engine=engine,
         normalisation=normalisation,
+        layout=prior.layout,
         diagnostics={
             "expansion_point": x_star.tolist(),
             "gradient_at_expansion": g.tolist(),
@@ -110,17 +111,28 @@ def fsbm_update(
     )
 
 
-def fit_fsbm(model: LengthModel, prior: Prior, *, mle: Posterior | None = None) -> Posterior:
-    """FSBM on a length model, expanded at the MLE (computed if not given)."""
+def check_prior(model: Model, prior: Prior) -> None:
+    """Raise DataError unless ``prior`` is over ``model``'s parameters, in its order."""
+    if not isinstance(prior, Prior):
+        raise DataError(f"expected a bayesarm Prior, got {type(prior).__name__}")
     if prior.names != model.names:
         raise DataError(
             f"the prior is over {prior.names}, the model's parameters are {model.names}"
         )
+
+
+def fit_fsbm(model: Model, data, prior: Prior, *, mle: Posterior | None = None) -> Posterior:
+    """FSBM on a model's data, expanded at the MLE (computed if not given): eqs. (15)-(20)
+    with the exact gradient and Hessian of the model's log-likelihood."""
+    check_prior(model, prior)
+    data = model.check_data(data)
     if mle is None:
-        mle = fit_mle(model)
-    data = model.data
+        mle = fit_mle(model, data)
+    elif mle.names != model.names:
+        raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
+    grad_hessian = compiled(model).grad_hessian
     return fsbm_update(
-        lambda x: model.grad_hessian_fn(x, data),
+        lambda x: grad_hessian(jnp.asarray(x), data),
         prior,
         mle.mean,
         normalisation=model.normalisation,

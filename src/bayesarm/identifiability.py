@@ -1,28 +1,37 @@
-"""Which kinematic parameters can length data identify? SVD of the scaled residual Jacobian.
+"""Which parameters can the data identify? SVD of the scaled residual Jacobian, for any model.
 
-At the nominal arm, the Jacobian ``J = d residuals / d deviation`` of the calibration lengths is
-scaled column by column by each parameter's prior sd (so that a millimetre and an encoder step
-weigh alike), then decomposed: ``J S = U diag(s) V^T``. Its numerical rank is the number of
+At the nominal arm (each placement fitted by Kabsch), the Jacobian ``J = d residuals / d theta``
+of the calibration measurements (every kind's, in metres) with respect to the deviations and
+placements is scaled column by column by a typical size (``length_sd_mm`` for parameters in m,
+``angle_sd_rad`` for those in rad: a millimetre and an encoder step weigh alike), then
+decomposed: ``J S = U diag(s) V^T``. Its numerical rank is the number of
 directions in parameter space that the data constrain. Columns that are zero are parameters that
 do not move lengths (to first order at the nominal pose); right singular vectors with (near) zero
 singular values name the groups of parameters that move lengths only together (collinear
 groups). QR with column pivoting picks one maximal identifiable set, in order of how strongly
 the data determine each parameter.
+
+:func:`free_set_advice` refits the regression for each parameter that could be freed with one
+compiled solver for every free set (:func:`bayesarm.regression.least_squares_fn`'s mask).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from bayesarm.data import Dataset
+from bayesarm.bounds import predict
+from bayesarm.dataset import SPLITS, Dataset
+from bayesarm.errors import NumericalError
 from bayesarm.kinematics import FIELDS
-from bayesarm.likelihood import length_residuals
-from bayesarm.points import BASE_NAMES, place_base, predicted_points
+from bayesarm.model import Model, compiled, model_for
+from bayesarm.posterior import Posterior
+from bayesarm.regression import least_squares_fn
 
 __all__ = ["Identifiability", "all_parameters", "free_set_advice", "identifiability"]
 
@@ -84,25 +93,21 @@ class Identifiability:
         }
 
 
-def _jacobian(dataset: Dataset, arm) -> np.ndarray:
-    """Residual Jacobian of the calibration data at the nominal arm: the lengths' (m, p), then
-    with points the points' (3n, p + 6) (columns: deviations, base; length rows padded)."""
-    p = arm.num_free
-    blocks = []
-    if dataset.has_lengths:
-        jac_fn = jax.jit(jax.jacfwd(lambda x, d: length_residuals(x, arm, d)))
-        jac = np.asarray(jac_fn(jnp.zeros(p), dataset.lengths("calibration")))
-        blocks.append(np.c_[jac, np.zeros((len(jac), 6))] if dataset.has_points else jac)
-    if dataset.has_points:
-        points = dataset.point_data("calibration")
-        base, _ = place_base(arm, points, np.zeros(p))
+@functools.lru_cache(maxsize=16)
+def _jacobian_fn(model: Model):
+    idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
 
-        def positions(x, pts):
-            return predicted_points(x[:p], x[p:], arm, pts).reshape(-1)
+    def jac(x, data):
+        out = jax.jacfwd(lambda v: model.residuals(x.at[idx].set(v), data))(x[idx])
+        return jnp.concatenate(jax.tree_util.tree_leaves(out), axis=0)
 
-        jac_fn = jax.jit(jax.jacfwd(positions))
-        blocks.append(np.asarray(jac_fn(jnp.asarray(np.r_[np.zeros(p), base]), points)))
-    return np.concatenate(blocks, axis=0)
+    return jax.jit(jac)
+
+
+def _model(dataset: Dataset, names) -> Model:
+    if names is None:
+        names = all_parameters(dataset.arm.num_joints, dataset.arm.convention)
+    return model_for(dataset.with_arm(dataset.arm.with_free(tuple(names))))
 
 
 def identifiability(
@@ -114,8 +119,9 @@ def identifiability(
     rtol: float = 1e-5,
     loading: float = 0.1,
 ) -> Identifiability:
-    """Identifiability of ``names`` (default: every generalized-DH parameter; with points, the
-    six base parameters too) from the dataset's calibration data, at the nominal arm.
+    """Identifiability of ``names`` (default: every parameter of the arm's convention) and of the
+    placements (with points, the six base parameters) from the dataset's calibration data, at
+    the nominal arm.
 
     Parameters
     ----------
@@ -130,14 +136,13 @@ def identifiability(
         A parameter belongs to a collinear group when its weight in the unidentified direction
         exceeds this.
     """
-    if names is None:
-        names = all_parameters(dataset.arm.num_joints, dataset.arm.convention)
-    arm = dataset.arm.with_free(tuple(names))
-    jac = _jacobian(dataset, arm)
-    names, is_length = arm.free, arm.is_length()
-    if dataset.has_points:  # the base: three rotations, then three translations
-        names, is_length = (*names, *BASE_NAMES), np.r_[is_length, [False] * 3, [True] * 3]
-    scale = np.where(is_length, length_sd_mm * 1e-3, angle_sd_rad)
+    model = _model(dataset, names)
+    data = dataset.measurements("calibration")
+    jac = np.asarray(_jacobian_fn(model)(jnp.asarray(model.initial_point(data)), data))
+    idx = model.layout.kind_indices("kinematic", "placement")
+    names = tuple(model.names[i] for i in idx)
+    units = np.array([model.layout.units[i] for i in idx])
+    scale = np.where(units == "m", length_sd_mm * 1e-3, angle_sd_rad)
     scaled = jac * scale
     s = np.linalg.svd(scaled, compute_uv=False)
     tol = rtol * s[0]
@@ -173,52 +178,70 @@ def identifiability(
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _refit_fn(model: Model):
+    fit = least_squares_fn(model)
+    return jax.jit(lambda data, x0, mask: fit(data, x0, mask)[:2])
+
+
 def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
     """Compare the dataset's free set with what the data identify.
 
     Returns ``{"free": [...], "free_rank": r, "not_identifiable": [...], "could_free": {name:
     {"rms_mm": {"calibration", "verification"}, "deviation": value}}, "rms_mm": {...}}``:
-    free parameters the data cannot separate (when the free set is rank deficient), and
-    parameters outside the free set whose addition keeps it identifiable, each with the
-    regression RMS (mm) and its fitted deviation when freed (lengths only: with points the
-    entries are empty and there is no ``rms_mm``; the base parameters count as free).
+    free parameters (placements included) the data cannot separate (when the free set is rank
+    deficient), and parameters outside the free set whose addition keeps it identifiable, each
+    with the regression RMS error (mm; of 3-D distances for points) and its fitted deviation
+    when freed. A model with several kinds has no regression: the entries are empty and there
+    is no ``rms_mm``.
     """
-    from bayesarm.bounds import predict
-    from bayesarm.likelihood import LengthModel
-    from bayesarm.regression import fit_regression
-
-    base = BASE_NAMES if dataset.has_points else ()
-    free = (*dataset.arm.free, *base)
+    model = model_for(dataset)
+    placements = tuple(n for b in model.layout.of_kind("placement") for n in b.names)
+    free = (*dataset.arm.free, *placements)
     free_rank = ident.rank_of(free)
     not_identifiable = []
     if free_rank < len(free):
         not_identifiable = [
             n for n in free if ident.rank_of([f for f in free if f != n]) == free_rank
         ]
-
-    def regression_rms(arm):
-        model = LengthModel(arm, dataset.lengths("calibration"))
-        reg = fit_regression(model)
-        ver = predict(arm, reg, dataset.lengths("verification")).rms_error()
-        return reg, {"calibration": reg.diagnostics["rms"] * 1e3, "verification": ver * 1e3}
-
-    # Regression RMS values are those of the paper's least squares on lengths; with points
-    # (where a refit per candidate means a new compiled point model) only the ranks are given.
-    refit = not dataset.has_points
     advice = {
         "free": list(free),
         "free_rank": free_rank,
         "not_identifiable": not_identifiable,
         "could_free": {},
     }
-    if free_rank == len(free):
-        if refit:
-            advice["rms_mm"] = regression_rms(dataset.arm)[1]
-        for name in ident.names:
-            if name not in free and ident.rank_of([*free, name]) == len(free) + 1:
-                entry = {}
-                if refit:
-                    reg, rms_mm = regression_rms(dataset.arm.with_free([*dataset.arm.free, name]))
-                    entry = {"rms_mm": rms_mm, "deviation": float(reg.deviation[-1])}
-                advice["could_free"][name] = entry
+    if free_rank < len(free):
+        return advice
+    candidates = [
+        n for n in ident.names if n not in free and ident.rank_of([*free, n]) == len(free) + 1
+    ]
+    if not model.single_noise:
+        advice["could_free"] = {n: {} for n in candidates}
+        return advice
+    # One solver over every examined parameter; each free set is a mask.
+    full = _model(dataset, [n for n in ident.names if n not in placements])
+    data = dataset.measurements("calibration")
+    x0 = jnp.asarray(full.initial_point(data))
+    moving = [full.names[i] for i in full.layout.kind_indices("kinematic", "placement")]
+
+    def regression_rms(names) -> tuple[np.ndarray, dict]:
+        mask = jnp.asarray([1.0 if n in names else 0.0 for n in moving])
+        x, ok = _refit_fn(full)(data, x0, mask)
+        if not bool(ok):
+            raise NumericalError(f"regression with {', '.join(names)} free did not converge")
+        x = compiled(full).profile_noise(x, data, normalisation="gaussian")
+        belief = Posterior(names=full.names, mean=np.asarray(x), layout=full.layout)
+        out = {}
+        for split in SPLITS:
+            (pred,) = predict(full, belief, dataset.measurements(split)).values()
+            out[split] = pred.rms_error() * 1e3
+        return np.asarray(x), out
+
+    advice["rms_mm"] = regression_rms(free)[1]
+    for name in candidates:
+        x, rms_mm = regression_rms([*free, name])
+        advice["could_free"][name] = {
+            "rms_mm": rms_mm,
+            "deviation": float(x[full.names.index(name)]),
+        }
     return advice

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from bayesarm.errors import DataError, as_float64
 
@@ -81,6 +82,9 @@ class Arm:
         For reports.
     convention : str
         One of :data:`CONVENTIONS`.
+    unroll : bool
+        Compile the joint loop unrolled (see :func:`probe_xyz`): the same numbers, faster to
+        evaluate, slower to compile. Samplers use :meth:`unrolled`.
     """
 
     nominal: np.ndarray
@@ -88,6 +92,7 @@ class Arm:
     tool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "arm"
     convention: str = "generalized-dh"
+    unroll: bool = False
 
     def __post_init__(self):
         nominal = as_float64(self.nominal, f"{self.name}: joint table")
@@ -130,6 +135,7 @@ class Arm:
             self.free,
             self.tool.tobytes(),
             self.convention,
+            bool(self.unroll),
         )
 
     # Equal by value (the name aside), so that compiled functions cached per arm are reused by
@@ -156,6 +162,22 @@ class Arm:
     def is_length(self) -> np.ndarray:
         """Boolean mask over ``free``: True for lengths (a, d), False for angles."""
         return np.array([is_length_parameter(n) for n in self.free])
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        """Unit of each free deviation: ``"m"`` or ``"rad"``."""
+        return tuple("m" if is_length_parameter(n) else "rad" for n in self.free)
+
+    def probe(self, deviation, cos_eta, sin_eta):
+        """x, y, z of the probe centre (m) with the free ``deviation`` applied, for readings given
+        by their cosines and sines (..., num_joints): the kinematics every measurement uses."""
+        return probe_xyz(
+            self.table(deviation), cos_eta, sin_eta, self.tool, self.convention, self.unroll
+        )
+
+    def unrolled(self) -> Arm:
+        """The same arm, its joint loop compiled unrolled (for many evaluations: NUTS)."""
+        return dataclasses.replace(self, unroll=True)
 
     def table(self, deviation):
         """Joint table ``nominal + deviation`` scattered into the free cells (eq. (4)).
@@ -241,7 +263,7 @@ def forward_kinematics(table, angles, tool=None, convention="generalized-dh"):
     return pose
 
 
-def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh"):
+def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", unroll=False):
     """x, y, z of the probe centre from the cosines and sines of the readings, each of shape
     ``cos_eta.shape[:-1]``.
 
@@ -250,29 +272,43 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh"):
     formula: the readings' trigonometry is data, computed once, and what depends on the
     parameters is a few scalar sines and elementwise products. This is the hot path of every
     likelihood and gradient evaluation (NUTS calls it ~10^5 times).
+
+    The joints are a ``lax.scan`` (one compiled link, whatever the number of joints): a 6-joint
+    arm's exact Hessian compiles in ~2 s instead of ~8 s. ``unroll=True`` unrolls it, which
+    evaluates ~2x faster and compiles slower: what a sampler wants (:meth:`Arm.unrolled`).
+    Coordinates stay three arrays (never stacked): stacking them costs 50x under forward-mode
+    differentiation on XLA's CPU backend (measured, benchmarks/bench_core.py).
     """
     batch = cos_eta.shape[:-1]
     if tool is None:
-        x = y = z = jnp.zeros(batch)
+        start = (jnp.zeros(batch),) * 3
     else:
-        x, y, z = (jnp.broadcast_to(tool[k], batch) for k in range(3))
-    for i in range(table.shape[0] - 1, -1, -1):
-        alpha, a, d, gamma, beta = (table[i, k] for k in range(5))
+        start = tuple(jnp.broadcast_to(tool[k], batch) for k in range(3))
+    modified = convention == "modified-dh"
+
+    def link(point, row):
+        x, y, z = point
+        (alpha, a, d, gamma, beta), ce, se = row
         cg, sg = jnp.cos(gamma), jnp.sin(gamma)
-        ct = cos_eta[..., i] * cg - sin_eta[..., i] * sg
-        st = sin_eta[..., i] * cg + cos_eta[..., i] * sg
+        ct = ce * cg - se * sg
+        st = se * cg + ce * sg
         ca, sa = jnp.cos(alpha), jnp.sin(alpha)
-        if convention == "modified-dh":  # p <- Rx(alpha) Tx(a) Rz(theta) Tz(d) p
+        if modified:  # p <- Rx(alpha) Tx(a) Rz(theta) Tz(d) p
             z = z + d
             x, y = ct * x - st * y, st * x + ct * y
             x = x + a
             y, z = ca * y - sa * z, sa * y + ca * z
-            continue
+            return (x, y, z), None
         cb, sb = jnp.cos(beta), jnp.sin(beta)
         x, z = cb * x + sb * z, cb * z - sb * x
         y, z = ca * y - sa * z, sa * y + ca * z
         x, z = x + a, z + d
         x, y = ct * x - st * y, st * x + ct * y
+        return (x, y, z), None
+
+    rows = tuple(table[::-1, k] for k in range(5))
+    readings = (jnp.moveaxis(cos_eta, -1, 0)[::-1], jnp.moveaxis(sin_eta, -1, 0)[::-1])
+    (x, y, z), _ = lax.scan(link, start, (rows, *readings), unroll=bool(unroll))
     return x, y, z
 
 

@@ -22,29 +22,25 @@ import numpy as np
 import optimistix as optx
 
 from bayesarm.errors import DataError, NumericalError
-from bayesarm.fsbm import fsbm_update
-from bayesarm.kinematics import Arm
-from bayesarm.likelihood import LengthModel, log_likelihood
+from bayesarm.fsbm import check_prior, fsbm_update
+from bayesarm.model import Model, compiled
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
 __all__ = ["fit_laplace_map", "map_fn"]
 
 
-@functools.lru_cache(maxsize=16)
-def map_fn(arm: Arm, normalisation: str, *, gtol: float = 1e-6, max_steps: int = 50):
+def map_fn(model: Model, *, gtol: float = 1e-6, max_steps: int = 50):
     """The posterior mode as a JAX function, ``(data, prior_mean, prior_precision, x0, chol0)
-    -> (x, g, H, ok)``.
+    -> (x, ok)``.
 
     ``x0``, ``chol0``: start and whitening (a Gaussian near the posterior, e.g. FSBM's mean and
-    Cholesky factor). ``g``, ``H``: gradient and Hessian of the log-LIKELIHOOD at the mode (what
-    eqs. (19)-(20) take). ``ok``: solver success, finite values, whitened gradient of the log
-    posterior below ``gtol``. Traceable and vmappable; not jitted here.
+    Cholesky factor). ``ok``: finite values and the whitened gradient of the log posterior
+    below ``gtol``. Eqs. (19)-(20) then take the log-likelihood's gradient and Hessian at ``x``.
+    Traceable and vmappable; not jitted here.
     """
-    solver = optx.Newton(rtol=1e-11, atol=1e-11)
-
-    def loglik(x, data):
-        return log_likelihood(x, arm, data, normalisation)
+    solver = optx.Newton(rtol=1e-10, atol=1e-9)
+    loglik = model.log_likelihood
 
     def fit(data, prior_mean, prior_precision, x0, chol0):
         def grad_log_post(u, d):
@@ -61,17 +57,23 @@ def map_fn(arm: Arm, normalisation: str, *, gtol: float = 1e-6, max_steps: int =
             throw=False,
         )
         x = x0 + chol0 @ sol.value
-        g, h = jax.grad(loglik)(x, data), jax.hessian(loglik)(x, data)
         gmax = jnp.max(jnp.abs(grad_log_post(sol.value, data)))
-        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(h))
-        ok = (sol.result == optx.RESULTS.successful) & finite & (gmax < gtol)
-        return x, g, h, ok
+        finite = jnp.all(jnp.isfinite(x)) & jnp.isfinite(gmax)
+        # The solver's own success needs |gradient| < atol, which float64 rounding of the
+        # gradient (precise data) can deny at 1e-9; what matters is this test.
+        ok = finite & (gmax < gtol)
+        return x, ok
 
     return fit
 
 
-def fit_laplace_map(model: LengthModel, prior: Prior, *, init: Posterior) -> Posterior:
-    """The Laplace approximation at the posterior mode of a length model.
+@functools.lru_cache(maxsize=16)
+def _map_program(model: Model):
+    return jax.jit(map_fn(model))
+
+
+def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Posterior:
+    """The Laplace approximation at the posterior mode of a model's data.
 
     ``init`` is a Gaussian near the posterior (FSBM's result) to start from and whiten by.
 
@@ -80,13 +82,14 @@ def fit_laplace_map(model: LengthModel, prior: Prior, *, init: Posterior) -> Pos
     NumericalError
         If the mode is not found or the curvature there is not negative definite.
     """
-    if prior.names != model.names or init.names != model.names:
-        raise DataError(f"prior/init parameters differ from the model's {model.names}")
+    check_prior(model, prior)
+    data = model.check_data(data)
+    if init.names != model.names:
+        raise DataError(f"init is over {init.names}, the model's parameters are {model.names}")
     if init.cov is None:
         raise DataError("fit_laplace_map needs a Gaussian (mean and covariance) to start from")
-    fit = jax.jit(map_fn(model.arm, model.normalisation))
-    x, _, _, ok = fit(
-        model.data,
+    x, ok = _map_program(model)(
+        data,
         jnp.asarray(prior.mean),
         jnp.asarray(prior.precision),
         jnp.asarray(init.mean),
@@ -94,9 +97,9 @@ def fit_laplace_map(model: LengthModel, prior: Prior, *, init: Posterior) -> Pos
     )
     if not bool(ok):
         raise NumericalError("Laplace: the posterior mode was not found (Newton did not converge)")
-    data = model.data
+    grad_hessian = compiled(model).grad_hessian
     return fsbm_update(
-        lambda v: model.grad_hessian_fn(v, data),
+        lambda v: grad_hessian(jnp.asarray(v), data),
         prior,
         np.asarray(x),
         engine="laplace-map",

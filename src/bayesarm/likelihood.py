@@ -1,8 +1,8 @@
-"""THE log-likelihood of length data, written once; every engine derives from it.
+"""THE log-likelihood core, written once, and the measurement kind (:class:`Term`) built on it.
 
-Model (eqs. (9)-(10), (A1)-(A3)): a measured length is normal with mean ``l_ab(phi)``, the
-distance between the two probe positions given the deviations ``phi``, and sd ``exp(lambda)``,
-independently across lengths. With residuals ``Y = L - l(phi)`` (eq. (6)) and ``m`` lengths:
+A measurement kind predicts values from the parameters (lengths, point coordinates, ...) and
+observes them with independent normal errors of sd ``exp(lambda)``, its own noise level. With
+residuals ``Y = observed - predicted`` (eq. (6)) and ``m`` of them:
 
 - ``"gaussian"`` (default, correct; eq. (B1) with its sign typo fixed)::
 
@@ -13,177 +13,258 @@ independently across lengths. With residuals ``Y = L - l(phi)`` (eq. (6)) and ``
 
       l = -1/2 exp(-2 lambda) sum Y^2 - m/2 lambda - m/2 ln(2 pi)
 
-Regression minimises ``sum Y^2`` of the same residual function; FSBM differentiates this
-log-likelihood twice; bounds differentiate the same predicted lengths.
+A :class:`~bayesarm.model.Model` sums the terms of its kinds. Everything about the noise (this
+log-likelihood, the profile noise level, simulation, the noise sd of a prediction) is here;
+a kind only says what it predicts (:meth:`Term.predict_values`). Regression, MLE, FSBM, Laplace,
+NUTS, bounds and validation all derive from these functions.
+
+Predictions are differentiated by their forward-mode Jacobian (:func:`_predicted`): reverse mode
+then only transposes it, which makes the gradient ~1.7x faster and its program ~8x smaller than
+reverse mode through the kinematics; second derivatives (the FSBM Hessian) differentiate through
+the Jacobian exactly. Values are tuples of arrays, one per component (a length; x, y, z of a
+point), never stacked in differentiated code (see :func:`bayesarm.kinematics.probe_xyz`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import math
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
-from bayesarm.data import LengthData
-from bayesarm.errors import DataError, require_x64
-from bayesarm.kinematics import Arm, probe_xyz
+from bayesarm.errors import DataError
+from bayesarm.kinematics import Arm
+from bayesarm.parameters import Block
 
 __all__ = [
     "NORMALISATIONS",
-    "LengthModel",
+    "Term",
     "gaussian_log_likelihood",
-    "length_residuals",
-    "log_likelihood",
-    "predicted_lengths",
+    "lambda_prior",
+    "profile_lambda",
+    "split_key",
 ]
 
 NORMALISATIONS = ("gaussian", "paper")
+#: Weight of the ``lambda`` term per residual, and the profile's ``exp(2 lambda) = S / (c m)``.
+_WEIGHT = {"gaussian": 1.0, "paper": 0.5}
 
 
-def _lengths(deviation, arm: Arm, data: LengthData):
-    table = arm.table(deviation)
-    xa, ya, za = probe_xyz(table, data.cos_a, data.sin_a, arm.tool, arm.convention)
-    xb, yb, zb = probe_xyz(table, data.cos_b, data.sin_b, arm.tool, arm.convention)
-    return jnp.sqrt((xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2)
+def _sum_squares(residuals):
+    return sum(jnp.sum(r * r) for r in jax.tree_util.tree_leaves(residuals))
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
-def predicted_lengths(deviation, arm: Arm, data: LengthData):
-    """Distances between the probe positions of each pair, eq. (5)/(9); shape (m,), in m.
-
-    Differentiable in ``deviation`` to any order (not in ``data``). Its derivative is the
-    forward-mode Jacobian ``J = dl/dphi`` (one pass with ``num_free`` tangents): reverse mode
-    then only transposes ``J``, which makes the log-likelihood's gradient ~1.7x faster and its
-    program ~8x smaller than reverse-mode through the kinematics, for NUTS. Second derivatives
-    (the FSBM Hessian) differentiate through ``J`` exactly.
-    """
-    return _lengths(deviation, arm, data)
-
-
-def _predicted_lengths_jvp(arm, primals, tangents):
-    deviation, data = primals
-    t_deviation, t_data = tangents
-    if any(not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(t_data)):
-        raise NotImplementedError("predicted_lengths is differentiable in the deviations only")
-    lengths = _lengths(deviation, arm, data)
-    if isinstance(t_deviation, SymbolicZero):
-        return lengths, jnp.zeros_like(lengths)
-    jac = jax.jacfwd(_lengths)(deviation, arm, data)
-    return lengths, jac @ t_deviation
-
-
-predicted_lengths.defjvp(_predicted_lengths_jvp, symbolic_zeros=True)
-
-
-def length_residuals(deviation, arm: Arm, data: LengthData):
-    """Length errors ``Y = L - l(phi)``, eq. (6); shape (m,), in m."""
-    return data.length - predicted_lengths(deviation, arm, data)
-
-
-def log_likelihood(params, arm: Arm, data: LengthData, normalisation: str = "gaussian"):
-    """Log-likelihood of the lengths at ``params = (deviation..., lambda)``; a scalar.
-
-    Parameters
-    ----------
-    params : (num_free + 1,) array
-        Free kinematic deviations (m, rad) in ``arm.free`` order, then lambda (log m).
-    arm : Arm
-    data : LengthData
-    normalisation : {"gaussian", "paper"}
-        See the module docstring.
-    """
-    assert params.shape == (arm.num_free + 1,), params.shape
-    deviation, lam = params[:-1], params[-1]
-    return gaussian_log_likelihood(length_residuals(deviation, arm, data), lam, normalisation)
+def _size(residuals) -> int:
+    return sum(int(np.prod(r.shape)) for r in jax.tree_util.tree_leaves(residuals))
 
 
 def gaussian_log_likelihood(residuals, lam, normalisation: str = "gaussian"):
-    """``sum log N(r_i; 0, exp(2 lam))`` over all entries of ``residuals`` (any shape); with the
-    "paper" normalisation the ``lam`` term weighs half (see the module docstring). The core of
-    the length log-likelihood and of the point one (:mod:`bayesarm.points`)."""
-    m = residuals.size
-    weight = {"gaussian": m, "paper": 0.5 * m}[normalisation]
+    """``sum log N(r_i; 0, exp(2 lam))`` over every entry of ``residuals`` (any pytree of
+    arrays); with the "paper" normalisation the ``lam`` term weighs half."""
+    m = _size(residuals)
     return (
-        -0.5 * jnp.exp(-2.0 * lam) * jnp.sum(residuals * residuals)
-        - weight * lam
+        -0.5 * jnp.exp(-2.0 * lam) * _sum_squares(residuals)
+        - _WEIGHT[normalisation] * m * lam
         - 0.5 * m * jnp.log(2 * jnp.pi)
     )
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class LengthModel:
-    """An arm, the calibration lengths and a normalisation: the likelihood that engines share.
+def profile_lambda(residuals, normalisation: str = "gaussian"):
+    """The lambda that maximises the likelihood for fixed residuals: ``d l / d lambda =
+    exp(-2 lambda) S - c m = 0``, so ``exp(lambda) = RMS`` ("gaussian") or ``sqrt(2) RMS``
+    ("paper"). JAX-traceable."""
+    m = _size(residuals)
+    return 0.5 * jnp.log(_sum_squares(residuals) / (_WEIGHT[normalisation] * m))
 
-    Its jitted entry points are shared by every model of the same arm and normalisation, and
-    take the data as an argument: JAX compiles each once per arm and data shape (a sensitivity
-    study or a second calibration of the same arm compiles nothing).
+
+def lambda_prior(sigma_mm: float, halfrange_mm: float, what: str = "a length") -> tuple:
+    """Mean and sd of a noise level's lambda from a central sd and a +-2 sd range (sec. 6.2.1).
+
+    ``exp(lambda)`` is believed to lie in ``sigma +- halfrange`` with 95 % probability, read as
+    +- 2 sd of lambda: ``sd = (ln(sigma + h) - ln(sigma - h)) / 4``; ``mean = ln(sigma)``.
+    The paper's 4 +- 1.5 mm gives mean ln 0.004 = -5.521 and sd 0.19711.
+    """
+    ok = all(isinstance(v, int | float) and math.isfinite(v) for v in (sigma_mm, halfrange_mm))
+    if not (ok and sigma_mm > 0 and 0 < halfrange_mm < sigma_mm):
+        raise DataError(
+            f"prior on the sd of {what}: need sigma_mm > halfrange_mm > 0, got "
+            f"sigma_mm={sigma_mm}, halfrange_mm={halfrange_mm}"
+        )
+    s, h = sigma_mm * 1e-3, halfrange_mm * 1e-3
+    return math.log(s), (math.log(s + h) - math.log(s - h)) / 4.0
+
+
+def split_key(rng_key, num: int):
+    """``num`` keys from one: the key itself when one is needed (so that a one-kind, one-component
+    model draws what it drew before kinds had components), else ``jax.random.split``."""
+    return [rng_key] if num == 1 else list(jax.random.split(rng_key, num))
+
+
+def _split_theta(static, theta) -> dict:
+    term, arm = static
+    out, start = {}, 0
+    for name, size in term.read_sizes(arm):
+        out[name] = theta[start : start + size]
+        start += size
+    return out
+
+
+def _predicted_values(static, theta, data):
+    term, arm = static
+    return tuple(term.predict_values(arm, _split_theta(static, theta), data))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _predicted(static, theta, data):
+    """A term's predicted values, differentiable in ``theta`` (the blocks it reads, ravelled)
+    through their forward-mode Jacobian; not differentiable in ``data``."""
+    return _predicted_values(static, theta, data)
+
+
+def _predicted_jvp(static, primals, tangents):
+    theta, data = primals
+    t_theta, t_data = tangents
+    if any(not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(t_data)):
+        raise NotImplementedError("predictions are differentiable in the parameters only")
+    values = _predicted_values(static, theta, data)
+    if isinstance(t_theta, SymbolicZero):
+        return values, tuple(jnp.zeros_like(v) for v in values)
+    jac = jax.jacfwd(_predicted_values, argnums=1)(static, theta, data)
+    return values, tuple(j @ t_theta for j in jac)
+
+
+_predicted.defjvp(_predicted_jvp, symbolic_zeros=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class Term:
+    """One kind of measurement with its own independent Gaussian noise level: a summand of a
+    model's log-likelihood. Equal (and hashable) by value: compiled functions are cached by it.
+
+    A subclass sets the class attributes and defines :meth:`predict_values`,
+    :meth:`observed`, :meth:`with_observed`, :meth:`num_measurements` and :meth:`check`;
+    placements (:meth:`placement_blocks`, :meth:`place`) where its instrument has a frame of
+    its own. Parameters are passed as ``{block name: array}``.
     """
 
-    arm: Arm
-    data: LengthData
-    normalisation: str = "gaussian"
+    #: Key of the kind in a model's data and in reports ("lengths", "points").
+    key: ClassVar[str]
+    #: Name of its noise parameter (the log sd of one value, log m).
+    noise: ClassVar[str]
+    #: What one value is, for labels ("length", "coordinate").
+    quantity: ClassVar[str]
+    #: Components of one measurement: ("",) for a scalar, ("x", "y", "z") for a point.
+    components: ClassVar[tuple[str, ...]] = ("",)
+    #: The data type (a pytree of arrays).
+    data_type: ClassVar[type]
+    #: Prior settings of this kind and their defaults: the noise level's central sd and
+    #: half-range (mm, the first two), then those of its placement blocks.
+    prior_defaults: ClassVar[Mapping[str, float]]
 
-    def __post_init__(self):
-        require_x64()
-        if self.normalisation not in NORMALISATIONS:
-            raise DataError(
-                f"unknown likelihood normalisation {self.normalisation!r}: expected one of "
-                f"{', '.join(NORMALISATIONS)}"
-            )
-        if self.data.num_lengths == 0:
-            raise DataError("no length measurements to calibrate on")
-        if self.data.num_joints != self.arm.num_joints:
-            raise DataError(
-                f"readings have {self.data.num_joints} joints, the arm {self.arm.num_joints}"
-            )
+    # --- what a kind defines -----------------------------------------------------------------
 
-    @property
-    def names(self) -> tuple[str, ...]:
-        return (*self.arm.free, "lambda")
+    def placement_blocks(self, arm: Arm) -> tuple[Block, ...]:
+        """Blocks besides the deviations that its predictions read (e.g. a base transform)."""
+        return ()
 
-    @property
-    def num_params(self) -> int:
-        return self.arm.num_free + 1
+    def predict_values(self, arm: Arm, params: dict, data) -> tuple:
+        """Predicted values, one array (num_measurements,) per component (JAX)."""
+        raise NotImplementedError
 
-    @property
-    def log_likelihood_fn(self):
-        """``params, data -> scalar``, jitted."""
-        return _compiled(self.arm, self.normalisation)[0]
+    def observed(self, data) -> tuple:
+        """Observed values, as :meth:`predict_values` (arrays per component)."""
+        raise NotImplementedError
 
-    @property
-    def residuals_fn(self):
-        """``deviation, data -> (m,)`` residuals, jitted."""
-        return _compiled(self.arm, self.normalisation)[1]
+    def with_observed(self, data, values: tuple):
+        """The same design with other observed values (simulation)."""
+        raise NotImplementedError
 
-    @property
-    def residuals_jacobian_fn(self):
-        """``deviation, data -> (m, num_free)`` Jacobian of the residuals, jitted."""
-        return _compiled(self.arm, self.normalisation)[2]
+    def num_measurements(self, data) -> int:
+        raise NotImplementedError
 
-    @property
-    def grad_hessian_fn(self):
-        """``params, data -> (gradient, Hessian)`` of the log-likelihood, exact, jitted."""
-        return _compiled(self.arm, self.normalisation)[3]
+    def check(self, arm: Arm, data) -> None:
+        """Raise DataError if ``data`` cannot be this kind's data for ``arm``."""
+        raise NotImplementedError
 
-    def log_likelihood(self, params) -> float:
-        return float(self.log_likelihood_fn(jnp.asarray(params), self.data))
+    def place(self, arm: Arm, data, deviation, near: dict) -> dict:
+        """Initial values of the placement blocks for the arm with ``deviation`` (NumPy), the
+        representation nearest ``near`` (prior means) where there are several."""
+        return {}
 
+    def placement_prior(self, arm: Arm, settings: dict) -> dict:
+        """``{block: (mean, sd)}`` of the placement blocks from the prior settings."""
+        return {}
 
-@functools.lru_cache(maxsize=64)
-def _compiled(arm: Arm, normalisation: str):
-    """The jitted functions of a model: log-likelihood, residuals, their Jacobian, grad+Hessian."""
+    def sort_key(self, data) -> np.ndarray | None:
+        """A value to order measurements by in figures (e.g. the artifact length), or None."""
+        return None
 
-    def f(p, d):
-        return log_likelihood(p, arm, d, normalisation)
+    def labels(self, data) -> dict:
+        """Identifying labels of each measurement, for reports."""
+        return {}
 
-    def residuals(x, d):
-        return length_residuals(x, arm, d)
+    # --- everything else, written once -------------------------------------------------------
 
-    return (
-        jax.jit(f),
-        jax.jit(residuals),
-        jax.jit(jax.jacfwd(residuals)),
-        jax.jit(lambda p, d: (jax.grad(f)(p, d), jax.hessian(f)(p, d))),
-    )
+    def noise_block(self) -> Block:
+        return Block(self.noise, (self.noise,), "noise", ("log m",))
+
+    def read_sizes(self, arm: Arm) -> tuple[tuple[str, int], ...]:
+        """(block name, size) of every block the predictions read, in order."""
+        blocks = self.placement_blocks(arm)
+        return (("deviation", arm.num_free), *((b.name, len(b.names)) for b in blocks))
+
+    def num_values(self, data) -> int:
+        return self.num_measurements(data) * len(self.components)
+
+    def noise_prior(self, settings: dict) -> tuple[float, float]:
+        sigma, half = list(self.prior_defaults)[:2]
+        return lambda_prior(settings[sigma], settings[half], f"a {self.quantity}")
+
+    def predict(self, arm: Arm, params: dict, data) -> tuple:
+        """Predicted values (differentiable in ``params``, by the forward-mode Jacobian)."""
+        theta = jnp.concatenate([jnp.atleast_1d(params[name]) for name, _ in self.read_sizes(arm)])
+        return _predicted((self, arm), theta, data)
+
+    def residuals(self, arm: Arm, params: dict, data) -> tuple:
+        """Observed minus predicted values, per component."""
+        pred = self.predict(arm, params, data)
+        return tuple(o - p for o, p in zip(self.observed(data), pred, strict=True))
+
+    def log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
+        return gaussian_log_likelihood(
+            self.residuals(arm, params, data), params[self.noise][0], normalisation
+        )
+
+    def profile_noise(self, arm: Arm, params: dict, data, normalisation: str):
+        """The noise level maximising the likelihood given the other parameters."""
+        return profile_lambda(self.residuals(arm, params, data), normalisation)
+
+    def noise_sd(self, params: dict, data) -> tuple:
+        """The sd of every value's noise, per component (m)."""
+        n = self.num_measurements(data)
+        sd = jnp.exp(params[self.noise][0])
+        return tuple(jnp.full((n,), sd) for _ in self.components)
+
+    def simulate(self, rng_key, arm: Arm, params: dict, data):
+        """``data`` with observed values drawn from this kind's model at ``params``."""
+        pred = self.predict(arm, params, data)
+        keys = split_key(rng_key, len(pred))
+        sd = jnp.exp(params[self.noise][0])
+        noisy = tuple(
+            p + sd * jax.random.normal(k, p.shape) for p, k in zip(pred, keys, strict=True)
+        )
+        return self.with_observed(data, noisy)
+
+    def flat(self, values: tuple) -> np.ndarray:
+        """Per-component arrays as one NumPy array: (n,) for a scalar kind, (n, c) otherwise."""
+        arrays = [np.asarray(v) for v in values]
+        return arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
+
+    def describe(self) -> dict[str, Any]:
+        return {"noise": self.noise, "quantity": self.quantity, "components": self.components}

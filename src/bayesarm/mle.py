@@ -1,14 +1,19 @@
-"""Maximum-likelihood estimate of the deviations and lambda, appendix A, eq. (A4).
+"""Maximum-likelihood estimate of every parameter of a model, appendix A, eq. (A4).
 
-Newton's method with a trust region (:func:`scipy.optimize.minimize`, ``"trust-exact"``) on the
-log-likelihood of :mod:`bayesarm.likelihood`, with its exact gradient and Hessian from JAX, in
-coordinates scaled by the curvature (:func:`maximise_log_likelihood`, shared with
-:mod:`bayesarm.points`). It starts from the regression solution with the
-profile value of lambda (eq. (B2): the kinematic part of the MLE equals the regression).
+For one kind of measurement, the kinematic (and placement) part of the MLE is the regression
+solution and each noise level its profile value (eq. (B2)): :func:`mle_fn` is
+:func:`bayesarm.regression.least_squares_fn` followed by the profile. With several kinds, each
+weighed by its own noise level, it alternates least squares on the residuals whitened by the
+current noise levels with their profile (three rounds). Then :func:`newton_polish` takes exact
+Newton steps on the full log-likelihood, each kept only if it lowers the scaled gradient: very
+precise data (um noise on metre-sized positions) resolve the least-squares objective only to
+~1e-12 relative, so the solver can stop a few 1e-6 sd short, while the exact gradient is
+resolved far better (and with several kinds, the noise weights converge only linearly).
 
-:func:`mle_fn` is the same estimate as a JAX function (optimistix's Levenberg-Marquardt for the
-regression, then the profile lambda), for many datasets at once under ``vmap`` (the validation
-suite); the tests check that both give the same MLE.
+Both paths run the same two functions: for one dataset (:func:`fit_mle`) and for many at once
+(the validation suite: ``vmap``, and a batched gradient/Hessian). :func:`accept` is the one
+acceptance test: finite values and a gradient below ``gtol`` in units of each parameter's
+curvature sd.
 """
 
 from __future__ import annotations
@@ -19,81 +24,139 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.optimize
+from jax import lax
 
 from bayesarm.errors import NumericalError
-from bayesarm.kinematics import Arm
-from bayesarm.likelihood import LengthModel, length_residuals, log_likelihood
+from bayesarm.model import Model, compiled
 from bayesarm.posterior import Posterior
-from bayesarm.regression import fit_regression, rms
+from bayesarm.regression import least_squares_fn, least_squares_program
 
-__all__ = ["fit_mle", "maximise_log_likelihood", "mle_fn", "profile_lambda"]
+__all__ = ["accept", "curvature_scale", "fit_mle", "information_cov", "mle_fn", "newton_polish"]
 
-
-def profile_lambda(residual_rms: float, normalisation: str) -> float:
-    """The lambda that maximises the likelihood for fixed residuals with this RMS.
-
-    ``d l / d lambda = exp(-2 lambda) sum Y^2 - c m = 0`` with ``c = 1`` ("gaussian") or ``1/2``
-    ("paper"): ``exp(lambda) = RMS`` or ``sqrt(2) RMS``.
-    """
-    return float(np.log(residual_rms / np.sqrt(_PROFILE_C[normalisation])))
+#: Rounds of (least squares, noise profile) for models with several kinds.
+ROUNDS = 3
+#: Newton steps at most in :func:`newton_polish`.
+POLISH_STEPS = 10
 
 
-_PROFILE_C = {"gaussian": 1.0, "paper": 0.5}
+def curvature_scale(h):
+    """About one sd per parameter: ``1 / sqrt(-H_ii)`` where the curvature is negative, else 1;
+    for one Hessian (p, p) or a batch (..., p, p), NumPy or JAX."""
+    xp = jnp if isinstance(h, jax.Array) else np
+    curv = -xp.diagonal(h, axis1=-2, axis2=-1)
+    return xp.where(curv > 0, 1.0 / xp.sqrt(xp.where(curv > 0, curv, 1.0)), 1.0)
 
 
-@functools.lru_cache(maxsize=16)
-def mle_fn(arm: Arm, normalisation: str, *, gtol: float = 1e-6, max_steps: int = 100):
-    """The MLE of one dataset as a JAX function, ``(data, scale) -> (x, g, H, ok)``.
+def accept(g, h, gtol: float):
+    """``(ok, gmax)``: every value finite and the largest gradient entry times its curvature
+    sd below ``gtol`` (the estimate is within ~gtol sd of the maximum); per batch row."""
+    xp = jnp if isinstance(h, jax.Array) else np
+    gmax = xp.max(xp.abs(g * curvature_scale(h)), axis=-1)
+    finite = xp.all(xp.isfinite(g), axis=-1) & xp.all(xp.isfinite(h), axis=(-2, -1))
+    gmax = xp.where(finite, gmax, xp.inf)
+    return finite & (gmax <= gtol), gmax
 
-    ``scale`` (num_free,) is the typical size of each deviation (prior sds): the regression runs
-    in ``deviation / scale`` from the nominal arm (optimistix Levenberg-Marquardt), lambda is its
-    profile value. ``g``, ``H`` are the log-likelihood's exact gradient and Hessian at ``x``;
-    ``ok`` says the solver succeeded, everything is finite and the gradient times the curvature
-    scale ``1/sqrt(-H_ii)`` is below ``gtol`` (the same acceptance as :func:`fit_mle`).
-    Traceable and vmappable over ``data``; not jitted here.
-    """
-    import optimistix as optx  # here: it costs ~1.5 s of import that `calibrate` does not need
 
-    solver = optx.LevenbergMarquardt(rtol=1e-11, atol=1e-11)
-    c = _PROFILE_C[normalisation]
+def mle_fn(model: Model, *, max_steps: int = 200):
+    """The least-squares stage of the MLE as a JAX function ``(data, x0) -> (x, ok,
+    num_steps)``: traceable, vmappable, not jitted. ``ok`` is the solvers' own success (for
+    diagnostics); :func:`newton_polish` finishes and :func:`accept` judges the result."""
+    lsq = least_squares_fn(model, max_steps=max_steps)
+    num = 1 if model.single_noise else ROUNDS
 
-    def loglik(x, data):
-        return log_likelihood(x, arm, data, normalisation)
+    def fit(data, x0):
+        def one(carry, _):
+            x, ok, steps = carry
+            x, ok_lsq, n = lsq(data, x)
+            return (model.profile_noise(x, data), ok & ok_lsq, steps + n), None
 
-    def fit(data, scale):
-        def residuals(u, d):
-            return length_residuals(scale * u, arm, d)
-
-        sol = optx.least_squares(
-            residuals, solver, jnp.zeros_like(scale), args=data, max_steps=max_steps, throw=False
-        )
-        deviation = scale * sol.value
-        y = length_residuals(deviation, arm, data)
-        x = jnp.append(deviation, 0.5 * jnp.log(jnp.mean(y * y) / c))
-        g, h = jax.grad(loglik)(x, data), jax.hessian(loglik)(x, data)
-        curv = -jnp.diag(h)
-        gmax = jnp.max(jnp.abs(g) / jnp.sqrt(jnp.where(curv > 0, curv, 1.0)))
-        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(h))
-        ok = (sol.result == optx.RESULTS.successful) & finite & (gmax < gtol)
-        return x, g, h, ok
+        start = (model.profile_noise(x0, data), jnp.array(True), jnp.array(0))
+        return lax.scan(one, start, None, length=num)[0]
 
     return fit
 
 
-def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 1e-6) -> Posterior:
-    """Maximise the log-likelihood over ``(deviation, lambda)``.
+def _solve(h, g) -> np.ndarray:
+    """``H^-1 g`` for one or a batch of systems; NaN where a Hessian is singular."""
+    with np.errstate(all="ignore"):
+        try:
+            return np.linalg.solve(h, g[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            if h.ndim == 2:
+                return np.full_like(g, np.nan)
+            return np.stack([_solve(hi, gi) for hi, gi in zip(h, g, strict=True)])
+
+
+def newton_polish(grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH_STEPS):
+    """Exact Newton steps from ``x`` (one estimate (p,), or a batch (n, p) with a batched
+    ``grad_hessian``), each kept only if it lowers the scaled gradient, until :func:`accept`
+    holds: ``(x, g, h, ok, gmax, steps)``, NumPy."""
+    x = np.array(x, dtype=np.float64)
+    g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(x), data))
+    ok, gmax = accept(g, h, gtol)
+    steps = 0
+    for _ in range(max_steps):
+        if np.all(ok):
+            break
+        step = -_solve(h, g)
+        trial = np.where(np.isfinite(step), x + step, x)
+        g2, h2 = (np.asarray(v) for v in grad_hessian(jnp.asarray(trial), data))
+        ok2, gmax2 = accept(g2, h2, gtol)
+        better = (gmax2 < gmax) & ~ok
+        if not np.any(better):
+            break
+        steps += 1
+        x = np.where(better[..., None], trial, x)
+        g = np.where(better[..., None], g2, g)
+        h = np.where(better[..., None, None], h2, h)
+        ok, gmax = np.where(better, ok2, ok), np.where(better, gmax2, gmax)
+    return x, g, h, ok, gmax, steps
+
+
+@functools.lru_cache(maxsize=32)
+def _mle_program(model: Model, max_steps: int):
+    if model.single_noise:  # eq. (B2): the regression's own program, then the profile
+        lsq = least_squares_program(model, max_steps)
+        profile = compiled(model).profile_noise
+
+        def run(data, x0):
+            x, ok, steps = lsq(data, x0)
+            return profile(x, data), ok, steps
+
+        return run
+    return jax.jit(mle_fn(model, max_steps=max_steps))
+
+
+def information_cov(h, scale) -> tuple[np.ndarray | None, str]:
+    """``(-H)^-1`` and "positive definite", or None and why not (some parameter unidentified)."""
+    info = -np.asarray(h)
+    eig = np.linalg.eigvalsh(info * np.outer(scale, scale))
+    if eig[0] > 1e-10 * eig[-1]:
+        cov = np.linalg.inv(info)
+        return 0.5 * (cov + cov.T), "positive definite"
+    return None, (
+        f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
+        "parameters are not identifiable from these data"
+    )
+
+
+def fit_mle(
+    model: Model, data, *, init=None, gtol: float = 1e-6, max_steps: int = 200
+) -> Posterior:
+    """Maximise the log-likelihood over every parameter.
 
     Parameters
     ----------
-    model : LengthModel
-    init : Posterior, optional
-        A regression result to start from; computed if not given.
+    model : Model
+    data : {kind: data} or a one-kind model's data
+    init : Posterior or (p,) array, optional
+        Where to start (e.g. a regression); by default :meth:`Model.initial_point`.
     gtol : float
-        Convergence: every gradient entry times its scale (about one sd of the parameter) below
-        ``gtol``, i.e. the estimate is within ~``gtol`` sd of the maximum. This is checked on the
-        result whatever the optimiser reports: near the maximum, float64 rounding of the
-        log-likelihood can end its iterations with a "bad approximation" message.
+        Convergence: every gradient entry times its curvature sd (about one sd of the
+        parameter) below ``gtol``, i.e. the estimate is within ~``gtol`` sd of the maximum;
+        checked on the result whatever the solvers report.
+    max_steps : int
+        Budget of each least-squares solve.
 
     Returns
     -------
@@ -105,126 +168,37 @@ def fit_mle(model: LengthModel, *, init: Posterior | None = None, gtol: float = 
     Raises
     ------
     NumericalError
-        If the optimiser fails or stops with a gradient above tolerance.
+        If a solver fails, a value is not finite, or the gradient is above tolerance.
     """
-    if init is None:
-        init = fit_regression(model)
-    data = model.data
-    resid = np.asarray(model.residuals_fn(jnp.asarray(init.deviation), data))
-    x0 = np.append(init.deviation, profile_lambda(rms(resid), model.normalisation))
-
-    def grad_hess(x):
-        g, h = model.grad_hessian_fn(jnp.asarray(x), data)
-        return np.asarray(g), np.asarray(h)
-
-    return maximise_log_likelihood(
-        model.log_likelihood,
-        grad_hess,
-        x0,
-        model.names,
-        normalisation=model.normalisation,
-        gtol=gtol,
-    )
-
-
-def _curvature_scale(h) -> np.ndarray:
-    """About one sd per parameter: ``1 / sqrt(-H_ii)`` where the curvature is negative, else 1."""
-    curv = -np.diag(h)
-    return np.where(curv > 0, 1.0 / np.sqrt(np.where(curv > 0, curv, 1.0)), 1.0)
-
-
-def maximise_log_likelihood(
-    log_likelihood, grad_hess, x0, names, *, normalisation=None, gtol: float = 1e-6
-) -> Posterior:
-    """Newton with a trust region (scipy "trust-exact") from ``x0``, in coordinates scaled by the
-    curvature (re-scaled at the solution, see below); the core of :func:`fit_mle`, for any
-    model with an exact gradient and Hessian (``grad_hess(x) -> (g, H)``, numpy). Acceptance,
-    returns and errors as :func:`fit_mle`."""
-    x = np.asarray(x0, dtype=np.float64)
+    data = model.check_data(data)
+    x0 = model.starting_point(data, init)
     start = time.perf_counter()
-    g, h = grad_hess(x)
-    nit = 0
-    # A start far from the maximum (e.g. a noise level fitted before the arm) has a curvature
-    # scale far from the solution's: pass again from the solution, rescaled, until the gradient
-    # is below gtol in the solution's own scale (one pass when starting near it).
-    for _ in range(3):
-        origin, scale = x, _curvature_scale(h)
-
-        def negll(z, origin=origin, scale=scale):
-            return -log_likelihood(origin + scale * z)
-
-        def neg_grad(z, origin=origin, scale=scale):
-            return -grad_hess(origin + scale * z)[0] * scale
-
-        def neg_hess(z, origin=origin, scale=scale):
-            return -grad_hess(origin + scale * z)[1] * np.outer(scale, scale)
-
-        sol = scipy.optimize.minimize(
-            negll,
-            np.zeros_like(x),
-            method="trust-exact",
-            jac=neg_grad,
-            hess=neg_hess,
-            options={"gtol": 0.1 * gtol, "maxiter": 200},
-        )
-        nit += sol.nit
-        x = origin + scale * sol.x
-        finite = np.all(np.isfinite(x)) and np.isfinite(sol.fun)
-        if finite:
-            g, h = grad_hess(x)
-            scale = _curvature_scale(h)
-            gmax = float(np.max(np.abs(g * scale)))
-        if not finite or gmax <= gtol:
-            break
-    polish = 0
-    if finite and gmax > gtol and np.linalg.eigvalsh(-h)[0] > 0:
-        # Very precise data (um noise on metre-sized positions) resolve the log-likelihood only
-        # to ~1e-9 absolute, so the trust region, which compares function values, can stop
-        # short of gtol; the exact gradient is resolved far better. Finish with plain Newton
-        # steps, each kept only if it lowers the scaled gradient (quadratic convergence when
-        # -H is positive definite near the maximum).
-        for _ in range(5):
-            try:
-                step = np.linalg.solve(h, -g)
-            except np.linalg.LinAlgError:
-                break
-            g_new, h_new = grad_hess(x + step)
-            g_scaled = float(np.max(np.abs(g_new * _curvature_scale(h_new))))
-            if not (np.all(np.isfinite(g_new)) and g_scaled < gmax):
-                break
-            x, g, h, gmax, polish = x + step, g_new, h_new, g_scaled, polish + 1
-            if gmax <= gtol:
-                break
+    x, ok, steps = _mle_program(model, int(max_steps))(data, jnp.asarray(x0))
+    x, _, h, good, gmax, polish = newton_polish(compiled(model).grad_hessian, x, data, gtol=gtol)
     seconds = time.perf_counter() - start
-    if not finite or gmax > gtol:
-        gtext = f"{gmax:.2e}" if finite else "not finite"
+    # The gradient test decides: near the maximum, float64 rounding can keep the least-squares
+    # solver from meeting its own tolerance (it then runs out of steps at the maximum).
+    if not bool(good):
+        gtext = f"{float(gmax):.2e}" if np.isfinite(gmax) else "not finite"
         raise NumericalError(
-            f"maximum-likelihood fit did not converge ({sol.message}; scaled gradient {gtext}, "
-            f"{nit} iterations)"
+            f"maximum-likelihood fit did not converge (least squares "
+            f"{'converged' if ok else 'did not converge'}; scaled gradient {gtext} against a "
+            f"tolerance of {gtol:g}; {int(steps)} solver steps, {polish} Newton steps)"
         )
-    info = -h
-    eig = np.linalg.eigvalsh(info * np.outer(scale, scale))
-    cov, information = None, "positive definite"
-    if eig[0] > 1e-10 * eig[-1]:
-        cov = np.linalg.inv(info)
-        cov = 0.5 * (cov + cov.T)
-    else:
-        information = (
-            f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
-            "parameters are not identifiable from these data"
-        )
+    cov, information = information_cov(h, curvature_scale(h))
     return Posterior(
-        names=tuple(names),
+        names=model.names,
         mean=x,
         cov=cov,
         engine="mle",
-        normalisation=normalisation,
+        normalisation=model.normalisation,
+        layout=model.layout,
         diagnostics={
-            "log_likelihood": float(log_likelihood(x)),
-            "scaled_gradient_max": gmax,
-            "iterations": int(nit),
-            "message": str(sol.message),
-            "newton_polish_steps": polish,
+            "log_likelihood": float(compiled(model).log_likelihood(jnp.asarray(x), data)),
+            "scaled_gradient_max": float(gmax),
+            "iterations": int(steps),
+            "least_squares_converged": bool(ok),
+            "newton_polish_steps": int(polish),
             "information": information,
             "seconds": seconds,
         },

@@ -34,28 +34,38 @@ from jax import lax
 from numpyro.infer.hmc import hmc
 
 from bayesarm.errors import DataError, NumericalError, require_x64
+from bayesarm.fsbm import check_prior
+from bayesarm.model import Model
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
 __all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
 
 
-def posterior_log_density_fn(model, prior: Prior) -> Callable:
-    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a model
-    (:class:`~bayesarm.likelihood.LengthModel` or :class:`~bayesarm.points.PointModel`: its one
-    log-likelihood). The same function object for every model of the same arm and normalisation
-    with the same prior, whatever its data, so the compiled sampler is reused."""
-    return _log_density_fn(model.log_likelihood_fn, prior)
-
-
 @functools.lru_cache(maxsize=16)
-def _log_density_fn(log_likelihood_fn: Callable, prior: Prior) -> Callable:
-    prior_dist = dist.MultivariateNormal(jnp.asarray(prior.mean), jnp.asarray(prior.cov))
+def _log_posterior_fn(model: Model) -> Callable:
+    """``(x, (data, prior mean, prior scale_tril)) -> log p(data | x) + log p(x)``: the prior is
+    an argument, so one compiled sampler serves every prior of a model."""
+    log_likelihood = model.log_likelihood
 
-    def log_density(x, data):
-        return log_likelihood_fn(x, data) + prior_dist.log_prob(x)
+    def log_density(x, args):
+        data, mean, scale_tril = args
+        prior = dist.MultivariateNormal(mean, scale_tril=scale_tril)
+        return log_likelihood(x, data) + prior.log_prob(x)
 
     return log_density
+
+
+def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
+    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a model
+    (its one log-likelihood) and prior (NumPyro's multivariate normal)."""
+    log_density = _log_posterior_fn(model)
+    mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
+
+    def density(x, data):
+        return log_density(x, (data, mean, tril))
+
+    return density
 
 
 @functools.lru_cache(maxsize=16)
@@ -222,30 +232,35 @@ def sample_nuts(
 
 def fit_nuts(
     rng_key,
-    model,
+    model: Model,
+    data,
     prior: Prior,
     *,
     fsbm: Posterior,
     **nuts_options,
 ) -> Posterior:
-    """NUTS on the posterior of a model (lengths, points or both), whitened by (and started at)
-    the FSBM result.
+    """NUTS on the posterior of a model's data, whitened by (and started at) a Gaussian near it
+    (the FSBM result).
 
     ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
-    ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is;
-    a poor ``fsbm`` only makes sampling slower.
+    ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is; a poor ``fsbm``
+    only makes sampling slower. The sampler runs the model with its kinematics unrolled
+    (:meth:`Model.unrolled`: the same numbers, ~2x faster per gradient).
     """
-    if prior.names != model.names or fsbm.names != model.names:
-        raise DataError(f"prior/FSBM parameters differ from the model's {model.names}")
+    check_prior(model, prior)
+    data = model.check_data(data)
+    if fsbm.names != model.names:
+        raise DataError(f"the FSBM result is over {fsbm.names}, the model's are {model.names}")
     if fsbm.cov is None:
         raise DataError("fit_nuts needs a Gaussian (mean and covariance) to whiten by, e.g. FSBM")
+    args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
     result = sample_nuts(
         rng_key,
-        posterior_log_density_fn(model, prior),
-        model.data,
+        _log_posterior_fn(model.unrolled()),
+        args,
         model.names,
         shift=fsbm.mean,
         chol=np.linalg.cholesky(fsbm.cov),
         **nuts_options,
     )
-    return dataclasses.replace(result, normalisation=model.normalisation)
+    return dataclasses.replace(result, normalisation=model.normalisation, layout=model.layout)

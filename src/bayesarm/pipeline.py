@@ -1,10 +1,9 @@
-"""The pipelines end to end: the paper's (regression, MLE, prior, FSBM, bounds on both splits),
-and the comparison of FSBM with NUTS on the same likelihood.
+"""The pipelines end to end, for any dataset and model: the paper's (regression, MLE, prior,
+FSBM, bounds on both splits), and the comparison of FSBM with NUTS on the same likelihood.
 
 ``calibrate(dataset)`` is what ``bayesarm calibrate`` runs and what reports are made from. A
-dataset with points (alone or with lengths) goes through the same steps on a
-:class:`bayesarm.points.PointModel` (base transform estimated jointly); it has no regression
-step (the unweighted least squares of the paper would mix lengths and points).
+model with several kinds of measurement (lengths and points) has no regression step: their
+residuals have different noise levels, which the MLE weighs (:mod:`bayesarm.regression`).
 """
 
 from __future__ import annotations
@@ -13,41 +12,53 @@ import dataclasses
 import functools
 import math
 
-from bayesarm.bounds import LengthPrediction, predict
-from bayesarm.data import SPLITS, Dataset
-from bayesarm.datasets import paper_dataset
+import numpy as np
+
+from bayesarm.bounds import Prediction, predict
+from bayesarm.dataset import SPLITS, Dataset
 from bayesarm.errors import DataError
-from bayesarm.fsbm import fit_fsbm
-from bayesarm.likelihood import LengthModel
+from bayesarm.fsbm import check_prior, fit_fsbm
 from bayesarm.mle import fit_mle
-from bayesarm.points import (
-    PointModel,
-    PointPrediction,
-    fit_points,
-    make_point_prior,
-    nominal_points_fit,
-    point_names,
-    predict_points,
-)
+from bayesarm.model import Model, model_for
 from bayesarm.posterior import Posterior
-from bayesarm.priors import Prior, make_prior
+from bayesarm.priors import Prior, prior_for
 from bayesarm.regression import fit_regression
 
-__all__ = ["Calibration", "Comparison", "calibrate", "compare", "prior_for"]
+__all__ = ["Calibration", "Comparison", "calibrate", "compare", "nominal_belief"]
+
+
+def nominal_belief(model: Model, data, prior: Prior) -> Posterior:
+    """The nominal arm as well placed as it can be: zero deviations, each placement fitted to its
+    data (Kabsch), noise levels at their prior means. A point estimate (``engine="nominal"``),
+    what calibration improves on."""
+    x = model.initial_point(data, near=prior.mean)
+    noise = model.layout.kind_indices("noise")
+    x[noise] = prior.mean[noise]
+    return Posterior(names=model.names, mean=x, engine="nominal", layout=model.layout)
+
+
+def _predicts(belief: str, model: Model, key: str) -> bool:
+    """The prior predicts no kind that reads a placement: it does not know where the
+    instrument stands (every other belief places it from the data)."""
+    if belief != "prior":
+        return True
+    term = model.term(key)
+    return not term.placement_blocks(model.arm)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Calibration:
     """Everything one calibration run produced; beliefs are :class:`Posterior` objects.
 
-    ``nominal`` is the nominal arm as a point estimate (zero deviations, prior lambda; with
-    points, the base placed by a Kabsch fit). ``regression`` is None for a dataset with points.
-    ``warnings`` are sentences about results that stand but need care (e.g. a free set the data
-    cannot identify).
+    ``data`` are the calibration measurements (``{kind: data}``); ``nominal`` the nominal arm as
+    a point estimate (:func:`nominal_belief`); ``regression`` None for a model with several
+    kinds. ``warnings`` are sentences about results that stand but need care (e.g. a free set
+    the data cannot identify).
     """
 
     dataset: Dataset
-    model: LengthModel | PointModel
+    model: Model
+    data: dict
     prior: Prior
     nominal: Posterior
     regression: Posterior | None
@@ -67,55 +78,46 @@ class Calibration:
         }
         return {name: b for name, b in beliefs.items() if b is not None}
 
-    def predict_lengths(self, belief: Posterior) -> dict[str, LengthPrediction]:
-        """``{split: LengthPrediction}`` of the dataset's lengths under ``belief`` (over the
-        model's parameters, or only the length block); empty without lengths."""
-        if not self.dataset.has_lengths:
-            return {}
-        arm = self.dataset.arm
-        block = belief.marginal((*arm.free, "lambda"))
-        return {s: predict(arm, block, self.dataset.lengths(s), k=self.k) for s in SPLITS}
-
-    def predict_points(self, belief: Posterior) -> dict[str, PointPrediction]:
-        """``{split: PointPrediction}`` of the dataset's points under ``belief``; empty without
-        points."""
-        if not self.dataset.has_points:
-            return {}
-        arm = self.dataset.arm
-        block = belief.marginal(point_names(arm))
-        return {s: predict_points(arm, block, self.dataset.point_data(s), k=self.k) for s in SPLITS}
+    def predict(self, belief: Posterior, name: str | None = None) -> dict:
+        """``{kind: {split: Prediction}}`` of the dataset's measurements under ``belief``
+        (``name``: its role, e.g. "prior", which predicts no placed kind)."""
+        out = {}
+        for key in self.model.keys:
+            if name is not None and not _predicts(name, self.model, key):
+                continue
+            out[key] = {
+                s: predict(self.model, belief, {key: self.dataset.measurements(s)[key]}, k=self.k)[
+                    key
+                ]
+                for s in SPLITS
+            }
+        return out
 
     @functools.cached_property
-    def predictions(self) -> dict[str, dict[str, LengthPrediction]]:
-        """``{belief: {split: LengthPrediction}}`` for every belief and both splits (empty for a
-        points-only dataset)."""
-        if not self.dataset.has_lengths:
-            return {}
-        return {name: self.predict_lengths(b) for name, b in self.beliefs.items()}
-
-    @functools.cached_property
-    def point_predictions(self) -> dict[str, dict[str, PointPrediction]]:
-        """``{belief: {split: PointPrediction}}`` for every belief that places the base (not the
-        prior: its base is unknown) and both splits; empty without points."""
-        if not self.dataset.has_points:
-            return {}
-        return {name: self.predict_points(b) for name, b in self.beliefs.items() if name != "prior"}
+    def predictions(self) -> dict[str, dict[str, dict[str, Prediction]]]:
+        """``{belief: {kind: {split: Prediction}}}`` for every belief (the prior: the kinds it
+        can predict) and both splits."""
+        return {name: self.predict(b, name) for name, b in self.beliefs.items()}
 
 
-def prior_for(dataset: Dataset, **overrides) -> Prior:
-    """The prior declared with the dataset, with keyword overrides (None = keep); with points,
-    :func:`bayesarm.points.make_point_prior` (the base and the point noise level too)."""
-    settings = dict(dataset.prior_settings)
-    overrides = {k: v for k, v in overrides.items() if v is not None}
-    if not dataset.has_lengths and "sigma_mm" in overrides:
-        raise DataError(
-            f"{dataset.source}: the prior sigma of a length was given, but the dataset has no "
-            "lengths (set sigma_points_mm in [prior] for the point noise)"
-        )
-    settings.update(overrides)
-    if dataset.has_points:
-        return make_point_prior(dataset.arm, with_lengths=dataset.has_lengths, **settings)
-    return make_prior(dataset.arm, **settings)
+def _few_residuals(model: Model, data) -> list[str]:
+    """A warning per kind whose ``n`` values fit ``p`` parameters that move them with ``p / n``
+    large enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
+    (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by at least as
+    much (see benchmarks/bench_points.py)."""
+    notes = []
+    for term in model.terms:
+        n, p = term.num_values(data[term.key]), len(model.reads(term))
+        factor = math.sqrt(max(n - p, 0) / n)
+        if factor < 0.95:
+            notes.append(
+                f"{n} {term.quantity} values ({term.key}) for {p} parameters that move them: "
+                f"the MLE noise level FSBM expands at is expected low by "
+                f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
+                "(benchmarks/bench_points.py measures how far); check with `bayesarm compare` "
+                "(NUTS) or measure more"
+            )
+    return notes
 
 
 def calibrate(
@@ -127,7 +129,7 @@ def calibrate(
     mle: Posterior | None = None,
     **prior_overrides,
 ) -> Calibration:
-    """Run regression, MLE and the FSBM update on the calibration lengths of ``dataset``.
+    """Regression (one kind of measurement), MLE and the FSBM update on the calibration split.
 
     Parameters
     ----------
@@ -138,82 +140,68 @@ def calibrate(
     k : float
         Half-width of the bounds in sds.
     prior : Prior, optional
-        Overrides the dataset's prior; otherwise :func:`prior_for` with ``prior_overrides``
-        (``rho``, ``sigma_mm``, ``length_sd_mm``, ...).
+        Overrides the dataset's prior; otherwise :func:`bayesarm.priors.prior_for` with
+        ``prior_overrides`` (``rho``, ``sigma_mm``, ``length_sd_mm``, ...).
     mle : Posterior, optional
-        A previous MLE for the same model, to skip refitting (the MLE does not depend on the prior).
+        A previous MLE of the same model, to skip refitting (the MLE does not depend on the
+        prior).
 
     Raises
     ------
     DataError, NumericalError
         On bad input or a failed fit; nothing is returned half-done.
     """
-    dataset = paper_dataset() if dataset is None else dataset
-    if prior is None:
-        prior = prior_for(dataset, **prior_overrides)
-    if dataset.has_points:
-        return _calibrate_points(dataset, normalisation, k, prior, mle)
-    model = LengthModel(dataset.arm, dataset.lengths("calibration"), normalisation)
-    if prior.names != model.names:
+    if dataset is None:
+        from bayesarm.datasets import paper_dataset
+
+        dataset = paper_dataset()
+    if not isinstance(dataset, Dataset):
         raise DataError(
-            f"the prior is over {prior.names}, the model's parameters are {model.names}"
+            f"calibrate takes a bayesarm Dataset (bayesarm.load_dataset(path)), got "
+            f"{type(dataset).__name__}"
         )
+    if not (isinstance(k, int | float) and math.isfinite(k) and k > 0):
+        raise DataError(f"k must be a positive number of sds, got {k}")
+    model = model_for(dataset, normalisation)
+    data = dataset.measurements("calibration")
+    prior = prior_for(dataset, model, **prior_overrides) if prior is None else prior
+    check_prior(model, prior)
+    regression = None
+    if model.single_noise:
+        regression = fit_regression(model, data, init=mle)
     if mle is None:
-        regression = fit_regression(model, scale=prior.sd[:-1])
-        mle = fit_mle(model, init=regression)
-    else:
-        regression = fit_regression(model, init=mle.deviation, scale=prior.sd[:-1])
-    fsbm = fit_fsbm(model, prior, mle=mle)
-    nominal = Posterior(names=model.names, mean=prior.mean, engine="nominal")
-    notes = _few_residuals("lengths", model.data.num_lengths, dataset.arm.num_free)
-    rank, p = regression.diagnostics["jacobian_rank"], dataset.arm.num_free
-    if rank < p:
+        mle = fit_mle(model, data, init=regression)
+    elif mle.names != model.names:
+        raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
+    fsbm = fit_fsbm(model, data, prior, mle=mle)
+    notes = _few_residuals(model, data)
+    moving = len(model.layout.kind_indices("kinematic", "placement"))
+    if regression is not None and regression.diagnostics["jacobian_rank"] < moving:
+        rank = regression.diagnostics["jacobian_rank"]
         notes.append(
-            f"the calibration lengths identify only {rank} of the {p} free parameters (rank of "
-            "the residual Jacobian): regression and MLE are not unique, and FSBM's mean along "
-            "the unidentified directions rests on the prior and the expansion point; "
-            "`bayesarm identify` shows which parameters to fix"
+            f"the calibration {model.keys[0]} identify only {rank} of the {moving} free "
+            "parameters (rank of the residual Jacobian): regression and MLE are not unique, and "
+            "FSBM's mean along the unidentified directions rests on the prior and the expansion "
+            "point; `bayesarm identify` shows which parameters to fix"
         )
-    return Calibration(
-        dataset, model, prior, nominal, regression, mle, fsbm, float(k), tuple(notes)
-    )
-
-
-def _few_residuals(what: str, n: int, p: int) -> list[str]:
-    """A warning when ``n`` residuals fit ``p`` parameters that move them with ``p / n`` large
-    enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
-    (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by at least as
-    much (see benchmarks/bench_points.py)."""
-    factor = math.sqrt(max(n - p, 0) / n)
-    if factor >= 0.95:
-        return []
-    return [
-        f"{n} {what} for {p} parameters that move them: the MLE noise level FSBM expands at is "
-        f"expected low by ~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with "
-        "it (benchmarks/bench_points.py measures how far); check with `bayesarm compare` "
-        "(NUTS) or measure more"
-    ]
-
-
-def _calibrate_points(
-    dataset: Dataset, normalisation: str, k: float, prior: Prior, mle: Posterior | None
-) -> Calibration:
-    """MLE and FSBM of a dataset with points (and perhaps lengths), see :func:`fit_points`."""
-    lengths = dataset.lengths("calibration") if dataset.has_lengths else None
-    model = PointModel(dataset.arm, dataset.point_data("calibration"), lengths, normalisation)
-    mle, fsbm = fit_points(model, prior, mle=mle)
-    nominal = nominal_points_fit(model, prior)
-    p = dataset.arm.num_free
-    notes = _few_residuals("point coordinates", 3 * model.points.num_points, p + 6)
-    if lengths is not None:
-        notes += _few_residuals("lengths", lengths.num_lengths, p)
-    if mle.cov is None:
+    elif regression is None and mle.cov is None:
         notes.append(
             f"the information matrix at the MLE is {mle.diagnostics['information']}: FSBM's "
             "mean along the unidentified directions rests on the prior; `bayesarm identify` "
             "shows which parameters to fix"
         )
-    return Calibration(dataset, model, prior, nominal, None, mle, fsbm, float(k), tuple(notes))
+    return Calibration(
+        dataset=dataset,
+        model=model,
+        data=data,
+        prior=prior,
+        nominal=nominal_belief(model, data, prior),
+        regression=regression,
+        mle=mle,
+        fsbm=fsbm,
+        k=float(k),
+        warnings=tuple(notes),
+    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -235,21 +223,11 @@ class Comparison:
     agreement: dict
 
     @functools.cached_property
-    def predictions(self) -> dict[str, dict[str, LengthPrediction]]:
-        """``{"fsbm"|"nuts": {split: LengthPrediction}}``; NUTS's from its posterior predictive
-        (empty for a points-only dataset)."""
+    def predictions(self) -> dict[str, dict[str, dict[str, Prediction]]]:
+        """``{"fsbm"|"nuts": {kind: {split: Prediction}}}``; NUTS's from its posterior
+        predictive."""
         cal = self.calibration
-        if not cal.dataset.has_lengths:
-            return {}
-        return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict_lengths(self.nuts)}
-
-    @functools.cached_property
-    def point_predictions(self) -> dict[str, dict[str, PointPrediction]]:
-        """As :attr:`predictions`, for the points (empty without points)."""
-        cal = self.calibration
-        if not cal.dataset.has_points:
-            return {}
-        return {"fsbm": cal.point_predictions["fsbm"], "nuts": cal.predict_points(self.nuts)}
+        return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict(self.nuts)}
 
 
 def compare(
@@ -273,20 +251,23 @@ def compare(
     from bayesarm.diagnostics import mcmc_diagnostics
     from bayesarm.nuts import fit_nuts, posterior_log_density_fn
 
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**31:
+        raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
     cal = calibrate(dataset, normalisation=normalisation, k=k, **prior_overrides)
-    keys = jax.random.split(jax.random.PRNGKey(seed), 4)
+    keys = jax.random.split(jax.random.PRNGKey(int(seed)), 4)
     options = dict(
         num_chains=num_chains,
         num_warmup=num_warmup,
         num_samples=num_samples,
         dense_mass=dense_mass,
     )
-    runs = [fit_nuts(key, cal.model, cal.prior, fsbm=cal.fsbm, **options) for key in keys[:2]]
+    runs = [
+        fit_nuts(key, cal.model, cal.data, cal.prior, fsbm=cal.fsbm, **options) for key in keys[:2]
+    ]
     log_density = posterior_log_density_fn(cal.model, cal.prior)
-    data = cal.model.data
 
     def density(x):
-        return log_density(x, data)
+        return log_density(x, cal.data)
 
     metrics = gaussian_metrics(cal.fsbm, runs[0])
     floor = gaussian_metrics(runs[1], runs[0])

@@ -9,6 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from bayesarm.errors import DataError
+from bayesarm.parameters import Layout
+
 __all__ = ["Posterior"]
 
 
@@ -23,7 +26,7 @@ class Posterior:
     Attributes
     ----------
     names : tuple of str
-        Parameter names; the kinematic deviations (m, rad) then ``"lambda"`` (log m).
+        Parameter names, in the order of ``mean``, ``cov`` and the draws' last axis.
     mean : (p,) float64
     cov : (p, p) float64 or None
     draws : (num_chains, num_draws, p) float64 or None
@@ -36,6 +39,10 @@ class Posterior:
         results built by hand or loaded from files.
     diagnostics : mapping
         Engine-specific facts: iterations, gradient norm, eigenvalues, solver message, seconds.
+    layout : Layout
+        The parameter blocks (``deviation``, ``lambda``, ``base``, ...); one flat block when
+        built by hand. Parameters are read by name: :meth:`value`, :meth:`marginal`,
+        :attr:`deviation` (the ``deviation`` block).
     """
 
     names: tuple[str, ...]
@@ -46,10 +53,15 @@ class Posterior:
     normalisation: str | None = None
     converged: bool = True
     diagnostics: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    layout: Layout | None = None
 
     def __post_init__(self):
         names = tuple(self.names)
         p = len(names)
+        layout = Layout.flat(names) if self.layout is None else self.layout
+        if layout.names != names:
+            raise ValueError(f"layout {layout.names} does not match names {names}")
+        object.__setattr__(self, "layout", layout)
         mean = np.array(self.mean, dtype=np.float64)
         if mean.shape != (p,):
             raise ValueError(f"mean has shape {mean.shape}, expected ({p},)")
@@ -70,22 +82,31 @@ class Posterior:
             object.__setattr__(self, "draws", draws)
         object.__setattr__(self, "diagnostics", MappingProxyType(dict(self.diagnostics)))
 
-    # The three below assume the length layout (deviations..., lambda); for other layouts
-    # (bayesarm.points) take ``marginal`` first.
+    def value(self, name: str) -> float:
+        """The mean of one parameter, by name."""
+        return float(self.mean[self.layout.indices([name])[0]])
+
+    def block(self, name: str) -> Posterior:
+        """The belief over one parameter block (e.g. ``"deviation"``, ``"base"``)."""
+        if name not in self.layout:
+            blocks = [b.name for b in self.layout.blocks]
+            raise DataError(f"{self.engine} result has no parameter block {name!r} ({blocks})")
+        return self.marginal(self.layout.block(name).names)
+
     @property
     def num_kinematic(self) -> int:
-        """Number of kinematic deviations (all parameters but the trailing lambda)."""
-        return len(self.names) - 1
+        """Number of kinematic deviations (the ``deviation`` block)."""
+        return len(self.block("deviation").names)
 
     @property
     def deviation(self) -> np.ndarray:
-        """Mean kinematic deviations (m, rad)."""
-        return self.mean[:-1]
+        """Mean kinematic deviations (m, rad): the ``deviation`` block."""
+        return self.block("deviation").mean
 
     @property
     def lam(self) -> float:
-        """Mean of lambda, the log sd of a length (log m)."""
-        return float(self.mean[-1])
+        """Mean of ``lambda``, the log sd of a length (log m)."""
+        return self.value("lambda")
 
     @property
     def covariance(self) -> np.ndarray | None:
@@ -110,13 +131,13 @@ class Posterior:
         return cov / np.outer(sd, sd)
 
     def marginal(self, names) -> Posterior:
-        """The belief over a subset of the parameters, in the order of ``names`` (e.g. the
-        ``(deviations..., "lambda")`` block of a mixed point + length posterior, which is what
-        length predictions take)."""
+        """The belief over a subset of the parameters, in the order of ``names``."""
         names = tuple(names)
         missing = [n for n in names if n not in self.names]
         if missing:
-            raise KeyError(f"{self.engine} result has no parameter(s) {missing}")
+            raise DataError(
+                f"{self.engine} result has no parameter(s) {missing}; it has {list(self.names)}"
+            )
         idx = [self.names.index(n) for n in names]
         return Posterior(
             names=names,
@@ -127,6 +148,7 @@ class Posterior:
             normalisation=self.normalisation,
             converged=self.converged,
             diagnostics=self.diagnostics,
+            layout=self.layout.subset(names),
         )
 
     def as_dict(self, values: np.ndarray) -> dict[str, float]:

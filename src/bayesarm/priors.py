@@ -1,7 +1,15 @@
-"""Gaussian priors on the free deviations and on lambda (paper sec. 4.1, eqs. (11)-(13), (31)).
+"""Gaussian priors over a model's parameter blocks (paper sec. 4.1, eqs. (11)-(13), (31)).
 
-The parameter vector is ``(deviation_1, ..., deviation_p, lambda)``: the free kinematic
-deviations of the arm (m or rad) followed by ``lambda``, the log of the sd of a length (log m).
+- ``deviation``: zero mean, sd by kind (``length_sd_mm`` for a and d, ``angle_sd_rad`` for the
+  angles; per parameter in ``sd``), correlation ``rho`` within the length and within the angle
+  parameters (Table V), eq. (13): ``Sigma_ij = rho_ij sd_i sd_j``.
+- each kind's noise level: ``lambda`` from a central sd and its +-2 sd half-range
+  (:func:`bayesarm.likelihood.lambda_prior`: ``sigma_mm``, ``sigma_halfrange_mm`` for lengths,
+  ``sigma_points_mm``, ``sigma_points_halfrange_mm`` for points).
+- placements (``base`` for points): a wide zero-mean prior (``base_rotation_sd_rad``,
+  ``base_translation_sd_m``): the instrument may stand anywhere.
+
+Blocks are uncorrelated with each other.
 """
 
 from __future__ import annotations
@@ -12,33 +20,50 @@ import math
 import numpy as np
 
 from bayesarm.errors import DataError, as_float64
-from bayesarm.kinematics import Arm
+from bayesarm.likelihood import lambda_prior
+from bayesarm.model import Model, model_for
+from bayesarm.parameters import Layout
 from bayesarm.posterior import Posterior
 
-__all__ = ["Prior", "block_correlation", "lambda_prior", "make_prior"]
+__all__ = [
+    "KINEMATIC_DEFAULTS",
+    "Prior",
+    "block_correlation",
+    "lambda_prior",
+    "make_prior",
+    "prior_for",
+    "prior_settings_keys",
+]
+
+#: Settings of the deviations' prior and their defaults (eq. (31)).
+KINEMATIC_DEFAULTS = {"length_sd_mm": 1.0, "angle_sd_rad": 0.00314, "rho": 0.0, "sd": None}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Prior:
-    """A multivariate normal prior over ``names`` (eq. (13): Sigma_ij = rho_ij sd_i sd_j).
+    """A multivariate normal prior over ``names`` (eq. (13)); equal and hashable by value.
 
     Attributes
     ----------
     names : tuple of str
     mean : (p,) float64
     cov : (p, p) float64, symmetric positive definite
+    layout : Layout
+        The parameter blocks (one flat block when built by hand).
     """
 
     names: tuple[str, ...]
     mean: np.ndarray
     cov: np.ndarray
+    layout: Layout | None = None
 
     def __post_init__(self):
         mean = as_float64(self.mean, "prior mean")
         cov = as_float64(self.cov, "prior covariance")
-        p = len(self.names)
+        names = tuple(self.names)
+        p = len(names)
         if mean.shape != (p,) or cov.shape != (p, p):
-            raise DataError(f"prior: mean must be ({p},) and cov ({p}, {p}) for names {self.names}")
+            raise DataError(f"prior: mean must be ({p},) and cov ({p}, {p}) for names {names}")
         if not np.allclose(cov, cov.T, rtol=1e-12, atol=0.0):
             raise DataError("prior: covariance is not symmetric")
         try:
@@ -47,9 +72,24 @@ class Prior:
             raise DataError(
                 "prior: covariance is not positive definite (check rho and sds)"
             ) from None
+        layout = Layout.flat(names) if self.layout is None else self.layout
+        if layout.names != names:
+            raise DataError(f"prior: layout {layout.names} does not match names {names}")
+        for arr in (mean, cov):
+            arr.setflags(write=False)
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "cov", cov)
-        object.__setattr__(self, "names", tuple(self.names))
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "layout", layout)
+
+    def _key(self):
+        return (self.names, self.mean.tobytes(), self.cov.tobytes(), self.layout)
+
+    def __eq__(self, other):
+        return isinstance(other, Prior) and self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
 
     @property
     def sd(self) -> np.ndarray:
@@ -61,23 +101,9 @@ class Prior:
 
     def to_posterior(self) -> Posterior:
         """The prior as a result object, so bounds and reports treat it like any engine's."""
-        return Posterior(names=self.names, mean=self.mean, cov=self.cov, engine="prior")
-
-
-def lambda_prior(sigma_mm: float, halfrange_mm: float) -> tuple[float, float]:
-    """Mean and sd of lambda from a central length sd and a +-2 sd range (sec. 6.2.1).
-
-    ``exp(lambda)`` is believed to lie in ``sigma +- halfrange`` with 95 % probability, read as
-    +- 2 sd of lambda: ``sd = (ln(sigma + h) - ln(sigma - h)) / 4``; ``mean = ln(sigma)``.
-    The paper's 4 +- 1.5 mm gives mean ln 0.004 = -5.521 and sd 0.19711.
-    """
-    if not (sigma_mm > 0 and 0 < halfrange_mm < sigma_mm):
-        raise DataError(
-            f"prior on the length sd: need sigma_mm > halfrange_mm > 0, got sigma_mm={sigma_mm}, "
-            f"halfrange_mm={halfrange_mm}"
+        return Posterior(
+            names=self.names, mean=self.mean, cov=self.cov, engine="prior", layout=self.layout
         )
-    s, h = sigma_mm * 1e-3, halfrange_mm * 1e-3
-    return math.log(s), (math.log(s + h) - math.log(s - h)) / 4.0
 
 
 def block_correlation(blocks, rho: float) -> np.ndarray:
@@ -87,7 +113,7 @@ def block_correlation(blocks, rho: float) -> np.ndarray:
     one parameter has no partner. ``rho = 0`` is eq. (12), the identity.
     """
     blocks = np.asarray(blocks)
-    if not -1.0 < rho < 1.0:
+    if not (isinstance(rho, int | float) and -1.0 < rho < 1.0):
         raise DataError(f"prior correlation rho must lie in (-1, 1), got {rho}")
     same = blocks[:, None] == blocks[None, :]
     corr = np.where(same, rho, 0.0)
@@ -95,47 +121,79 @@ def block_correlation(blocks, rho: float) -> np.ndarray:
     return corr
 
 
-def make_prior(
-    arm: Arm,
-    *,
-    length_sd_mm: float = 1.0,
-    angle_sd_rad: float = 0.00314,
-    sigma_mm: float = 4.0,
-    sigma_halfrange_mm: float = 1.5,
-    rho: float = 0.0,
-    sd: dict[str, float] | None = None,
-) -> Prior:
-    """The prior of sec. 4.1: zero-mean deviations, sds by kind, lambda from ``sigma_mm``.
+def prior_settings_keys(model: Model) -> tuple[str, ...]:
+    """Every setting :func:`make_prior` takes for this model."""
+    keys = list(KINEMATIC_DEFAULTS)
+    for term in model.terms:
+        keys += [k for k in term.prior_defaults if k not in keys]
+    return tuple(keys)
+
+
+def _positive(label: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DataError(f"prior {label} must be a positive number, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise DataError(f"prior {label} must be a positive number, got {value}")
+    return float(value)
+
+
+def make_prior(model: Model, **settings) -> Prior:
+    """The prior of sec. 4.1 over a model's blocks (see the module docstring).
 
     Parameters
     ----------
-    arm : Arm
-        Its free deviations, then ``lambda``, are the parameters.
-    length_sd_mm, angle_sd_rad : float
-        Prior sd of length (a, d; in mm) and angle (alpha, gamma, beta; in rad) deviations.
-        Defaults are eq. (31): 1 mm and half the encoder resolution 0.00314 rad.
-    sigma_mm, sigma_halfrange_mm : float
-        See :func:`lambda_prior` (Table VI varies ``sigma_mm`` over 2, 4, 6 mm).
-    rho : float
-        Correlation within the length block and within the angle block (Table V: 0, 0.2, 0.5);
-        lambda is uncorrelated with everything.
-    sd : dict, optional
-        Per-parameter sds (SI units) overriding the defaults.
+    model : Model
+    **settings
+        ``length_sd_mm``, ``angle_sd_rad`` (defaults eq. (31): 1 mm and half the encoder
+        resolution, 0.00314 rad), ``rho`` (Table V: 0, 0.2, 0.5), ``sd`` (``{name: sd}`` in m or
+        rad), and each kind's own (:attr:`Term.prior_defaults`): ``sigma_mm`` (Table VI: 2, 4,
+        6), ``sigma_halfrange_mm``, ``sigma_points_mm``, ``sigma_points_halfrange_mm``,
+        ``base_rotation_sd_rad``, ``base_translation_sd_m``. An unknown setting is an error.
     """
-    for label, value in (("length_sd_mm", length_sd_mm), ("angle_sd_rad", angle_sd_rad)):
-        if not (math.isfinite(value) and value > 0):
-            raise DataError(f"prior {label} must be a positive number, got {value}")
+    if not isinstance(model, Model):
+        raise DataError(f"make_prior takes a bayesarm Model, got {type(model).__name__}")
+    known = prior_settings_keys(model)
+    unknown = sorted(k for k in settings if k not in known and k != "base_mean")
+    if unknown:
+        raise DataError(
+            f"prior setting(s) {', '.join(unknown)} do not apply to this model "
+            f"(kinds {', '.join(model.keys)}); expected some of {', '.join(known)}"
+        )
+    values = {**KINEMATIC_DEFAULTS, **{k: v for k, v in settings.items() if v is not None}}
+    for term in model.terms:
+        values = {**term.prior_defaults, **values}
+    arm, layout = model.arm, model.layout
+    length_sd = _positive("length_sd_mm", values["length_sd_mm"]) * 1e-3
+    angle_sd = _positive("angle_sd_rad", values["angle_sd_rad"])
     is_length = arm.is_length()
-    sds = np.where(is_length, length_sd_mm * 1e-3, angle_sd_rad)
-    for name, value in (sd or {}).items():
+    dev_sd = np.where(is_length, length_sd, angle_sd)
+    for name, value in (values["sd"] or {}).items():
         if name not in arm.free:
             raise DataError(f"prior sd given for {name!r}, which is not a free parameter")
-        if not (math.isfinite(value) and value > 0):
-            raise DataError(f"prior sd of {name} must be positive, got {value}")
-        sds[arm.free.index(name)] = value
-    lam_mean, lam_sd = lambda_prior(sigma_mm, sigma_halfrange_mm)
-    sds = np.append(sds, lam_sd)
-    blocks = [*np.where(is_length, "length", "angle"), "lambda"]
-    corr = block_correlation(blocks, rho)
-    mean = np.append(np.zeros(arm.num_free), lam_mean)
-    return Prior(names=(*arm.free, "lambda"), mean=mean, cov=corr * np.outer(sds, sds))
+        dev_sd[arm.free.index(name)] = _positive(f"sd of {name}", value)
+    means = {"deviation": np.zeros(arm.num_free)}
+    sds = {"deviation": dev_sd}
+    for term in model.terms:
+        for block, (mean, sd) in term.placement_prior(arm, values).items():
+            means[block], sds[block] = mean, sd
+        lam_mean, lam_sd = term.noise_prior(values)
+        means[term.noise], sds[term.noise] = np.array([lam_mean]), np.array([lam_sd])
+    mean, sd = layout.join(means), layout.join(sds)
+    # rho within the length and within the angle deviations; every other parameter alone.
+    labels = np.array([f"#{n}" for n in layout.names], dtype=object)
+    labels[layout.slice("deviation")] = np.where(is_length, "length", "angle")
+    corr = block_correlation(labels, values["rho"])
+    return Prior(names=layout.names, mean=mean, cov=corr * np.outer(sd, sd), layout=layout)
+
+
+def prior_for(dataset, model: Model | None = None, **overrides) -> Prior:
+    """The prior declared with the dataset (its ``[prior]`` settings), with keyword overrides
+    (None = keep), over ``model`` (the dataset's, :func:`bayesarm.model.model_for`, by
+    default)."""
+    model = model_for(dataset) if model is None else model
+    settings = dict(dataset.prior_settings)
+    settings.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return make_prior(model, **settings)
+    except DataError as err:
+        raise DataError(f"{dataset.source}: {err}") from None

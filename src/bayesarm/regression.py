@@ -1,108 +1,177 @@
-"""Least-squares regression of the kinematic deviations, eqs. (7)-(8).
+"""Least-squares regression of the kinematic (and placement) parameters, eqs. (7)-(8).
 
-``phi_reg = argmin sum_i (L_i - l_i(phi))^2`` by MINPACK's Levenberg-Marquardt
-(:func:`scipy.optimize.least_squares`, ``method="lm"``) on the residuals of
-:mod:`bayesarm.likelihood`, with their exact Jacobian from JAX. Convergence is checked, never
-assumed: a solver that stops for any reason but a met tolerance raises :class:`NumericalError`.
+``phi_reg = argmin sum_i (L_i - l_i(phi))^2``, for any model with one kind of measurement (one
+noise level): Levenberg-Marquardt (optimistix) on the residuals of the model's log-likelihood,
+with their exact forward-mode Jacobian, from the model's initial point (the nominal arm; a
+placement fitted by Kabsch), in coordinates scaled by the Jacobian's column norms there (as
+MINPACK's default scaling). A model with several kinds has no single residual vector: their
+residuals have different noise levels that an unweighted sum would mix, so :func:`fit_regression`
+refuses it; the MLE (:mod:`bayesarm.mle`) weighs each kind by its estimated noise.
+
+:func:`least_squares_fn` is the traceable solver (vmappable over data), which the MLE and the
+validation suite run too: one code path. Convergence is checked, never assumed.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.optimize
+import optimistix as optx
 
-from bayesarm.errors import NumericalError
-from bayesarm.likelihood import LengthModel
+from bayesarm.errors import DataError, NumericalError
+from bayesarm.model import Model, compiled
 from bayesarm.posterior import Posterior
 
-__all__ = ["fit_regression", "rms"]
+__all__ = ["fit_regression", "least_squares_fn", "least_squares_program", "rms"]
 
 
 def rms(residuals) -> float:
-    """Root mean square of a residual vector (same unit as the residuals)."""
-    r = np.asarray(residuals)
+    """Root mean square of a residual vector, or of every entry of a pytree of them."""
+    leaves = [np.asarray(r).ravel() for r in jax.tree_util.tree_leaves(residuals)]
+    r = np.concatenate(leaves) if leaves else np.zeros(0)
     return float(np.sqrt(np.mean(r * r)))
 
 
-def fit_regression(
-    model: LengthModel,
-    *,
-    init=None,
-    scale=None,
-    max_nfev: int = 200,
-    gtol: float = 1e-12,
-) -> Posterior:
-    """Least-squares deviations of the free kinematic parameters.
+def _column_norms(jac, num: int):
+    leaves = jax.tree_util.tree_leaves(jac)
+    return jnp.sqrt(sum(jnp.sum(j.reshape(-1, num) ** 2, axis=0) for j in leaves))
+
+
+def least_squares_fn(model: Model, *, max_steps: int = 200):
+    """Levenberg-Marquardt on the whitened residuals over every non-noise parameter, the noise
+    levels held at the start's: ``(data, x0, mask=None) -> (x, ok, num_steps)``, traceable and
+    vmappable. ``mask`` (one 0/1 per non-noise parameter) holds the zeros at ``x0``: one
+    compiled solver for every subset of free parameters.
+
+    For one kind, the solution does not depend on its noise level: it is the regression.
+    """
+    idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
+    solver = optx.LevenbergMarquardt(rtol=1e-11, atol=1e-11)
+
+    def residuals(u, args):
+        data, x0, scale = args
+        return model.whitened_residuals(x0.at[idx].add(scale * u), data)
+
+    def fit(data, x0, mask=None):
+        zeros = jnp.zeros(idx.shape[0])
+        jac = jax.jacfwd(residuals)(zeros, (data, x0, jnp.ones_like(zeros)))
+        norms = _column_norms(jac, idx.shape[0])
+        scale = jnp.where(norms > 0, 1.0 / jnp.where(norms > 0, norms, 1.0), 1.0)
+        if mask is not None:
+            scale = scale * mask
+        sol = optx.least_squares(
+            residuals,
+            solver,
+            zeros,
+            args=(data, x0, scale),
+            max_steps=max_steps,
+            throw=False,
+        )
+        x = x0.at[idx].add(scale * sol.value)
+        ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(x))
+        return x, ok, sol.stats["num_steps"]
+
+    return fit
+
+
+@functools.lru_cache(maxsize=32)
+def least_squares_program(model: Model, max_steps: int = 200):
+    """:func:`least_squares_fn`, jitted (cached by value of the model)."""
+    return jax.jit(least_squares_fn(model, max_steps=max_steps))
+
+
+@functools.lru_cache(maxsize=32)
+def _residual_jacobian_fn(model: Model):
+    idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
+
+    def jac(x, data):
+        leaves = jax.jacfwd(lambda v: model.residuals(x.at[idx].set(v), data))(x[idx])
+        return jax.tree_util.tree_leaves(leaves)
+
+    return jax.jit(jac)
+
+
+def _stationary(model: Model, x, data, gtol: float = 1e-6) -> bool:
+    """Whether the sum of squares is stationary at ``x`` (the log-likelihood's gradient in the
+    non-noise parameters below ``gtol`` in curvature sds): float64 rounding can keep the solver
+    from meeting its own tolerance at the minimum."""
+    if not np.all(np.isfinite(x)):
+        return False
+    g, h = (np.asarray(v) for v in compiled(model).grad_hessian(jnp.asarray(x), data))
+    idx = model.layout.kind_indices("kinematic", "placement")
+    curv = -np.diag(h)[idx]
+    if not (np.all(np.isfinite(g)) and np.all(curv > 0)):
+        return False
+    return bool(np.max(np.abs(g[idx]) / np.sqrt(curv)) <= gtol)
+
+
+def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Posterior:
+    """Least-squares estimate of the non-noise parameters of a one-kind model.
 
     Parameters
     ----------
-    model : LengthModel
-        Arm and calibration lengths (its normalisation plays no role here).
-    init : (num_free,) array, optional
-        Starting deviations; zeros (the nominal arm) by default.
-    scale : (num_free,) array, optional
-        Typical size of each deviation (e.g. prior sds) for the solver's variable scaling; by
-        default MINPACK scales by the Jacobian's column norms.
-    max_nfev, gtol : int, float
-        Solver budget and first-order tolerance.
+    model : Model
+        One kind of measurement (lengths, or points); see the module docstring.
+    data : {kind: data} or that kind's data
+    init : Posterior or (p,) array, optional
+        Where to start; by default :meth:`Model.initial_point` (nominal arm, Kabsch placement).
+    max_steps : int
+        Solver budget.
 
     Returns
     -------
     Posterior
-        ``engine="regression"``: ``mean`` is ``(phi_reg, ln RMS)``; ``ln RMS`` is the ML estimate
-        of lambda given ``phi_reg`` under the Gaussian likelihood (appendix B). No covariance.
+        ``engine="regression"``: the least-squares deviations (and placement); the noise level
+        is ``ln RMS``, its ML estimate given them under the Gaussian likelihood (appendix B).
+        No covariance. ``diagnostics``: ``rms`` (m), ``num_steps``, ``jacobian_rank``.
 
     Raises
     ------
+    DataError
+        For a model with several kinds of measurement.
     NumericalError
         If the solver did not converge or produced non-finite values.
     """
-    data = model.data
-    p = model.arm.num_free
-    x0 = np.zeros(p) if init is None else np.asarray(init, dtype=np.float64)
-
-    def fun(x):
-        return np.asarray(model.residuals_fn(jnp.asarray(x), data))
-
-    def jac(x):
-        return np.asarray(model.residuals_jacobian_fn(jnp.asarray(x), data))
-
-    start = time.perf_counter()
-    if not np.all(np.isfinite(fun(x0))):
-        raise NumericalError("regression: residuals are not finite at the starting point")
-    sol = scipy.optimize.least_squares(
-        fun,
-        x0,
-        jac=jac,
-        method="lm",
-        x_scale="jac" if scale is None else np.asarray(scale),
-        xtol=1e-14,
-        ftol=1e-14,
-        gtol=gtol,
-        max_nfev=max_nfev,
-    )
-    seconds = time.perf_counter() - start
-    if sol.status <= 0 or not np.all(np.isfinite(sol.x)) or not np.isfinite(sol.cost):
-        raise NumericalError(
-            f"regression did not converge after {sol.nfev} evaluations: {sol.message} "
-            f"(status {sol.status})"
+    if not model.single_noise:
+        raise DataError(
+            f"regression needs one kind of measurement; this model has {', '.join(model.keys)}, "
+            "whose residuals have different noise levels (an unweighted sum would mix them): "
+            "use the MLE, which weighs each kind by its estimated noise"
         )
-    resid_rms = rms(sol.fun)
+    data = model.check_data(data)
+    x0 = model.starting_point(data, init)
+    start = time.perf_counter()
+    x, ok, steps = least_squares_program(model, int(max_steps))(data, jnp.asarray(x0))
+    x = np.asarray(compiled(model).profile_noise(x, data, normalisation="gaussian"))
+    seconds = time.perf_counter() - start
+    if not (bool(ok) or _stationary(model, x, data)):
+        raise NumericalError(
+            f"regression did not converge after {int(steps)} steps (Levenberg-Marquardt, "
+            f"max_steps {max_steps})"
+        )
+    predicted, observed = compiled(model).predict(jnp.asarray(x), data), model.observed(data)
+    errors = [
+        np.asarray(o) - np.asarray(p)
+        for k in model.keys
+        for o, p in zip(observed[k], predicted[k], strict=True)
+    ]
+    jac = np.concatenate(
+        [np.asarray(j) for j in _residual_jacobian_fn(model)(jnp.asarray(x), data)], axis=0
+    )
     return Posterior(
         names=model.names,
-        mean=np.append(sol.x, np.log(resid_rms)),
+        mean=x,
         engine="regression",
         converged=True,
+        layout=model.layout,
         diagnostics={
-            "rms": resid_rms,
-            "nfev": int(sol.nfev),
-            "status": int(sol.status),
-            "message": str(sol.message),
-            "optimality": float(sol.optimality),
-            "jacobian_rank": int(np.linalg.matrix_rank(sol.jac)),
+            "rms": rms(errors),
+            "num_steps": int(steps),
+            "jacobian_rank": int(np.linalg.matrix_rank(jac)),
             "seconds": seconds,
         },
     )

@@ -11,8 +11,9 @@ transform, plus instrument noise, written as ``[points]`` + ``points.csv`` (alon
 length campaign for a mixed dataset).
 
 ``python -m bayesarm.datasets.simulate`` regenerates the bundled ``six_dof`` design (a UR5-like
-arm in generalized DH with a 50 mm probe, 30 plate poses x 5 holes) and the ``six_dof_tracker``
-dataset (the same arm, 9 deviations, 60 tracker points of which 20 for verification); the tests
+arm in generalized DH with a 50 mm probe, 30 plate poses x 5 holes), the ``six_dof_tracker``
+dataset (the same arm, 9 deviations, 60 tracker points of which 20 for verification) and the
+``six_dof_mixed`` one (the same arm and truth, 20 plate poses and 30 tracker points); the tests
 check that it reproduces the shipped files.
 """
 
@@ -25,7 +26,7 @@ import numpy as np
 import scipy.optimize
 from scipy.spatial.transform import Rotation
 
-from bayesarm.kinematics import Arm, probe_positions
+from bayesarm.kinematics import Arm, forward_kinematics
 
 __all__ = [
     "SIX_DOF_FREE",
@@ -48,6 +49,12 @@ SIX_DOF_NOMINAL = np.array(
 )
 SIX_DOF_FREE = ("a2", "a3", "d4", "d5", "alpha2", "alpha3", "gamma2", "gamma3", "gamma4")
 SIX_DOF_PRIOR = "sigma_mm = 0.5\nsigma_halfrange_mm = 0.2\n"
+
+
+def _positions(table, q, arm: Arm):
+    """Probe positions by the 4x4-transform FK (not the point-wise kinematics the likelihood
+    uses: the tests then check one against data made by the other)."""
+    return forward_kinematics(table, q, arm.tool, arm.convention)[..., :3, 3]
 
 
 def six_dof_arm(free=None, convention: str = "generalized-dh") -> Arm:
@@ -86,7 +93,7 @@ def write_simulated_dataset(
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
 
     def fk(q):
-        return probe_positions(true_table, q, arm.tool, arm.convention)
+        return _positions(true_table, q, arm)
 
     pos_fn, jac_fn = jax.jit(fk), jax.jit(jax.jacfwd(fk))
     rows, c = [], 0
@@ -186,7 +193,7 @@ def simulate_points(
     rng = np.random.default_rng(seed)
     true_table = np.asarray(arm.table(np.asarray(true_deviation)))
     q = rng.uniform(-np.pi, np.pi, (num_points, arm.num_joints))
-    p = np.asarray(probe_positions(true_table, q, arm.tool, arm.convention))
+    p = np.asarray(_positions(true_table, q, arm))
     base = np.asarray(base, dtype=np.float64)
     rot = Rotation.from_rotvec(base[:3]).as_matrix()
     xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
@@ -207,13 +214,14 @@ def write_simulated_points(
     prior_toml: str = "",
     name: str = "simulated-points",
     description: str = "",
+    add: bool = False,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
     points are for verification.
 
-    If ``folder`` already holds a dataset written by :func:`write_simulated_dataset`, the points
-    are added to it (a mixed dataset); otherwise a points-only dataset is written.
+    With ``add``, the points are added to the dataset :func:`write_simulated_dataset` wrote in
+    ``folder`` (a mixed dataset); otherwise a points-only dataset is written.
     """
     readings, xyz = simulate_points(
         arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed
@@ -223,7 +231,7 @@ def write_simulated_points(
     ver = ", ".join(str(i) for i in range(num_points - num_verification + 1, num_points + 1))
     points_toml = '[points]\nfile = "points.csv"\nunit = "mm"\nangle_unit = "deg"\n'
     toml_path = folder / "dataset.toml"
-    if toml_path.exists():
+    if add:
         text = toml_path.read_text()
         assert text.rstrip().splitlines()[-2] == "[split]", "expected [split] last"
         toml_path.write_text(f"{text}verification_points = [{ver}]\n{points_toml}")
@@ -275,6 +283,35 @@ def write_six_dof_tracker(folder: Path) -> Path:
     )
 
 
+def write_six_dof_mixed(folder: Path) -> Path:
+    """The bundled mixed dataset: the tracker dataset's arm and truth, seen both by an artifact
+    (20 plate poses x 5 holes, encoder noise only: lengths to ~2 um) and by the tracker (30
+    points at 20 um, 10 held out): two kinds of measurement, two noise levels."""
+    arm = six_dof_arm()
+    write_simulated_dataset(
+        folder,
+        arm,
+        TRACKER_TRUE_DEVIATION,
+        num_configs=20,
+        num_holes=5,
+        seed=3,
+        prior_toml="sigma_mm = 0.002\nsigma_halfrange_mm = 0.001\n"
+        "sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
+        name="six-dof-mixed",
+    )
+    return write_simulated_points(
+        folder,
+        arm,
+        TRACKER_TRUE_DEVIATION,
+        TRACKER_BASE,
+        num_points=30,
+        num_verification=10,
+        noise_m=20e-6,
+        seed=4,
+        add=True,
+    )
+
+
 def write_six_dof_design(folder: Path) -> Path:
     """The bundled six-joint validation design (nominal arm, seed 0)."""
     arm = six_dof_arm()
@@ -295,5 +332,6 @@ if __name__ == "__main__":
     for out in (
         write_six_dof_design(here / "six_dof"),
         write_six_dof_tracker(here / "six_dof_tracker"),
+        write_six_dof_mixed(here / "six_dof_mixed"),
     ):
         print(f"wrote {out}")

@@ -1,0 +1,222 @@
+"""The commands of ``bayesarm`` and the entry point.
+
+Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error, 130
+interrupted (Ctrl-C). Errors are one line on stderr (``--debug`` shows the traceback); nothing is
+written on error (``validate`` keeps its finished NUTS simulations, to resume).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import traceback
+
+from bayesarm.cli.parser import build_parser
+from bayesarm.files import write_outputs
+
+__all__ = ["EXIT_DATA", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_NUMERICAL", "main"]
+
+EXIT_DATA, EXIT_NUMERICAL, EXIT_INTERNAL, EXIT_INTERRUPTED = 2, 3, 1, 130
+
+
+def _validate(args) -> int:
+    from bayesarm import validation
+    from bayesarm.report import format_validation, render_validation
+
+    start = time.perf_counter()
+    problem = validation.load_problem(args.arm)
+    result = validation.validate(
+        problem,
+        engines=[e.strip() for e in args.engines.split(",") if e.strip()],
+        num_simulations=args.num_simulations,
+        normalisation=args.likelihood,
+        seed=args.seed,
+        num_rank_draws=args.rank_draws,
+        out=args.out,
+        scheduler=args.scheduler,
+        num_workers=args.workers,
+        num_chains=args.chains,
+        num_warmup=args.warmup,
+        num_samples=args.draws,
+        progress=not args.no_progress,
+    )
+    written = write_outputs(args.out, render_validation(result))
+    print(format_validation(result))
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+    if args.strict and not all(result.calibrated.values()):
+        return EXIT_NUMERICAL
+    return 0
+
+
+def _identify(args) -> int:
+    from bayesarm.datasets import load_dataset
+    from bayesarm.identifiability import free_set_advice, identifiability
+
+    dataset = load_dataset(args.dataset)
+    names = None if args.params == "all" else [n.strip() for n in args.params.split(",")]
+    ident = identifiability(dataset, names)
+    advice = free_set_advice(dataset, ident)
+    report = {**ident.to_dict(), "free_set": advice}
+    write_outputs(args.out, {"identify.json": (json.dumps(report, indent=2) + "\n").encode()})
+    s = ident.singular_values / ident.singular_values[0]
+    print(
+        f"{len(ident.names)} parameters, rank {ident.rank} (relative singular values "
+        + " ".join(f"{v:.2g}" for v in s)
+        + ")"
+    )
+    print(
+        f"no effect on the data (to first order at the nominal arm): "
+        f"{', '.join(ident.no_effect) or 'none'}"
+    )
+    for group in ident.collinear_groups:
+        print(f"collinear, only their combination is identifiable: {', '.join(group)}")
+    print(f"a maximal identifiable set: {', '.join(ident.identifiable_set)}")
+    free = ", ".join(advice["free"])
+    if advice["not_identifiable"]:
+        print(
+            f"the dataset's free set ({free}) has rank {advice['free_rank']}: "
+            f"{', '.join(advice['not_identifiable'])} cannot be separated"
+        )
+    elif "rms_mm" in advice:
+        rms = advice["rms_mm"]
+        print(
+            f"the dataset's free set ({free}) is identifiable; regression RMS "
+            f"{rms['calibration']:.3f} / {rms['verification']:.3f} mm"
+        )
+    else:
+        print(f"the dataset's free set ({free}) is identifiable")
+    for name, c in advice["could_free"].items():
+        if c:
+            print(
+                f"{name} is identifiable too but not free: freeing it gives regression RMS "
+                f"{c['rms_mm']['calibration']:.3f} / {c['rms_mm']['verification']:.3f} mm, "
+                f"{name} = {c['deviation']:+.6g}"
+            )
+        else:
+            print(f"{name} is identifiable too but not free")
+    print(f"wrote identify.json to {args.out}")
+    return 0
+
+
+def _init(args) -> int:
+    from bayesarm.datasets import write_template
+
+    written = write_template(args.dir, args.example)
+    print(
+        f"wrote a dataset template ({args.example} data) to {args.dir}: "
+        f"{', '.join(p.name for p in written)}"
+    )
+    return 0
+
+
+def _k(args) -> float:
+    from bayesarm.bounds import k_for_level
+
+    return k_for_level(args.level) if args.level is not None else (args.k or 2.0)
+
+
+def _calibrate(args) -> int:
+    from bayesarm.datasets import load_dataset
+    from bayesarm.pipeline import calibrate
+    from bayesarm.report import format_summary, render_calibration
+    from bayesarm.sensitivity import sensitivity
+
+    start = time.perf_counter()
+    k = _k(args)
+    dataset = load_dataset(args.dataset)
+    cal = calibrate(
+        dataset,
+        normalisation=args.likelihood,
+        k=k,
+        rho=args.prior_rho,
+        sigma_mm=args.prior_sigma_mm,
+    )
+    sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
+    files = render_calibration(cal, sensitivity=sens)
+    written = write_outputs(args.out, files)
+    print(format_summary(cal))
+    for note in cal.warnings:
+        print(f"bayesarm: warning: {note}", file=sys.stderr)
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+    return 0
+
+
+def _compare(args) -> int:
+    from bayesarm import pipeline
+    from bayesarm.datasets import load_dataset
+    from bayesarm.report import format_comparison, render_comparison
+
+    start = time.perf_counter()
+    dataset = load_dataset(args.dataset)
+    comp = pipeline.compare(
+        dataset,
+        normalisation=args.likelihood,
+        k=_k(args),
+        seed=args.seed,
+        num_chains=args.chains,
+        num_warmup=args.warmup,
+        num_samples=args.draws,
+        dense_mass=not args.diagonal_mass,
+        rho=args.prior_rho,
+        sigma_mm=args.prior_sigma_mm,
+    )
+    written = write_outputs(args.out, render_comparison(comp))
+    print(format_comparison(comp))
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+    if not comp.diagnostics["trustworthy"]:
+        print(
+            "bayesarm: warning: the NUTS run is not trustworthy: "
+            + "; ".join(comp.diagnostics["problems"]),
+            file=sys.stderr,
+        )
+        return EXIT_NUMERICAL if args.strict else 0
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``bayesarm`` command; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    from bayesarm.errors import DataError, NumericalError
+
+    try:
+        if args.command != "init":
+            from bayesarm.compilation import enable_compilation_cache
+
+            enable_compilation_cache()
+        commands = {
+            "calibrate": _calibrate,
+            "compare": _compare,
+            "identify": _identify,
+            "init": _init,
+            "validate": _validate,
+        }
+        return commands[args.command](args)
+    except KeyboardInterrupt:
+        code, message = EXIT_INTERRUPTED, "interrupted; nothing was written"
+        if args.command == "validate":
+            message = (
+                "interrupted; finished NUTS simulations are kept in OUT/tasks: rerun the same "
+                "command to resume"
+            )
+    except Exception as err:
+        if args.debug:
+            traceback.print_exc()
+        if isinstance(err, DataError | OSError):
+            code, message = EXIT_DATA, f"error: {err}"
+        elif isinstance(err, NumericalError):
+            code, message = EXIT_NUMERICAL, f"numerical failure: {err}"
+        else:
+            code = EXIT_INTERNAL
+            message = f"internal error ({type(err).__name__}: {err}); rerun with --debug"
+    print(f"bayesarm: {message}", file=sys.stderr)
+    return code

@@ -1,0 +1,186 @@
+"""The command line's arguments: ``bayesarm calibrate|compare|identify|validate|init``."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["build_parser"]
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def _add_common(cmd: argparse.ArgumentParser) -> None:
+    cmd.add_argument(
+        "dataset",
+        nargs="?",
+        default=None,
+        help="dataset folder (dataset.toml + CSVs) or a bundled name (paper, six-dof, "
+        "six-dof-tracker); default: the bundled paper data",
+    )
+    cmd.add_argument(
+        "--likelihood",
+        choices=("gaussian", "paper"),
+        default="gaussian",
+        help="likelihood normalisation (default gaussian; 'paper' reproduces eq. (34))",
+    )
+    width = cmd.add_mutually_exclusive_group()
+    width.add_argument(
+        "--k",
+        type=_positive_float,
+        default=None,
+        help="half-width of the bounds in sds (default 2, as in the paper)",
+    )
+    width.add_argument(
+        "--level",
+        type=float,
+        default=None,
+        help="confidence level of the bounds instead of --k, e.g. 0.95",
+    )
+    cmd.add_argument(
+        "--prior-rho",
+        type=float,
+        default=None,
+        help="prior correlation within length and within angle parameters",
+    )
+    cmd.add_argument(
+        "--prior-sigma-mm",
+        type=_positive_float,
+        default=None,
+        help="prior central sd of a length, mm (default from the dataset: 4)",
+    )
+    cmd.add_argument("--out", required=True, help="output folder")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bayesarm", description="Bayesian kinematic calibration of serial arms."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    cal = sub.add_parser(
+        "calibrate",
+        help="regression, MLE and FSBM update on a dataset; writes report.json and figures",
+        description="Calibrate an arm from artifact lengths (paper: regression, MLE, FSBM).",
+    )
+    _add_common(cal)
+    cal.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="also rerun over rho 0/0.2/0.5 and sigma 2/4/6 mm (Tables V-VI)",
+    )
+    cmp = sub.add_parser(
+        "compare",
+        help="FSBM against NUTS on the same likelihood; writes compare.json and figures",
+        description="Sample the exact posterior with NUTS (twice, for the Monte Carlo noise "
+        "floor) and compare it with the FSBM Gaussian: moments, PSIS k-hat, coverage.",
+    )
+    _add_common(cmp)
+    cmp.add_argument("--chains", type=_positive_int, default=4)
+    cmp.add_argument("--warmup", type=_positive_int, default=1000)
+    cmp.add_argument("--draws", type=_positive_int, default=1000)
+    cmp.add_argument("--seed", type=int, default=0)
+    cmp.add_argument(
+        "--diagonal-mass",
+        action="store_true",
+        help="diagonal instead of dense mass matrix adaptation",
+    )
+    cmp.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 3 when the NUTS run fails its diagnostics",
+    )
+    init = sub.add_parser(
+        "init",
+        help="write a dataset folder to edit: a bundled dataset, commented",
+        description="Write DIR/dataset.toml and its CSV files: a bundled dataset (the paper's "
+        "by default) as a working, commented example of the format. Refuses to overwrite.",
+    )
+    init.add_argument("dir", help="folder to create or fill")
+    init.add_argument(
+        "--example",
+        default="paper",
+        help="bundled dataset to start from: paper (artifact lengths, default), six-dof, or "
+        "six-dof-tracker (laser tracker points)",
+    )
+    ident = sub.add_parser(
+        "identify",
+        help="which kinematic parameters the data can identify; writes identify.json",
+        description="SVD of the prior-sd-scaled Jacobian of the calibration residuals at the "
+        "nominal arm: rank, parameters without effect, collinear groups, and parameters that "
+        "could be freed.",
+    )
+    ident.add_argument(
+        "dataset",
+        nargs="?",
+        default=None,
+        help="dataset folder or bundled name; default: the bundled paper data",
+    )
+    ident.add_argument(
+        "--params",
+        default="all",
+        help="comma-separated parameters to examine (default: all 5 per joint)",
+    )
+    ident.add_argument("--out", required=True, help="output folder")
+    val = sub.add_parser(
+        "validate",
+        help="simulation-based calibration of the engines; writes validation.json and figures",
+        description="Draw parameters from the prior, simulate lengths for a fixed design, fit "
+        "every engine and check its calibration: SBC rank ECDFs with simultaneous bands, "
+        "coverage of parameter intervals and of held-out length bounds (Clopper-Pearson), "
+        "PSIS k-hat, errors against NUTS. NUTS runs as Dask tasks, resumable from --out.",
+    )
+    val.add_argument(
+        "--arm",
+        default="paper",
+        help="paper (Table VII's readings), six-dof (bundled UR5-like design) or a dataset folder",
+    )
+    val.add_argument(
+        "--engines",
+        default="fsbm,laplace-map",
+        help="comma-separated: fsbm, laplace-map, nuts (default fsbm,laplace-map)",
+    )
+    val.add_argument("--num-simulations", type=_positive_int, default=200)
+    val.add_argument(
+        "--likelihood",
+        choices=("gaussian", "paper"),
+        default="gaussian",
+        help="likelihood the engines fit with; data are always simulated from the gaussian one",
+    )
+    val.add_argument("--seed", type=int, default=0)
+    val.add_argument(
+        "--rank-draws",
+        type=_positive_int,
+        default=99,
+        help="posterior draws per simulation for the SBC ranks (+1 a multiple of 20)",
+    )
+    val.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    val.add_argument(
+        "--workers", type=_positive_int, default=2, help="LocalCluster worker processes"
+    )
+    val.add_argument("--chains", type=_positive_int, default=2, help="NUTS chains per simulation")
+    val.add_argument("--warmup", type=_positive_int, default=500)
+    val.add_argument("--draws", type=_positive_int, default=500)
+    val.add_argument("--no-progress", action="store_true", help="no progress bar for NUTS tasks")
+    val.add_argument(
+        "--strict", action="store_true", help="exit with status 3 when an engine is miscalibrated"
+    )
+    val.add_argument("--out", required=True, help="output folder (NUTS task results in out/tasks)")
+    return parser

@@ -1,0 +1,384 @@
+"""Reading datasets from disk: a folder with ``dataset.toml`` (arm, prior, units, split) and CSV
+files.
+
+The bundled paper dataset (``bayesarm/datasets/paper``) is written in the same format, so the
+package reads its own format. Every error names the file, row and column and what was expected.
+
+``dataset.toml``::
+
+    name = "..."
+    [arm]      convention = "generalized-dh"|"standard-dh"|"modified-dh",
+               length_unit = "m"|"mm", angle_unit = "rad"|"deg",
+               free = ["a2", ...], joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z]
+               or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
+    [prior]    length_sd_mm, angle_sd_rad (or encoder_resolution_rad: sd = half of it), sigma_mm,
+               sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
+    [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
+    [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
+    [points]   file = "points.csv" (columns point,x,y,z,q1..qn), unit = "m"|"mm" (of x, y, z),
+               angle_unit = "rad"|"deg" (of q): probe positions measured by an instrument
+    [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
+               verification_points = [...]
+
+A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
+base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm
+and sigma_points_halfrange_mm (noise of one coordinate): each kind's prior settings are its
+:attr:`bayesarm.likelihood.Term.prior_defaults` (see :func:`bayesarm.priors.make_prior`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from bayesarm.data import PointData
+from bayesarm.dataset import Dataset
+from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
+from bayesarm.errors import DataError
+from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
+from bayesarm.model import KINDS
+from bayesarm.priors import KINEMATIC_DEFAULTS
+
+__all__ = ["load_dataset", "paper_dataset"]
+
+_LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+_ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+#: Prior settings each kind of measurement takes (those of a kind the dataset lacks are refused).
+_KIND_PRIOR = {key: set(kind.prior_defaults) for key, kind in KINDS.items()}
+_SCHEMA = {
+    "": {"name", "description", "arm", "prior", "artifact", "readings", "points", "split"},
+    "arm": {"convention", "length_unit", "angle_unit", "free", "joints", "tool"},
+    "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
+    "artifact": {"file", "unit"},
+    "readings": {"file", "unit"},
+    "points": {"file", "unit", "angle_unit"},
+    "split": {"verification_holes", "verification_pairs", "verification_points"},
+}
+_REQUIRED = {"": {"arm"}, "arm": {"free", "joints"}}
+
+
+def _check_keys(table: dict, section: str, where: str) -> None:
+    unknown = sorted(set(table) - _SCHEMA[section])
+    label = f"[{section}]" if section else "top level"
+    if unknown:
+        raise DataError(
+            f"{where}: unknown key(s) {', '.join(unknown)} in {label}; "
+            f"expected {', '.join(sorted(_SCHEMA[section]))}"
+        )
+    missing = sorted(_REQUIRED.get(section, set()) - set(table))
+    if missing:
+        raise DataError(f"{where}: missing key(s) {', '.join(missing)} in {label}")
+
+
+def _unit(table: dict, key: str, units: dict, default: str, where: str) -> float:
+    name = table.get(key, default)
+    if name not in units:
+        raise DataError(f"{where}: {key} = {name!r}; expected one of {', '.join(units)}")
+    return units[name]
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DataError(f"{where}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise DataError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dict]:
+    """Rows of a CSV file with exactly these columns, numbers parsed, errors with row/column."""
+    if not path.is_file():
+        raise DataError(f"{path}: file not found")
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DataError(f"{path}: file is empty; expected header {','.join(columns)}") from None
+        if header != columns:
+            raise DataError(f"{path}: header is {','.join(header)}; expected {','.join(columns)}")
+        rows = []
+        for lineno, raw in enumerate(reader, start=2):
+            if not raw or all(not c.strip() for c in raw):
+                continue
+            if len(raw) != len(columns):
+                raise DataError(f"{path}, row {lineno}: {len(raw)} values, expected {len(columns)}")
+            row = {}
+            for col, text in zip(columns, raw, strict=True):
+                text = text.strip()
+                try:
+                    value = int(text) if col in int_columns else float(text)
+                except ValueError:
+                    kind = "an integer" if col in int_columns else "a number"
+                    raise DataError(
+                        f"{path}, row {lineno}, column {col}: {text!r} is not {kind}"
+                    ) from None
+                if not math.isfinite(value):
+                    raise DataError(f"{path}, row {lineno}, column {col}: {text} is not finite")
+                row[col] = value
+            rows.append(row)
+    if not rows:
+        raise DataError(f"{path}: no data rows")
+    return rows
+
+
+def _check_radians(path: Path, lineno: int, row: dict, qcols: list[str], key: str) -> None:
+    for q in qcols:
+        if abs(row[q]) > 2 * math.pi + 1e-9:
+            raise DataError(
+                f"{path}, row {lineno}, column {q}: {row[q]} exceeds 2 pi, but readings are "
+                f'declared in rad (set {key} = "deg"?)'
+            )
+
+
+def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
+    values = split.get(key, [])
+    if not isinstance(values, list) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in values
+    ):
+        raise DataError(f"{where}: [split] {key} must be a list of {what} numbers")
+    return values
+
+
+def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
+    """The Dataset fields of the artifact and its readings."""
+    art = spec["artifact"]
+    art_path = folder / art.get("file", "artifact.csv")
+    to_m = _unit(art, "unit", _LENGTH_UNITS, "m", f"{where}: [artifact]")
+    rows = _read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
+    hole_ids = np.array([r["hole"] for r in rows])
+    holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
+    seen = set()
+    for lineno, h in enumerate(hole_ids.tolist(), start=2):
+        if h in seen:
+            raise DataError(f"{art_path}, row {lineno}, column hole: hole {h} is listed twice")
+        seen.add(h)
+    if len(hole_ids) < 2:
+        raise DataError(f"{art_path}: the artifact needs at least two holes, got {len(hole_ids)}")
+
+    rd = spec["readings"]
+    rd_path = folder / rd.get("file", "readings.csv")
+    to_rad = _unit(rd, "unit", _ANGLE_UNITS, "rad", f"{where}: [readings]")
+    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
+    rows = _read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
+    seen = {}
+    for lineno, r in enumerate(rows, start=2):
+        if r["hole"] not in set(hole_ids.tolist()):
+            raise DataError(
+                f"{rd_path}, row {lineno}, column hole: hole {r['hole']} is not in {art_path.name} "
+                f"(holes {sorted(hole_ids.tolist())})"
+            )
+        key = (r["configuration"], r["hole"])
+        if key in seen:
+            raise DataError(
+                f"{rd_path}, row {lineno}: configuration {key[0]}, hole {key[1]} already read "
+                f"in row {seen[key]}"
+            )
+        seen[key] = lineno
+        if to_rad == 1.0:
+            _check_radians(rd_path, lineno, r, qcols, "[readings] unit")
+    split = spec.get("split", {})
+    pairs = split.get("verification_pairs", [])
+    if not isinstance(pairs, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(h, int) for h in p) for p in pairs
+    ):
+        raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
+    return dict(
+        holes=holes,
+        hole_ids=hole_ids,
+        angles=np.array([[r[q] for q in qcols] for r in rows]) * to_rad,
+        pose_config=np.array([r["configuration"] for r in rows]),
+        pose_hole=np.array([r["hole"] for r in rows]),
+        verification_holes=tuple(_int_list(split, "verification_holes", "hole", where)),
+        verification_pairs=tuple(tuple(p) for p in pairs),
+    )
+
+
+def _load_points(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
+    """The Dataset fields of the measured points."""
+    pts = spec["points"]
+    path = folder / pts.get("file", "points.csv")
+    to_m = _unit(pts, "unit", _LENGTH_UNITS, "m", f"{where}: [points]")
+    to_rad = _unit(pts, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [points]")
+    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
+    rows = _read_csv(path, ["point", "x", "y", "z", *qcols], {"point"})
+    seen = {}
+    for lineno, r in enumerate(rows, start=2):
+        if r["point"] in seen:
+            raise DataError(
+                f"{path}, row {lineno}, column point: point {r['point']} is already measured "
+                f"in row {seen[r['point']]}"
+            )
+        seen[r["point"]] = lineno
+        if to_rad == 1.0:
+            _check_radians(path, lineno, r, qcols, "[points] angle_unit")
+    ids = [r["point"] for r in rows]
+    ver = _int_list(spec.get("split", {}), "verification_points", "point", where)
+    unknown = sorted(set(ver) - set(ids))
+    if unknown:
+        raise DataError(
+            f"{where}: [split] verification_points {unknown} are not in {path.name} "
+            f"(points {min(ids)}..{max(ids)})"
+        )
+    points = PointData.from_arrays(
+        np.array([[r[q] for q in qcols] for r in rows]) * to_rad,
+        np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m,
+        np.array(ids),
+    )
+    return dict(measured_points=points, verification_points=tuple(ver))
+
+
+def _load_arm(spec: dict, where: str) -> Arm:
+    _check_keys(spec, "arm", where)
+    convention = spec.get("convention", "generalized-dh")
+    if convention not in CONVENTIONS:
+        raise DataError(
+            f"{where}: [arm] convention = {convention!r}; expected one of {', '.join(CONVENTIONS)}"
+        )
+    to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
+    to_rad = _unit(spec, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [arm]")
+    joints = spec["joints"]
+    if not isinstance(joints, list) or not joints:
+        raise DataError(f"{where}: [arm] joints must be a non-empty list of tables")
+    table = np.zeros((len(joints), len(FIELDS)))
+    for i, joint in enumerate(joints):
+        at = f"{where}: [arm] joints[{i}]"
+        if not isinstance(joint, dict):
+            raise DataError(f"{at}: expected a table {{alpha=, a=, d=, gamma=, beta=}}")
+        unknown = sorted(set(joint) - set(FIELDS))
+        if unknown:
+            raise DataError(f"{at}: unknown key(s) {', '.join(unknown)}; expected {FIELDS}")
+        for col, field in enumerate(FIELDS):
+            scale = to_m if field in ("a", "d") else to_rad
+            table[i, col] = _number(joint.get(field, 0.0), f"{at}.{field}") * scale
+    free = spec["free"]
+    if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
+        raise DataError(f"{where}: [arm] free must be a list of parameter names such as 'a2'")
+    tool = spec.get("tool", [0.0, 0.0, 0.0])
+    if not isinstance(tool, list) or len(tool) != 3:
+        raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
+    tool = np.array([_number(t, f"{where}: [arm] tool") for t in tool]) * to_m
+    try:
+        return Arm(
+            nominal=table,
+            free=tuple(free),
+            tool=tool,
+            name=f"{where}: [arm]",
+            convention=convention,
+        )
+    except DataError as err:
+        raise DataError(str(err)) from None
+
+
+def _prior_settings(spec: dict, arm: Arm, where: str) -> dict:
+    """Keyword arguments of :func:`bayesarm.priors.make_prior` from a ``[prior]`` table."""
+    out = {}
+    for key, value in spec.items():
+        if key == "sd":
+            if not isinstance(value, dict):
+                raise DataError(f"{where}: [prior] sd must be a table {{name = sd}} (m, rad)")
+            unknown = sorted(set(value) - set(arm.free))
+            if unknown:
+                raise DataError(
+                    f"{where}: [prior] sd names {', '.join(unknown)}, which are not "
+                    f"free parameters ({', '.join(arm.free)})"
+                )
+            out["sd"] = {n: _number(v, f"{where}: [prior] sd.{n}") for n, v in value.items()}
+        else:
+            out[key] = _number(value, f"{where}: [prior] {key}")
+    if "encoder_resolution_rad" in out:
+        if "angle_sd_rad" in out:
+            raise DataError(
+                f"{where}: [prior] give angle_sd_rad or encoder_resolution_rad, not both"
+            )
+        # Sec. 4.1: half the encoder resolution.
+        out["angle_sd_rad"] = 0.5 * out.pop("encoder_resolution_rad")
+    return out
+
+
+def load_dataset(path: str | Path | None = None) -> Dataset:
+    """Read a dataset folder (or its ``dataset.toml``); ``None`` gives the bundled paper data,
+    and a name in :data:`BUNDLED` (``"six-dof-tracker"``, ...) that is not also a path gives that
+    bundled dataset.
+
+    Raises
+    ------
+    DataError
+        Naming the file, row and column, for anything missing, malformed or inconsistent.
+    """
+    if path is None:
+        path = PAPER_DATASET
+    elif str(path) in BUNDLED and not Path(path).exists():
+        path = BUNDLED[str(path)]
+    path = Path(path)
+    toml_path = path / "dataset.toml" if path.is_dir() else path
+    if not toml_path.is_file():
+        raise DataError(
+            f"{toml_path}: dataset file not found (expected a folder with dataset.toml, or a "
+            f"bundled dataset: {', '.join(BUNDLED)})"
+        )
+    folder = toml_path.parent
+    try:
+        spec = tomllib.loads(toml_path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise DataError(f"{toml_path}: not valid TOML ({err})") from None
+    where = str(toml_path)
+    _check_keys(spec, "", where)
+    for section in ("prior", "artifact", "readings", "points", "split"):
+        _check_keys(spec.get(section, {}), section, where)
+    arm_spec, arm_where = spec["arm"], where
+    if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
+        arm_path = folder / str(arm_spec["file"])
+        if not arm_path.is_file():
+            raise DataError(f"{where}: [arm] file {arm_spec['file']!r} not found")
+        try:
+            arm_spec = tomllib.loads(arm_path.read_text()).get("arm")
+        except tomllib.TOMLDecodeError as err:
+            raise DataError(f"{arm_path}: not valid TOML ({err})") from None
+        if not isinstance(arm_spec, dict):
+            raise DataError(f"{arm_path}: expected an [arm] table")
+        arm_where = str(arm_path)
+    arm = _load_arm(arm_spec, arm_where)
+
+    has_lengths = "artifact" in spec or "readings" in spec
+    if has_lengths and not ("artifact" in spec and "readings" in spec):
+        missing = "readings" if "artifact" in spec else "artifact"
+        raise DataError(f"{where}: [artifact] and [readings] go together; [{missing}] is missing")
+    if not has_lengths and "points" not in spec:
+        raise DataError(
+            f"{where}: no measurements: give [artifact] + [readings] (lengths), [points], or both"
+        )
+    split = spec.get("split", {})
+    if not has_lengths and ("verification_holes" in split or "verification_pairs" in split):
+        raise DataError(f"{where}: [split] names verification holes, but there is no [artifact]")
+    if "points" not in spec and "verification_points" in split:
+        raise DataError(f"{where}: [split] names verification_points, but there is no [points]")
+    fields = _load_lengths(spec, folder, arm, where) if has_lengths else {}
+    if "points" in spec:
+        fields.update(_load_points(spec, folder, arm, where))
+    prior_spec = spec.get("prior", {})
+    present = {"lengths": has_lengths, "points": "points" in spec}
+    labels = {"lengths": "[artifact] lengths", "points": "[points]"}
+    for kind, keys in _KIND_PRIOR.items():
+        stray = sorted(set(prior_spec) & keys)
+        if stray and not present[kind]:
+            raise DataError(
+                f"{where}: [prior] {', '.join(stray)} only apply to {labels[kind]}, which this "
+                "dataset does not have"
+            )
+    return Dataset(
+        arm=arm,
+        **fields,
+        prior_settings=_prior_settings(prior_spec, arm, where),
+        name=str(spec.get("name", folder.name)),
+        source=where,
+    )
+
+
+def paper_dataset() -> Dataset:
+    """The bundled dataset of the paper: Table I arm, Table VII data, hole 6 for verification."""
+    return load_dataset(PAPER_DATASET)

@@ -1,0 +1,222 @@
+"""``report.json``, figures, the calibrated arm and the printed summary of a calibration.
+
+The JSON keys are an interface scripts rely on (see README): every kind of measurement has its
+entries under its key (``lengths``, ``points``). Means, sds and deviations are SI (m, rad, log m
+for the noise levels); everything named ``*_mm`` is in mm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from bayesarm.dataset import SPLITS
+from bayesarm.pipeline import Calibration
+from bayesarm.plots import plot_errors, plot_errors_with_bounds
+from bayesarm.posterior import Posterior
+from bayesarm.report.render import render_files, version
+
+__all__ = [
+    "calibrated_arm_toml",
+    "calibration_figures",
+    "calibration_report",
+    "format_summary",
+    "prediction_entry",
+    "render_calibration",
+]
+
+
+def prediction_entry(preds: dict) -> dict:
+    """RMS error, sd components and coverage of both splits (mm) of one kind's predictions (for
+    points: RMS of 3-D errors; sd components and coverage per coordinate)."""
+    return {
+        "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
+        "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
+        "coverage": {s: preds[s].coverage() for s in SPLITS},
+    }
+
+
+def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
+    entry = {
+        "mean": belief.as_dict(belief.mean),
+        "sd": belief.as_dict(belief.sd),
+        "corr": belief.corr.tolist(),
+    }
+    for kind, preds in cal.predictions.get(name, {}).items():
+        entry[kind] = prediction_entry(preds)
+    return entry
+
+
+def placements(cal: Calibration, belief: Posterior) -> dict:
+    """``{block: description}`` of every placement block (e.g. ``base``) under ``belief``."""
+    out = {}
+    for term in cal.model.terms:
+        for block in term.placement_blocks(cal.model.arm):
+            b = belief.block(block.name)
+            out[block.name] = term.describe_placement(b.mean, b.sd)
+    return out
+
+
+def _noise(cal: Calibration, belief: Posterior) -> dict:
+    return {
+        t.key: {
+            "parameter": t.noise,
+            "value": belief.value(t.noise),
+            "sigma_mm": math.exp(belief.value(t.noise)) * 1e3,
+        }
+        for t in cal.model.terms
+    }
+
+
+def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict:
+    """The report as a JSON-ready dict (keys documented in the README)."""
+    model, reg, mle = cal.model, cal.regression, cal.mle
+    report = {
+        "bayesarm_version": version(),
+        "dataset": cal.dataset.describe(),
+        "model": model.describe(),
+        "likelihood": model.normalisation,
+        "k": cal.k,
+        "level": math.erf(cal.k / math.sqrt(2.0)),
+        "param_names": list(model.names),
+        "nominal": {
+            kind: {"rms_mm": prediction_entry(p)["rms_mm"]}
+            for kind, p in cal.predictions["nominal"].items()
+        },
+    }
+    if reg is not None:
+        report["regression"] = {
+            "deviation": reg.block("deviation").as_dict(reg.deviation),
+            **{
+                kind: {"rms_mm": prediction_entry(p)["rms_mm"]}
+                for kind, p in cal.predictions["regression"].items()
+            },
+            "converged": reg.converged,
+            "num_steps": reg.diagnostics["num_steps"],
+            "jacobian_rank": reg.diagnostics["jacobian_rank"],
+        }
+    report["mle"] = {
+        "deviation": mle.block("deviation").as_dict(mle.deviation),
+        "noise": _noise(cal, mle),
+        "log_likelihood": mle.diagnostics["log_likelihood"],
+        "information": mle.diagnostics["information"],
+    }
+    report.update(placements(cal, cal.fsbm))
+    report["warnings"] = list(cal.warnings)
+    report["prior"] = _belief_entry(cal, "prior", cal.prior.to_posterior())
+    report["fsbm"] = _belief_entry(cal, "fsbm", cal.fsbm)
+    report["fsbm"]["noise"] = _noise(cal, cal.fsbm)
+    if sensitivity is not None:
+        report["sensitivity"] = sensitivity
+    return report
+
+
+def calibration_figures(cal: Calibration) -> dict[str, object]:
+    """``{file name: Figure}``, per kind: the regression's sorted errors (Fig. 5) and the prior's
+    and FSBM's errors with bounds (Figs. 8 and 9), where they are predicted."""
+    norm = cal.model.normalisation
+    figures = {}
+    titles = {
+        "regression": "Regression errors",
+        "prior": "Prior",
+        "fsbm": f"FSBM posterior ({norm} likelihood)",
+    }
+    for belief, title in titles.items():
+        for kind, preds in cal.predictions.get(belief, {}).items():
+            plot = plot_errors if belief == "regression" else plot_errors_with_bounds
+            figures[f"{belief}_{kind}.png"] = plot(preds, f"{title}, {kind}")
+    return figures
+
+
+def calibrated_arm_toml(cal: Calibration) -> str:
+    """The arm with the FSBM posterior mean applied, in the dataset arm format (reloadable with
+    ``[arm] file = "calibrated_arm.toml"``), with every placement as a table of its own (the arm
+    loader ignores them); sds and correlations are in report.json."""
+    from bayesarm.datasets import arm_to_toml
+
+    ds, fsbm = cal.dataset, cal.fsbm
+    calibrated = ds.arm.with_nominal(np.asarray(ds.arm.table(fsbm.deviation)))
+    sd = ", ".join(f"{n} {v:.3g}" for n, v in zip(fsbm.names, fsbm.sd, strict=True))
+    header = (
+        f"Calibrated by bayesarm {version()}: FSBM posterior mean ({cal.model.normalisation} "
+        f"likelihood) of dataset {ds.name!r}\n({ds.source}).\n"
+        f"Posterior sds (m, rad; noise levels log m): {sd}"
+    )
+    for kind, noise in _noise(cal, fsbm).items():
+        term = cal.model.term(kind)
+        header += (
+            f"\nThe sd of a {term.quantity} ({kind}), exp({noise['parameter']}), is "
+            f"{noise['sigma_mm']:.4f} mm."
+        )
+    text = arm_to_toml(calibrated, header=header)
+    for block, desc in placements(cal, fsbm).items():
+        text += f"\n# {desc['description']} (FSBM mean; sds in report.json).\n[{block}]\n"
+        for key, value in desc.items():
+            if key in ("description", "sd"):
+                continue
+            if isinstance(value, list) and value and isinstance(value[0], list):
+                rows = ",\n".join(f"  {json.dumps(r)}" for r in value)
+                text += f"{key} = [\n{rows},\n]\n"
+            else:
+                text += f"{key} = {json.dumps(value)}\n"
+    return text
+
+
+def render_calibration(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict:
+    """report.json, calibrated_arm.toml and every figure, rendered in memory."""
+    report = calibration_report(cal, sensitivity=sensitivity)
+    files = render_files("report.json", report, calibration_figures(cal))
+    files["calibrated_arm.toml"] = calibrated_arm_toml(cal).encode()
+    return files
+
+
+def format_summary(cal: Calibration) -> str:
+    """A short human summary of a calibration (what the CLI prints)."""
+    rep = calibration_report(cal)
+    ds = rep["dataset"]
+    counts = [
+        f"{ds[f'num_{k}']['calibration']} calibration, {ds[f'num_{k}']['verification']} "
+        f"verification {k}"
+        for k in cal.model.keys
+    ]
+    lines = [
+        f"bayesarm calibrate: {ds['name']} ({'; '.join(counts)}), {rep['likelihood']} "
+        f"likelihood, bounds +-{cal.k:g} sd ({100 * rep['level']:.1f} %)"
+    ]
+    header = (
+        f"{'':14s}{'RMS cal':>9s}{'RMS ver':>9s}{'s1':>8s}{'sqrt s2':>9s}{'s3':>7s}"
+        f"{'cover cal':>11s}{'cover ver':>11s}   (mm, %)"
+    )
+    for kind in cal.model.keys:
+        term = cal.model.term(kind)
+        per = " (RMS of 3-D errors; s1, s2, s3 and coverage per coordinate)"
+        lines += [f"{kind}{per if len(term.components) > 1 else ''}:", header]
+        for belief in ("nominal", "regression", "prior", "fsbm"):
+            entry = rep.get(belief, {}).get(kind)
+            if entry is None:
+                continue
+            r = entry["rms_mm"]
+            text = f"{belief:14s}{r['calibration']:9.3f}{r['verification']:9.3f}"
+            if "sigma_mm" in entry:
+                sig, cov = entry["sigma_mm"]["verification"], entry["coverage"]
+                text += (
+                    f"{sig['s1']:8.3f}{sig['s2']:9.3f}{sig['s3']:7.3f}"
+                    f"{100 * cov['calibration']:11.1f}{100 * cov['verification']:11.1f}"
+                )
+            lines.append(text)
+        noise = rep["mle"]["noise"][kind]
+        lines.append(f"MLE sigma of a {term.quantity} {noise['sigma_mm']:.4g} mm")
+    for block, desc in placements(cal, cal.fsbm).items():
+        values = ", ".join(
+            f"{k} " + " ".join(f"{v:.6f}" for v in desc[k])
+            for k in desc
+            if k not in ("description", "sd", "matrix")
+        )
+        lines.append(f"{block} (FSBM): {values}")
+    lines.append("FSBM posterior (m, rad; noise levels log m):")
+    fs = rep["fsbm"]
+    for name in rep["param_names"]:
+        lines.append(f"  {name:13s} {fs['mean'][name]: .8g} +- {fs['sd'][name]:.3g}")
+    return "\n".join(lines)

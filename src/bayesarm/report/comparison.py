@@ -1,0 +1,122 @@
+"""``compare.json``, figures and the printed summary of FSBM against NUTS."""
+
+from __future__ import annotations
+
+import math
+
+from bayesarm.dataset import SPLITS
+from bayesarm.pipeline import Comparison
+from bayesarm.plots import plot_coverage, plot_marginals, plot_pairs, plot_trace_rank
+from bayesarm.report.calibration import prediction_entry
+from bayesarm.report.render import finite, render_files
+
+__all__ = ["comparison_figures", "comparison_report", "format_comparison", "render_comparison"]
+
+
+def comparison_report(comp: Comparison) -> dict:
+    """compare.json as a dict (keys documented in the README)."""
+    cal, nuts = comp.calibration, comp.nuts
+    names = list(nuts.names)
+    diag = dict(comp.diagnostics)
+    diag["seconds"] = nuts.diagnostics["seconds"]
+    settings = {
+        k: nuts.diagnostics[k]
+        for k in ("num_chains", "num_warmup", "num_samples", "dense_mass", "max_tree_depth")
+    }
+    preds = comp.predictions
+    return finite(
+        {
+            "param_names": names,
+            "likelihood": cal.model.normalisation,
+            "k": cal.k,
+            "dataset": cal.dataset.describe(),
+            "model": cal.model.describe(),
+            "fsbm": {"mean": cal.fsbm.as_dict(cal.fsbm.mean), "sd": cal.fsbm.as_dict(cal.fsbm.sd)},
+            "nuts": {
+                "mean": nuts.as_dict(nuts.mean),
+                "sd": nuts.as_dict(nuts.sd),
+                "corr": nuts.corr.tolist(),
+                "settings": settings,
+                "diagnostics": diag,
+            },
+            "metrics": comp.metrics,
+            "noise_floor": comp.floor,
+            "prior_vs_nuts": comp.prior_metrics,
+            "agreement": comp.agreement,
+            **{kind: _by_engine(preds, kind) for kind in cal.model.keys},
+        }
+    )
+
+
+def _by_engine(preds: dict, kind: str) -> dict:
+    """``{coverage|rms_mm|sigma_mm: {engine: {split: value}}}`` of one kind."""
+    entries = {e: prediction_entry(p[kind]) for e, p in preds.items()}
+    return {key: {e: entry[key] for e, entry in entries.items()} for key in entries["fsbm"]}
+
+
+def comparison_figures(comp: Comparison) -> dict[str, object]:
+    """Marginals, pairs with FSBM ellipses, trace/rank plots and coverage side by side."""
+    cal = comp.calibration
+    level = math.erf(cal.k / math.sqrt(2.0))
+    figures = {
+        "marginals.png": plot_marginals(
+            cal.fsbm,
+            comp.nuts,
+            f"NUTS draws and FSBM Gaussians ({cal.model.normalisation} likelihood)",
+        ),
+        "pairs.png": plot_pairs(cal.fsbm, comp.nuts),
+        "trace_rank.png": plot_trace_rank(comp.nuts),
+    }
+    for kind in cal.model.keys:
+        term = cal.model.term(kind)
+        cov = {e: {s: p[kind][s].coverage() for s in SPLITS} for e, p in comp.predictions.items()}
+        figures[f"coverage_{kind}.png"] = plot_coverage(cov, level, f"{term.quantity} values")
+    return figures
+
+
+def format_comparison(comp: Comparison) -> str:
+    """A short human summary of a comparison (what ``bayesarm compare`` prints)."""
+    d = comp.diagnostics
+    nuts, fsbm = comp.nuts, comp.calibration.fsbm
+    verdict = "passes its diagnostics" if d["trustworthy"] else "is NOT trustworthy"
+    w = max(8, *(len(n) + 1 for n in nuts.names))
+    lines = [
+        f"NUTS ({nuts.diagnostics['num_chains']} x {nuts.diagnostics['num_warmup']} + "
+        f"{nuts.diagnostics['num_samples']}, {nuts.diagnostics['seconds']:.1f} s) {verdict}: "
+        f"R-hat max {d['rhat_max']:.4f}, ESS bulk min {d['ess_bulk_min']:.0f}, tail min "
+        f"{d['ess_tail_min']:.0f}, {d['divergences']} divergences, "
+        f"{d['mean_steps']:.1f} leapfrog steps per draw",
+        *(f"  problem: {p}" for p in d["problems"]),
+        *(f"  warning: {w}" for w in d["warnings"]),
+        f"{'':{w}s}{'FSBM mean':>12s}{'NUTS mean':>12s}{'z':>7s}{'FSBM sd':>11s}{'NUTS sd':>11s}"
+        f"{'ratio':>7s}{'floor z':>9s}",
+    ]
+    m, f = comp.metrics, comp.floor
+    for i, n in enumerate(nuts.names):
+        lines.append(
+            f"{n:{w}s}{fsbm.mean[i]:12.6g}{nuts.mean[i]:12.6g}{m['z_error'][n]:7.2f}"
+            f"{fsbm.sd[i]:11.3g}{nuts.sd[i]:11.3g}{m['sd_ratio'][n]:7.3f}"
+            f"{f['z_error'][n]:9.3f}"
+        )
+    lines.append(
+        f"joint: W2 {m['w2']:.3f} (floor {f['w2']:.3f}), KL {m['kl']:.3f} "
+        f"(floor {f['kl']:.3f}), PSIS k-hat {m['psis_khat']:.2f} "
+        f"(another seed {f['psis_khat']:.2f})"
+    )
+    for kind in comp.calibration.model.keys:
+        cov = {
+            e: {s: 100 * p[kind][s].coverage() for s in SPLITS} for e, p in comp.predictions.items()
+        }
+        lines.append(
+            f"coverage of {kind} at +-{comp.calibration.k:g} sd: FSBM "
+            f"{cov['fsbm']['calibration']:.1f} / {cov['fsbm']['verification']:.1f} %, NUTS "
+            f"{cov['nuts']['calibration']:.1f} / {cov['nuts']['verification']:.1f} % "
+            "(calibration / verification)"
+        )
+    lines.extend(f"- {s}" for s in comp.agreement["statements"])
+    return "\n".join(lines)
+
+
+def render_comparison(comp: Comparison) -> dict[str, bytes]:
+    """compare.json and every comparison figure, rendered in memory."""
+    return render_files("compare.json", comparison_report(comp), comparison_figures(comp))

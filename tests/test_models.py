@@ -1,0 +1,242 @@
+"""One suite over every model: each engine on lengths, points, and lengths + points.
+
+As jaxlie runs one group test over every group, these tests take the model as a parameter and
+never ask which it is: the log-likelihood against an independent computation, simulation,
+the starting point, regression (or its refusal), MLE, FSBM, Laplace, NUTS, predictions,
+identifiability and the validation suite. Small problems: the paper's 3-joint arm, simulated
+lengths (1 um noise) and tracker points (20 um) with a known truth.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.stats
+from scipy.spatial.transform import Rotation
+
+import bayesarm
+from bayesarm import (
+    DataError,
+    LengthTerm,
+    Model,
+    PointData,
+    PointTerm,
+    fit_fsbm,
+    fit_laplace_map,
+    fit_mle,
+    fit_nuts,
+    fit_regression,
+    make_prior,
+    predict,
+)
+from bayesarm.datasets.simulate import simulate_points
+from bayesarm.diagnostics import mcmc_diagnostics
+from bayesarm.model import compiled
+from bayesarm.priors import prior_settings_keys
+from bayesarm.validation import Problem, validate
+
+from helpers import NUTS_SHORT, reference_fk
+
+MODELS = ("lengths", "points", "mixed")
+BASE = np.r_[Rotation.from_euler("xyz", [10, -20, 135], degrees=True).as_rotvec(), 1.5, -0.7, 0.2]
+#: Noise of the simulated measurements: the paper's lengths (its noise level, ~1.5 mm) and
+#: tracker points at 20 um.
+LENGTH_NOISE, POINT_NOISE = 1.5e-3, 20e-6
+POINT_PRIOR = dict(sigma_points_mm=0.02, sigma_points_halfrange_mm=0.01)
+
+
+class Case:
+    """A model of the paper's arm, its calibration and held-out data (simulated at the paper's
+    own encoder pairs, so that the lengths model shares its compiled programs with the paper's),
+    prior and truth."""
+
+    def __init__(self, kind: str):
+        paper = bayesarm.paper_dataset()
+        self.kind = kind
+        terms = {"lengths": (LengthTerm(),), "points": (PointTerm(),)}
+        self.model = Model(paper.arm, terms.get(kind, (LengthTerm(), PointTerm())))
+        keys = self.model.keys
+        declared = {**paper.prior_settings, **POINT_PRIOR}
+        self.settings = {k: v for k, v in declared.items() if k in prior_settings_keys(self.model)}
+        self.prior = make_prior(self.model, **self.settings)
+        rng = np.random.default_rng(11)
+        sd = self.prior.to_posterior().block("deviation").sd
+        self.deviation = sd * rng.standard_normal(self.model.arm.num_free)
+        noise = {"lambda": np.log(LENGTH_NOISE), "lambda_points": np.log(POINT_NOISE)}
+        blocks = {"deviation": self.deviation, "base": BASE, **noise}
+        self.truth = self.model.layout.join(
+            {b.name: blocks[b.name] for b in self.model.layout.blocks}
+        )
+        self.data, self.held = {}, {}
+        for split, store, seed in (("calibration", self.data, 1), ("verification", self.held, 2)):
+            design = {"lengths": paper.lengths(split)}
+            q, xyz = simulate_points(
+                paper.arm, self.deviation, BASE, 40 if seed == 1 else 20, POINT_NOISE, seed=seed
+            )
+            design["points"] = PointData.from_arrays(q, xyz)
+            design = {k: design[k] for k in keys}
+            sim = self.model.simulate(jax.random.PRNGKey(seed), jnp.asarray(self.truth), design)
+            store.update(sim if "lengths" in keys else design)
+            if "points" in keys:  # the points keep the independent 4x4-transform simulation
+                store["points"] = design["points"]
+
+
+@pytest.fixture(scope="module", params=MODELS)
+def case(request):
+    return Case(request.param)
+
+
+@pytest.fixture(scope="module")
+def fitted(case):
+    mle = fit_mle(case.model, case.data)
+    return mle, fit_fsbm(case.model, case.data, case.prior, mle=mle)
+
+
+def test_log_likelihood_is_the_normal_density_of_independent_residuals(case):
+    """Against residuals from the independent 4x4-transform kinematics (pytransform3d)."""
+    x = case.truth + 1e-4 * np.random.default_rng(3).standard_normal(case.model.num_params)
+    params = case.model.split(x)
+    table = np.asarray(case.model.arm.table(params["deviation"]))
+    expected = 0.0
+    for key, data in case.data.items():
+        if key == "lengths":
+            a = np.array([reference_fk(table, q)[:3, 3] for q in np.asarray(data.angles_a)])
+            b = np.array([reference_fk(table, q)[:3, 3] for q in np.asarray(data.angles_b)])
+            resid = np.asarray(data.length) - np.linalg.norm(a - b, axis=1)
+            sd = np.exp(params["lambda"][0])
+        else:
+            p = np.array([reference_fk(table, q)[:3, 3] for q in np.asarray(data.angles)])
+            rot = Rotation.from_rotvec(params["base"][:3]).as_matrix()
+            resid = np.asarray(data.xyz) - (p @ rot.T + params["base"][3:])
+            sd = np.exp(params["lambda_points"][0])
+        expected += scipy.stats.norm.logpdf(resid, scale=sd).sum()
+    got = float(compiled(case.model).log_likelihood(jnp.asarray(x), case.data))
+    assert got == pytest.approx(expected, rel=1e-10)
+
+
+def test_simulation_draws_each_kind_at_its_noise(case):
+    sim = case.model.simulate(jax.random.PRNGKey(0), jnp.asarray(case.truth), case.data)
+    resid = case.model.residuals(jnp.asarray(case.truth), sim)
+    for term in case.model.terms:
+        r = np.concatenate([np.asarray(v) for v in resid[term.key]])
+        noise = np.exp(case.truth[case.model.names.index(term.noise)])
+        # The sample sd of n normal values lies within 4 of its standard errors sd / sqrt(2n).
+        assert np.std(r) == pytest.approx(noise, rel=4 / np.sqrt(2 * r.size))
+
+
+def test_initial_point_places_the_instrument_and_profiles_the_noise(case):
+    x0 = case.model.initial_point(case.data)
+    blocks = case.model.split(x0)
+    assert np.all(blocks["deviation"] == 0)
+    if "base" in blocks:  # Kabsch on the nominal arm: within the nominal arm's error (mm)
+        np.testing.assert_allclose(blocks["base"][3:], BASE[3:], atol=0.02)
+    resid = case.model.residuals(jnp.asarray(x0), case.data)
+    for term in case.model.terms:
+        r = np.concatenate([np.asarray(v) for v in resid[term.key]])
+        assert np.exp(blocks[term.noise][0]) == pytest.approx(np.sqrt(np.mean(r**2)), rel=1e-10)
+
+
+def test_regression_or_a_clear_refusal(case):
+    if not case.model.single_noise:
+        with pytest.raises(DataError, match="regression needs one kind of measurement"):
+            fit_regression(case.model, case.data)
+        return
+    reg = fit_regression(case.model, case.data)
+    moving = case.model.layout.kind_indices("kinematic", "placement")
+    assert reg.diagnostics["jacobian_rank"] == len(moving)
+    # The least-squares solution is the MLE's non-noise part (eq. (B2)).
+    mle = fit_mle(case.model, case.data, init=reg)
+    np.testing.assert_allclose(reg.mean[moving], mle.mean[moving], rtol=0, atol=1e-10)
+
+
+def test_mle_is_a_maximum(case, fitted):
+    mle, _ = fitted
+    _, h = compiled(case.model).grad_hessian(jnp.asarray(mle.mean), case.data)
+    assert mle.diagnostics["scaled_gradient_max"] < 1e-6
+    assert np.linalg.eigvalsh(-np.asarray(h))[0] > 0
+    assert mle.cov is not None and mle.diagnostics["information"] == "positive definite"
+    z = (mle.mean - case.truth) / mle.sd
+    assert np.max(np.abs(z)) < 4.5, dict(zip(mle.names, z.round(2), strict=True))
+
+
+def test_fsbm_recovers_the_truth(case, fitted):
+    _, fsbm = fitted
+    assert fsbm.names == case.model.names and fsbm.layout == case.model.layout
+    z = (fsbm.mean - case.truth) / fsbm.sd
+    assert np.max(np.abs(z)) < 4.5, dict(zip(fsbm.names, z.round(2), strict=True))
+
+
+def test_laplace_is_the_posterior_mode(case, fitted):
+    _, fsbm = fitted
+    lap = fit_laplace_map(case.model, case.data, case.prior, init=fsbm)
+    g, _ = compiled(case.model).grad_hessian(jnp.asarray(lap.mean), case.data)
+    grad_post = np.asarray(g) - case.prior.precision @ (lap.mean - case.prior.mean)
+    assert np.max(np.abs(grad_post * lap.sd)) < 1e-6
+    # Near FSBM's result: a fraction of a posterior sd (most for the noise levels).
+    assert np.max(np.abs((lap.mean - fsbm.mean) / fsbm.sd)) < 1.0
+
+
+def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted):
+    _, fsbm = fitted
+    run = fit_nuts(
+        jax.random.PRNGKey(1),
+        case.model,
+        case.data,
+        case.prior,
+        fsbm=fsbm,
+        **NUTS_SHORT,
+    )
+    diag = mcmc_diagnostics(run)
+    assert diag["divergences"] == 0 and diag["rhat_max"] < 1.05
+    assert run.layout == case.model.layout
+    kin = case.model.layout.kind_indices("kinematic", "placement")
+    z = (fsbm.mean[kin] - run.mean[kin]) / run.sd[kin]
+    assert np.max(np.abs(z)) < 0.5, z
+    assert np.all(np.abs(fsbm.sd[kin] / run.sd[kin] - 1) < 0.3)
+
+
+def test_predictions_of_held_out_measurements_hold(case, fitted):
+    _, fsbm = fitted
+    preds = predict(case.model, fsbm, case.held)
+    assert set(preds) == set(case.model.keys)
+    for key, pred in preds.items():
+        term = case.model.term(key)
+        assert pred.mean.shape[1:] == (() if len(term.components) == 1 else (3,))
+        assert pred.coverage() > 0.85, key  # +-2 sd: 95.4 % expected
+    # Draws from the Gaussian give the same moments within Monte Carlo error.
+    rng = np.random.default_rng(4)
+    draws = rng.multivariate_normal(fsbm.mean, fsbm.cov, size=(2, 2000))
+    sampled = bayesarm.Posterior(
+        fsbm.names, draws.mean(axis=(0, 1)), draws=draws, layout=fsbm.layout
+    )
+    for key, pred in predict(case.model, sampled, case.held).items():
+        np.testing.assert_allclose(pred.s3, preds[key].s3, rtol=5 * np.sqrt(2 / 4000))
+
+
+def test_every_parameter_is_identifiable(case):
+    from bayesarm.identifiability import _jacobian_fn
+
+    x0 = case.model.initial_point(case.data)
+    jac = np.asarray(_jacobian_fn(case.model)(jnp.asarray(x0), case.data))
+    assert np.linalg.matrix_rank(jac) == jac.shape[1]
+
+
+def test_validation_runs_on_every_model(case):
+    # A placement's prior about the design's placement (as problem_from_dataset makes it).
+    placed = {"base_mean": BASE, "base_rotation_sd_rad": 0.05, "base_translation_sd_m": 0.05}
+    settings = {**case.settings, **(placed if "points" in case.model.keys else {})}
+    prior = make_prior(case.model, **settings)
+    problem = Problem(case.kind, case.model, case.data, case.held, prior)
+    run = validate(
+        problem,
+        engines=("fsbm",),
+        num_simulations=24,
+        num_khat_simulations=0,
+        num_rank_draws=19,
+    )
+    s = run.summary["engines"]["fsbm"]
+    assert s["num_failed"] == 0
+    assert set(s["coverage"]) == {"parameters", *case.model.keys, "per_parameter"}
+    for key in case.model.keys:
+        c = s["coverage"][key]["0.95"]
+        assert c["lo"] <= 0.95 <= c["hi"], (key, c)
