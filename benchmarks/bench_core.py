@@ -1,16 +1,20 @@
-"""Timing of the core pipeline on the paper data (issue: FSBM under 50 ms warm on two cores).
+"""Timing of the core pipeline, and of the compilation choices behind it.
 
 Prints, and writes to benchmarks/results/bench_core.json with the date and machine:
-- one log-likelihood evaluation (jitted, warm): the baseline unit of this run;
-- one exact gradient + Hessian (jitted, warm);
-- one FSBM update, eqs. (15)-(20), given the MLE (warm, after compilation), and its ratio to the
-  baseline;
-- the regression + MLE fits (warm);
-- the whole ``bayesarm calibrate`` command on the bundled paper and tracker data (fresh process:
-  import, compile, fits, figures), median of a few runs, cold (no persistent compilation cache)
-  and with the cache filled by an earlier run.
+- on the paper data: one log-likelihood evaluation (jitted, warm; the baseline unit of this run),
+  one exact gradient + Hessian, one FSBM update given the MLE, regression + MLE (all warm);
+- the log-likelihood gradient inside one compiled loop (as in NUTS): bayesarm's (rolled and
+  unrolled joint loop) against the same likelihood written with 4x4 transforms and reverse mode;
+- the compilation strategy (:func:`bayesarm.kinematics.probe_xyz`): compile time and warm time of
+  the exact Hessian of the tracker (6 joints, points) and paper models, with the joint loop a
+  ``lax.scan`` (what bayesarm compiles) and unrolled (what the sampler runs), and the forward-mode
+  Jacobian of the probe coordinates kept as three arrays against stacked into one;
+- the whole ``bayesarm calibrate`` command on the bundled paper, tracker and mixed datasets (fresh
+  processes: import, compile, fits, figures), median of a few runs, cold (no persistent
+  compilation cache) and with the cache filled by an earlier run; the tracker's and the mixed
+  run's ratio to the paper's cold run.
 
-Run: python benchmarks/bench_core.py [--repeats N]
+Run: python benchmarks/bench_core.py [--repeats N] [--cli-repeats N]
 """
 
 from __future__ import annotations
@@ -27,16 +31,9 @@ import jax
 import jax.numpy as jnp
 
 import bayesarm
-from bayesarm import (
-    LengthModel,
-    fit_fsbm,
-    fit_mle,
-    fit_regression,
-    forward_kinematics,
-    log_likelihood,
-    prior_for,
-)
-from bayesarm.datasets import BUNDLED
+from bayesarm import fit_fsbm, fit_mle, fit_regression, forward_kinematics, model_for, prior_for
+from bayesarm.kinematics import probe_xyz
+from bayesarm.model import compiled
 from common import write_result
 
 
@@ -51,15 +48,14 @@ def _timeit(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def _cli_seconds(dataset, cache: str | None, repeats: int) -> float:
-    """Median wall time of ``bayesarm calibrate [dataset]`` in fresh processes: with the
-    persistent compilation cache off (``cache=""``), or (``None``) in a new cache folder filled
-    by one untimed run first."""
+def _cli_seconds(dataset: str, cache: str | None, repeats: int) -> float:
+    """Median wall time of ``bayesarm calibrate DATASET`` in fresh processes: with the persistent
+    compilation cache off (``cache=""``), or (``None``) in a new cache folder filled by one
+    untimed run first."""
     with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryDirectory() as cache_dir:
         env = {**os.environ, "BAYESARM_CACHE_DIR": cache_dir if cache is None else cache}
-        argv = [sys.executable, "-m", "bayesarm.cli", "calibrate", "--out", tmp]
-        if dataset is not None:
-            argv.insert(4, str(dataset))
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        argv = [sys.executable, "-m", "bayesarm.cli", "calibrate", dataset, "--out", tmp]
         if cache is None:
             subprocess.run(argv, check=True, capture_output=True, env=env)
         times = []
@@ -70,36 +66,80 @@ def _cli_seconds(dataset, cache: str | None, repeats: int) -> float:
     return statistics.median(times)
 
 
-def _gradient_in_loop(model: LengthModel, num: int = 2000) -> tuple[float, float]:
-    """Seconds per log-likelihood gradient inside one compiled loop (no dispatch overhead, as in
-    NUTS): bayesarm's likelihood, and the same likelihood written plainly with 4x4 link
-    transforms, a gather of positions and reverse-mode autodiff (the newcomer's version)."""
-    arm, data = model.arm, model.data
-    angles = jnp.concatenate([data.angles_a, data.angles_b])
-    m = data.num_lengths
+def _in_loop(fn, x0, data, num: int = 2000) -> float:
+    """Seconds per evaluation of ``fn(x, data)`` (a gradient) inside one compiled loop."""
+
+    def loop(x, d):
+        return jax.lax.fori_loop(0, num, lambda i, c: c + 1e-15 * fn(c, d), x)
+
+    run = jax.jit(loop)
+    run(x0, data).block_until_ready()
+    t = time.perf_counter()
+    run(x0, data).block_until_ready()
+    return (time.perf_counter() - t) / num
+
+
+def _gradients(model, data) -> dict:
+    """The log-likelihood gradient in a compiled loop: rolled and unrolled joint loop, and the
+    newcomer's 4x4-transform likelihood with plain reverse mode."""
+    arm, lengths = model.arm, data["lengths"]
+    angles = jnp.concatenate([lengths.angles_a, lengths.angles_b])
+    m = lengths.num_lengths
 
     def plain(x, d):
         p = forward_kinematics(arm.table(x[:-1]), angles, arm.tool)[:, :3, 3]
-        y = d.length - jnp.linalg.norm(p[:m] - p[m:], axis=-1)
+        y = d["lengths"].length - jnp.linalg.norm(p[:m] - p[m:], axis=-1)
         return -0.5 * jnp.exp(-2 * x[-1]) * jnp.sum(y * y) - m * x[-1]
 
-    def lean(x, d):
-        return log_likelihood(x, arm, d, "gaussian")
+    x0 = jnp.append(jnp.zeros(arm.num_free), -6.5)
+    return {
+        "rolled": _in_loop(jax.grad(model.log_likelihood), x0, data),
+        "unrolled": _in_loop(jax.grad(model.unrolled().log_likelihood), x0, data),
+        "plain_4x4_fk_reverse_mode": _in_loop(jax.grad(plain), x0, data),
+    }
 
-    out = []
-    for fn in (lean, plain):
-        grad = jax.grad(fn)
 
-        def loop(x, d, grad=grad):
-            return jax.lax.fori_loop(0, num, lambda i, c: c + 1e-15 * grad(c, d), x)
+def _compile_and_run(fn, *args, repeats: int = 20) -> dict:
+    lowered = jax.jit(fn).lower(*args)
+    t = time.perf_counter()
+    program = lowered.compile()
+    compile_s = time.perf_counter() - t
+    jax.block_until_ready(program(*args))
+    t = time.perf_counter()
+    for _ in range(repeats):
+        jax.block_until_ready(program(*args))
+    return {"compile": compile_s, "warm": (time.perf_counter() - t) / repeats}
 
-        run = jax.jit(loop)
-        x0 = jnp.append(jnp.zeros(arm.num_free), -6.5)
-        run(x0, data).block_until_ready()
-        t = time.perf_counter()
-        run(x0, data).block_until_ready()
-        out.append((time.perf_counter() - t) / num)
-    return out[0], out[1]
+
+def _strategies() -> dict:
+    """Hessian compile/warm times, rolled vs unrolled joint loop; stacked vs tuple coordinates."""
+    out = {}
+    for name in ("six-dof-tracker", "paper"):
+        ds = bayesarm.load_dataset(name)
+        model = model_for(ds)
+        data = ds.measurements()
+        x = jnp.asarray(model.initial_point(data))
+        out[name] = {
+            label: _compile_and_run(jax.hessian(m.log_likelihood), x, data)
+            for label, m in (("rolled", model), ("unrolled", model.unrolled()))
+        }
+    ds = bayesarm.load_dataset("six-dof-tracker")
+    arm, pts = ds.arm, ds.point_data()
+    dev = jnp.zeros(arm.num_free) + 1e-4
+    out["jacfwd_of_coordinates"] = {}
+    for unroll in (False, True):
+
+        def coords(dev, cos, sin, unroll=unroll):
+            return probe_xyz(arm.table(dev), cos, sin, arm.tool, arm.convention, unroll)
+
+        def stacked(dev, cos, sin, coords=coords):
+            return jnp.stack(coords(dev, cos, sin), axis=-1)
+
+        out["jacfwd_of_coordinates"]["unrolled" if unroll else "rolled"] = {
+            "three_arrays": _compile_and_run(jax.jacfwd(coords), dev, pts.cos, pts.sin),
+            "stacked": _compile_and_run(jax.jacfwd(stacked), dev, pts.cos, pts.sin),
+        }
+    return out
 
 
 def main() -> None:
@@ -109,65 +149,82 @@ def main() -> None:
     args = parser.parse_args()
 
     ds = bayesarm.paper_dataset()
-    model = LengthModel(ds.arm, ds.lengths("calibration"))
+    model, data = model_for(ds), ds.measurements()
     prior = prior_for(ds)
-    mle = fit_mle(model)
+    mle = fit_mle(model, data)
     x = jnp.asarray(mle.mean)
-
-    t_ll = _timeit(lambda: model.log_likelihood_fn(x, model.data).block_until_ready(), args.repeats)
-    t_gh = _timeit(
-        lambda: jax.block_until_ready(model.grad_hessian_fn(x, model.data)), args.repeats
-    )
-    t_fsbm = _timeit(lambda: fit_fsbm(model, prior, mle=mle), args.repeats)
-    t_grad_lean, t_grad_plain = _gradient_in_loop(model)
-    t_fits = _timeit(lambda: fit_mle(model, init=fit_regression(model, scale=prior.sd[:-1])), 5)
+    fns = compiled(model)
+    t_ll = _timeit(lambda: fns.log_likelihood(x, data).block_until_ready(), args.repeats)
+    t_gh = _timeit(lambda: jax.block_until_ready(fns.grad_hessian(x, data)), args.repeats)
+    t_fsbm = _timeit(lambda: fit_fsbm(model, data, prior, mle=mle), args.repeats)
+    t_fits = _timeit(lambda: fit_mle(model, data, init=fit_regression(model, data)), 5)
+    grads = _gradients(model, data)
+    strategies = _strategies()
 
     cli = {
         name: {
-            "cold": _cli_seconds(dataset, "", args.cli_repeats),
-            "cached": _cli_seconds(dataset, None, args.cli_repeats),
+            "cold": _cli_seconds(name, "", args.cli_repeats),
+            "cached": _cli_seconds(name, None, args.cli_repeats),
         }
-        for name, dataset in (("paper", None), ("six-dof-tracker", BUNDLED["six-dof-tracker"]))
+        for name in ("paper", "six-dof-tracker", "six-dof-mixed")
     }
-    t_cli = cli["paper"]["cold"]
-
     result = {
-        "num_lengths": model.data.num_lengths,
+        "num_lengths": data["lengths"].num_lengths,
         "seconds": {
             "log_likelihood": t_ll,
             "grad_hessian": t_gh,
             "fsbm_update_warm": t_fsbm,
             "regression_plus_mle_warm": t_fits,
-            "cli_calibrate_cold": t_cli,
         },
         "cli_calibrate_seconds": cli,
-        "gradient_in_compiled_loop": {
-            "lean_likelihood": t_grad_lean,
-            "plain_4x4_fk_reverse_mode": t_grad_plain,
-            "ratio_plain_over_lean": t_grad_plain / t_grad_lean,
+        "cold_ratio_to_paper": {
+            name: cli[name]["cold"] / cli["paper"]["cold"] for name in cli if name != "paper"
         },
+        "gradient_in_compiled_loop": {
+            **grads,
+            "ratio_plain_over_unrolled": grads["plain_4x4_fk_reverse_mode"] / grads["unrolled"],
+            "ratio_rolled_over_unrolled": grads["rolled"] / grads["unrolled"],
+        },
+        "compilation_strategy": strategies,
         "ratio_to_log_likelihood": {
             "grad_hessian": t_gh / t_ll,
             "fsbm_update_warm": t_fsbm / t_ll,
         },
     }
-    print(f"paper data, {model.data.num_lengths} calibration lengths, {os.cpu_count()} cores")
+    print(f"paper data, {data['lengths'].num_lengths} calibration lengths, {os.cpu_count()} cores")
     print(f"  log-likelihood (baseline)   {t_ll * 1e6:9.1f} us")
     print(f"  gradient + Hessian          {t_gh * 1e6:9.1f} us   ({t_gh / t_ll:.1f} x baseline)")
     print(
-        f"  FSBM update, warm           {t_fsbm * 1e3:9.3f} ms   ({t_fsbm / t_ll:.1f} x baseline;"
-        f" target < 50 ms)"
-    )
-    print(
-        f"  gradient in a compiled loop: lean {t_grad_lean * 1e6:.1f} us, plain 4x4 FK "
-        f"{t_grad_plain * 1e6:.1f} us ({t_grad_plain / t_grad_lean:.1f} x)"
+        f"  FSBM update, warm           {t_fsbm * 1e3:9.3f} ms   ({t_fsbm / t_ll:.1f} x baseline)"
     )
     print(f"  regression + MLE, warm      {t_fits * 1e3:9.1f} ms")
+    print(
+        "  gradient in a compiled loop: "
+        + ", ".join(f"{k} {v * 1e6:.1f} us" for k, v in grads.items())
+    )
+    for name in ("six-dof-tracker", "paper"):
+        s = strategies[name]
+        print(
+            f"  exact Hessian, {name}: rolled compile {s['rolled']['compile']:.2f} s / warm "
+            f"{s['rolled']['warm'] * 1e3:.2f} ms; unrolled {s['unrolled']['compile']:.2f} s / "
+            f"{s['unrolled']['warm'] * 1e3:.2f} ms"
+        )
+    for loop, j in strategies["jacfwd_of_coordinates"].items():
+        print(
+            f"  jacfwd of 40 probe positions, {loop} joint loop: three arrays "
+            f"{j['three_arrays']['warm'] * 1e3:.2f} ms, stacked "
+            f"{j['stacked']['warm'] * 1e3:.2f} ms "
+            f"({j['stacked']['warm'] / j['three_arrays']['warm']:.1f} x)"
+        )
     for name, t in cli.items():
         print(
             f"  bayesarm calibrate {name}: {t['cold']:.2f} s cold, {t['cached']:.2f} s with the "
             f"compilation cache filled (medians of {args.cli_repeats} fresh processes)"
         )
+    print(
+        "  cold / paper cold: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in result["cold_ratio_to_paper"].items())
+    )
     out = write_result("bench_core", result)
     print(f"wrote {out}")
 

@@ -4,12 +4,12 @@ On the paper data (gaussian likelihood, 440 calibration lengths), same posterior
 (1000 warmup + 1000 draws), dense mass matrix:
 
 (a) NUTS as a newcomer writes it: a NumPyro model with ``theta ~ MultivariateNormal(prior)`` and
-    ``numpyro.factor`` of bayesarm's log-likelihood (the same function (b) uses, so the ratio
-    measures the sampler set-up, not the FK); default initialisation (uniform in (-2, 2) in
-    unconstrained space) and adaptation. The FK lever is measured by bench_core.py (gradient of
-    the lean likelihood vs 4x4 link transforms with plain autodiff).
+    ``numpyro.factor`` of bayesarm's log-likelihood (the model's, with its joint loop rolled as
+    the other engines compile it); default initialisation (uniform in (-2, 2) in unconstrained
+    space) and adaptation. The FK lever is measured by bench_core.py (gradient of the lean
+    likelihood vs 4x4 link transforms with plain autodiff).
 (b) :func:`bayesarm.nuts.fit_nuts` as shipped: whitened by the FSBM Gaussian, started at its
-    mode, the lean likelihood.
+    mode, the lean likelihood with the joint loop unrolled.
 (c) FSBM (regression + MLE + update), for scale.
 
 Each NUTS configuration runs twice (seeds 0 and 1): the first run includes compilation, the
@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import time
-import warnings
 
 import jax
 import numpy as np
@@ -33,22 +32,19 @@ import numpyro.distributions as dist
 from numpyro.infer import MCMC, NUTS
 
 import bayesarm
-from bayesarm import Posterior, log_likelihood
+from bayesarm import Posterior
+from bayesarm.diagnostics import mcmc_diagnostics
 from bayesarm.nuts import fit_nuts
 from common import write_result
 
-with warnings.catch_warnings():
-    warnings.filterwarnings("ignore", message="ArviZ is undergoing a major refactor")
-    from bayesarm.diagnostics import mcmc_diagnostics
-
 
 def newcomer_nuts(cal, seed, num_chains, num_warmup, num_samples):
-    """(a): the model a newcomer would write, with bayesarm's arm, data and prior."""
-    arm, data, prior = cal.dataset.arm, cal.model.data, cal.prior
+    """(a): the model a newcomer would write, with bayesarm's model, data and prior."""
+    log_likelihood, data, prior = cal.model.log_likelihood, cal.data, cal.prior
 
     def model():
         theta = numpyro.sample("theta", dist.MultivariateNormal(prior.mean, prior.cov))
-        numpyro.factor("log_likelihood", log_likelihood(theta, arm, data, "gaussian"))
+        numpyro.factor("log_likelihood", log_likelihood(theta, data))
 
     mcmc = MCMC(
         NUTS(model, dense_mass=True),
@@ -116,7 +112,7 @@ def main() -> None:
     chains, warmup, samples = shape
     options = dict(num_chains=chains, num_warmup=warmup, num_samples=samples)
     shipped = [
-        fit_nuts(jax.random.PRNGKey(s), cal.model, cal.prior, fsbm=cal.fsbm, **options)
+        fit_nuts(jax.random.PRNGKey(s), cal.model, cal.data, cal.prior, fsbm=cal.fsbm, **options)
         for s in (0, 1)
     ]
     plain = [newcomer_nuts(cal, s, chains, warmup, samples) for s in (0, 1)]

@@ -28,8 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import bayesarm
-from bayesarm import LengthData, LengthModel, fsbm_update, make_prior
-from bayesarm.likelihood import predicted_lengths
+from bayesarm import LengthData, fsbm_update, make_prior, model_for, predicted_lengths
+from bayesarm.model import compiled
 from bayesarm.validation import Problem, problem_from_dataset, validate
 from common import write_result
 
@@ -46,26 +46,29 @@ def median_seconds(fn, *args, min_time=0.5, max_reps=200):
 
 
 def cost_scaling(sizes):
-    arm = bayesarm.paper_dataset().arm
-    prior = make_prior(arm)
+    paper = bayesarm.paper_dataset()
+    arm, model = paper.arm, model_for(paper)
+    prior = make_prior(model)
     rng = np.random.default_rng(0)
     truth = np.append(prior.sd[:-1] * rng.standard_normal(arm.num_free), np.log(1.5e-3))
+    fns = compiled(model)
     rows = []
     for m in sizes:
         qa = rng.uniform(-np.pi, np.pi, (m, arm.num_joints))
         qb = qa + rng.normal(scale=0.5, size=qa.shape)
         data = LengthData.from_pairs(qa, qb, np.zeros(m))
         exact = np.asarray(predicted_lengths(jnp.asarray(truth[:-1]), arm, data))
-        data = data._replace(length=jnp.asarray(exact + 1.5e-3 * rng.standard_normal(m)))
-        model = LengthModel(arm, data)
-        grad = jax.jit(jax.grad(lambda x, d: bayesarm.log_likelihood(x, arm, d)))
+        data = {
+            "lengths": data._replace(length=jnp.asarray(exact + 1.5e-3 * rng.standard_normal(m)))
+        }
+        grad = jax.jit(jax.grad(model.log_likelihood))
         x = jnp.asarray(truth)
         t_grad = median_seconds(grad, x, data)
 
-        def fsbm_once(x=x, model=model, data=data):
-            return fsbm_update(lambda v: model.grad_hessian_fn(v, data), prior, x).mean
+        def fsbm_once(x=x, data=data):
+            return fsbm_update(lambda v: fns.grad_hessian(v, data), prior, x).mean
 
-        model.grad_hessian_fn(x, data)  # compile
+        fns.grad_hessian(x, data)  # compile
         t_fsbm = median_seconds(fsbm_once)
         rows.append({"num_lengths": m, "loglik_grad_seconds": t_grad, "fsbm_seconds": t_fsbm})
         print(
@@ -89,11 +92,14 @@ def _stack(parts):
 
 def design(base: Problem, configs: int, repeats: int) -> Problem:
     """The first ``configs`` configurations of the paper's design, measured ``repeats`` times."""
-    keep = np.isin(base.design.config, np.unique(base.design.config)[:configs])
-    sub = jax.tree_util.tree_map(lambda v: np.asarray(v)[keep], base.design)
+    lengths = base.design["lengths"]
+    keep = np.isin(lengths.config, np.unique(lengths.config)[:configs])
+    sub = jax.tree_util.tree_map(lambda v: np.asarray(v)[keep], lengths)
     d = _stack([sub] * repeats)
     d = d._replace(**{f: jnp.asarray(getattr(d, f)) for f in d._fields[:7]})
-    return Problem(f"paper-{configs}x{repeats}", base.arm, d, base.held_out, base.prior)
+    return Problem(
+        f"paper-{configs}x{repeats}", base.model, {"lengths": d}, base.held_out, base.prior
+    )
 
 
 def error_scaling(designs, num_simulations, address):
@@ -120,7 +126,7 @@ def error_scaling(designs, num_simulations, address):
             ess = float(np.median(rec["ess_bulk_min"]))
             row = {
                 "configurations": configs * repeats,
-                "num_lengths": prob.design.num_lengths,
+                "num_lengths": prob.design["lengths"].num_lengths,
                 "z_abs_lambda": vs["z_error"]["lambda"]["mean_abs"],
                 "z_abs_kinematic_max": max(vs["z_error"][n]["mean_abs"] for n in kin),
                 "z_abs_kinematic_mean": float(np.mean([vs["z_error"][n]["mean_abs"] for n in kin])),

@@ -132,12 +132,13 @@ def test_recovers_a_six_joint_arm_within_bounds():
         model, length_sd_mm=1.0, angle_sd_rad=2e-3, sigma_mm=0.05, sigma_halfrange_mm=0.02
     )
     truth = rng.multivariate_normal(prior.mean, prior.cov)
-    data = simulate_lengths(arm, truth, num_lengths=600, seed=6)
+    # 150 lengths: the shape of the bundled six-joint design (its compiled programs are shared).
+    data = simulate_lengths(arm, truth, num_lengths=150, seed=6)
     post = fit_fsbm(model, data, prior, mle=fit_mle(model, data))
     z = (post.mean - truth) / post.sd
     assert np.all(np.abs(z) < 4), z  # 4 sd: a 1-in-16000 event per parameter if calibrated
-    fresh = simulate_lengths(arm, truth, num_lengths=400, seed=7)
-    assert predict(model, post, fresh).coverage() > 0.9  # +-2 sd: 95.4 % expected
+    fresh = simulate_lengths(arm, truth, num_lengths=150, seed=7)
+    assert predict(model, post, fresh).coverage() > 0.88  # +-2 sd: 95.4 % expected, se 1.7 %
 
 
 def test_bad_arguments(cal_gaussian, paper):

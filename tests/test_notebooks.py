@@ -1,5 +1,7 @@
 """Every notebook in notebooks/ runs top to bottom (they call the library; outputs not kept):
-small in the default tier (its ``parameters`` cell overridden), as committed in the slow tier."""
+small in the default tier (its ``parameters`` cell overridden), as committed in the slow tier.
+Notebook 03 (validation) runs in the slow tier only: even small, it compiles the validation
+programs of three models and starts a Dask cluster (~100 s on two cores)."""
 
 import json
 from pathlib import Path
@@ -54,7 +56,15 @@ def _run(path: Path, tmp_path: Path, small: bool) -> None:
     assert not errors
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+#: Notebooks run small in the slow tier only (see the module docstring).
+SLOW = {"03_posterior_validation"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p for p in NOTEBOOKS],
+    ids=[p.stem for p in NOTEBOOKS],
+)
 def test_notebook_runs_small(path, tmp_path):
     _run(path, tmp_path, small=True)
 

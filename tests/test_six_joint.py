@@ -14,7 +14,9 @@ from helpers import length_model, six_joint_arm
 PRIOR = "length_sd_mm = 1.0\nangle_sd_rad = 0.002\nsigma_mm = 0.02\nsigma_halfrange_mm = 0.01"
 
 
-@pytest.mark.parametrize("convention", ["generalized-dh", "modified-dh"])
+@pytest.mark.parametrize(
+    "convention", ["generalized-dh", pytest.param("modified-dh", marks=pytest.mark.slow)]
+)
 def test_six_joint_dataset_recovers_the_true_deviations(tmp_path, convention):
     arm = six_joint_arm(convention=convention)
     prior = make_prior(

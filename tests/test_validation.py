@@ -71,7 +71,9 @@ def test_simulations_are_reproducible_per_index(paper_problem):
     assert np.std(resid) == pytest.approx(np.exp(theta[0, -1]), rel=0.12)
 
 
-@pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
+@pytest.mark.parametrize(
+    "normalisation", ["gaussian", pytest.param("paper", marks=pytest.mark.slow)]
+)
 def test_vectorised_engines_are_the_single_dataset_ones(paper_problem, normalisation):
     """The validation suite's batched path (vmap) on the paper's own data gives the MLE and the
     FSBM posterior of :func:`bayesarm.calibrate`."""

@@ -28,7 +28,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.stats import norm
+from scipy.special import ndtri
 
 from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.model import Model
@@ -47,7 +47,7 @@ def k_for_level(level: float) -> float:
     """Half-width in sds of a central normal interval with this probability (0.95 -> 1.95996)."""
     if not (isinstance(level, int | float) and 0.0 < level < 1.0):
         raise DataError(f"confidence level must lie in (0, 1), got {level}")
-    return float(norm.ppf(0.5 + 0.5 * level))
+    return float(ndtri(0.5 + 0.5 * level))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -123,6 +123,20 @@ class Prediction:
         Err), of the 3-D distance for points."""
         err = self.error.reshape(self.error.shape[0], -1)
         return float(np.sqrt(np.mean(np.sum(err**2, axis=-1))))
+
+    def subset(self, index, data) -> Prediction:
+        """The predictions of the measurements at ``index`` (``data``: theirs)."""
+        key = None if self.sort_key is None else np.asarray(self.sort_key)[index]
+        return dataclasses.replace(
+            self,
+            data=data,
+            measured=np.asarray(self.measured)[index],
+            mean=self.mean[index],
+            s1=self.s1[index],
+            s2=self.s2[index],
+            s3=self.s3[index],
+            sort_key=key,
+        )
 
     def summary_mm(self) -> dict[str, float]:
         """Table V/VI entries in mm (per value): s1, sqrt(mean s2), mean and RMS of sqrt(s3),

@@ -240,6 +240,28 @@ class Dataset:
             out["points"] = self.point_data(split)
         return out
 
+    def split_index(self, kind: str, split: str) -> np.ndarray:
+        """Positions, in ``measurements("all")[kind]``, of the measurements of ``split`` (in
+        that split's own order)."""
+        _check_split(split)
+        if kind == "lengths":
+            pa, pb = _pair_rows(self.pose_config, self.pose_hole)
+            is_ver = self._is_verification_pair(self.pose_hole[pa], self.pose_hole[pb])
+        elif kind == "points":
+            is_ver = np.isin(self.measured_points.point, self.verification_points)
+        else:
+            raise DataError(f"unknown kind of measurement {kind!r}")
+        if split == "all":
+            return np.arange(is_ver.size)
+        return np.flatnonzero(is_ver == (split == "verification"))
+
+    def _is_verification_pair(self, ha: np.ndarray, hb: np.ndarray) -> np.ndarray:
+        lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
+        is_ver = np.isin(ha, self.verification_holes) | np.isin(hb, self.verification_holes)
+        for a, b in self.verification_pairs:
+            is_ver |= (lo == a) & (hi == b)
+        return is_ver
+
     def point_data(self, split: str = "calibration") -> PointData | None:
         """The points of one split (``"calibration"``, ``"verification"`` or ``"all"``); None
         when the dataset has no points, or none in that split."""
@@ -276,10 +298,7 @@ class Dataset:
     def _build_lengths(self, split: str) -> LengthData:
         pa, pb = _pair_rows(self.pose_config, self.pose_hole)
         ha, hb = self.pose_hole[pa], self.pose_hole[pb]
-        lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
-        is_ver = np.isin(ha, self.verification_holes) | np.isin(hb, self.verification_holes)
-        for a, b in self.verification_pairs:
-            is_ver |= (lo == a) & (hi == b)
+        is_ver = self._is_verification_pair(ha, hb)
         keep = np.ones_like(is_ver) if split == "all" else is_ver == (split == "verification")
         pa, pb, ha, hb = pa[keep], pb[keep], ha[keep], hb[keep]
         sorter = np.argsort(self.hole_ids)

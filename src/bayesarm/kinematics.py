@@ -276,8 +276,8 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", u
     The joints are a ``lax.scan`` (one compiled link, whatever the number of joints): a 6-joint
     arm's exact Hessian compiles in ~2 s instead of ~8 s. ``unroll=True`` unrolls it, which
     evaluates ~2x faster and compiles slower: what a sampler wants (:meth:`Arm.unrolled`).
-    Coordinates stay three arrays (never stacked): stacking them costs 50x under forward-mode
-    differentiation on XLA's CPU backend (measured, benchmarks/bench_core.py).
+    Coordinates stay three arrays: stacked into one, the forward-mode Jacobian of the unrolled
+    loop runs tens of times slower on XLA's CPU backend (benchmarks/bench_core.py measures it).
     """
     batch = cos_eta.shape[:-1]
     if tool is None:

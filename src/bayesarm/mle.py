@@ -120,7 +120,7 @@ def _mle_program(model: Model, max_steps: int):
         profile = compiled(model).profile_noise
 
         def run(data, x0):
-            x, ok, steps = lsq(data, x0)
+            x, ok, steps, _, _ = lsq(data, x0)
             return profile(x, data), ok, steps
 
         return run

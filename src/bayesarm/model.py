@@ -179,10 +179,11 @@ class Model:
         """Residuals divided by their noise sd at ``x``: the least-squares form of the
         log-likelihood with the noise levels held fixed."""
         params = self.split(x)
-        return {
-            t.key: tuple(r * jnp.exp(-params[t.noise][0]) for r in t.residuals(self.arm, params, d))
-            for t, d in ((t, data[t.key]) for t in self.terms)
-        }
+        out = {}
+        for t in self.terms:
+            scale = jnp.exp(-params[t.noise][0])
+            out[t.key] = tuple(r * scale for r in t.residuals(self.arm, params, data[t.key]))
+        return out
 
     def noise_sd(self, x, data) -> dict:
         params = self.split(x)

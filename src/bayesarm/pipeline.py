@@ -80,15 +80,15 @@ class Calibration:
 
     def predict(self, belief: Posterior, name: str | None = None) -> dict:
         """``{kind: {split: Prediction}}`` of the dataset's measurements under ``belief``
-        (``name``: its role, e.g. "prior", which predicts no placed kind)."""
-        out = {}
+        (``name``: its role, e.g. "prior", which predicts no placed kind). Both splits are
+        predicted at once (one compiled program), then split."""
+        ds, out = self.dataset, {}
         for key in self.model.keys:
             if name is not None and not _predicts(name, self.model, key):
                 continue
+            every = predict(self.model, belief, {key: ds.measurements("all")[key]}, k=self.k)
             out[key] = {
-                s: predict(self.model, belief, {key: self.dataset.measurements(s)[key]}, k=self.k)[
-                    key
-                ]
+                s: every[key].subset(ds.split_index(key, s), ds.measurements(s)[key])
                 for s in SPLITS
             }
         return out

@@ -80,19 +80,22 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
 
 @functools.lru_cache(maxsize=32)
 def least_squares_program(model: Model, max_steps: int = 200):
-    """:func:`least_squares_fn`, jitted (cached by value of the model)."""
-    return jax.jit(least_squares_fn(model, max_steps=max_steps))
-
-
-@functools.lru_cache(maxsize=32)
-def _residual_jacobian_fn(model: Model):
+    """:func:`least_squares_fn`, jitted (cached by value of the model), with the residuals and
+    their Jacobian in the non-noise parameters at the solution: ``(data, x0) -> (x, ok,
+    num_steps, residuals, jacobian)`` (one program for the regression and the MLE)."""
+    fit = least_squares_fn(model, max_steps=max_steps)
     idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
 
-    def jac(x, data):
-        leaves = jax.jacfwd(lambda v: model.residuals(x.at[idx].set(v), data))(x[idx])
-        return jax.tree_util.tree_leaves(leaves)
+    def run(data, x0):
+        x, ok, steps = fit(data, x0)
 
-    return jax.jit(jac)
+        def residuals(v):
+            return model.residuals(x.at[idx].set(v), data)
+
+        leaves = jax.tree_util.tree_leaves
+        return x, ok, steps, leaves(residuals(x[idx])), leaves(jax.jacfwd(residuals)(x[idx]))
+
+    return jax.jit(run)
 
 
 def _stationary(model: Model, x, data, gtol: float = 1e-6) -> bool:
@@ -145,23 +148,19 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
     data = model.check_data(data)
     x0 = model.starting_point(data, init)
     start = time.perf_counter()
-    x, ok, steps = least_squares_program(model, int(max_steps))(data, jnp.asarray(x0))
-    x = np.asarray(compiled(model).profile_noise(x, data, normalisation="gaussian"))
+    program = least_squares_program(model, int(max_steps))
+    x, ok, steps, residuals, jac = program(data, jnp.asarray(x0))
+    errors = np.concatenate([np.asarray(r) for r in residuals])
+    # The ML estimate of the noise given the deviations, under the Gaussian likelihood.
+    x = np.asarray(x).copy()
+    x[model.layout.kind_indices("noise")] = np.log(rms(errors))
     seconds = time.perf_counter() - start
     if not (bool(ok) or _stationary(model, x, data)):
         raise NumericalError(
             f"regression did not converge after {int(steps)} steps (Levenberg-Marquardt, "
             f"max_steps {max_steps})"
         )
-    predicted, observed = compiled(model).predict(jnp.asarray(x), data), model.observed(data)
-    errors = [
-        np.asarray(o) - np.asarray(p)
-        for k in model.keys
-        for o, p in zip(observed[k], predicted[k], strict=True)
-    ]
-    jac = np.concatenate(
-        [np.asarray(j) for j in _residual_jacobian_fn(model)(jnp.asarray(x), data)], axis=0
-    )
+    jac = np.concatenate([np.asarray(j) for j in jac], axis=0)
     return Posterior(
         names=model.names,
         mean=x,

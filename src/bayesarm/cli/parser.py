@@ -33,7 +33,7 @@ def _add_common(cmd: argparse.ArgumentParser) -> None:
         nargs="?",
         default=None,
         help="dataset folder (dataset.toml + CSVs) or a bundled name (paper, six-dof, "
-        "six-dof-tracker); default: the bundled paper data",
+        "six-dof-tracker, six-dof-mixed); default: the bundled paper data",
     )
     cmd.add_argument(
         "--likelihood",
@@ -78,13 +78,15 @@ def build_parser() -> argparse.ArgumentParser:
     cal = sub.add_parser(
         "calibrate",
         help="regression, MLE and FSBM update on a dataset; writes report.json and figures",
-        description="Calibrate an arm from artifact lengths (paper: regression, MLE, FSBM).",
+        description="Calibrate an arm from artifact lengths and/or tracker points: regression "
+        "(one kind of measurement), MLE and the FSBM update, with bounds on both splits.",
     )
     _add_common(cal)
     cal.add_argument(
         "--sensitivity",
         action="store_true",
-        help="also rerun over rho 0/0.2/0.5 and sigma 2/4/6 mm (Tables V-VI)",
+        help="also rerun over rho 0/0.2/0.5 and each noise level's central sd x 0.5/1/1.5 "
+        "(the paper's Tables V-VI: sigma 2/4/6 mm)",
     )
     cmp = sub.add_parser(
         "compare",
@@ -117,12 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument(
         "--example",
         default="paper",
-        help="bundled dataset to start from: paper (artifact lengths, default), six-dof, or "
-        "six-dof-tracker (laser tracker points)",
+        help="bundled dataset to start from: paper (artifact lengths, default), six-dof, "
+        "six-dof-tracker (laser tracker points) or six-dof-mixed (both)",
     )
     ident = sub.add_parser(
         "identify",
-        help="which kinematic parameters the data can identify; writes identify.json",
+        help="which parameters the data can identify; writes identify.json",
         description="SVD of the prior-sd-scaled Jacobian of the calibration residuals at the "
         "nominal arm: rank, parameters without effect, collinear groups, and parameters that "
         "could be freed.",
@@ -142,15 +144,17 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser(
         "validate",
         help="simulation-based calibration of the engines; writes validation.json and figures",
-        description="Draw parameters from the prior, simulate lengths for a fixed design, fit "
-        "every engine and check its calibration: SBC rank ECDFs with simultaneous bands, "
-        "coverage of parameter intervals and of held-out length bounds (Clopper-Pearson), "
-        "PSIS k-hat, errors against NUTS. NUTS runs as Dask tasks, resumable from --out.",
+        description="Draw parameters from the prior, simulate the measurements of a fixed design "
+        "(lengths, points or both), fit every engine and check its calibration: SBC rank ECDFs "
+        "with simultaneous bands, coverage of parameter intervals and of the held-out "
+        "measurements' bounds (Clopper-Pearson), PSIS k-hat, errors against NUTS. NUTS runs as "
+        "Dask tasks, resumable from --out.",
     )
     val.add_argument(
         "--arm",
         default="paper",
-        help="paper (Table VII's readings), six-dof (bundled UR5-like design) or a dataset folder",
+        help="the design of a bundled dataset (paper: Table VII's readings; six-dof, "
+        "six-dof-tracker, six-dof-mixed) or of a dataset folder: lengths, points or both",
     )
     val.add_argument(
         "--engines",

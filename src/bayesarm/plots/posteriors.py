@@ -5,9 +5,7 @@ units of their block."""
 from __future__ import annotations
 
 import numpy as np
-import scipy.stats
 from matplotlib.figure import Figure
-from scipy.stats import norm
 
 from bayesarm.posterior import Posterior
 
@@ -35,7 +33,8 @@ def plot_marginals(gaussian: Posterior, draws: Posterior, title: str) -> Figure:
         ax.hist(x, bins=60, density=True, color="C0", alpha=0.5, label=draws.engine.upper())
         mu, sd = gaussian.mean[i] * scale, np.sqrt(gaussian.cov[i, i]) * scale
         grid = np.linspace(min(x.min(), mu - 4 * sd), max(x.max(), mu + 4 * sd), 300)
-        ax.plot(grid, norm.pdf(grid, mu, sd), color="C3", lw=1.5, label=gaussian.engine.upper())
+        density = np.exp(-0.5 * ((grid - mu) / sd) ** 2) / (sd * np.sqrt(2 * np.pi))
+        ax.plot(grid, density, color="C3", lw=1.5, label=gaussian.engine.upper())
         ax.set_xlabel(f"{name} ({unit})")
         ax.set_ylabel("density")
         if i == 0:
@@ -87,6 +86,8 @@ def plot_trace_rank(draws: Posterior) -> Figure:
     names = draws.names
     chains, n, p = draws.draws.shape
     fig = Figure(figsize=(11, 1.6 * p), layout="constrained")
+    import scipy.stats  # here: ~0.5 s of import that a calibration does not need
+
     ranks = scipy.stats.rankdata(draws.draws.reshape(-1, p), axis=0).reshape(chains, n, p)
     bins = np.linspace(0, chains * n, 21)
     for i, name in enumerate(names):
