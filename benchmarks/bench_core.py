@@ -7,8 +7,7 @@ Prints, and writes to benchmarks/results/bench_core.json with the date and machi
   unrolled joint loop) against the same likelihood written with 4x4 transforms and reverse mode;
 - the compilation strategy (:func:`bayesarm.kinematics.probe_xyz`): compile time and warm time of
   the exact Hessian of the tracker (6 joints, points) and paper models, with the joint loop a
-  ``lax.scan`` (what bayesarm compiles) and unrolled (what the sampler runs), and the forward-mode
-  Jacobian of the probe coordinates kept as three arrays against stacked into one;
+  ``lax.scan`` (what bayesarm compiles) and unrolled (what the sampler runs);
 - the whole ``bayesarm calibrate`` command on the bundled paper, tracker and mixed datasets (fresh
   processes: import, compile, fits, figures), median of a few runs, cold (no persistent
   compilation cache) and with the cache filled by an earlier run; the tracker's and the mixed
@@ -32,7 +31,6 @@ import jax.numpy as jnp
 
 import bayesarm
 from bayesarm import fit_fsbm, fit_mle, fit_regression, forward_kinematics, model_for, prior_for
-from bayesarm.kinematics import probe_xyz
 from bayesarm.model import compiled
 from common import write_result
 
@@ -112,7 +110,7 @@ def _compile_and_run(fn, *args, repeats: int = 20) -> dict:
 
 
 def _strategies() -> dict:
-    """Hessian compile/warm times, rolled vs unrolled joint loop; stacked vs tuple coordinates."""
+    """Hessian compile and warm times, rolled vs unrolled joint loop."""
     out = {}
     for name in ("six-dof-tracker", "paper"):
         ds = bayesarm.load_dataset(name)
@@ -122,22 +120,6 @@ def _strategies() -> dict:
         out[name] = {
             label: _compile_and_run(jax.hessian(m.log_likelihood), x, data)
             for label, m in (("rolled", model), ("unrolled", model.unrolled()))
-        }
-    ds = bayesarm.load_dataset("six-dof-tracker")
-    arm, pts = ds.arm, ds.point_data()
-    dev = jnp.zeros(arm.num_free) + 1e-4
-    out["jacfwd_of_coordinates"] = {}
-    for unroll in (False, True):
-
-        def coords(dev, cos, sin, unroll=unroll):
-            return probe_xyz(arm.table(dev), cos, sin, arm.tool, arm.convention, unroll)
-
-        def stacked(dev, cos, sin, coords=coords):
-            return jnp.stack(coords(dev, cos, sin), axis=-1)
-
-        out["jacfwd_of_coordinates"]["unrolled" if unroll else "rolled"] = {
-            "three_arrays": _compile_and_run(jax.jacfwd(coords), dev, pts.cos, pts.sin),
-            "stacked": _compile_and_run(jax.jacfwd(stacked), dev, pts.cos, pts.sin),
         }
     return out
 
@@ -208,13 +190,6 @@ def main() -> None:
             f"  exact Hessian, {name}: rolled compile {s['rolled']['compile']:.2f} s / warm "
             f"{s['rolled']['warm'] * 1e3:.2f} ms; unrolled {s['unrolled']['compile']:.2f} s / "
             f"{s['unrolled']['warm'] * 1e3:.2f} ms"
-        )
-    for loop, j in strategies["jacfwd_of_coordinates"].items():
-        print(
-            f"  jacfwd of 40 probe positions, {loop} joint loop: three arrays "
-            f"{j['three_arrays']['warm'] * 1e3:.2f} ms, stacked "
-            f"{j['stacked']['warm'] * 1e3:.2f} ms "
-            f"({j['stacked']['warm'] / j['three_arrays']['warm']:.1f} x)"
         )
     for name, t in cli.items():
         print(

@@ -29,9 +29,11 @@ from bayesarm import (
     make_prior,
     predict,
 )
+from bayesarm.comparison import psis_khat
 from bayesarm.datasets.simulate import simulate_points
 from bayesarm.diagnostics import mcmc_diagnostics
 from bayesarm.model import compiled
+from bayesarm.nuts import posterior_log_density_fn
 from bayesarm.priors import prior_settings_keys
 from bayesarm.validation import Problem, validate
 
@@ -193,6 +195,11 @@ def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted):
     z = (fsbm.mean[kin] - run.mean[kin]) / run.sd[kin]
     assert np.max(np.abs(z)) < 0.5, z
     assert np.all(np.abs(fsbm.sd[kin] / run.sd[kin] - 1) < 0.3)
+    # FSBM as an importance proposal for the same posterior (what `compare` reports): its
+    # covariance spans many orders of magnitude (um and rad), which k-hat must survive.
+    density = posterior_log_density_fn(case.model, case.prior)
+    khat = psis_khat(jax.random.PRNGKey(2), lambda x: density(x, case.data), fsbm, num_draws=500)
+    assert np.isfinite(khat) and khat < 1.0
 
 
 def test_predictions_of_held_out_measurements_hold(case, fitted):

@@ -24,7 +24,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
-import scipy.stats
 
 from bayesarm._arviz import az
 from bayesarm.posterior import Posterior
@@ -90,8 +89,9 @@ def psis_khat(
     z = np.asarray(jax.random.normal(rng_key, (num_draws, len(mean))))
     x = mean + z @ chol.T
     log_p = np.asarray(jax.jit(jax.vmap(log_density_fn))(jnp.asarray(x)))
-    log_q = scipy.stats.multivariate_normal(mean, cov).logpdf(x)
-    return khat_from_log_weights(log_p - log_q)
+    # log N(x; mean, cov) = -|z|^2 / 2 + const for x = mean + L z: exact however ill-conditioned
+    # the covariance is (its eigenvalues span 1e-14 .. 1e-2 with um noise and rad angles).
+    return khat_from_log_weights(log_p + 0.5 * np.sum(z * z, axis=1))
 
 
 def khat_from_log_weights(log_w) -> float:
@@ -149,6 +149,6 @@ def agreement(metrics: dict, floor: dict | None = None, thresholds: dict | None 
         agrees["psis_khat"] = k <= t["psis_khat"]
         label = "good" if k < 0.5 else ("acceptable" if k <= 0.7 else "unreliable")
         statements.append(
-            f"PSIS k-hat {k:.2f}: the Gaussian is a {label} proposal for the exact posterior"
+            f"PSIS k-hat {k:.2f}: the Gaussian is {label} as a proposal for the exact posterior"
         )
     return {"agrees": agrees, "statements": statements}

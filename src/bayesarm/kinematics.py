@@ -273,11 +273,10 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", u
     parameters is a few scalar sines and elementwise products. This is the hot path of every
     likelihood and gradient evaluation (NUTS calls it ~10^5 times).
 
-    The joints are a ``lax.scan`` (one compiled link, whatever the number of joints): a 6-joint
-    arm's exact Hessian compiles in ~2 s instead of ~8 s. ``unroll=True`` unrolls it, which
-    evaluates ~2x faster and compiles slower: what a sampler wants (:meth:`Arm.unrolled`).
-    Coordinates stay three arrays: stacked into one, the forward-mode Jacobian of the unrolled
-    loop runs tens of times slower on XLA's CPU backend (benchmarks/bench_core.py measures it).
+    The joints are a ``lax.scan`` (one compiled link, whatever the number of joints): the
+    tracker model's exact Hessian (6 joints) compiles in ~2 s instead of ~7.5 s unrolled.
+    ``unroll=True`` unrolls it, whose gradient runs ~3x faster and compiles slower: what a
+    sampler wants (:meth:`Arm.unrolled`; both measured by benchmarks/bench_core.py).
     """
     batch = cos_eta.shape[:-1]
     if tool is None:

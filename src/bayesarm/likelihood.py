@@ -18,11 +18,11 @@ log-likelihood, the profile noise level, simulation, the noise sd of a predictio
 a kind only says what it predicts (:meth:`Term.predict_values`). Regression, MLE, FSBM, Laplace,
 NUTS, bounds and validation all derive from these functions.
 
-Predictions are differentiated by their forward-mode Jacobian (:func:`_predicted`): reverse mode
-then only transposes it, which makes the gradient ~1.7x faster and its program ~8x smaller than
-reverse mode through the kinematics; second derivatives (the FSBM Hessian) differentiate through
+Predictions are differentiated by their forward-mode Jacobian (:func:`_predicted`, one pass with
+as many tangents as parameters): reverse mode then only transposes it instead of running
+backwards through the kinematics, and second derivatives (the FSBM Hessian) differentiate through
 the Jacobian exactly. Values are tuples of arrays, one per component (a length; x, y, z of a
-point), never stacked in differentiated code (see :func:`bayesarm.kinematics.probe_xyz`).
+point).
 """
 
 from __future__ import annotations

@@ -104,7 +104,7 @@ def _few_residuals(model: Model, data) -> list[str]:
     """A warning per kind whose ``n`` values fit ``p`` parameters that move them with ``p / n``
     large enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
     (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by at least as
-    much (see benchmarks/bench_points.py)."""
+    much (measured by `bayesarm validate`: benchmarks/bench_validation.py)."""
     notes = []
     for term in model.terms:
         n, p = term.num_values(data[term.key]), len(model.reads(term))
@@ -114,8 +114,8 @@ def _few_residuals(model: Model, data) -> list[str]:
                 f"{n} {term.quantity} values ({term.key}) for {p} parameters that move them: "
                 f"the MLE noise level FSBM expands at is expected low by "
                 f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
-                "(benchmarks/bench_points.py measures how far); check with `bayesarm compare` "
-                "(NUTS) or measure more"
+                "(`bayesarm validate` on the design measures how far); check with `bayesarm "
+                "compare` (NUTS) or measure more"
             )
     return notes
 

@@ -88,13 +88,13 @@ def format_comparison(comp: Comparison) -> str:
         f"{d['mean_steps']:.1f} leapfrog steps per draw",
         *(f"  problem: {p}" for p in d["problems"]),
         *(f"  warning: {w}" for w in d["warnings"]),
-        f"{'':{w}s}{'FSBM mean':>12s}{'NUTS mean':>12s}{'z':>7s}{'FSBM sd':>11s}{'NUTS sd':>11s}"
+        f"{'':{w}s}{'FSBM mean':>14s}{'NUTS mean':>14s}{'z':>7s}{'FSBM sd':>11s}{'NUTS sd':>11s}"
         f"{'ratio':>7s}{'floor z':>9s}",
     ]
     m, f = comp.metrics, comp.floor
     for i, n in enumerate(nuts.names):
         lines.append(
-            f"{n:{w}s}{fsbm.mean[i]:12.6g}{nuts.mean[i]:12.6g}{m['z_error'][n]:7.2f}"
+            f"{n:{w}s}{fsbm.mean[i]:14.6g}{nuts.mean[i]:14.6g}{m['z_error'][n]:7.2f}"
             f"{fsbm.sd[i]:11.3g}{nuts.sd[i]:11.3g}{m['sd_ratio'][n]:7.3f}"
             f"{f['z_error'][n]:9.3f}"
         )
