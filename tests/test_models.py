@@ -220,6 +220,30 @@ def test_predictions_of_held_out_measurements_hold(case, fitted):
         np.testing.assert_allclose(pred.s3, preds[key].s3, rtol=5 * np.sqrt(2 / 4000))
 
 
+def test_predictive_covariance_of_new_measurements(case, fitted):
+    """The full first-order covariance: its diagonal is eq. (27)'s sd^2, and its parameter part
+    is the covariance of the predictions over draws from the Gaussian (Monte Carlo)."""
+    from bayesarm.bounds import predictive_covariance
+
+    _, fsbm = fitted
+    held = {k: jax.tree_util.tree_map(lambda a: a[:5], v) for k, v in case.held.items()}
+    cov = predictive_covariance(case.model, jnp.asarray(fsbm.mean), jnp.asarray(fsbm.cov), held)
+    preds = predict(case.model, fsbm, held)
+    draws = np.random.default_rng(6).multivariate_normal(fsbm.mean, fsbm.cov, size=4000)
+    values = jax.vmap(lambda x: case.model.predict(x, held))(jnp.asarray(draws))
+    for key, (c, mean) in cov.items():
+        c = np.asarray(c)
+        sd = preds[key].sd.T.ravel() if preds[key].sd.ndim == 2 else preds[key].sd
+        np.testing.assert_allclose(np.sqrt(np.diag(c)), sd, rtol=1e-10)
+        np.testing.assert_allclose(np.asarray(mean), np.ravel(preds[key].mean.T), rtol=1e-12)
+        sampled = np.cov(np.concatenate([np.asarray(v) for v in values[key]], axis=1), rowvar=False)
+        noise = np.diag(np.ravel(preds[key].s1.T) ** 2 + np.ravel(preds[key].s2.T))
+        arm = c - noise  # J Sigma J^T
+        scale = np.sqrt(np.outer(np.diag(arm), np.diag(arm)))
+        # Sample covariances of 4000 draws: correlation errors ~ 1 / sqrt(4000) = 0.016.
+        np.testing.assert_allclose(sampled / scale, arm / scale, atol=0.08)
+
+
 def test_every_parameter_is_identifiable(case):
     from bayesarm.identifiability import _jacobian_fn
 

@@ -121,6 +121,17 @@ def check_prior(model: Model, prior: Prior) -> None:
         )
 
 
+def check_gaussian(model: Model, belief: Posterior, role: str) -> None:
+    """Raise DataError unless ``belief`` is a Gaussian (mean and covariance) over ``model``'s
+    parameters: what Laplace starts from and NUTS whitens by (``role``, for the message)."""
+    if not isinstance(belief, Posterior):
+        raise DataError(f"{role}: expected a Posterior, got {type(belief).__name__}")
+    if belief.names != model.names:
+        raise DataError(f"{role} is over {belief.names}, the model's parameters are {model.names}")
+    if belief.cov is None:
+        raise DataError(f"{role} must be a Gaussian (mean and covariance), e.g. FSBM's result")
+
+
 def fit_fsbm(model: Model, data, prior: Prior, *, mle: Posterior | None = None) -> Posterior:
     """FSBM on a model's data, expanded at the MLE (computed if not given): eqs. (15)-(20)
     with the exact gradient and Hessian of the model's log-likelihood."""

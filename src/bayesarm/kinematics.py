@@ -176,7 +176,7 @@ class Arm:
         )
 
     def unrolled(self) -> Arm:
-        """The same arm, its joint loop compiled unrolled (for many evaluations: NUTS)."""
+        """The same arm, its joint loop compiled unrolled (for many gradient evaluations: NUTS)."""
         return dataclasses.replace(self, unroll=True)
 
     def table(self, deviation):

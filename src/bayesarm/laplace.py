@@ -21,8 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from bayesarm.errors import DataError, NumericalError
-from bayesarm.fsbm import check_prior, fsbm_update
+from bayesarm.errors import NumericalError
+from bayesarm.fsbm import check_gaussian, check_prior, fsbm_update
 from bayesarm.model import Model, compiled
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
@@ -83,11 +83,8 @@ def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Pos
         If the mode is not found or the curvature there is not negative definite.
     """
     check_prior(model, prior)
+    check_gaussian(model, init, "the start of the Laplace approximation (init)")
     data = model.check_data(data)
-    if init.names != model.names:
-        raise DataError(f"init is over {init.names}, the model's parameters are {model.names}")
-    if init.cov is None:
-        raise DataError("fit_laplace_map needs a Gaussian (mean and covariance) to start from")
     x, ok = _map_program(model)(
         data,
         jnp.asarray(prior.mean),

@@ -247,8 +247,8 @@ class Model:
         return dataclasses.replace(self, arm=arm)
 
     def unrolled(self) -> Model:
-        """The same model, its kinematics compiled unrolled: ~2x faster per evaluation, slower
-        to compile (what a sampler wants)."""
+        """The same model, its kinematics compiled unrolled: ~3x faster per gradient, slower to
+        compile (what a sampler wants; benchmarks/bench_core.py)."""
         return self.with_arm(self.arm.unrolled())
 
     def describe(self) -> dict:

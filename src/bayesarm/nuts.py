@@ -34,7 +34,7 @@ from jax import lax
 from numpyro.infer.hmc import hmc
 
 from bayesarm.errors import DataError, NumericalError, require_x64
-from bayesarm.fsbm import check_prior
+from bayesarm.fsbm import check_gaussian, check_prior
 from bayesarm.model import Model
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
@@ -245,14 +245,11 @@ def fit_nuts(
     ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
     ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is; a poor ``fsbm``
     only makes sampling slower. The sampler runs the model with its kinematics unrolled
-    (:meth:`Model.unrolled`: the same numbers, ~2x faster per gradient).
+    (:meth:`Model.unrolled`: the same numbers, ~3x faster per gradient, bench_core.py).
     """
     check_prior(model, prior)
+    check_gaussian(model, fsbm, "the Gaussian NUTS whitens by (fsbm)")
     data = model.check_data(data)
-    if fsbm.names != model.names:
-        raise DataError(f"the FSBM result is over {fsbm.names}, the model's are {model.names}")
-    if fsbm.cov is None:
-        raise DataError("fit_nuts needs a Gaussian (mean and covariance) to whiten by, e.g. FSBM")
     args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
     result = sample_nuts(
         rng_key,

@@ -77,17 +77,23 @@ def _xlabel(pred: Prediction, then: str = "") -> str:
     return f"measurement, sorted by true {pred.quantity}{then}"
 
 
+def _series(preds: dict[str, Prediction], c: int):
+    """Per split, side by side: ``(split, pred, order, errors of component c (mm), x)``."""
+    x0 = 0
+    for split, pred in preds.items():
+        idx = _order(pred, c)
+        yield split, pred, idx, _column(pred.error, c)[idx] * 1e3, np.arange(x0, x0 + len(idx))
+        x0 += len(idx)
+
+
 def plot_errors(preds: dict[str, Prediction], title: str) -> Figure:
     """Errors (measured minus predicted) sorted by the true value, splits side by side
     (verification shaded), with the RMS of each true value as dashed lines (paper Fig. 5)."""
     first = next(iter(preds.values()))
     fig, axes = _panels(first, 4.2)
     for c, ax in enumerate(axes):
-        x0, sizes, labels = 0, [], []
-        for split, pred in preds.items():
-            idx = _order(pred, c)
-            err = _column(pred.error, c)[idx] * 1e3
-            x = np.arange(x0, x0 + len(idx))
+        sizes, labels = [], []
+        for split, pred, idx, err, x in _series(preds, c):
             color = "C0" if split == "calibration" else "C1"
             ax.plot(x, err, ".", ms=3, color=color, label=split)
             if pred.sort_key is not None:
@@ -98,7 +104,6 @@ def plot_errors(preds: dict[str, Prediction], title: str) -> Figure:
                     ax.hlines([r, -r], x[sel][0], x[sel][-1], colors="k", linestyles="--", lw=0.8)
             sizes.append(len(idx))
             labels.append(f"{split} (RMS {pred.rms_error() * 1e3:.3f} mm)")
-            x0 += len(idx)
         _finish(
             ax,
             sizes,
@@ -118,12 +123,9 @@ def plot_errors_with_bounds(preds: dict[str, Prediction], title: str) -> Figure:
     first = next(iter(preds.values()))
     fig, axes = _panels(first, 4.2)
     for c, ax in enumerate(axes):
-        x0, sizes, labels = 0, [], []
-        for split, pred in preds.items():
-            idx = _order(pred, c)
-            err = _column(pred.error, c)[idx] * 1e3
+        sizes, labels = [], []
+        for split, pred, idx, err, x in _series(preds, c):
             half = pred.k * _column(pred.sd, c)[idx] * 1e3
-            x = np.arange(x0, x0 + len(idx))
             ax.fill_between(x, -half, half, step="mid", color="C0", alpha=0.25, lw=0)
             inside = np.abs(err) <= half
             ms = 3 if len(idx) > 100 else 4
@@ -131,7 +133,6 @@ def plot_errors_with_bounds(preds: dict[str, Prediction], title: str) -> Figure:
             ax.plot(x[~inside], err[~inside], "x", ms=ms + 1, color="C3")
             sizes.append(len(idx))
             labels.append(f"{split}: {100 * np.mean(inside):.1f} % within")
-            x0 += len(idx)
         heading = f"{title}: errors and +-{first.k:g} sd bounds (band)" if c == 0 else ""
         _finish(
             ax,
