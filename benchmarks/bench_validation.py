@@ -73,6 +73,7 @@ def main() -> None:
     paper, six = load_problem("paper"), load_problem("six-dof")
     tracker, mixed = load_problem("six-dof-tracker"), load_problem("six-dof-mixed")
     work = Path(tempfile.mkdtemp(prefix="bayesarm-bench-"))
+    name = "bench_validation_quick" if args.quick else "bench_validation"
     runs = {}
     try:
         gaussian = ("fsbm", "laplace-map")
@@ -104,10 +105,14 @@ def main() -> None:
             if label in FIGURES:
                 folder = FIGURES[label] + ("_quick" if args.quick else "")
                 write_outputs(RESULTS / folder, files)
+            save(name, runs, merge=bool(only))  # after every run: a cut-off run keeps the rest
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    name = "bench_validation_quick" if args.quick else "bench_validation"
-    if only:  # a partial rerun updates those runs of the last full result
+
+
+def save(name: str, runs: dict, merge: bool) -> None:
+    """Write the runs so far; a partial rerun (``--only``) updates those runs of the last result."""
+    if merge:
         previous = RESULTS / f"{name}.json"
         if previous.exists():
             old = json.loads(previous.read_text())
@@ -115,8 +120,7 @@ def main() -> None:
                 **{k: v for k, v in old.items() if isinstance(v, dict) and "summary" in v},
                 **runs,
             }
-    out = write_result(name, runs)
-    print(f"wrote {out}")
+    print(f"wrote {write_result(name, runs)}")
 
 
 if __name__ == "__main__":
