@@ -120,3 +120,17 @@ def reference_modified_link(alpha, a, d, theta) -> np.ndarray:
     rz = pt.transform_from(pr.active_matrix_from_angle(2, theta), np.zeros(3))
     tz = pt.transform_from(np.eye(3), [0.0, 0.0, d])
     return rx @ tx @ rz @ tz
+
+
+def assert_regenerated(new_dir: Path, old_dir: Path, names) -> None:
+    """Files written again by a dataset generator match the bundled ones: the same text, and
+    CSV numbers to 1e-12 (their last printed digit moves with the JAX/NumPy build)."""
+    for name in names:
+        new, old = ((d / name).read_text() for d in (new_dir, old_dir))
+        if not name.endswith(".csv"):
+            assert new == old, name
+            continue
+        new, old = new.splitlines(), old.splitlines()
+        assert new[0] == old[0] and len(new) == len(old), name
+        values = [np.loadtxt(rows[1:], delimiter=",", ndmin=2) for rows in (new, old)]
+        np.testing.assert_allclose(values[0], values[1], rtol=1e-12, atol=1e-12, err_msg=name)

@@ -152,6 +152,9 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     assert set(rep["noise_floor"]) >= {"z_error", "sd_ratio", "corr_diff_max", "psis_khat"}
     for png in ("marginals.png", "pairs.png", "trace_rank.png", "coverage_lengths.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    draws = bayesarm.load_draws(out / "posterior.nc")  # the draws, as ArviZ InferenceData
+    np.testing.assert_array_equal(draws.draws, seen["comp"].nuts.draws)
+    assert draws.layout == seen["comp"].calibration.model.layout
     # --strict turns the warning into exit status 3 (the same comparison, not sampled again).
     monkeypatch.setattr(bayesarm.pipeline, "compare", lambda *a, **kw: seen["comp"])
     assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 3

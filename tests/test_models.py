@@ -21,6 +21,7 @@ from bayesarm import (
     Model,
     PointData,
     PointTerm,
+    _arviz,
     fit_fsbm,
     fit_laplace_map,
     fit_mle,
@@ -32,6 +33,7 @@ from bayesarm import (
 from bayesarm.comparison import psis_khat
 from bayesarm.datasets.simulate import simulate_points
 from bayesarm.diagnostics import mcmc_diagnostics
+from bayesarm.draws import draws_file, load_draws
 from bayesarm.model import compiled
 from bayesarm.nuts import posterior_log_density_fn
 from bayesarm.priors import prior_settings_keys
@@ -178,16 +180,16 @@ def test_laplace_is_the_posterior_mode(case, fitted):
     assert np.max(np.abs((lap.mean - fsbm.mean) / fsbm.sd)) < 1.0
 
 
-def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted):
-    _, fsbm = fitted
-    run = fit_nuts(
-        jax.random.PRNGKey(1),
-        case.model,
-        case.data,
-        case.prior,
-        fsbm=fsbm,
-        **NUTS_SHORT,
+@pytest.fixture(scope="module")
+def nuts_run(case, fitted):
+    return fit_nuts(
+        jax.random.PRNGKey(1), case.model, case.data, case.prior, fsbm=fitted[1], **NUTS_SHORT
     )
+
+
+def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
+    _, fsbm = fitted
+    run = nuts_run
     diag = mcmc_diagnostics(run)
     assert diag["divergences"] == 0 and diag["rhat_max"] < 1.05
     assert run.layout == case.model.layout
@@ -200,6 +202,44 @@ def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted):
     density = posterior_log_density_fn(case.model, case.prior)
     khat = psis_khat(jax.random.PRNGKey(2), lambda x: density(x, case.data), fsbm, num_draws=500)
     assert np.isfinite(khat) and khat < 1.0
+
+
+def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, nuts_run, tmp_path):
+    """posterior.nc: an InferenceData file ArviZ reads, read back by load_draws as it was."""
+    path = tmp_path / "posterior.nc"
+    path.write_bytes(draws_file(nuts_run, model=case.model, data=case.data, prior=case.prior))
+    back = load_draws(path)
+    assert back.names == nuts_run.names and back.layout == case.model.layout
+    np.testing.assert_array_equal(back.draws, nuts_run.draws)
+    for name, values in nuts_run.diagnostics["sample_stats"].items():
+        np.testing.assert_array_equal(back.diagnostics["sample_stats"][name], values)
+    idata = _arviz.read_netcdf(path)
+    assert {"posterior", "sample_stats", "log_likelihood", "observed_data", "prior"} <= set(
+        _arviz.group_names(idata)
+    )
+    stats = _arviz.group(idata, "sample_stats")
+    assert {"diverging", "tree_depth", "energy", "step_size"} <= set(stats.data_vars)
+    pointwise = _arviz.group(idata, "log_likelihood")
+    observed = _arviz.group(idata, "observed_data")
+    total = 0.0
+    for term in case.model.terms:
+        values = pointwise[term.key].isel(chain=1, draw=7)
+        assert values.dims[0] == term.dim and values.shape[0] == term.num_measurements(
+            case.data[term.key]
+        )
+        assert len(set(values[term.dim].values.tolist())) == values.shape[0]  # unique ids
+        total += float(values.sum())
+        flat = term.flat(term.observed(case.data[term.key]))
+        np.testing.assert_array_equal(observed[term.key].values, flat)
+    x = jnp.asarray(nuts_run.draws[1, 7])
+    assert total == pytest.approx(
+        float(compiled(case.model).log_likelihood(x, case.data)), rel=1e-12
+    )
+    prior_draws = _arviz.group(idata, "prior")
+    for i, name in enumerate(case.prior.names):
+        sd = np.sqrt(case.prior.cov[i, i])
+        mean = float(prior_draws[name].mean())
+        assert abs(mean - case.prior.mean[i]) < 5 * sd / np.sqrt(prior_draws[name].size)
 
 
 def test_predictions_of_held_out_measurements_hold(case, fitted):

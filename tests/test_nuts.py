@@ -80,7 +80,7 @@ def test_metrics_pass_the_right_gaussian_and_flag_wrong_ones(linear_gaussian):
 
     def judged(gaussian):
         m = gaussian_metrics(gaussian, nuts)
-        m["psis_khat"] = psis_khat(jax.random.PRNGKey(3), density, gaussian)
+        m["psis_khat"] = psis_khat(jax.random.PRNGKey(3), density, gaussian, num_draws=16000)
         return m, agreement(m)["agrees"]
 
     m, ok = judged(exact)
@@ -99,7 +99,8 @@ def test_metrics_pass_the_right_gaussian_and_flag_wrong_ones(linear_gaussian):
     assert m["z_error"]["x1"] == pytest.approx(1.0, abs=0.1)
 
     # Half the sds: for a proposal with variance ratio r the weights p/q have a Pareto tail
-    # with k = 1 - r = 0.75 (r = 0.5 would give k = 0.5, the "good" boundary).
+    # with k = 1 - r = 0.75 (r = 0.5 would give k = 0.5, the "good" boundary); 16000 draws
+    # give 0.759 (ArviZ 0.x) and 0.763 (1.x); 4000 gave 0.701 and 0.695, too close to call.
     shrunk = Posterior(names=NAMES, mean=exact.mean, cov=0.25 * exact.cov, engine="shrunk")
     m, ok = judged(shrunk)
     assert not any(ok["sd_ratio"].values())

@@ -27,7 +27,7 @@ from bayesarm.points import BASE_NAMES, predicted_points
 from bayesarm.sensitivity import sensitivity
 from bayesarm.validation import load_problem
 
-from helpers import point_model
+from helpers import assert_regenerated, point_model
 
 TRACKER = BUNDLED["six-dof-tracker"]
 NOISE_M = 20e-6  # of the bundled tracker dataset, per coordinate
@@ -35,8 +35,7 @@ NOISE_M = 20e-6  # of the bundled tracker dataset, per coordinate
 
 def test_tracker_dataset_is_reproducible(tmp_path):
     write_six_dof_tracker(tmp_path)
-    for name in ("dataset.toml", "points.csv"):
-        assert (tmp_path / name).read_text() == (TRACKER / name).read_text(), name
+    assert_regenerated(tmp_path, TRACKER, ("dataset.toml", "points.csv"))
 
 
 def test_tracker_dataset_loads_points_only():
@@ -115,8 +114,8 @@ def test_mixed_dataset_is_reproducible_and_calibrates_with_both_noise_levels(tmp
     # Lengths to ~2 um (encoder noise only) and tracker points to 20 um: two noise levels an
     # order apart, each estimated (the MLE needs its Newton finish at this precision).
     write_six_dof_mixed(tmp_path)
-    for name in ("dataset.toml", "artifact.csv", "readings.csv", "points.csv"):
-        assert (tmp_path / name).read_text() == (BUNDLED["six-dof-mixed"] / name).read_text()
+    names = ("dataset.toml", "artifact.csv", "readings.csv", "points.csv")
+    assert_regenerated(tmp_path, BUNDLED["six-dof-mixed"], names)
     arm = six_dof_arm()
     ds = load_dataset("six-dof-mixed")
     assert ds.has_lengths and ds.has_points

@@ -19,6 +19,7 @@ from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.simulate import write_six_dof_design
 from bayesarm.laplace import fit_laplace_map
 from bayesarm.model import compiled
+from bayesarm.report import render_validation
 from bayesarm.validation import (
     clopper_pearson,
     load_problem,
@@ -27,6 +28,8 @@ from bayesarm.validation import (
     simulate,
     validate,
 )
+
+from helpers import assert_regenerated
 
 NUTS_FAST = dict(num_chains=2, num_warmup=150, num_samples=200)  # slow tier: enough ESS
 
@@ -185,8 +188,9 @@ def test_bad_arguments_are_data_errors(paper_problem, tmp_path):
 
 def test_six_dof_design_is_reproducible(tmp_path):
     write_six_dof_design(tmp_path)
-    for name in ("dataset.toml", "artifact.csv", "readings.csv"):
-        assert (tmp_path / name).read_text() == (BUNDLED["six-dof"] / name).read_text(), name
+    assert_regenerated(
+        tmp_path, BUNDLED["six-dof"], ("dataset.toml", "artifact.csv", "readings.csv")
+    )
 
 
 @pytest.mark.slow
@@ -276,6 +280,15 @@ def test_nuts_on_a_dask_local_cluster_resumes_after_a_kill(paper_problem, tmp_pa
     for name in paper_problem.prior.names[:-1]:
         assert abs(vs["z_error"][name]["median"]) < 0.2, name
         assert 0.85 < vs["sd_ratio"][name]["median"] < 1.15, name
+
+    # The draws of every simulation, in one InferenceData file.
+    path = tmp_path / "posterior.nc"
+    path.write_bytes(render_validation(v)["posterior.nc"])
+    one = bayesarm.load_draws(path, simulation=5)
+    p = len(paper_problem.prior.names)
+    assert one.draws.shape == (2, NUTS_FAST["num_samples"], p)
+    assert one.layout == paper_problem.model.layout
+    np.testing.assert_allclose(one.mean, v.records["nuts"]["mean"][5], rtol=1e-12)
 
     # Another seed in the same folder would mix runs: refused.
     with pytest.raises(DataError, match="different run"):

@@ -55,7 +55,8 @@ _LAZY = {
     "fit_nuts": "bayesarm.nuts",
     "sample_nuts": "bayesarm.nuts",
     "mcmc_diagnostics": "bayesarm.diagnostics",
-    "to_inference_data": "bayesarm.diagnostics",
+    "to_inference_data": "bayesarm.draws",
+    "load_draws": "bayesarm.draws",
     "gaussian_metrics": "bayesarm.comparison",
     "psis_khat": "bayesarm.comparison",
 }
@@ -116,6 +117,7 @@ __all__ = [
     "length_residuals",
     "link_transforms",
     "load_dataset",
+    "load_draws",
     "make_prior",
     "mcmc_diagnostics",
     "model_for",

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from bayesarm._arviz import az
+from bayesarm._arviz import psis_khat as _khat
 from bayesarm.posterior import Posterior
 
 __all__ = [
@@ -103,8 +103,7 @@ def khat_from_log_weights(log_w) -> float:
         # Weights equal to 1e-6: the proposal is the target. ArviZ's tail fit is degenerate
         # here (it returns inf); k-hat of an exact proposal is reported as 0.
         return 0.0
-    _, khat = az.psislw(log_w - log_w.max())
-    return float(khat)
+    return _khat(log_w - log_w.max())
 
 
 def agreement(metrics: dict, floor: dict | None = None, thresholds: dict | None = None) -> dict:

@@ -1,6 +1,6 @@
 """MCMC diagnostics with ArviZ: R-hat, ESS, MCSE, divergences, E-BFMI, tree depth.
 
-This is the boundary where engine results become ArviZ objects; the numerics never see ArviZ.
+Computed by ArviZ (through :mod:`bayesarm._arviz`, which hides its version) from the draws.
 A run is *not trustworthy* when R-hat > 1.01, bulk or tail ESS < 400, or any transition
 diverged (Vehtari et al. 2021; Stan's defaults); low E-BFMI (< 0.3) and saturated tree depth are
 reported as warnings. The verdict is given in words in ``problems``.
@@ -10,38 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from bayesarm._arviz import az
+from bayesarm import _arviz
 from bayesarm.posterior import Posterior
 
-__all__ = ["EBFMI_MIN", "ESS_MIN", "RHAT_MAX", "mcmc_diagnostics", "to_inference_data"]
+__all__ = ["EBFMI_MIN", "ESS_MIN", "RHAT_MAX", "mcmc_diagnostics"]
 
 RHAT_MAX, ESS_MIN, EBFMI_MIN = 1.01, 400.0, 0.3
 
-_STAT_NAMES = {
-    "diverging": "diverging",
-    "energy": "energy",
-    "tree_depth": "tree_depth",
-    "num_steps": "n_steps",
-    "accept_prob": "acceptance_rate",
-    "lp": "lp",
-}
 
-
-def to_inference_data(posterior: Posterior) -> az.InferenceData:
-    """ArviZ InferenceData of a sampler's draws (``posterior``) and its ``sample_stats``."""
-    if posterior.draws is None:
-        raise ValueError(f"{posterior.engine} result has no draws")
-    groups = {"posterior": {n: posterior.draws[..., i] for i, n in enumerate(posterior.names)}}
-    stats = posterior.diagnostics.get("sample_stats")
-    if stats:
-        groups["sample_stats"] = {
-            _STAT_NAMES[k]: np.asarray(v) for k, v in stats.items() if k in _STAT_NAMES
-        }
-    return az.from_dict(**groups)
-
-
-def _by_name(dataset, names) -> dict[str, float]:
-    return {n: float(dataset[n].values) for n in names}
+def _per_parameter(posterior: Posterior, fn) -> dict[str, float]:
+    return {n: fn(posterior.draws[..., i]) for i, n in enumerate(posterior.names)}
 
 
 def mcmc_diagnostics(posterior: Posterior) -> dict:
@@ -55,14 +33,14 @@ def mcmc_diagnostics(posterior: Posterior) -> dict:
         ``tree_depth_max``, ``max_tree_depth_hits``, ``mean_steps``, ``seconds``;
         ``trustworthy`` (bool) and ``problems`` (list of sentences; empty when all is well).
     """
-    idata = to_inference_data(posterior)
-    names = posterior.names
+    if posterior.draws is None:
+        raise ValueError(f"{posterior.engine} result has no draws")
     out = {
-        "rhat": _by_name(az.rhat(idata), names),
-        "ess_bulk": _by_name(az.ess(idata, method="bulk"), names),
-        "ess_tail": _by_name(az.ess(idata, method="tail"), names),
-        "mcse_mean": _by_name(az.mcse(idata, method="mean"), names),
-        "mcse_sd": _by_name(az.mcse(idata, method="sd"), names),
+        "rhat": _per_parameter(posterior, _arviz.rhat),
+        "ess_bulk": _per_parameter(posterior, lambda d: _arviz.ess(d, "bulk")),
+        "ess_tail": _per_parameter(posterior, lambda d: _arviz.ess(d, "tail")),
+        "mcse_mean": _per_parameter(posterior, lambda d: _arviz.mcse(d, "mean")),
+        "mcse_sd": _per_parameter(posterior, lambda d: _arviz.mcse(d, "sd")),
     }
     out["rhat_max"] = max(out["rhat"].values())
     out["ess_bulk_min"] = min(out["ess_bulk"].values())
@@ -71,7 +49,7 @@ def mcmc_diagnostics(posterior: Posterior) -> dict:
     problems, warnings_ = [], []
     if stats:
         out["divergences"] = int(np.sum(stats["diverging"]))
-        out["ebfmi"] = [float(v) for v in az.bfmi(idata)]
+        out["ebfmi"] = [float(v) for v in _arviz.bfmi(stats["energy"])]
         max_depth = int(posterior.diagnostics.get("max_tree_depth", 10))
         out["tree_depth_max"] = int(np.max(stats["tree_depth"]))
         out["max_tree_depth_hits"] = int(np.sum(stats["tree_depth"] >= max_depth))

@@ -35,6 +35,7 @@ class LengthTerm(Term):
     key = "lengths"
     noise = "lambda"
     quantity = "length"
+    dim = "length"
     data_type = LengthData
     prior_defaults = MappingProxyType({"sigma_mm": 4.0, "sigma_halfrange_mm": 1.5})
 
@@ -63,6 +64,9 @@ class LengthTerm(Term):
 
     def labels(self, data):
         return {"configuration": data.config, "hole_a": data.hole_a, "hole_b": data.hole_b}
+
+    def label(self, labels):
+        return f"c{labels['configuration']}:{labels['hole_a']}-{labels['hole_b']}"
 
 
 _TERM = LengthTerm()

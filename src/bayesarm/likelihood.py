@@ -46,6 +46,7 @@ __all__ = [
     "NORMALISATIONS",
     "Term",
     "gaussian_log_likelihood",
+    "gaussian_pointwise_log_likelihood",
     "lambda_prior",
     "profile_lambda",
     "split_key",
@@ -64,15 +65,23 @@ def _size(residuals) -> int:
     return sum(int(np.prod(r.shape)) for r in jax.tree_util.tree_leaves(residuals))
 
 
+def gaussian_pointwise_log_likelihood(residuals, lam, normalisation: str = "gaussian"):
+    """``log N(r_i; 0, exp(2 lam))`` of every entry of ``residuals`` (a pytree of arrays, the
+    same structure returned); with the "paper" normalisation the ``lam`` term weighs half. The
+    one formula of the noise model: the log-likelihood is its sum."""
+    weight = _WEIGHT[normalisation]
+
+    def each(r):
+        return -0.5 * jnp.exp(-2.0 * lam) * r * r - weight * lam - 0.5 * jnp.log(2 * jnp.pi)
+
+    return jax.tree_util.tree_map(each, residuals)
+
+
 def gaussian_log_likelihood(residuals, lam, normalisation: str = "gaussian"):
     """``sum log N(r_i; 0, exp(2 lam))`` over every entry of ``residuals`` (any pytree of
-    arrays); with the "paper" normalisation the ``lam`` term weighs half."""
-    m = _size(residuals)
-    return (
-        -0.5 * jnp.exp(-2.0 * lam) * _sum_squares(residuals)
-        - _WEIGHT[normalisation] * m * lam
-        - 0.5 * m * jnp.log(2 * jnp.pi)
-    )
+    arrays): the sum of :func:`gaussian_pointwise_log_likelihood`."""
+    pointwise = gaussian_pointwise_log_likelihood(residuals, lam, normalisation)
+    return sum(jnp.sum(v) for v in jax.tree_util.tree_leaves(pointwise))
 
 
 def profile_lambda(residuals, normalisation: str = "gaussian"):
@@ -161,6 +170,8 @@ class Term:
     quantity: ClassVar[str]
     #: Components of one measurement: ("",) for a scalar, ("x", "y", "z") for a point.
     components: ClassVar[tuple[str, ...]] = ("",)
+    #: Name of the measurements' dimension in InferenceData files ("length", "point").
+    dim: ClassVar[str]
     #: The data type (a pytree of arrays).
     data_type: ClassVar[type]
     #: Prior settings of this kind and their defaults: the noise level's central sd and
@@ -209,6 +220,23 @@ class Term:
         """Identifying labels of each measurement, for reports."""
         return {}
 
+    def label(self, labels: dict) -> str:
+        """One measurement's name from its :meth:`labels` (a row of them)."""
+        return ",".join(f"{k}={v}" for k, v in labels.items())
+
+    def ids(self, data) -> list[str]:
+        """A unique name of every measurement (repeats numbered ``#2``, ``#3``, ...), for the
+        coordinates of InferenceData files."""
+        labels = {k: np.asarray(v).tolist() for k, v in self.labels(data).items()}
+        n = self.num_measurements(data)
+        names = [self.label({k: v[i] for k, v in labels.items()}) or str(i) for i in range(n)]
+        seen: dict[str, int] = {}
+        out = []
+        for name in names:
+            seen[name] = seen.get(name, 0) + 1
+            out.append(name if seen[name] == 1 else f"{name}#{seen[name]}")
+        return out
+
     # --- everything else, written once -------------------------------------------------------
 
     def noise_block(self) -> Block:
@@ -235,6 +263,13 @@ class Term:
         """Observed minus predicted values, per component."""
         pred = self.predict(arm, params, data)
         return tuple(o - p for o, p in zip(self.observed(data), pred, strict=True))
+
+    def pointwise_log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
+        """The log-likelihood of every value, per component: what sums to
+        :meth:`log_likelihood`, and what PSIS-LOO needs per observation."""
+        return gaussian_pointwise_log_likelihood(
+            self.residuals(arm, params, data), params[self.noise][0], normalisation
+        )
 
     def log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
         return gaussian_log_likelihood(

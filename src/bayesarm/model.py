@@ -165,6 +165,15 @@ class Model:
             t.log_likelihood(self.arm, params, data[t.key], self.normalisation) for t in self.terms
         )
 
+    def pointwise_log_likelihood(self, x, data) -> dict:
+        """``{kind: per-component log-likelihood of every value}``: what sums to
+        :meth:`log_likelihood`."""
+        params = self.split(x)
+        return {
+            t.key: t.pointwise_log_likelihood(self.arm, params, data[t.key], self.normalisation)
+            for t in self.terms
+        }
+
     def predict(self, x, data) -> dict:
         """``{kind: per-component predicted values}``."""
         params = self.split(x)

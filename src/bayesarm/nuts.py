@@ -109,6 +109,7 @@ def _sampler(
                 state.energy,
                 state.potential_energy,
                 state.accept_prob,
+                state.adapt_state.step_size,
             )
             return state, stats
 
@@ -161,7 +162,8 @@ def sample_nuts(
     Posterior
         ``engine="nuts"`` with ``draws`` (num_chains, num_samples, p) in ``x`` coordinates, and
         per-draw sampler statistics in ``diagnostics["sample_stats"]`` (diverging, num_steps,
-        tree_depth, energy, accept_prob, each (num_chains, num_samples)), plus ``seconds``.
+        tree_depth, energy, accept_prob, lp, step_size (in z), each (num_chains, num_samples)), plus
+        ``seconds``.
 
     Raises
     ------
@@ -196,7 +198,7 @@ def sample_nuts(
         int(max_tree_depth),
     )
     start = time.perf_counter()
-    z, diverging, num_steps, energy, potential, accept = (
+    z, diverging, num_steps, energy, potential, accept, step_size = (
         np.asarray(v) for v in run(rng_key, data, shift, chol)
     )
     seconds = time.perf_counter() - start
@@ -211,6 +213,7 @@ def sample_nuts(
         "energy": energy,
         "accept_prob": accept,
         "lp": -potential,
+        "step_size": step_size,
     }
     return Posterior(
         names=tuple(names),

@@ -93,6 +93,7 @@ class PointTerm(Term):
     key = "points"
     noise = "lambda_points"
     quantity = "coordinate"
+    dim = "point"
     components = ("x", "y", "z")
     data_type = PointData
     prior_defaults = MappingProxyType(
@@ -150,6 +151,9 @@ class PointTerm(Term):
 
     def labels(self, data):
         return {"point": data.point}
+
+    def label(self, labels):
+        return f"p{labels['point']}"
 
     def describe_placement(self, mean, sd) -> dict:
         """The instrument frame from the arm's base, ``y = R x + t``, with sds (rad, m)."""

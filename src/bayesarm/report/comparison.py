@@ -118,5 +118,11 @@ def format_comparison(comp: Comparison) -> str:
 
 
 def render_comparison(comp: Comparison) -> dict[str, bytes]:
-    """compare.json and every comparison figure, rendered in memory."""
-    return render_files("compare.json", comparison_report(comp), comparison_figures(comp))
+    """compare.json, every comparison figure and the NUTS draws (``posterior.nc``: an ArviZ
+    InferenceData file, :mod:`bayesarm.draws`), rendered in memory."""
+    from bayesarm.draws import draws_file
+
+    cal = comp.calibration
+    files = render_files("compare.json", comparison_report(comp), comparison_figures(comp))
+    files["posterior.nc"] = draws_file(comp.nuts, model=cal.model, data=cal.data, prior=cal.prior)
+    return files

@@ -43,7 +43,19 @@ def render_validation(validation) -> dict[str, bytes]:
     """validation.json (see README) and the figures, rendered in memory."""
     report = finite(json.loads(json.dumps(validation.summary)))
     report["bayesarm_version"] = version()
-    return render_files("validation.json", report, validation_figures(validation))
+    files = render_files("validation.json", report, validation_figures(validation))
+    nuts = validation.records.get("nuts")
+    if nuts is not None and any("draws" in run for run in nuts["runs"]):
+        from bayesarm.draws import simulations_file
+
+        files["posterior.nc"] = simulations_file(
+            validation.problem.prior.names,
+            validation.problem.model.layout,
+            nuts["index"],
+            nuts["theta"],
+            nuts["runs"],
+        )
+    return files
 
 
 def format_validation(validation) -> str:

@@ -2,10 +2,10 @@
 
 Each task simulates its dataset, fits FSBM to whiten by (the prior where FSBM fails: NUTS
 targets the exact posterior whatever it is whitened by), samples with the engine of
-:mod:`bayesarm.nuts`, and returns a small record. The client writes every record atomically
-into ``out/tasks`` as it arrives (workers need no shared filesystem), so an interrupted run,
-rerun with the same arguments, computes only what is missing; a run with other settings in the
-same folder is refused.
+:mod:`bayesarm.nuts`, and returns a record: its summaries, its draws and sampler statistics.
+The client writes every record atomically into ``out/tasks`` as it arrives (workers need no
+shared filesystem), so an interrupted run, rerun with the same arguments, computes only what is
+missing; a run with other settings in the same folder is refused.
 """
 
 from __future__ import annotations
@@ -96,6 +96,8 @@ def nuts_task(
             rhat_max=diag["rhat_max"],
             ess_bulk_min=diag["ess_bulk_min"],
             divergences=diag["divergences"],
+            draws=run.draws,
+            **{f"stat_{k}": v for k, v in run.diagnostics["sample_stats"].items()},
             **coverage,
         )
     except NumericalError as err:
@@ -213,7 +215,13 @@ def run_nuts(
                 cluster.close()
     p = len(problem.prior.names)
     recs = [_load_task(_task_path(folder, int(i)), p, model.keys) for i in indices]
+    # The draws and sampler statistics of every simulation that has them (for posterior.nc);
+    # task files of bayesarm < 0.2 and failed simulations have none.
+    per_run = [
+        {k: r.pop(k) for k in list(r) if k == "draws" or k.startswith("stat_")} for r in recs
+    ]
     stacked = {k: np.stack([np.asarray(r[k]) for r in recs]) for k in recs[0] if k != "message"}
+    stacked["runs"] = per_run
     stacked["messages"] = [str(r.get("message", "")) for r in recs]
     stacked["ok"] = stacked["ok"].astype(bool)
     stacked["seconds"] = float(np.sum(stacked["seconds"]))

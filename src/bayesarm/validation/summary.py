@@ -4,12 +4,10 @@ PSIS k-hat, sampler statistics and errors against NUTS, with a verdict in words.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import scipy.stats
 
-from bayesarm._arviz import ecdf_confidence_band
+from bayesarm._arviz import ecdf_band
 from bayesarm.errors import DataError
 from bayesarm.validation.gaussian import LEVELS
 
@@ -33,11 +31,8 @@ def _coverage_entry(fraction: float, trials: int) -> dict:
     return {"value": float(fraction), "lo": lo, "hi": hi}
 
 
-@functools.lru_cache(maxsize=32)
 def _ecdf_band(num_simulations: int, prob: float) -> tuple[np.ndarray, np.ndarray]:
-    z = np.arange(1, ECDF_POINTS) / ECDF_POINTS
-    lo, hi = ecdf_confidence_band(num_simulations, z, z, prob=prob, method="optimized")
-    return np.asarray(lo), np.asarray(hi)
+    return ecdf_band(num_simulations, np.arange(1, ECDF_POINTS) / ECDF_POINTS, prob)
 
 
 def rank_ecdf(ranks, num_rank_draws: int, *, prob: float = 0.95) -> dict:
