@@ -91,7 +91,7 @@ def _gradients(model, data) -> dict:
 
     x0 = jnp.append(jnp.zeros(arm.num_free), -6.5)
     return {
-        "rolled": _in_loop(jax.grad(model.log_likelihood), x0, data),
+        "rolled": _in_loop(jax.grad(model.rolled().log_likelihood), x0, data),
         "unrolled": _in_loop(jax.grad(model.unrolled().log_likelihood), x0, data),
         "plain_4x4_fk_reverse_mode": _in_loop(jax.grad(plain), x0, data),
     }
@@ -119,7 +119,7 @@ def _strategies() -> dict:
         x = jnp.asarray(model.initial_point(data))
         out[name] = {
             label: _compile_and_run(jax.hessian(m.log_likelihood), x, data)
-            for label, m in (("rolled", model), ("unrolled", model.unrolled()))
+            for label, m in (("rolled", model.rolled()), ("unrolled", model.unrolled()))
         }
     return out
 

@@ -1,6 +1,6 @@
 """How costs and the FSBM approximation error scale with the amount of data.
 
-    python benchmarks/bench_scaling.py [--quick]
+    python benchmarks/bench_scaling.py [--quick] [--only cost|fsbm_error]
 
 1. Cost of one log-likelihood + gradient (what NUTS evaluates per leapfrog step) and of one FSBM
    update (exact gradient and Hessian, then eqs. (19)-(20)) on the paper arm, as the number m of
@@ -19,6 +19,7 @@ Writes benchmarks/results/bench_scaling.json.
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import tempfile
 import time
@@ -31,7 +32,7 @@ import bayesarm
 from bayesarm import LengthData, fsbm_update, make_prior, model_for, predicted_lengths
 from bayesarm.model import compiled
 from bayesarm.validation import Problem, problem_from_dataset, validate
-from common import write_result
+from common import RESULTS, write_result
 
 
 def median_seconds(fn, *args, min_time=0.5, max_reps=200):
@@ -164,35 +165,45 @@ def error_scaling(designs, num_simulations, address):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument(
+        "--only", choices=("cost", "fsbm_error"), help="rerun one part, keep the other's result"
+    )
     args = parser.parse_args()
-    sizes = [100, 1000, 10000] if args.quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
-    print("1. cost against the number of lengths (paper arm, compiled, median of repeats)")
-    cost = cost_scaling(sizes)
-    print(
-        f"  log-log slope: log-likelihood + gradient {cost['loglik_grad_seconds_loglog_slope']:.2f}"
-        f" (upper half {cost['loglik_grad_seconds_loglog_slope_upper_half']:.2f}), "
-        f"FSBM {cost['fsbm_seconds_loglog_slope']:.2f} "
-        f"(upper half {cost['fsbm_seconds_loglog_slope_upper_half']:.2f})"
-    )
-    from dask.distributed import LocalCluster
+    name = "bench_scaling_quick" if args.quick else "bench_scaling"
+    result = {}
+    if args.only and (RESULTS / f"{name}.json").exists():
+        old = json.loads((RESULTS / f"{name}.json").read_text())
+        result = {k: old[k] for k in ("cost", "fsbm_error") if k in old}
+    if args.only in (None, "cost"):
+        sizes = [100, 1000, 10000] if args.quick else [100, 300, 1000, 3000, 10000, 30000, 100000]
+        print("1. cost against the number of lengths (paper arm, compiled, median of repeats)")
+        cost = result["cost"] = cost_scaling(sizes)
+        print(
+            "  log-log slope: log-likelihood + gradient "
+            f"{cost['loglik_grad_seconds_loglog_slope']:.2f}"
+            f" (upper half {cost['loglik_grad_seconds_loglog_slope_upper_half']:.2f}), "
+            f"FSBM {cost['fsbm_seconds_loglog_slope']:.2f} "
+            f"(upper half {cost['fsbm_seconds_loglog_slope_upper_half']:.2f})"
+        )
+    if args.only in (None, "fsbm_error"):
+        from dask.distributed import LocalCluster
 
-    designs = (
-        [(5, 1), (22, 1), (44, 1)]
-        if args.quick
-        else [(5, 1), (11, 1), (22, 1), (44, 1), (44, 2), (44, 4)]
-    )
-    print("2. FSBM against NUTS as the configurations grow (validation suite, one Dask cluster)")
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
-        error = error_scaling(designs, 8 if args.quick else 24, cluster.scheduler_address)
-    print(
-        f"  log-log slope of |z|: lambda {error['z_abs_lambda_loglog_slope']:.2f}, kinematic "
-        f"mean {error['z_abs_kinematic_mean_loglog_slope']:.2f} (Bernstein-von Mises: -0.5)"
-    )
-    out = write_result(
-        "bench_scaling_quick" if args.quick else "bench_scaling",
-        {"cost": cost, "fsbm_error": error},
-    )
-    print(f"wrote {out}")
+        designs = (
+            [(5, 1), (22, 1), (44, 1)]
+            if args.quick
+            else [(5, 1), (11, 1), (22, 1), (44, 1), (44, 2), (44, 4)]
+        )
+        print(
+            "2. FSBM against NUTS as the configurations grow (validation suite, one Dask cluster)"
+        )
+        with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
+            error = error_scaling(designs, 8 if args.quick else 24, cluster.scheduler_address)
+        result["fsbm_error"] = error
+        print(
+            f"  log-log slope of |z|: lambda {error['z_abs_lambda_loglog_slope']:.2f}, kinematic "
+            f"mean {error['z_abs_kinematic_mean_loglog_slope']:.2f} (Bernstein-von Mises: -0.5)"
+        )
+    print(f"wrote {write_result(name, result)}")
 
 
 if __name__ == "__main__":

@@ -97,9 +97,10 @@ def test_unrolled_and_rolled_joint_loops_agree():
     arm = six_joint_arm()
     q = np.random.default_rng(4).uniform(-3, 3, (9, 6))
     dev = jnp.asarray(np.random.default_rng(5).normal(scale=1e-3, size=arm.num_free))
-    rolled = arm.probe(dev, np.cos(q), np.sin(q))
-    unrolled = arm.unrolled().probe(dev, np.cos(q), np.sin(q))
-    assert arm.unrolled() != arm and arm.unrolled().unroll
+    rolled = arm.rolled().probe(dev, np.cos(q), np.sin(q))
+    unrolled = arm.probe(dev, np.cos(q), np.sin(q))  # the default
+    assert arm.rolled() != arm and arm.unroll and not arm.rolled().unroll
+    assert arm.rolled().unrolled() == arm
     np.testing.assert_allclose(np.asarray(unrolled), np.asarray(rolled), rtol=0, atol=1e-15)
     np.testing.assert_allclose(
         np.stack(rolled, axis=-1),

@@ -189,6 +189,7 @@ def predictive_covariance(model: Model, mean, cov, data) -> dict:
 
 @functools.lru_cache(maxsize=32)
 def _moment_fns(model: Model):
+    model = model.rolled()  # compiled for a few calls: the joint loop rolled
     gaussian = jax.jit(functools.partial(predictive_moments, model))
 
     def over_draws(x, data):

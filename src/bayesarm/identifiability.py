@@ -95,6 +95,7 @@ class Identifiability:
 
 @functools.lru_cache(maxsize=16)
 def _jacobian_fn(model: Model):
+    model = model.rolled()  # compiled for a few calls: the joint loop rolled
     idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
 
     def jac(x, data):
@@ -180,7 +181,7 @@ def identifiability(
 
 @functools.lru_cache(maxsize=8)
 def _refit_fn(model: Model):
-    fit = least_squares_fn(model)
+    fit = least_squares_fn(model.rolled())
     return jax.jit(lambda data, x0, mask: fit(data, x0, mask)[:2])
 
 

@@ -17,6 +17,7 @@ optional tool offset expressed in the last frame. Lengths are metres, angles rad
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import jax.numpy as jnp
@@ -40,6 +41,8 @@ __all__ = [
 FIELDS = ("alpha", "a", "d", "gamma", "beta")
 #: Link conventions; only the generalized one uses beta.
 CONVENTIONS = ("generalized-dh", "standard-dh", "modified-dh")
+#: Probe positions from which :func:`probe_xyz` unrolls its joint loop whatever it is asked.
+UNROLL_FROM = 2048
 _LENGTH_FIELDS = frozenset({"a", "d"})
 
 
@@ -83,8 +86,11 @@ class Arm:
     convention : str
         One of :data:`CONVENTIONS`.
     unroll : bool
-        Compile the joint loop unrolled (see :func:`probe_xyz`): the same numbers, faster to
-        evaluate, slower to compile. Samplers use :meth:`unrolled`.
+        Compile the joint loop unrolled (see :func:`probe_xyz`), the default: the same numbers
+        as the rolled loop (:meth:`rolled`), a gradient 1.4x (1000 positions) to 4x (a vectorised
+        NUTS sampler) faster, slower to compile. The engines' programs that run a few times
+        per fit (least squares, exact Hessians, bounds, validation) compile :meth:`rolled`;
+        NUTS and a user's own sampler get the unrolled default.
     """
 
     nominal: np.ndarray
@@ -92,7 +98,7 @@ class Arm:
     tool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "arm"
     convention: str = "generalized-dh"
-    unroll: bool = False
+    unroll: bool = True
 
     def __post_init__(self):
         nominal = as_float64(self.nominal, f"{self.name}: joint table")
@@ -178,6 +184,11 @@ class Arm:
     def unrolled(self) -> Arm:
         """The same arm, its joint loop compiled unrolled (for many gradient evaluations: NUTS)."""
         return dataclasses.replace(self, unroll=True)
+
+    def rolled(self) -> Arm:
+        """The same arm, its joint loop a ``lax.scan`` (for exact Hessians: compiles ~4x faster
+        on 6 joints; unrolled anyway from :data:`UNROLL_FROM` positions)."""
+        return dataclasses.replace(self, unroll=False)
 
     def table(self, deviation):
         """Joint table ``nominal + deviation`` scattered into the free cells (eq. (4)).
@@ -273,12 +284,17 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", u
     parameters is a few scalar sines and elementwise products. This is the hot path of every
     likelihood and gradient evaluation (NUTS calls it ~10^5 times).
 
-    The joints are a ``lax.scan`` (one compiled link, whatever the number of joints): the
-    tracker model's exact Hessian (6 joints) compiles in ~2 s instead of ~7.5 s unrolled.
-    ``unroll=True`` unrolls it, whose gradient runs ~3x faster and compiles slower: what a
-    sampler wants (:meth:`Arm.unrolled`; both measured by benchmarks/bench_core.py).
+    The joints are a ``lax.scan``, compiled unrolled with ``unroll=True`` (an Arm's default)
+    or as one link with ``unroll=False`` (:meth:`Arm.rolled`): the tracker model's exact
+    Hessian (6 joints) compiles in 1.7 s rolled instead of 6.6 s unrolled, and a gradient runs
+    3x faster unrolled (benchmarks/bench_core.py), 4.4x inside a vectorised NUTS sampler. From
+    :data:`UNROLL_FROM` probe positions on, the loop is unrolled anyway: the scan's gradient
+    moves every tangent through memory once per joint, and costs 3.6x the unrolled one at 3000
+    positions, 7x at 10^5 (paper arm; at 1000 it is 1.4x), where compiling costs little beside
+    one evaluation.
     """
     batch = cos_eta.shape[:-1]
+    unroll = bool(unroll) or math.prod(batch) >= UNROLL_FROM
     if tool is None:
         start = (jnp.zeros(batch),) * 3
     else:
@@ -307,7 +323,7 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", u
 
     rows = tuple(table[::-1, k] for k in range(5))
     readings = (jnp.moveaxis(cos_eta, -1, 0)[::-1], jnp.moveaxis(sin_eta, -1, 0)[::-1])
-    (x, y, z), _ = lax.scan(link, start, (rows, *readings), unroll=bool(unroll))
+    (x, y, z), _ = lax.scan(link, start, (rows, *readings), unroll=unroll)
     return x, y, z
 
 

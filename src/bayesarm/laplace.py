@@ -69,7 +69,7 @@ def map_fn(model: Model, *, gtol: float = 1e-6, max_steps: int = 50):
 
 @functools.lru_cache(maxsize=16)
 def _map_program(model: Model):
-    return jax.jit(map_fn(model))
+    return jax.jit(map_fn(model.rolled()))  # a few Newton steps: compiled rolled
 
 
 def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Posterior:

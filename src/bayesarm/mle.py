@@ -124,7 +124,7 @@ def _mle_program(model: Model, max_steps: int):
             return profile(x, data), ok, steps
 
         return run
-    return jax.jit(mle_fn(model, max_steps=max_steps))
+    return jax.jit(mle_fn(model.rolled(), max_steps=max_steps))
 
 
 def information_cov(h, scale) -> tuple[np.ndarray | None, str]:

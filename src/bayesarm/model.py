@@ -256,9 +256,13 @@ class Model:
         return dataclasses.replace(self, arm=arm)
 
     def unrolled(self) -> Model:
-        """The same model, its kinematics compiled unrolled: ~3x faster per gradient, slower to
-        compile (what a sampler wants; benchmarks/bench_core.py)."""
+        """The same model, its kinematics compiled unrolled (the default: faster gradients)."""
         return self.with_arm(self.arm.unrolled())
+
+    def rolled(self) -> Model:
+        """The same model, its joint loop a ``lax.scan``: what exact Hessians are compiled with
+        (~4x faster to compile on 6 joints, as fast to run; benchmarks/bench_core.py)."""
+        return self.with_arm(self.arm.rolled())
 
     def describe(self) -> dict:
         return {
@@ -279,7 +283,11 @@ class CompiledModel(NamedTuple):
 
 @functools.lru_cache(maxsize=64)
 def compiled(model: Model) -> CompiledModel:
-    """Jitted log-likelihood, exact (gradient, Hessian), noise profile and predictions."""
+    """Jitted log-likelihood, exact (gradient, Hessian), noise profile and predictions, with the
+    joint loop rolled (:meth:`Model.rolled`): what the engines call a few times per fit, where
+    compiling dominates. (Many gradient evaluations, as a sampler makes, want the model's own
+    unrolled ``log_likelihood``.)"""
+    model = model.rolled()
     f = model.log_likelihood
     return CompiledModel(
         log_likelihood=jax.jit(f),

@@ -256,7 +256,7 @@ def fit_nuts(
     args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
     result = sample_nuts(
         rng_key,
-        _log_posterior_fn(model.unrolled()),
+        _log_posterior_fn(model.unrolled()),  # the default; a rolled model is unrolled here
         args,
         model.names,
         shift=fsbm.mean,

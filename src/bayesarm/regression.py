@@ -82,7 +82,9 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
 def least_squares_program(model: Model, max_steps: int = 200):
     """:func:`least_squares_fn`, jitted (cached by value of the model), with the residuals and
     their Jacobian in the non-noise parameters at the solution: ``(data, x0) -> (x, ok,
-    num_steps, residuals, jacobian)`` (one program for the regression and the MLE)."""
+    num_steps, residuals, jacobian)`` (one program for the regression and the MLE; compiled
+    with the joint loop rolled, :meth:`Model.rolled`)."""
+    model = model.rolled()
     fit = least_squares_fn(model, max_steps=max_steps)
     idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
 

@@ -38,6 +38,7 @@ _GTOL = 1e-6
 def _stages(model: Model):
     """The batched programs, each over ``observed`` values of a ``design``: the MLE's least
     squares, the exact gradient and Hessian, FSBM's moments, and the posterior mode."""
+    model = model.rolled()  # few evaluations per simulation: compiling dominates
     loglik = model.log_likelihood
     mle, mode = mle_fn(model), map_fn(model)
 
