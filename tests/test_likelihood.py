@@ -8,6 +8,7 @@ import scipy.stats
 
 from bayesarm import DataError, LengthTerm, Model, NumericalError, predicted_lengths
 from bayesarm.lengths import _distances
+from bayesarm.likelihood import gaussian_log_likelihood, gaussian_pointwise_log_likelihood
 
 from helpers import length_model, simulate_lengths, six_joint_arm
 
@@ -84,3 +85,20 @@ def test_fast_derivatives_equal_plain_autodiff_and_finite_differences(paper):
             (data.cos_a,),
             (jnp.ones_like(data.cos_a),),
         )
+
+
+@pytest.mark.parametrize("normalisation", ["gaussian", "paper"])
+def test_pointwise_log_likelihood_sums_to_the_log_likelihood(normalisation):
+    """Per value (what PSIS-LOO reads from posterior.nc), summing to the closed form; for the
+    gaussian normalisation each is the normal log density."""
+    rng = np.random.default_rng(5)
+    residuals = (jnp.asarray(rng.normal(size=7) * 1e-3), jnp.asarray(rng.normal(size=(4,)) * 1e-3))
+    lam = np.log(1.3e-3)
+    pointwise = gaussian_pointwise_log_likelihood(residuals, lam, normalisation)
+    total = sum(float(jnp.sum(v)) for v in pointwise)
+    assert total == pytest.approx(
+        float(gaussian_log_likelihood(residuals, lam, normalisation)), rel=1e-13
+    )
+    if normalisation == "gaussian":
+        expected = scipy.stats.norm.logpdf(np.asarray(residuals[0]), scale=np.exp(lam))
+        np.testing.assert_allclose(np.asarray(pointwise[0]), expected, rtol=1e-13)
