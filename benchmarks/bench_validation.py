@@ -31,7 +31,7 @@ from pathlib import Path
 
 from bayesarm import PointData
 from bayesarm.datasets.simulate import TRACKER_BASE, TRACKER_TRUE_DEVIATION, simulate_points
-from bayesarm.files import write_outputs
+from bayesarm.files import write_results
 from bayesarm.report import format_validation, render_validation
 from bayesarm.validation import Problem, load_problem, validate
 from common import RESULTS, write_result
@@ -104,7 +104,7 @@ def main() -> None:
             runs[label] = {"wall_seconds": seconds, "summary": json.loads(files["validation.json"])}
             if label in FIGURES:
                 folder = FIGURES[label] + ("_quick" if args.quick else "")
-                write_outputs(RESULTS / folder, files)
+                write_results(RESULTS / folder, files)
             save(name, runs, merge=bool(only))  # after every run: a cut-off run keeps the rest
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -85,6 +85,7 @@ def test_tracker_outputs_and_the_exported_arm_reload(tracker_run, tmp_path):
     out, rep = tracker_run
     # No prior figure: the prior does not know where the tracker stands.
     assert {p.name for p in out.iterdir()} == {
+        ".bayesarm-results.json",
         "report.json",
         "calibrated_arm.toml",
         "regression_points.png",

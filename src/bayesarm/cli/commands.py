@@ -13,7 +13,7 @@ import time
 import traceback
 
 from bayesarm.cli.parser import build_parser
-from bayesarm.files import write_outputs
+from bayesarm.files import check_output_folder, write_results
 
 __all__ = ["EXIT_DATA", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_NUMERICAL", "main"]
 
@@ -41,7 +41,7 @@ def _validate(args) -> int:
         num_samples=args.draws,
         progress=not args.no_progress,
     )
-    written = write_outputs(args.out, render_validation(result))
+    written = write_results(args.out, render_validation(result))
     print(format_validation(result))
     print(
         f"wrote {', '.join(p.name for p in written)} to {args.out} "
@@ -61,7 +61,7 @@ def _identify(args) -> int:
     ident = identifiability(dataset, names)
     advice = free_set_advice(dataset, ident)
     report = {**ident.to_dict(), "free_set": advice}
-    write_outputs(args.out, {"identify.json": (json.dumps(report, indent=2) + "\n").encode()})
+    write_results(args.out, {"identify.json": (json.dumps(report, indent=2) + "\n").encode()})
     s = ident.singular_values / ident.singular_values[0]
     print(
         f"{len(ident.names)} parameters, rank {ident.rank} (relative singular values "
@@ -137,7 +137,7 @@ def _calibrate(args) -> int:
     )
     sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
     files = render_calibration(cal, sensitivity=sens)
-    written = write_outputs(args.out, files)
+    written = write_results(args.out, files)
     print(format_summary(cal))
     for note in cal.warnings:
         print(f"bayesarm: warning: {note}", file=sys.stderr)
@@ -167,7 +167,7 @@ def _compare(args) -> int:
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )
-    written = write_outputs(args.out, render_comparison(comp))
+    written = write_results(args.out, render_comparison(comp))
     print(format_comparison(comp))
     print(
         f"wrote {', '.join(p.name for p in written)} to {args.out} "
@@ -190,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         if args.command != "init":
+            check_output_folder(args.out)  # before any fit: refused now, not after minutes
             from bayesarm.compilation import enable_compilation_cache
 
             enable_compilation_cache()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from bayesarm.datasets.bundled import BUNDLED
 from bayesarm.errors import DataError
-from bayesarm.files import write_outputs
+from bayesarm.files import write_files
 from bayesarm.kinematics import FIELDS, Arm
 
 __all__ = ["arm_to_toml", "write_template"]
@@ -73,4 +73,4 @@ def write_template(folder: str | Path, example: str = "paper") -> list[Path]:
         raise FileExistsError(f"{out}: {', '.join(existing)} already exist; not overwritten")
     files = {n: (source / n).read_bytes() for n in names}
     files["dataset.toml"] = _TEMPLATE_HEADER.encode() + files["dataset.toml"]
-    return write_outputs(out, files)
+    return write_files(out, files)
