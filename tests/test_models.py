@@ -311,3 +311,21 @@ def test_validation_runs_on_every_model(case):
     for key in case.model.keys:
         c = s["coverage"][key]["0.95"]
         assert c["lo"] <= 0.95 <= c["hi"], (key, c)
+
+
+def test_too_few_measurements_are_refused_before_any_fit(case):
+    """Fewer values than fitted parameters (or than a placement's own): one clear DataError
+    from every fit from data alone, not a failure inside the optimiser."""
+    few = {k: jax.tree_util.tree_map(lambda a: a[:2], d) for k, d in case.data.items()}
+    for fit in (fit_mle, fit_regression):
+        if fit is fit_regression and not case.model.single_noise:
+            continue
+        with pytest.raises(DataError, match=r"fitted parameters|its placement"):
+            fit(case.model, few)
+    with pytest.raises(DataError, match=r"design: .*(fitted parameters|its placement)"):
+        Problem(case.kind, case.model, few, case.held, case.prior)
+    if "points" in case.model.keys and "lengths" in case.model.keys:
+        # Enough values in all, but two points cannot fix the base and leave residuals.
+        two_points = {**case.data, "points": few["points"]}
+        with pytest.raises(DataError, match=r"6 coordinate values cannot fix the 6 parameters"):
+            fit_mle(case.model, two_points)

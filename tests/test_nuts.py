@@ -154,3 +154,18 @@ def test_disagreeing_chains_fail_rhat():
     assert not diag["trustworthy"]
     assert any(p.startswith("R-hat") and "chains disagree" in p for p in diag["problems"])
     assert diag["divergences"] is None  # no sampler statistics given
+
+
+def test_a_single_chain_is_never_trustworthy(linear_gaussian):
+    one = linear_gaussian["nuts"]
+    single = Posterior(
+        names=one.names,
+        mean=one.mean,
+        draws=one.draws[:1],
+        engine="nuts",
+        diagnostics={
+            "sample_stats": {k: v[:1] for k, v in one.diagnostics["sample_stats"].items()}
+        },
+    )
+    diag = mcmc_diagnostics(single)
+    assert not diag["trustworthy"] and any("one chain" in p for p in diag["problems"])

@@ -116,7 +116,13 @@ def test_mixed_lengths_and_points_add_information(truth, points_only):
 def test_too_few_points_for_the_base_is_a_clear_error(truth):
     arm, deviation = truth
     points = _simulate_points(arm, deviation, 2, seed=5)
-    with pytest.raises(DataError, match="at least 3 non-collinear"):
+    with pytest.raises(DataError, match="6 coordinate values for 15 fitted parameters"):
         fit_mle(point_model(arm), {"points": points})
+    # Enough values, but all at one probe position: nothing places the instrument.
+    same = PointData.from_arrays(
+        np.repeat(np.asarray(points.angles[:1]), 8, 0), np.repeat(np.asarray(points.xyz[:1]), 8, 0)
+    )
+    with pytest.raises(DataError, match="at least 3 non-collinear"):
+        fit_mle(point_model(arm), {"points": same})
     with pytest.raises(DataError, match=r"\(n, 3\)"):
         PointData.from_arrays(np.zeros((4, 6)), np.zeros((4, 2)))

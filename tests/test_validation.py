@@ -347,3 +347,17 @@ def test_ctrl_c_is_one_line_and_says_how_to_resume(monkeypatch, tmp_path, capsys
     assert main(["validate", "--engines", "nuts", "--out", str(tmp_path)]) == 130
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "rerun the same command to resume" in err
+
+
+@pytest.mark.parametrize("seed", [2**64, -1, 1.5, True])
+def test_a_seed_out_of_range_is_refused(paper_problem, seed):
+    with pytest.raises(DataError, match=r"seed must be an integer in \[0, 2\^31\)"):
+        validate(paper_problem, engines=("fsbm",), num_simulations=4, seed=seed)
+
+
+def test_cli_refuses_a_huge_seed(capsys):
+    from bayesarm.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["validate", "--seed", str(2**70), "--out", "x"])
+    assert exc.value.code == 2 and "expected an integer in [0, 2^31)" in capsys.readouterr().err

@@ -72,7 +72,9 @@ def mcmc_diagnostics(posterior: Posterior) -> dict:
     else:
         out["divergences"] = None
     out["seconds"] = posterior.diagnostics.get("seconds")
-    if not np.isfinite(out["rhat_max"]) or out["rhat_max"] > RHAT_MAX:
+    if posterior.draws.shape[0] < 2:
+        problems.append("one chain: R-hat cannot check convergence (run at least 2 chains)")
+    elif not np.isfinite(out["rhat_max"]) or out["rhat_max"] > RHAT_MAX:
         worst = max(
             out["rhat"], key=lambda n: out["rhat"][n] if np.isfinite(out["rhat"][n]) else np.inf
         )

@@ -13,7 +13,14 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-__all__ = ["BayesarmError", "DataError", "NumericalError", "as_float64", "require_x64"]
+__all__ = [
+    "BayesarmError",
+    "DataError",
+    "NumericalError",
+    "as_float64",
+    "check_seed",
+    "require_x64",
+]
 
 
 class BayesarmError(Exception):
@@ -58,3 +65,10 @@ def as_float64(value, name: str) -> np.ndarray:
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise DataError(f"{name}: non-finite value at index {tuple(int(i) for i in bad)}")
     return arr
+
+
+def check_seed(seed) -> int:
+    """A random seed as an int in [0, 2^31) (what a JAX PRNG key takes), else a DataError."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**31:
+        raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+    return int(seed)

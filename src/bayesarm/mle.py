@@ -171,6 +171,7 @@ def fit_mle(
         If a solver fails, a value is not finite, or the gradient is above tolerance.
     """
     data = model.check_data(data)
+    model.check_enough(data)
     x0 = model.starting_point(data, init)
     start = time.perf_counter()
     x, ok, steps = _mle_program(model, int(max_steps))(data, jnp.asarray(x0))

@@ -146,6 +146,32 @@ class Model:
                 raise DataError(f"{where}: {err}") from None
         return {k: data[k] for k in self.keys}
 
+    def check_enough(self, data, where: str = "data") -> None:
+        """Raise DataError unless ``data`` (checked) can determine the parameters without a
+        prior: more measured values than fitted (non-noise) parameters, and every kind more
+        values than the placement parameters only it reads (a noise level needs residuals).
+        What a fit from data alone (regression, MLE, FSBM at the MLE) needs; NUTS and the prior
+        do not."""
+        counts = self.num_values(data)
+        fitted = self.layout.of_kind("kinematic", "placement")
+        p = sum(len(b.names) for b in fitted)
+        n = sum(counts.values())
+        what = ", ".join(f"{counts[t.key]} {t.quantity} values" for t in self.terms)
+        if n <= p:
+            raise DataError(
+                f"{where}: {what} for {p} fitted parameters; a fit needs more than {p} values "
+                f"(and several per parameter for honest bounds): measure more, or free fewer "
+                "parameters"
+            )
+        for t in self.terms:
+            own = sum(len(b.names) for b in t.placement_blocks(self.arm))
+            if own and counts[t.key] <= own:
+                raise DataError(
+                    f"{where}: {counts[t.key]} {t.quantity} values cannot fix the {own} "
+                    f"parameters of its placement and leave residuals for its noise level "
+                    f"({t.noise}); more than {own} are needed"
+                )
+
     def observed(self, data) -> dict:
         return {t.key: t.observed(data[t.key]) for t in self.terms}
 

@@ -12,11 +12,9 @@ import dataclasses
 import functools
 import math
 
-import numpy as np
-
 from bayesarm.bounds import Prediction, predict
 from bayesarm.dataset import SPLITS, Dataset
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, check_seed
 from bayesarm.fsbm import check_prior, fit_fsbm
 from bayesarm.mle import fit_mle
 from bayesarm.model import Model, model_for
@@ -251,8 +249,7 @@ def compare(
     from bayesarm.diagnostics import mcmc_diagnostics
     from bayesarm.nuts import fit_nuts, posterior_log_density_fn
 
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**31:
-        raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+    seed = check_seed(seed)
     cal = calibrate(dataset, normalisation=normalisation, k=k, **prior_overrides)
     keys = jax.random.split(jax.random.PRNGKey(int(seed)), 4)
     options = dict(

@@ -148,6 +148,7 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
             "use the MLE, which weighs each kind by its estimated noise"
         )
     data = model.check_data(data)
+    model.check_enough(data)
     x0 = model.starting_point(data, init)
     start = time.perf_counter()
     program = least_squares_program(model, int(max_steps))

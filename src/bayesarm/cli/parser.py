@@ -27,6 +27,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value < 2**31:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2^31), got {text}")
+    return value
+
+
 def _add_common(cmd: argparse.ArgumentParser) -> None:
     cmd.add_argument(
         "dataset",
@@ -98,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--chains", type=_positive_int, default=4)
     cmp.add_argument("--warmup", type=_positive_int, default=1000)
     cmp.add_argument("--draws", type=_positive_int, default=1000)
-    cmp.add_argument("--seed", type=int, default=0)
+    cmp.add_argument("--seed", type=_seed, default=0)
     cmp.add_argument(
         "--diagonal-mass",
         action="store_true",
@@ -168,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="gaussian",
         help="likelihood the engines fit with; data are always simulated from the gaussian one",
     )
-    val.add_argument("--seed", type=int, default=0)
+    val.add_argument("--seed", type=_seed, default=0)
     val.add_argument(
         "--rank-draws",
         type=_positive_int,

@@ -56,6 +56,7 @@ class Problem:
 
     def __post_init__(self):
         object.__setattr__(self, "design", self.model.check_data(self.design, "design"))
+        self.model.check_enough(self.design, "design")
         object.__setattr__(self, "held_out", self.model.check_data(self.held_out, "held-out"))
         if self.prior.names != self.model.names:
             raise DataError(f"the prior is over {self.prior.names}, the model's {self.model.names}")

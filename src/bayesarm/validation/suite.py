@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesarm.errors import DataError, require_x64
+from bayesarm.errors import DataError, check_seed, require_x64
 from bayesarm.likelihood import NORMALISATIONS
 from bayesarm.validation.gaussian import GAUSSIAN_ENGINES, LEVELS, run_gaussian
 from bayesarm.validation.nuts_tasks import run_nuts
@@ -137,6 +137,7 @@ def validate(
             f"num_rank_draws + 1 must be a multiple of {ECDF_POINTS} (e.g. 99, 199), got "
             f"{num_rank_draws}"
         )
+    seed = check_seed(seed)
     if "nuts" in engines and out is None:
         raise DataError("validating NUTS needs an output folder (its per-simulation results)")
     if "nuts" in engines and num_chains < 2:
