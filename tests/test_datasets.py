@@ -205,3 +205,58 @@ def test_verification_pairs(tmp_path):
     )
     with pytest.raises(DataError, match=r"verification pair \[1, 9\] is not two artifact holes"):
         load_dataset(bad)
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    """Spreadsheets save UTF-8 with a BOM; every file reads the same with one."""
+    folder = copy_paper_dataset(tmp_path / "ds")
+    for name in ("dataset.toml", "artifact.csv", "readings.csv"):
+        path = folder / name
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    ds = load_dataset(folder)
+    np.testing.assert_array_equal(ds.lengths().length, load_dataset("paper").lengths().length)
+
+
+@pytest.mark.parametrize("name", ["dataset.toml", "readings.csv"])
+def test_non_utf8_text_is_named(tmp_path, name):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    path = folder / name
+    text = path.read_text()
+    # A Latin-1 degree sign in a comment / a header, as an old editor would save it.
+    path.write_bytes(
+        ("# angles in \u00b0\n" if name.endswith(".toml") else "").encode("latin-1")
+        + text.replace("configuration", "configuration\u00b0", 1).encode("latin-1")
+    )
+    with pytest.raises(DataError, match=rf"{name}: not UTF-8 text \(byte \d+: b'\\xb0"):
+        load_dataset(folder)
+
+
+def _without_section(toml: str, section: str) -> str:
+    start = toml.index(f"[{section}]")
+    end = toml.find("\n[", start + 1)
+    return toml[:start] + (toml[end + 1 :] if end >= 0 else "")
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (
+            lambda t: "prior = [1, 2]\n" + _without_section(t, "prior"),
+            "prior must be a table",
+        ),
+        (
+            lambda t: t.replace('file = "artifact.csv"', "file = 5", 1),
+            r"\[artifact\] file must be a file name",
+        ),
+        (
+            lambda t: t.replace('file = "artifact.csv"', 'file = ["a.csv"]', 1),
+            r"\[artifact\] file must be a file name",
+        ),
+    ],
+)
+def test_wrong_toml_types_are_named(tmp_path, edit, message):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    path = folder / "dataset.toml"
+    path.write_text(edit(path.read_text()))
+    with pytest.raises(DataError, match=message):
+        load_dataset(folder)

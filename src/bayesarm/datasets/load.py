@@ -28,7 +28,6 @@ and sigma_points_halfrange_mm (noise of one coordinate): each kind's prior setti
 
 from __future__ import annotations
 
-import csv
 import math
 import tomllib
 from pathlib import Path
@@ -38,6 +37,7 @@ import numpy as np
 from bayesarm.data import PointData
 from bayesarm.dataset import Dataset
 from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
+from bayesarm.datasets.text import read_csv, read_text
 from bayesarm.errors import DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 from bayesarm.model import KINDS
@@ -89,43 +89,6 @@ def _number(value, where: str) -> float:
     return float(value)
 
 
-def _read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dict]:
-    """Rows of a CSV file with exactly these columns, numbers parsed, errors with row/column."""
-    if not path.is_file():
-        raise DataError(f"{path}: file not found")
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DataError(f"{path}: file is empty; expected header {','.join(columns)}") from None
-        if header != columns:
-            raise DataError(f"{path}: header is {','.join(header)}; expected {','.join(columns)}")
-        rows = []
-        for lineno, raw in enumerate(reader, start=2):
-            if not raw or all(not c.strip() for c in raw):
-                continue
-            if len(raw) != len(columns):
-                raise DataError(f"{path}, row {lineno}: {len(raw)} values, expected {len(columns)}")
-            row = {}
-            for col, text in zip(columns, raw, strict=True):
-                text = text.strip()
-                try:
-                    value = int(text) if col in int_columns else float(text)
-                except ValueError:
-                    kind = "an integer" if col in int_columns else "a number"
-                    raise DataError(
-                        f"{path}, row {lineno}, column {col}: {text!r} is not {kind}"
-                    ) from None
-                if not math.isfinite(value):
-                    raise DataError(f"{path}, row {lineno}, column {col}: {text} is not finite")
-                row[col] = value
-            rows.append(row)
-    if not rows:
-        raise DataError(f"{path}: no data rows")
-    return rows
-
-
 def _check_radians(path: Path, lineno: int, row: dict, qcols: list[str], key: str) -> None:
     for q in qcols:
         if abs(row[q]) > 2 * math.pi + 1e-9:
@@ -149,7 +112,7 @@ def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
     art = spec["artifact"]
     art_path = folder / art.get("file", "artifact.csv")
     to_m = _unit(art, "unit", _LENGTH_UNITS, "m", f"{where}: [artifact]")
-    rows = _read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
+    rows = read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
     hole_ids = np.array([r["hole"] for r in rows])
     holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
     seen = set()
@@ -164,7 +127,7 @@ def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
     rd_path = folder / rd.get("file", "readings.csv")
     to_rad = _unit(rd, "unit", _ANGLE_UNITS, "rad", f"{where}: [readings]")
     qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
-    rows = _read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
+    rows = read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
     seen = {}
     for lineno, r in enumerate(rows, start=2):
         if r["hole"] not in set(hole_ids.tolist()):
@@ -205,7 +168,7 @@ def _load_points(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
     to_m = _unit(pts, "unit", _LENGTH_UNITS, "m", f"{where}: [points]")
     to_rad = _unit(pts, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [points]")
     qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
-    rows = _read_csv(path, ["point", "x", "y", "z", *qcols], {"point"})
+    rows = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"})
     seen = {}
     for lineno, r in enumerate(rows, start=2):
         if r["point"] in seen:
@@ -323,20 +286,36 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         )
     folder = toml_path.parent
     try:
-        spec = tomllib.loads(toml_path.read_text())
+        spec = tomllib.loads(read_text(toml_path))
     except tomllib.TOMLDecodeError as err:
         raise DataError(f"{toml_path}: not valid TOML ({err})") from None
     where = str(toml_path)
     _check_keys(spec, "", where)
+    for section in ("arm", "prior", "artifact", "readings", "points", "split"):
+        if section in spec and not isinstance(spec[section], dict):
+            raise DataError(
+                f"{where}: {section} must be a table ([{section}] with keys), got "
+                f"{type(spec[section]).__name__} {spec[section]!r}"
+            )
+    for section in ("artifact", "readings", "points"):
+        value = spec.get(section, {}).get("file")
+        if value is not None and not isinstance(value, str):
+            raise DataError(
+                f"{where}: [{section}] file must be a file name (a string), got {value!r}"
+            )
     for section in ("prior", "artifact", "readings", "points", "split"):
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
-        arm_path = folder / str(arm_spec["file"])
+        if not isinstance(arm_spec["file"], str):
+            raise DataError(
+                f"{where}: [arm] file must be a file name (a string), got {arm_spec['file']!r}"
+            )
+        arm_path = folder / arm_spec["file"]
         if not arm_path.is_file():
             raise DataError(f"{where}: [arm] file {arm_spec['file']!r} not found")
         try:
-            arm_spec = tomllib.loads(arm_path.read_text()).get("arm")
+            arm_spec = tomllib.loads(read_text(arm_path)).get("arm")
         except tomllib.TOMLDecodeError as err:
             raise DataError(f"{arm_path}: not valid TOML ({err})") from None
         if not isinstance(arm_spec, dict):
