@@ -45,19 +45,21 @@ SAMPLE_STATS = {
     "accept_prob": "acceptance_rate",
     "lp": "lp",
 }
-_SETTINGS = ("num_chains", "num_warmup", "num_samples", "dense_mass", "max_tree_depth",
-             "target_accept_prob", "seconds")  # fmt: skip
+#: Sampler settings kept in the file's attributes.
+_SETTINGS = (
+    "num_chains",
+    "num_warmup",
+    "num_samples",
+    "dense_mass",
+    "max_tree_depth",
+    "target_accept_prob",
+    "seconds",
+)
 
 
 @functools.lru_cache(maxsize=16)
 def _pointwise_fn(model):
     return jax.jit(jax.vmap(model.pointwise_log_likelihood, in_axes=(0, None)))
-
-
-def _per_measurement(term, values) -> np.ndarray:
-    """Per-component arrays (..., n) -> (..., n) for a scalar kind, (..., n, c) otherwise."""
-    arrays = [np.asarray(v) for v in values]
-    return arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
 
 
 def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None, seed: int = 0):
@@ -82,11 +84,9 @@ def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None
         pointwise = _pointwise_fn(model)(flat, data)
         groups["log_likelihood"], groups["observed_data"] = {}, {}
         for term in model.terms:
-            values = _per_measurement(term, pointwise[term.key])
+            values = term.flat(pointwise[term.key])
             groups["log_likelihood"][term.key] = values.reshape(chains, num, *values.shape[1:])
-            groups["observed_data"][term.key] = _per_measurement(
-                term, term.observed(data[term.key])
-            )
+            groups["observed_data"][term.key] = term.flat(term.observed(data[term.key]))
             dims[term.key] = [term.dim] + (["coordinate"] if len(term.components) > 1 else [])
             coords[term.dim] = term.ids(data[term.key])
             if len(term.components) > 1:
@@ -200,8 +200,8 @@ def load_draws(path, simulation: int | None = None) -> Posterior:
     draws = np.stack([np.asarray(post[n].transpose("chain", "draw").values) for n in names], -1)
     layout = None
     if "layout" in attrs:
-        layout = Layout(tuple(Block(n, tuple(ns), k, tuple(u)) for n, ns, k, u in
-                              json.loads(attrs["layout"])))  # fmt: skip
+        blocks = json.loads(attrs["layout"])  # [name, names, kind, units] per block
+        layout = Layout(tuple(Block(*block) for block in blocks))
     diagnostics = json.loads(attrs.get("sampler", "{}"))
     if stats is not None:
         back = {v: k for k, v in SAMPLE_STATS.items()}

@@ -29,12 +29,18 @@ MARKER = ".bayesarm-results.json"
 RESUMABLE = ("tasks",)
 
 
+def _umask() -> int:
+    """The process's umask (reading it means setting it: set it back at once)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
 def write_atomic(path: str | Path, content: bytes) -> Path:
     """Write ``content`` to ``path`` atomically (temporary sibling, then rename), with the
     permissions a plain write would give under the current umask."""
     path = Path(path)
-    umask = os.umask(0)
-    os.umask(umask)
+    umask = _umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -98,9 +104,7 @@ def write_results(out_dir, files: dict[str, bytes]) -> list[Path]:
     moved: list[str] = []
     previous = None  # where the earlier result set waits while the new one moves in
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o777 & ~umask)
+        os.chmod(tmp, 0o777 & ~_umask())
         for name, content in files.items():
             (tmp / name).write_bytes(content)
         (tmp / MARKER).write_text(json.dumps({"files": sorted(files)}, indent=2) + "\n")
