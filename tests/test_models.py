@@ -4,7 +4,8 @@ As jaxlie runs one group test over every group, these tests take the model as a 
 never ask which it is: the log-likelihood against an independent computation, simulation,
 the starting point, regression (or its refusal), MLE, FSBM, Laplace, NUTS, predictions,
 identifiability and the validation suite. Small problems: the paper's 3-joint arm, simulated
-lengths (1 um noise) and tracker points (20 um) with a known truth.
+lengths (1.5 mm noise; or, under the seating error model, 1 mm per seating coordinate and
+50 um per length) and tracker points (20 um) with a known truth.
 """
 
 import jax
@@ -21,6 +22,7 @@ from bayesarm import (
     Model,
     PointData,
     PointTerm,
+    SeatingLengthTerm,
     _arviz,
     fit_fsbm,
     fit_laplace_map,
@@ -41,11 +43,18 @@ from bayesarm.validation import Problem, validate
 
 from helpers import NUTS_SHORT, reference_fk
 
-MODELS = ("lengths", "points", "mixed")
+MODELS = (
+    "lengths",
+    "points",
+    "mixed",
+    "seating",
+    pytest.param("seating-mixed", marks=pytest.mark.slow),
+)
 BASE = np.r_[Rotation.from_euler("xyz", [10, -20, 135], degrees=True).as_rotvec(), 1.5, -0.7, 0.2]
 #: Noise of the simulated measurements: the paper's lengths (its noise level, ~1.5 mm) and
-#: tracker points at 20 um.
+#: tracker points at 20 um; per seating coordinate 1 mm and per length 50 um (seating model).
 LENGTH_NOISE, POINT_NOISE = 1.5e-3, 20e-6
+SEATING_NOISE, OWN_NOISE = 1e-3, 50e-6
 POINT_PRIOR = dict(sigma_points_mm=0.02, sigma_points_halfrange_mm=0.01)
 
 
@@ -57,8 +66,14 @@ class Case:
     def __init__(self, kind: str):
         paper = bayesarm.paper_dataset()
         self.kind = kind
-        terms = {"lengths": (LengthTerm(),), "points": (PointTerm(),)}
-        self.model = Model(paper.arm, terms.get(kind, (LengthTerm(), PointTerm())))
+        terms = {
+            "lengths": (LengthTerm(),),
+            "points": (PointTerm(),),
+            "mixed": (LengthTerm(), PointTerm()),
+            "seating": (SeatingLengthTerm(),),
+            "seating-mixed": (SeatingLengthTerm(), PointTerm()),
+        }
+        self.model = Model(paper.arm, terms[kind])
         keys = self.model.keys
         declared = {**paper.prior_settings, **POINT_PRIOR}
         self.settings = {k: v for k, v in declared.items() if k in prior_settings_keys(self.model)}
@@ -67,6 +82,8 @@ class Case:
         sd = self.prior.to_posterior().block("deviation").sd
         self.deviation = sd * rng.standard_normal(self.model.arm.num_free)
         noise = {"lambda": np.log(LENGTH_NOISE), "lambda_points": np.log(POINT_NOISE)}
+        if kind.startswith("seating"):
+            noise["lambda"] = np.log([OWN_NOISE, SEATING_NOISE])
         blocks = {"deviation": self.deviation, "base": BASE, **noise}
         self.truth = self.model.layout.join(
             {b.name: blocks[b.name] for b in self.model.layout.blocks}
@@ -78,7 +95,7 @@ class Case:
                 paper.arm, self.deviation, BASE, 40 if seed == 1 else 20, POINT_NOISE, seed=seed
             )
             design["points"] = PointData.from_arrays(q, xyz)
-            design = {k: design[k] for k in keys}
+            design = self.model.check_data({k: design[k] for k in keys})
             sim = self.model.simulate(jax.random.PRNGKey(seed), jnp.asarray(self.truth), design)
             store.update(sim if "lengths" in keys else design)
             if "points" in keys:  # the points keep the independent 4x4-transform simulation
@@ -96,13 +113,33 @@ def fitted(case):
     return mle, fit_fsbm(case.model, case.data, case.prior, mle=mle)
 
 
-def test_log_likelihood_is_the_normal_density_of_independent_residuals(case):
-    """Against residuals from the independent 4x4-transform kinematics (pytransform3d)."""
+def _seating_covariance(data, own_sd, seat_sd):
+    """Every configuration's Sigma_c = seat_sd^2 B B^T + own_sd^2 I, B built row by row from the
+    seatings and the hole-to-hole unit vectors (independently of bayesarm.seating)."""
+    config, seats = np.asarray(data.config), np.c_[data.seat_a, data.seat_b]
+    u = np.asarray(data.direction)
+    out = {}
+    for c in np.unique(config):
+        rows = np.flatnonzero(config == c)
+        ids = np.unique(seats[rows])
+        b = np.zeros((rows.size, 3 * ids.size))
+        for i, r in enumerate(rows):
+            ia, ib = np.searchsorted(ids, seats[r])
+            b[i, 3 * ia : 3 * ia + 3] += u[r]
+            b[i, 3 * ib : 3 * ib + 3] -= u[r]
+        out[c] = (rows, seat_sd**2 * b @ b.T + own_sd**2 * np.eye(rows.size))
+    return out
+
+
+def test_log_likelihood_is_the_normal_density_of_the_residuals(case):
+    """Against residuals from the independent 4x4-transform kinematics (pytransform3d), and for
+    seating errors a dense normal density per configuration."""
     x = case.truth + 1e-4 * np.random.default_rng(3).standard_normal(case.model.num_params)
     params = case.model.split(x)
     table = np.asarray(case.model.arm.table(params["deviation"]))
     expected = 0.0
     for key, data in case.data.items():
+        term = case.model.term(key)
         if key == "lengths":
             a = np.array([reference_fk(table, q)[:3, 3] for q in np.asarray(data.angles_a)])
             b = np.array([reference_fk(table, q)[:3, 3] for q in np.asarray(data.angles_b)])
@@ -113,19 +150,28 @@ def test_log_likelihood_is_the_normal_density_of_independent_residuals(case):
             rot = Rotation.from_rotvec(params["base"][:3]).as_matrix()
             resid = np.asarray(data.xyz) - (p @ rot.T + params["base"][3:])
             sd = np.exp(params["lambda_points"][0])
-        expected += scipy.stats.norm.logpdf(resid, scale=sd).sum()
+        if term.error_model == "seating":
+            own = np.hypot(term.floor_mm * 1e-3, np.exp(params["lambda"][0]))
+            for rows, cov in _seating_covariance(data, own, np.exp(params["lambda"][1])).values():
+                expected += scipy.stats.multivariate_normal(cov=cov).logpdf(resid[rows])
+        else:
+            expected += scipy.stats.norm.logpdf(resid, scale=sd).sum()
     got = float(compiled(case.model).log_likelihood(jnp.asarray(x), case.data))
     assert got == pytest.approx(expected, rel=1e-10)
 
 
 def test_simulation_draws_each_kind_at_its_noise(case):
+    """Residuals of simulated data at the truth, whitened by the error model, are standard
+    normal (the seating model simulates exactly, the whitening is linearised: the difference is
+    second order, ~ sigma_p / L ~ 1e-3 here)."""
     sim = case.model.simulate(jax.random.PRNGKey(0), jnp.asarray(case.truth), case.data)
-    resid = case.model.residuals(jnp.asarray(case.truth), sim)
+    white = case.model.whitened_residuals(jnp.asarray(case.truth), sim)
     for term in case.model.terms:
-        r = np.concatenate([np.asarray(v) for v in resid[term.key]])
-        noise = np.exp(case.truth[case.model.names.index(term.noise)])
-        # The sample sd of n normal values lies within 4 of its standard errors sd / sqrt(2n).
-        assert np.std(r) == pytest.approx(noise, rel=4 / np.sqrt(2 * r.size))
+        r = np.concatenate([np.asarray(v) for v in white[term.key]])
+        r = r[r != 0.0]  # padding
+        # The sample sd of n normal values lies within 4 of its standard errors 1 / sqrt(2n).
+        assert np.std(r) == pytest.approx(1.0, rel=4 / np.sqrt(2 * r.size))
+        assert abs(np.mean(r)) < 4 / np.sqrt(r.size)
 
 
 def test_initial_point_places_the_instrument_and_profiles_the_noise(case):
@@ -134,10 +180,12 @@ def test_initial_point_places_the_instrument_and_profiles_the_noise(case):
     assert np.all(blocks["deviation"] == 0)
     if "base" in blocks:  # Kabsch on the nominal arm: within the nominal arm's error (mm)
         np.testing.assert_allclose(blocks["base"][3:], BASE[3:], atol=0.02)
-    resid = case.model.residuals(jnp.asarray(x0), case.data)
-    for term in case.model.terms:
-        r = np.concatenate([np.asarray(v) for v in resid[term.key]])
-        assert np.exp(blocks[term.noise][0]) == pytest.approx(np.sqrt(np.mean(r**2)), rel=1e-10)
+    # Every noise level at its maximum given the rest: a zero gradient (scaled by curvature).
+    g, h = compiled(case.model).grad_hessian(jnp.asarray(x0), case.data)
+    noise = case.model.layout.kind_indices("noise")
+    g, h = np.asarray(g)[noise], np.asarray(h)[np.ix_(noise, noise)]
+    assert np.linalg.eigvalsh(-h)[0] > 0
+    assert np.max(np.abs(g / np.sqrt(-np.diag(h)))) < 1e-6
 
 
 def test_regression_or_a_clear_refusal(case):
@@ -223,11 +271,12 @@ def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, n
     observed = _arviz.group(idata, "observed_data")
     total = 0.0
     for term in case.model.terms:
-        values = pointwise[term.key].isel(chain=1, draw=7)
-        assert values.dims[0] == term.dim and values.shape[0] == term.num_measurements(
-            case.data[term.key]
-        )
-        assert len(set(values[term.dim].values.tolist())) == values.shape[0]  # unique ids
+        units = term.pointwise_dim or term.dim
+        name = term.key if term.pointwise_dim is None else f"{term.key}_{units}"
+        values = pointwise[name].isel(chain=1, draw=7)
+        assert values.dims[0] == units
+        assert values.shape[0] == len(term.pointwise_ids(case.data[term.key]))
+        assert len(set(values[units].values.tolist())) == values.shape[0]  # unique ids
         total += float(values.sum())
         flat = term.flat(term.observed(case.data[term.key]))
         np.testing.assert_array_equal(observed[term.key].values, flat)
@@ -260,13 +309,20 @@ def test_predictions_of_held_out_measurements_hold(case, fitted):
         np.testing.assert_allclose(pred.s3, preds[key].s3, rtol=5 * np.sqrt(2 / 4000))
 
 
+def _head(data, n):
+    """The first ``n`` measurements (a design's derived structure dropped, to be rebuilt)."""
+    if getattr(data, "seatings", None) is not None:
+        data = data._replace(seatings=None)
+    return jax.tree_util.tree_map(lambda a: a[:n], data)
+
+
 def test_predictive_covariance_of_new_measurements(case, fitted):
     """The full first-order covariance: its diagonal is eq. (27)'s sd^2, and its parameter part
     is the covariance of the predictions over draws from the Gaussian (Monte Carlo)."""
     from bayesarm.bounds import predictive_covariance
 
     _, fsbm = fitted
-    held = {k: jax.tree_util.tree_map(lambda a: a[:5], v) for k, v in case.held.items()}
+    held = case.model.check_data({k: _head(v, 12) for k, v in case.held.items()})
     cov = predictive_covariance(case.model, jnp.asarray(fsbm.mean), jnp.asarray(fsbm.cov), held)
     preds = predict(case.model, fsbm, held)
     draws = np.random.default_rng(6).multivariate_normal(fsbm.mean, fsbm.cov, size=4000)
@@ -277,8 +333,9 @@ def test_predictive_covariance_of_new_measurements(case, fitted):
         np.testing.assert_allclose(np.sqrt(np.diag(c)), sd, rtol=1e-10)
         np.testing.assert_allclose(np.asarray(mean), np.ravel(preds[key].mean.T), rtol=1e-12)
         sampled = np.cov(np.concatenate([np.asarray(v) for v in values[key]], axis=1), rowvar=False)
-        noise = np.diag(np.ravel(preds[key].s1.T) ** 2 + np.ravel(preds[key].s2.T))
-        arm = c - noise  # J Sigma J^T
+        noise = np.asarray(case.model.noise_covariance(jnp.asarray(fsbm.mean), held)[key])
+        np.testing.assert_allclose(np.sqrt(np.diag(noise)), np.ravel(preds[key].s1.T), rtol=1e-12)
+        arm = c - noise - np.diag(np.ravel(preds[key].s2.T))  # J Sigma J^T
         scale = np.sqrt(np.outer(np.diag(arm), np.diag(arm)))
         # Sample covariances of 4000 draws: correlation errors ~ 1 / sqrt(4000) = 0.016.
         np.testing.assert_allclose(sampled / scale, arm / scale, atol=0.08)
@@ -316,7 +373,7 @@ def test_validation_runs_on_every_model(case):
 def test_too_few_measurements_are_refused_before_any_fit(case):
     """Fewer values than fitted parameters (or than a placement's own): one clear DataError
     from every fit from data alone, not a failure inside the optimiser."""
-    few = {k: jax.tree_util.tree_map(lambda a: a[:2], d) for k, d in case.data.items()}
+    few = {k: _head(d, 2) for k, d in case.data.items()}
     for fit in (fit_mle, fit_regression):
         if fit is fit_regression and not case.model.single_noise:
             continue

@@ -41,13 +41,14 @@ from bayesarm.laplace import fit_laplace_map  # noqa: E402
 from bayesarm.lengths import LengthTerm, length_residuals, predicted_lengths  # noqa: E402
 from bayesarm.likelihood import NORMALISATIONS, Term  # noqa: E402
 from bayesarm.mle import fit_mle  # noqa: E402
-from bayesarm.model import KINDS, Model, model_for  # noqa: E402
+from bayesarm.model import ERROR_MODELS, KINDS, Model, model_for  # noqa: E402
 from bayesarm.parameters import Block, Layout  # noqa: E402
 from bayesarm.pipeline import Calibration, Comparison, calibrate, compare  # noqa: E402
 from bayesarm.points import PointTerm, predicted_points  # noqa: E402
 from bayesarm.posterior import Posterior  # noqa: E402
 from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
 from bayesarm.regression import fit_regression  # noqa: E402
+from bayesarm.seating import SeatingLengthTerm  # noqa: E402
 from bayesarm.sensitivity import sensitivity  # noqa: E402
 
 # NUTS and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
@@ -59,6 +60,8 @@ _LAZY = {
     "load_draws": "bayesarm.draws",
     "gaussian_metrics": "bayesarm.comparison",
     "psis_khat": "bayesarm.comparison",
+    "compare_models": "bayesarm.model_comparison",
+    "ModelComparison": "bayesarm.model_comparison",
 }
 
 
@@ -76,6 +79,7 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0+unknown"
 
 __all__ = [
+    "ERROR_MODELS",
     "KINDS",
     "NORMALISATIONS",
     "PAPER_DATASET",
@@ -92,16 +96,19 @@ __all__ = [
     "LengthData",
     "LengthTerm",
     "Model",
+    "ModelComparison",
     "NumericalError",
     "PointData",
     "PointTerm",
     "Posterior",
     "Prediction",
     "Prior",
+    "SeatingLengthTerm",
     "Term",
     "block_correlation",
     "calibrate",
     "compare",
+    "compare_models",
     "fit_fsbm",
     "fit_laplace_map",
     "fit_mle",

@@ -35,6 +35,7 @@ __all__ = [
     "from_groups",
     "group",
     "group_names",
+    "loo",
     "mcse",
     "psis_khat",
     "read_netcdf",
@@ -91,6 +92,33 @@ def psis_khat(log_weights: np.ndarray) -> float:
     else:
         _, khat = az.psislw(log_weights)
     return float(khat)
+
+
+def loo(log_likelihood: np.ndarray, ids: list[str]) -> dict:
+    """PSIS-LOO (ArviZ's ``loo``) of a pointwise log-likelihood (chains, draws, n) over ``n``
+    units named ``ids``: ``elpd``, ``se``, ``p`` (effective parameters), ``pareto_k`` and
+    ``elpd_i`` per unit, ``good_k`` (ArviZ's k threshold for this sample size)."""
+    idata = from_groups(
+        {
+            "posterior": {"_": np.zeros(log_likelihood.shape[:2])},
+            "log_likelihood": {"y": np.asarray(log_likelihood)},
+        },
+        coords={"unit": list(ids)},
+        dims={"y": ["unit"]},
+        attrs={},
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # high k-hat is reported by the caller, per unit
+        out = az.loo(idata, pointwise=True, var_name="y")
+    first = "elpd" if MAJOR >= 1 else "elpd_loo"
+    return {
+        "elpd": float(out[first]),
+        "se": float(out["se"]),
+        "p": float(out["p" if MAJOR >= 1 else "p_loo"]),
+        "pareto_k": np.asarray(out["pareto_k"], dtype=float),
+        "elpd_i": np.asarray(out["elpd_i" if MAJOR >= 1 else "loo_i"], dtype=float),
+        "good_k": float(out["good_k"]),
+    }
 
 
 @functools.lru_cache(maxsize=32)

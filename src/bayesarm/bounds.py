@@ -173,17 +173,23 @@ def predictive_moments(model: Model, mean, cov, data) -> dict:
 
 
 def predictive_covariance(model: Model, mean, cov, data) -> dict:
-    """``{kind: (C, E y)}``: the full first-order covariance ``J Sigma J^T + diag(s1^2 + s2)``
-    of a kind's new values (components stacked: x of every point, then y, then z), in JAX."""
+    """``{kind: (C, E y)}``: the full first-order covariance ``J Sigma J^T + N + diag(s2)`` of a
+    kind's new values (components stacked: x of every point, then y, then z), in JAX, with
+    ``N`` the error model's noise covariance (diagonal ``s1^2`` for iid errors; shared seating
+    errors correlate the lengths of a configuration). ``data`` checked
+    (:meth:`Model.check_data`)."""
     pred = model.predict(mean, data)
     jac = jax.jacfwd(model.predict)(mean, data)
     moments = predictive_moments(model, mean, cov, data)
+    noise = model.noise_covariance(mean, data)
     out = {}
     for k in pred:
         j = jnp.concatenate(jac[k], axis=0)
-        _, s1, s2, _ = moments[k]
-        noise = jnp.concatenate(s1) ** 2 + jnp.concatenate(s2)
-        out[k] = (j @ cov @ j.T + jnp.diag(noise), jnp.concatenate(pred[k]))
+        _, _, s2, _ = moments[k]
+        out[k] = (
+            j @ cov @ j.T + noise[k] + jnp.diag(jnp.concatenate(s2)),
+            jnp.concatenate(pred[k]),
+        )
     return out
 
 

@@ -37,6 +37,16 @@ class LengthData(NamedTuple):
         True (artifact) length L_ab, m.
     config, hole_a, hole_b : (num_lengths,) int
         Labels: configuration number and hole numbers (as in the files), for reports.
+    seat_a, seat_b : (num_lengths,) int
+        Which seating of the probe (one encoder reading in one hole) each end is: lengths that
+        share a seating share its error (:mod:`bayesarm.seating`). Distinct for every end
+        when not known.
+    direction : (num_lengths, 3) float64
+        Unit vector from hole b to hole a in the artifact's frame (the direction a seating error
+        moves the length along, to first order); any unit vector when not known.
+    seatings : Seatings or None
+        The per-configuration structure the seating error model uses, attached by it
+        (:meth:`bayesarm.seating.SeatingLengthTerm.prepare`); None otherwise.
     """
 
     angles_a: jnp.ndarray
@@ -49,6 +59,10 @@ class LengthData(NamedTuple):
     config: np.ndarray
     hole_a: np.ndarray
     hole_b: np.ndarray
+    seat_a: np.ndarray
+    seat_b: np.ndarray
+    direction: jnp.ndarray
+    seatings: object = None
 
     @property
     def num_lengths(self) -> int:
@@ -59,13 +73,32 @@ class LengthData(NamedTuple):
         return int(self.angles_a.shape[-1])
 
     @classmethod
-    def create(cls, angles_a, angles_b, length, config=None, hole_a=None, hole_b=None):
+    def create(
+        cls,
+        angles_a,
+        angles_b,
+        length,
+        config=None,
+        hole_a=None,
+        hole_b=None,
+        *,
+        seat_a=None,
+        seat_b=None,
+        direction=None,
+    ):
         """From validated float64 arrays (see :meth:`from_pairs` for user input)."""
         m = len(length)
         labels = [
             np.zeros(m, dtype=int) if v is None else np.asarray(v, dtype=int)
             for v in (config, hole_a, hole_b)
         ]
+        seats = [
+            np.arange(k, 2 * m, 2) if v is None else np.asarray(v, dtype=int)
+            for k, v in ((0, seat_a), (1, seat_b))
+        ]
+        if direction is None:
+            direction = np.tile([1.0, 0.0, 0.0], (m, 1))
+        direction = np.asarray(direction, dtype=np.float64).reshape(m, 3)
         angles_a = np.asarray(angles_a, dtype=np.float64)
         angles_b = np.asarray(angles_b, dtype=np.float64)
         assert angles_a.shape == angles_b.shape and angles_a.shape[:1] == (m,), angles_a.shape
@@ -83,6 +116,8 @@ class LengthData(NamedTuple):
             ),
             jnp.asarray(np.asarray(length, dtype=np.float64)),
             *labels,
+            *seats,
+            jnp.asarray(direction),
         )
 
     @classmethod

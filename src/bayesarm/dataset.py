@@ -87,6 +87,10 @@ class Dataset:
         Point numbers reserved for verification.
     prior_settings : dict
         Keyword arguments of :func:`bayesarm.priors.make_prior` declared with the data.
+    error_settings : dict
+        The error model (``model``: "iid" by default, or "seating") and its options
+        (``floor_mm``), as ``[errors]`` in dataset.toml; :func:`bayesarm.model.model_for` reads
+        them.
     name, source : str
         For reports and messages.
     """
@@ -102,6 +106,7 @@ class Dataset:
     measured_points: PointData | None = None
     verification_points: tuple[int, ...] = ()
     prior_settings: dict = dataclasses.field(default_factory=dict)
+    error_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
     source: str = "<memory>"
 
@@ -140,6 +145,14 @@ class Dataset:
             raise DataError(f"{where}: the artifact needs at least two holes, got {holes.shape[0]}")
         if hole_ids.shape != (holes.shape[0],) or len(np.unique(hole_ids)) != hole_ids.size:
             raise DataError(f"{where}: hole numbers must be unique, one per hole")
+        ia, ib = np.triu_indices(holes.shape[0], k=1)
+        close = np.linalg.norm(holes[ia] - holes[ib], axis=-1) < 1e-6
+        if np.any(close):
+            i, j = ia[np.argmax(close)], ib[np.argmax(close)]
+            raise DataError(
+                f"{where}: holes {hole_ids[i]} and {hole_ids[j]} are at the same position "
+                "(less than 1 um apart): their length is zero; check the artifact file"
+            )
         n = self.arm.num_joints
         if angles.ndim != 2 or angles.shape[1] != n:
             raise DataError(
@@ -303,7 +316,8 @@ class Dataset:
         pa, pb, ha, hb = pa[keep], pb[keep], ha[keep], hb[keep]
         sorter = np.argsort(self.hole_ids)
         ia, ib = (sorter[np.searchsorted(self.hole_ids, h, sorter=sorter)] for h in (ha, hb))
-        true = np.linalg.norm(self.holes[ia] - self.holes[ib], axis=-1)
+        between = self.holes[ia] - self.holes[ib]
+        true = np.linalg.norm(between, axis=-1)
         return LengthData.create(
             self.angles[pa],
             self.angles[pb],
@@ -311,6 +325,9 @@ class Dataset:
             config=self.pose_config[pa],
             hole_a=ha,
             hole_b=hb,
+            seat_a=pa,
+            seat_b=pb,
+            direction=between / true[:, None],
         )
 
     def describe(self) -> dict:
@@ -324,6 +341,15 @@ class Dataset:
             out["num_points"] = {s: self.point_data(s).num_points for s in SPLITS}
             out["verification_points"] = list(self.verification_points)
         return out
+
+    def with_error_model(self, name: str | None, **options) -> Dataset:
+        """The same measurements under another error model ("iid", "seating"; None keeps the
+        declared one), with its options (e.g. ``floor_mm``) replacing the declared ones."""
+        settings = dict(self.error_settings)
+        if name is not None:
+            settings["model"] = name
+        settings.update({k: v for k, v in options.items() if v is not None})
+        return dataclasses.replace(self, error_settings=settings)
 
     def with_arm(self, arm: Arm) -> Dataset:
         """The same measurements with another arm model (e.g. another free set)."""

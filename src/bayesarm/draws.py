@@ -33,7 +33,14 @@ from bayesarm.errors import DataError
 from bayesarm.parameters import Block, Layout
 from bayesarm.posterior import Posterior
 
-__all__ = ["SAMPLE_STATS", "draws_file", "load_draws", "simulations_file", "to_inference_data"]
+__all__ = [
+    "SAMPLE_STATS",
+    "draws_file",
+    "load_draws",
+    "pointwise_log_likelihood_fn",
+    "simulations_file",
+    "to_inference_data",
+]
 
 #: bayesarm's names of the sampler statistics -> ArviZ's.
 SAMPLE_STATS = {
@@ -58,7 +65,8 @@ _SETTINGS = (
 
 
 @functools.lru_cache(maxsize=16)
-def _pointwise_fn(model):
+def pointwise_log_likelihood_fn(model):
+    """``(draws (n, p), data) -> {kind: pointwise log-likelihood of every draw}``, jitted."""
     return jax.jit(jax.vmap(model.pointwise_log_likelihood, in_axes=(0, None)))
 
 
@@ -81,16 +89,23 @@ def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None
     if model is not None and data is not None:
         data = model.check_data(data)
         flat = jnp.asarray(draws.reshape(-1, p))
-        pointwise = _pointwise_fn(model)(flat, data)
+        pointwise = pointwise_log_likelihood_fn(model)(flat, data)
         groups["log_likelihood"], groups["observed_data"] = {}, {}
+        ll_dims = {}
         for term in model.terms:
             values = term.flat(pointwise[term.key])
             groups["log_likelihood"][term.key] = values.reshape(chains, num, *values.shape[1:])
             groups["observed_data"][term.key] = term.flat(term.observed(data[term.key]))
-            dims[term.key] = [term.dim] + (["coordinate"] if len(term.components) > 1 else [])
+            per_value = [term.dim] + (["coordinate"] if len(term.components) > 1 else [])
+            dims[term.key] = per_value
             coords[term.dim] = term.ids(data[term.key])
             if len(term.components) > 1:
                 coords["coordinate"] = list(term.components)
+            if term.pointwise_dim is not None:  # units other than the values (a configuration)
+                ll_dims[term.key] = [term.pointwise_dim]
+                coords[term.pointwise_dim] = term.pointwise_ids(data[term.key])
+        if ll_dims:
+            groups, dims = _split_dims(groups, dims, ll_dims)
     if prior is not None:
         rng = np.random.default_rng(seed)
         chol = np.linalg.cholesky(prior.cov)
@@ -101,6 +116,17 @@ def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None
     if model is not None:
         attrs["model"] = json.dumps(model.describe())
     return _arviz.from_groups(groups, coords=coords, dims=dims, attrs=attrs)
+
+
+def _split_dims(groups: dict, dims: dict, ll_dims: dict) -> tuple[dict, dict]:
+    """Rename the log-likelihood variables whose units are not the measured values (the seating
+    model's configurations): a variable has one set of dims in every group, so they are named
+    ``{kind}_{unit}`` (``log_likelihood/lengths_configuration``)."""
+    for key, ll_dim in ll_dims.items():
+        name = f"{key}_{ll_dim[0]}"
+        groups["log_likelihood"][name] = groups["log_likelihood"].pop(key)
+        dims[name] = ll_dim
+    return groups, dims
 
 
 def _attrs(names, layout: Layout, engine: str, diagnostics) -> dict:

@@ -68,6 +68,10 @@ class LengthTerm(Term):
     def label(self, labels):
         return f"c{labels['configuration']}:{labels['hole_a']}-{labels['hole_b']}"
 
+    def loo_groups(self, data):
+        """A configuration's lengths are left out together: they share its seatings."""
+        return [f"c{c}" for c in np.asarray(data.config).tolist()]
+
 
 _TERM = LengthTerm()
 

@@ -182,6 +182,17 @@ class Term:
     #: Prior settings of this kind and their defaults: the noise level's central sd and
     #: half-range (mm, the first two), then those of its placement blocks.
     prior_defaults: ClassVar[Mapping[str, float]]
+    #: The error model's name (:data:`bayesarm.model.ERROR_MODELS`): "iid", independent normal
+    #: errors of one sd per value, is what this class defines; a subclass may define another.
+    error_model: ClassVar[str] = "iid"
+    #: Likelihood normalisations the error model has.
+    normalisations: ClassVar[tuple[str, ...]] = NORMALISATIONS
+    #: Whether :meth:`profile_noise` is in closed form with one noise level: the residuals then
+    #: form one least-squares problem whose solution is the MLE of everything else (eq. (B2)).
+    closed_form_profile: ClassVar[bool] = True
+    #: Dimension of :meth:`pointwise_log_likelihood`'s independent units in InferenceData files
+    #: (None: the measurements', :attr:`dim`).
+    pointwise_dim: ClassVar[str | None] = None
 
     # --- what a kind defines -----------------------------------------------------------------
 
@@ -245,7 +256,13 @@ class Term:
     # --- everything else, written once -------------------------------------------------------
 
     def noise_block(self) -> Block:
+        """The noise parameters (log sds, log m), in a block named :attr:`noise`, whose first
+        parameter is also named :attr:`noise`."""
         return Block(self.noise, (self.noise,), "noise", ("log m",))
+
+    def prepare(self, data):
+        """``data`` with what the error model precomputes from the design attached (NumPy)."""
+        return data
 
     def read_sizes(self, arm: Arm) -> tuple[tuple[str, int], ...]:
         """(block name, size) of every block the predictions read, in order."""
@@ -255,9 +272,11 @@ class Term:
     def num_values(self, data) -> int:
         return self.num_measurements(data) * len(self.components)
 
-    def noise_prior(self, settings: dict) -> tuple[float, float]:
+    def noise_prior(self, settings: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Means and sds of the noise block's parameters from the prior settings."""
         sigma, half = list(self.prior_defaults)[:2]
-        return lambda_prior(settings[sigma], settings[half], f"a {self.quantity}")
+        mean, sd = lambda_prior(settings[sigma], settings[half], f"a {self.quantity}")
+        return np.array([mean]), np.array([sd])
 
     def predict(self, arm: Arm, params: dict, data) -> tuple:
         """Predicted values (differentiable in ``params``, by the forward-mode Jacobian)."""
@@ -269,9 +288,15 @@ class Term:
         pred = self.predict(arm, params, data)
         return tuple(o - p for o, p in zip(self.observed(data), pred, strict=True))
 
+    def whitened_residuals(self, arm: Arm, params: dict, data) -> tuple:
+        """Residuals whose sum of squares is ``-2 x`` the log-likelihood's data part with the
+        noise levels held: least squares on them is the MLE given the noise."""
+        scale = jnp.exp(-params[self.noise][0])
+        return tuple(r * scale for r in self.residuals(arm, params, data))
+
     def pointwise_log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
-        """The log-likelihood of every value, per component: what sums to
-        :meth:`log_likelihood`, and what PSIS-LOO needs per observation."""
+        """The log-likelihood of every independent unit: here every value, per component; what
+        sums to :meth:`log_likelihood`, and what PSIS-LOO needs per observation."""
         return gaussian_pointwise_log_likelihood(
             self.residuals(arm, params, data), params[self.noise][0], normalisation
         )
@@ -282,14 +307,33 @@ class Term:
         )
 
     def profile_noise(self, arm: Arm, params: dict, data, normalisation: str):
-        """The noise level maximising the likelihood given the other parameters."""
-        return profile_lambda(self.residuals(arm, params, data), normalisation)
+        """The noise block maximising the likelihood given the other parameters, (k,)."""
+        return jnp.reshape(profile_lambda(self.residuals(arm, params, data), normalisation), (1,))
 
     def noise_sd(self, params: dict, data) -> tuple:
         """The sd of every value's noise, per component (m)."""
         n = self.num_measurements(data)
         sd = jnp.exp(params[self.noise][0])
         return tuple(jnp.full((n,), sd) for _ in self.components)
+
+    def describe_noise(self, values) -> dict[str, float]:
+        """The noise levels at ``values`` (the noise block's, log m) in mm, for reports:
+        ``sigma_mm``, the sd of one value, then the error model's own levels."""
+        return {"sigma_mm": math.exp(float(values[0])) * 1e3}
+
+    def noise_covariance(self, params: dict, data):
+        """Covariance of the noise of the values (m^2), components stacked (every x, then y,
+        ...): what :func:`bayesarm.bounds.predictive_covariance` adds to the arm's part."""
+        return jnp.diag(jnp.concatenate(self.noise_sd(params, data)) ** 2)
+
+    def pointwise_ids(self, data) -> list[str]:
+        """Names of the units of :meth:`pointwise_log_likelihood`."""
+        return self.ids(data)
+
+    def loo_groups(self, data) -> list[str]:
+        """The group of every unit of :meth:`pointwise_log_likelihood`, left out together in
+        PSIS-LOO (:mod:`bayesarm.model_comparison`): here each measurement alone."""
+        return self.ids(data)
 
     def simulate(self, rng_key, arm: Arm, params: dict, data):
         """``data`` with observed values drawn from this kind's model at ``params``."""
@@ -307,4 +351,9 @@ class Term:
         return arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
 
     def describe(self) -> dict[str, Any]:
-        return {"noise": self.noise, "quantity": self.quantity, "components": self.components}
+        return {
+            "noise": self.noise,
+            "quantity": self.quantity,
+            "components": self.components,
+            "error_model": self.error_model,
+        }

@@ -32,11 +32,18 @@ from bayesarm.lengths import LengthTerm
 from bayesarm.likelihood import NORMALISATIONS, Term, split_key
 from bayesarm.parameters import Block, Layout
 from bayesarm.points import PointTerm
+from bayesarm.seating import SeatingLengthTerm
 
-__all__ = ["KINDS", "CompiledModel", "Model", "model_for"]
+__all__ = ["ERROR_MODELS", "KINDS", "CompiledModel", "Model", "check_error_model", "model_for"]
 
-#: The measurement kinds, by data key.
+#: The measurement kinds, by data key, with their independent ("iid") errors.
 KINDS: dict[str, type[Term]] = {"lengths": LengthTerm, "points": PointTerm}
+#: Error models by name: the term of each kind they change (the others keep iid errors: a
+#: tracker point is a seating of its own, so per-seating errors are iid there).
+ERROR_MODELS: dict[str, dict[str, type[Term]]] = {
+    "iid": {},
+    "seating": {"lengths": SeatingLengthTerm},
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +79,12 @@ class Model:
                 f"unknown likelihood normalisation {self.normalisation!r}: expected one of "
                 f"{', '.join(NORMALISATIONS)}"
             )
+        for t in terms:
+            if self.normalisation not in t.normalisations:
+                raise DataError(
+                    f"the {t.error_model} error model of {t.key} has no {self.normalisation!r} "
+                    f"normalisation (it has {', '.join(t.normalisations)})"
+                )
         object.__setattr__(self, "terms", terms)
 
     # --- the parameter vector ----------------------------------------------------------------
@@ -116,9 +129,14 @@ class Model:
 
     @property
     def single_noise(self) -> bool:
-        """One kind, one noise level: the residuals form one least-squares problem whose
-        solution is the MLE of everything but the noise (eq. (B2))."""
-        return len(self.terms) == 1
+        """One kind with one noise level in closed form: the residuals form one least-squares
+        problem whose solution is the MLE of everything but the noise (eq. (B2))."""
+        return len(self.terms) == 1 and self.terms[0].closed_form_profile
+
+    @property
+    def error_models(self) -> dict[str, str]:
+        """``{kind: error model name}``."""
+        return {t.key: t.error_model for t in self.terms}
 
     # --- data ------------------------------------------------------------------------------
 
@@ -144,7 +162,7 @@ class Model:
                 t.check(self.arm, data[t.key])
             except DataError as err:
                 raise DataError(f"{where}: {err}") from None
-        return {k: data[k] for k in self.keys}
+        return {t.key: t.prepare(data[t.key]) for t in self.terms}
 
     def check_enough(self, data, where: str = "data") -> None:
         """Raise DataError unless ``data`` (checked) can determine the parameters without a
@@ -214,23 +232,24 @@ class Model:
         """Residuals divided by their noise sd at ``x``: the least-squares form of the
         log-likelihood with the noise levels held fixed."""
         params = self.split(x)
-        out = {}
-        for t in self.terms:
-            scale = jnp.exp(-params[t.noise][0])
-            out[t.key] = tuple(r * scale for r in t.residuals(self.arm, params, data[t.key]))
-        return out
+        return {t.key: t.whitened_residuals(self.arm, params, data[t.key]) for t in self.terms}
 
     def noise_sd(self, x, data) -> dict:
+        """``{kind: per-component marginal sd of every value's noise}`` (m)."""
         params = self.split(x)
         return {t.key: t.noise_sd(params, data[t.key]) for t in self.terms}
+
+    def noise_covariance(self, x, data) -> dict:
+        """``{kind: covariance of the noise of its values}`` (m^2, components stacked)."""
+        params = self.split(x)
+        return {t.key: t.noise_covariance(params, data[t.key]) for t in self.terms}
 
     def profile_noise(self, x, data, normalisation: str | None = None):
         """``x`` with every noise level at its maximum given the other parameters."""
         norm = normalisation or self.normalisation
         params = self.split(x)
         for t in self.terms:
-            lam = t.profile_noise(self.arm, params, data[t.key], norm)
-            params[t.noise] = jnp.reshape(lam, (1,))
+            params[t.noise] = t.profile_noise(self.arm, params, data[t.key], norm)
         return self.layout.join(params, jnp)
 
     def simulate(self, rng_key, x, data) -> dict:
@@ -323,6 +342,33 @@ def compiled(model: Model) -> CompiledModel:
     )
 
 
+def check_error_model(name, kinds, where: str = "error model") -> str:
+    """``name`` if it is an error model that applies to some of ``kinds``, else DataError."""
+    if not isinstance(name, str) or name not in ERROR_MODELS:
+        raise DataError(
+            f"{where}: unknown error model {name!r}: expected one of {', '.join(ERROR_MODELS)}"
+        )
+    changes = ERROR_MODELS[name]
+    if changes and not set(changes) & set(kinds):
+        raise DataError(
+            f"{where}: the {name} error model is one of {', '.join(changes)}; these data have "
+            f"{', '.join(kinds)} only (use iid)"
+        )
+    return name
+
+
 def model_for(dataset, normalisation: str = "gaussian") -> Model:
-    """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm."""
-    return Model(dataset.arm, tuple(KINDS[k]() for k in dataset.kinds), normalisation)
+    """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm, under
+    its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
+    options, e.g. ``floor_mm``)."""
+    settings = dict(dataset.error_settings)
+    name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
+    terms = []
+    for kind in dataset.kinds:
+        cls = ERROR_MODELS[name].get(kind, KINDS[kind])
+        fields = {f.name for f in dataclasses.fields(cls)}
+        try:
+            terms.append(cls(**{k: v for k, v in settings.items() if k in fields}))
+        except DataError as err:
+            raise DataError(f"{dataset.source}: [errors] {err}") from None
+    return Model(dataset.arm, tuple(terms), normalisation)

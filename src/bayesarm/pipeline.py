@@ -19,7 +19,7 @@ from bayesarm.fsbm import check_prior, fit_fsbm
 from bayesarm.mle import fit_mle
 from bayesarm.model import Model, model_for
 from bayesarm.posterior import Posterior
-from bayesarm.priors import Prior, prior_for
+from bayesarm.priors import Prior, prior_for, unused_settings
 from bayesarm.regression import fit_regression
 
 __all__ = ["Calibration", "Comparison", "calibrate", "compare", "nominal_belief"]
@@ -161,7 +161,7 @@ def calibrate(
     if not (isinstance(k, int | float) and math.isfinite(k) and k > 0):
         raise DataError(f"k must be a positive number of sds, got {k}")
     model = model_for(dataset, normalisation)
-    data = dataset.measurements("calibration")
+    data = model.check_data(dataset.measurements("calibration"), f"{dataset.source}: calibration")
     prior = prior_for(dataset, model, **prior_overrides) if prior is None else prior
     check_prior(model, prior)
     regression = None
@@ -173,6 +173,13 @@ def calibrate(
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     fsbm = fit_fsbm(model, data, prior, mle=mle)
     notes = _few_residuals(model, data)
+    unused = unused_settings(model, dataset.prior_settings)
+    if unused:
+        notes.append(
+            f"{dataset.source}: [prior] {', '.join(unused)} belong to another error model and "
+            f"are not used under {'/'.join(sorted(set(model.error_models.values())))} errors "
+            "(its own settings, or their defaults, are)"
+        )
     moving = len(model.layout.kind_indices("kinematic", "placement"))
     if regression is not None and regression.diagnostics["jacobian_rank"] < moving:
         rank = regression.diagnostics["jacobian_rank"]

@@ -21,7 +21,7 @@ import numpy as np
 
 from bayesarm.errors import DataError, as_float64
 from bayesarm.likelihood import lambda_prior
-from bayesarm.model import Model, model_for
+from bayesarm.model import ERROR_MODELS, KINDS, Model, model_for
 from bayesarm.parameters import Layout
 from bayesarm.posterior import Posterior
 
@@ -33,6 +33,7 @@ __all__ = [
     "make_prior",
     "prior_for",
     "prior_settings_keys",
+    "unused_settings",
 ]
 
 #: Settings of the deviations' prior and their defaults (eq. (31)).
@@ -129,6 +130,18 @@ def prior_settings_keys(model: Model) -> tuple[str, ...]:
     return tuple(keys)
 
 
+def unused_settings(model: Model, settings) -> list[str]:
+    """Settings of ``settings`` that another error model of the model's kinds takes but this
+    model does not (e.g. ``sigma_mm`` under the seating model): a dataset declares the prior of
+    its usual error model, and these do not apply when it is calibrated under another."""
+    own = set(prior_settings_keys(model))
+    other = set()
+    for term in model.terms:
+        kinds = [KINDS[term.key], *(m[term.key] for m in ERROR_MODELS.values() if term.key in m)]
+        other |= {k for cls in kinds for k in cls.prior_defaults}
+    return sorted(k for k in settings if k in other - own)
+
+
 def _positive(label: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise DataError(f"prior {label} must be a positive number, got {value!r}")
@@ -176,8 +189,7 @@ def make_prior(model: Model, **settings) -> Prior:
     for term in model.terms:
         for block, (mean, sd) in term.placement_prior(arm, values).items():
             means[block], sds[block] = mean, sd
-        lam_mean, lam_sd = term.noise_prior(values)
-        means[term.noise], sds[term.noise] = np.array([lam_mean]), np.array([lam_sd])
+        means[term.noise], sds[term.noise] = term.noise_prior(values)
     mean, sd = layout.join(means), layout.join(sds)
     # rho within the length and within the angle deviations; every other parameter alone.
     labels = np.array([f"#{n}" for n in layout.names], dtype=object)
@@ -192,6 +204,8 @@ def prior_for(dataset, model: Model | None = None, **overrides) -> Prior:
     default)."""
     model = model_for(dataset) if model is None else model
     settings = dict(dataset.prior_settings)
+    for key in unused_settings(model, settings):
+        del settings[key]
     settings.update({k: v for k, v in overrides.items() if v is not None})
     try:
         return make_prior(model, **settings)

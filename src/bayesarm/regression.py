@@ -142,10 +142,12 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
         If the solver did not converge or produced non-finite values.
     """
     if not model.single_noise:
+        errors = ", ".join(f"{k} ({e} errors)" for k, e in model.error_models.items())
         raise DataError(
-            f"regression needs one kind of measurement; this model has {', '.join(model.keys)}, "
-            "whose residuals have different noise levels (an unweighted sum would mix them): "
-            "use the MLE, which weighs each kind by its estimated noise"
+            f"regression needs one kind of measurement with independent errors of one noise "
+            f"level; this model has {errors}: an unweighted sum of squares would mix noise "
+            "levels (or ignore correlated errors); use the MLE, which weighs them by their "
+            "estimated noise"
         )
     data = model.check_data(data)
     model.check_enough(data)

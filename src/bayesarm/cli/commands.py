@@ -25,7 +25,7 @@ def _validate(args) -> int:
     from bayesarm.report import format_validation, render_validation
 
     start = time.perf_counter()
-    problem = validation.load_problem(args.arm)
+    problem = validation.load_problem(args.arm, error_model=args.error_model)
     result = validation.validate(
         problem,
         engines=[e.strip() for e in args.engines.split(",") if e.strip()],
@@ -127,7 +127,7 @@ def _calibrate(args) -> int:
 
     start = time.perf_counter()
     k = _k(args)
-    dataset = load_dataset(args.dataset)
+    dataset = load_dataset(args.dataset).with_error_model(args.error_model)
     cal = calibrate(
         dataset,
         normalisation=args.likelihood,
@@ -154,7 +154,7 @@ def _compare(args) -> int:
     from bayesarm.report import format_comparison, render_comparison
 
     start = time.perf_counter()
-    dataset = load_dataset(args.dataset)
+    dataset = load_dataset(args.dataset).with_error_model(args.error_model)
     comp = pipeline.compare(
         dataset,
         normalisation=args.likelihood,
@@ -183,6 +183,33 @@ def _compare(args) -> int:
     return 0
 
 
+def _compare_models(args) -> int:
+    from bayesarm.datasets import load_dataset
+    from bayesarm.model_comparison import compare_models
+    from bayesarm.report import format_model_comparison, render_model_comparison
+
+    start = time.perf_counter()
+    dataset = load_dataset(args.dataset)
+    names = [n.strip() for n in args.error_models.split(",") if n.strip()]
+    result = compare_models(
+        dataset,
+        error_models=names,
+        seed=args.seed,
+        num_chains=args.chains,
+        num_warmup=args.warmup,
+        num_samples=args.draws,
+    )
+    written = write_results(args.out, render_model_comparison(result))
+    print(format_model_comparison(result))
+    for note in result.warnings:
+        print(f"bayesarm: warning: {note}", file=sys.stderr)
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bayesarm`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
@@ -197,6 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         commands = {
             "calibrate": _calibrate,
             "compare": _compare,
+            "compare-models": _compare_models,
             "identify": _identify,
             "init": _init,
             "validate": _validate,

@@ -33,11 +33,24 @@ def _integer(lo: int, hi: int | None, expected: str):
 
 
 _positive_int = _integer(1, None, "a positive integer")
+#: bayesarm.model.ERROR_MODELS's names (a test checks), without importing JAX to parse.
+ERROR_MODELS = ("iid", "seating")
 #: What a JAX PRNG key takes (bayesarm.errors.check_seed).
 _seed = _integer(0, 2**31, "an integer in [0, 2^31)")
 
 
-def _add_common(cmd: argparse.ArgumentParser) -> None:
+def _add_error_model(cmd: argparse.ArgumentParser) -> None:
+    cmd.add_argument(
+        "--error-model",
+        choices=tuple(ERROR_MODELS),
+        default=None,
+        help="how lengths err: iid (independently, the paper's) or seating (a shared 3-D error "
+        "per seating of the probe plus a per-length noise); default: the dataset's [errors] "
+        "model, else iid",
+    )
+
+
+def _add_dataset(cmd: argparse.ArgumentParser) -> None:
     cmd.add_argument(
         "dataset",
         nargs="?",
@@ -45,6 +58,11 @@ def _add_common(cmd: argparse.ArgumentParser) -> None:
         help="dataset folder (dataset.toml + CSVs) or a bundled name (paper, six-dof, "
         "six-dof-tracker, six-dof-mixed); default: the bundled paper data",
     )
+
+
+def _add_common(cmd: argparse.ArgumentParser) -> None:
+    _add_dataset(cmd)
+    _add_error_model(cmd)
     cmd.add_argument(
         "--likelihood",
         choices=("gaussian", "paper"),
@@ -139,12 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
         "nominal arm: rank, parameters without effect, collinear groups, and parameters that "
         "could be freed.",
     )
-    ident.add_argument(
-        "dataset",
-        nargs="?",
-        default=None,
-        help="dataset folder or bundled name; default: the bundled paper data",
-    )
+    _add_dataset(ident)
     ident.add_argument(
         "--params",
         default="all",
@@ -166,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the design of a bundled dataset (paper: Table VII's readings; six-dof, "
         "six-dof-tracker, six-dof-mixed) or of a dataset folder: lengths, points or both",
     )
+    _add_error_model(val)
     val.add_argument(
         "--engines",
         default="fsbm,laplace-map",
@@ -197,4 +211,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--strict", action="store_true", help="exit with status 3 when an engine is miscalibrated"
     )
     val.add_argument("--out", required=True, help="output folder (NUTS task results in out/tasks)")
+    models = sub.add_parser(
+        "compare-models",
+        help="fit every error model and compare them by PSIS-LOO and evidence; writes models.json",
+        description="Calibrate the dataset under each error model (FSBM, MLE), sample each "
+        "exact posterior with NUTS, and compare them by PSIS-LOO leaving out one configuration "
+        "(or point) at a time, with k-hat diagnostics, and by the Laplace evidence.",
+    )
+    _add_dataset(models)
+    models.add_argument(
+        "--error-models",
+        default=",".join(ERROR_MODELS),
+        help=f"comma-separated error models to compare (default {','.join(ERROR_MODELS)})",
+    )
+    models.add_argument("--chains", type=_positive_int, default=4)
+    models.add_argument("--warmup", type=_positive_int, default=1000)
+    models.add_argument("--draws", type=_positive_int, default=1000)
+    models.add_argument("--seed", type=_seed, default=0)
+    models.add_argument("--out", required=True, help="output folder")
     return parser

@@ -19,6 +19,12 @@ package reads its own format. Every error names the file, row and column and wha
                angle_unit = "rad"|"deg" (of q): probe positions measured by an instrument
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
                verification_points = [...]
+    [errors]   model = "iid"|"seating" (how lengths err: independently, or with a shared error per
+               seating of the probe, :mod:`bayesarm.seating`), floor_mm = smallest sd of a
+               length (seating model; default 0.001)
+
+Under the seating error model ``[prior]`` takes length_noise_mm, length_noise_halfrange_mm,
+seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrange_mm.
 
 A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
 base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm
@@ -40,23 +46,40 @@ from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.text import read_csv, read_text
 from bayesarm.errors import DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
-from bayesarm.model import KINDS
+from bayesarm.model import ERROR_MODELS, KINDS, check_error_model
 from bayesarm.priors import KINEMATIC_DEFAULTS
 
 __all__ = ["load_dataset", "paper_dataset"]
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
-#: Prior settings each kind of measurement takes (those of a kind the dataset lacks are refused).
-_KIND_PRIOR = {key: set(kind.prior_defaults) for key, kind in KINDS.items()}
+#: Prior settings each kind of measurement takes under any error model (those of a kind the
+#: dataset lacks are refused).
+_KIND_PRIOR = {
+    key: set(kind.prior_defaults).union(
+        *(set(m[key].prior_defaults) for m in ERROR_MODELS.values() if key in m)
+    )
+    for key, kind in KINDS.items()
+}
 _SCHEMA = {
-    "": {"name", "description", "arm", "prior", "artifact", "readings", "points", "split"},
+    "": {
+        "name",
+        "description",
+        "arm",
+        "prior",
+        "artifact",
+        "readings",
+        "points",
+        "split",
+        "errors",
+    },
     "arm": {"convention", "length_unit", "angle_unit", "free", "joints", "tool"},
     "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
     "artifact": {"file", "unit"},
     "readings": {"file", "unit"},
     "points": {"file", "unit", "angle_unit"},
     "split": {"verification_holes", "verification_pairs", "verification_points"},
+    "errors": {"model", "floor_mm"},
 }
 _REQUIRED = {"": {"arm"}, "arm": {"free", "joints"}}
 
@@ -263,6 +286,22 @@ def _prior_settings(spec: dict, arm: Arm, where: str) -> dict:
     return out
 
 
+def _error_settings(spec: dict, kinds: list[str], where: str) -> dict:
+    """The ``[errors]`` table: ``model`` (a name in ERROR_MODELS) and ``floor_mm`` (> 0)."""
+    out = {}
+    if "model" in spec:
+        out["model"] = check_error_model(spec["model"], kinds, f"{where}: [errors] model")
+    if "floor_mm" in spec:
+        floor = _number(spec["floor_mm"], f"{where}: [errors] floor_mm")
+        if floor <= 0:
+            raise DataError(
+                f"{where}: [errors] floor_mm must be a positive number of mm (the smallest sd "
+                f"of a length), got {floor}"
+            )
+        out["floor_mm"] = floor
+    return out
+
+
 def load_dataset(path: str | Path | None = None) -> Dataset:
     """Read a dataset folder (or its ``dataset.toml``); ``None`` gives the bundled paper data,
     and a name in :data:`BUNDLED` (``"six-dof-tracker"``, ...) that is not also a path gives that
@@ -291,7 +330,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         raise DataError(f"{toml_path}: not valid TOML ({err})") from None
     where = str(toml_path)
     _check_keys(spec, "", where)
-    for section in ("arm", "prior", "artifact", "readings", "points", "split"):
+    for section in ("arm", "prior", "artifact", "readings", "points", "split", "errors"):
         if section in spec and not isinstance(spec[section], dict):
             raise DataError(
                 f"{where}: {section} must be a table ([{section}] with keys), got "
@@ -303,7 +342,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
             raise DataError(
                 f"{where}: [{section}] file must be a file name (a string), got {value!r}"
             )
-    for section in ("prior", "artifact", "readings", "points", "split"):
+    for section in ("prior", "artifact", "readings", "points", "split", "errors"):
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
@@ -349,10 +388,12 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
                 f"{where}: [prior] {', '.join(stray)} only apply to {labels[kind]}, which this "
                 "dataset does not have"
             )
+    kinds = [k for k, here in present.items() if here]
     return Dataset(
         arm=arm,
         **fields,
         prior_settings=_prior_settings(prior_spec, arm, where),
+        error_settings=_error_settings(spec.get("errors", {}), kinds, where),
         name=str(spec.get("name", folder.name)),
         source=where,
     )

@@ -16,6 +16,11 @@ from bayesarm.report.comparison import (
     format_comparison,
     render_comparison,
 )
+from bayesarm.report.models import (
+    format_model_comparison,
+    model_comparison_report,
+    render_model_comparison,
+)
 from bayesarm.report.validation import format_validation, render_validation, validation_figures
 
 __all__ = [
@@ -25,10 +30,13 @@ __all__ = [
     "comparison_figures",
     "comparison_report",
     "format_comparison",
+    "format_model_comparison",
     "format_summary",
     "format_validation",
+    "model_comparison_report",
     "render_calibration",
     "render_comparison",
+    "render_model_comparison",
     "render_validation",
     "validation_figures",
 ]

@@ -64,7 +64,8 @@ def _noise(cal: Calibration, belief: Posterior) -> dict:
         t.key: {
             "parameter": t.noise,
             "value": belief.value(t.noise),
-            "sigma_mm": math.exp(belief.value(t.noise)) * 1e3,
+            "error_model": t.error_model,
+            **t.describe_noise(np.asarray(belief.block(t.noise).mean)),
         }
         for t in cal.model.terms
     }
@@ -147,7 +148,7 @@ def calibrated_arm_toml(cal: Calibration) -> str:
     for kind, noise in _noise(cal, fsbm).items():
         term = cal.model.term(kind)
         header += (
-            f"\nThe sd of a {term.quantity} ({kind}), exp({noise['parameter']}), is "
+            f"\nThe sd of a {term.quantity} ({kind}, {term.error_model} errors) is "
             f"{noise['sigma_mm']:.4f} mm."
         )
     text = arm_to_toml(calibrated, header=header)

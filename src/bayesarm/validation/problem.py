@@ -66,7 +66,10 @@ class Problem:
         """A digest of everything that defines the simulations (to refuse mixing runs)."""
         h = hashlib.sha256()
         arm = self.model.arm
-        h.update(repr((arm.free, arm.convention, self.model.keys, self.prior.names)).encode())
+        key = (arm.free, arm.convention, self.model.keys, self.prior.names)
+        if set(self.model.error_models.values()) != {"iid"}:  # iid problems keep their digests
+            key += (self.model.terms,)
+        h.update(repr(key).encode())
         for part in (arm.nominal, arm.tool, self.prior.mean, self.prior.cov):
             h.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
         for data in (self.design, self.held_out):
@@ -88,6 +91,7 @@ class Problem:
             "joints": self.model.arm.num_joints,
             "free": list(self.model.arm.free),
             "kinds": list(self.model.keys),
+            "error_models": self.model.error_models,
             "num_design": self.model.num_values(self.design),
             "num_held_out": self.model.num_values(self.held_out),
             "prior": {
@@ -134,18 +138,24 @@ def problem_from_dataset(dataset: Dataset, name: str | None = None) -> Problem:
     )
 
 
-def load_problem(spec: str) -> Problem:
+def load_problem(spec: str, error_model: str | None = None) -> Problem:
     """A bundled dataset's name (``"paper"``, ``"six-dof"``, ``"six-dof-tracker"``) or the path
-    of a dataset folder."""
+    of a dataset folder, under ``error_model`` (None: the dataset's)."""
     from bayesarm.datasets import BUNDLED, load_dataset
 
     if spec in BUNDLED and not Path(spec).exists():
-        return problem_from_dataset(load_dataset(BUNDLED[spec]), spec)
-    if not Path(spec).exists():
+        dataset, name = load_dataset(BUNDLED[spec]), spec
+    elif not Path(spec).exists():
         raise DataError(
             f"--arm {spec!r}: expected {', '.join(BUNDLED)} or the path of a dataset folder"
         )
-    return problem_from_dataset(load_dataset(spec))
+    else:
+        dataset, name = load_dataset(spec), None
+    dataset = dataset.with_error_model(error_model)
+    model = model_for(dataset)
+    if name is not None and model.error_models != {k: "iid" for k in model.keys}:
+        name = f"{name}-{'-'.join(sorted(set(model.error_models.values()) - {'iid'}))}"
+    return problem_from_dataset(dataset, name)
 
 
 @functools.lru_cache(maxsize=8)

@@ -1,0 +1,242 @@
+"""The per-seating error model (bayesarm.seating): its structure, likelihood, simulation, the
+paper data under it, the model comparison and the refusals of bad settings."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import bayesarm
+from bayesarm import DataError, Model, SeatingLengthTerm, fit_mle, make_prior
+from bayesarm.cli import main
+from bayesarm.cli.parser import ERROR_MODELS as CLI_ERROR_MODELS
+from bayesarm.model import ERROR_MODELS, compiled, model_for
+from bayesarm.model_comparison import group_log_likelihood
+from bayesarm.report import calibration_report
+from bayesarm.seating import seatings_of
+
+from helpers import copy_paper_dataset
+
+
+@pytest.fixture(scope="module")
+def seating_paper(paper):
+    return paper.with_error_model("seating")
+
+
+@pytest.fixture(scope="module")
+def seating_cal(seating_paper):
+    return bayesarm.calibrate(seating_paper)
+
+
+def test_seating_structure_of_the_paper_design(paper):
+    """44 configurations of 10 calibration lengths between 5 coplanar holes: G_c = B B^T has
+    rank 7 (in-plane seating errors less the plate's rigid in-plane motion), and its
+    eigen-decomposition rebuilds it."""
+    data = paper.lengths("calibration")
+    s = seatings_of(data)
+    assert s.index.shape == (44, 10) and s.mask.all()
+    w = np.asarray(s.weight)
+    assert np.all(np.sum(w > 1e-6, axis=1) == 7)
+    assert np.allclose(w.sum(axis=1), 20.0)  # trace: 10 lengths x |u_a|^2 + |u_b|^2
+    q = np.asarray(s.basis[0])
+    gram = q @ np.diag(w[0]) @ q.T
+    u = np.asarray(data.direction)[s.index[0]]
+    a, b = np.asarray(data.seat_a)[s.index[0]], np.asarray(data.seat_b)[s.index[0]]
+    for i in range(10):
+        for j in range(10):
+            same = [
+                int(x == y) for x, y in ((a[i], a[j]), (a[i], b[j]), (b[i], a[j]), (b[i], b[j]))
+            ]
+            sign = same[0] - same[1] - same[2] + same[3]
+            assert gram[i, j] == pytest.approx(sign * u[i] @ u[j], abs=1e-12)
+
+
+def test_uneven_configurations_are_padded():
+    """Configurations with different numbers of lengths: padding contributes nothing."""
+    rng = np.random.default_rng(0)
+    holes = rng.normal(size=(4, 3))
+    pairs = [(0, 1), (0, 2), (1, 2), (0, 1)]  # config 1: three lengths; config 2: one
+    config = np.array([1, 1, 1, 2])
+    seat = {(1, h): h for h in range(3)} | {(2, 0): 3, (2, 1): 4}
+    d = np.array([holes[a] - holes[b] for a, b in pairs])
+    data = bayesarm.LengthData.create(
+        np.zeros((4, 3)),
+        np.zeros((4, 3)),
+        np.linalg.norm(d, axis=1),
+        config=config,
+        seat_a=[seat[(c, a)] for c, (a, _) in zip(config, pairs, strict=True)],
+        seat_b=[seat[(c, b)] for c, (_, b) in zip(config, pairs, strict=True)],
+        direction=d / np.linalg.norm(d, axis=1)[:, None],
+    )
+    s = seatings_of(data)
+    assert s.index.shape == (2, 3) and s.mask.sum() == 4
+    assert np.asarray(s.weight)[1].tolist() == pytest.approx([2.0, 0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(s.basis[1])[1:, 1:], np.eye(2))
+
+
+def test_likelihood_stays_defined_as_the_per_length_noise_vanishes(paper):
+    """The floor keeps Sigma_c positive definite where G_c is singular."""
+    model = Model(paper.arm, (SeatingLengthTerm(floor_mm=0.002),))
+    data = model.check_data(paper.measurements())
+    x = np.zeros(model.num_params)
+    for lam in (-8.0, -20.0, -60.0):
+        x[-2:] = lam, np.log(1e-3)
+        value = float(compiled(model).log_likelihood(jnp.asarray(x), data))
+        assert np.isfinite(value)
+    with pytest.raises(DataError, match="floor_mm"):
+        SeatingLengthTerm(floor_mm=0.0)
+
+
+def test_exact_simulation_has_the_linearised_covariance(paper):
+    """Simulated from the exact (non-linear) model, one configuration's residuals have the
+    linearised Sigma_c to within Monte Carlo error: at 1 mm seating errors on 0.1-0.3 m lengths
+    the linearisation is good to ~1e-2 relative."""
+    model = Model(paper.arm, (SeatingLengthTerm(),))
+    data = model.check_data(paper.measurements())
+    x = np.zeros(model.num_params)
+    x[-2:] = np.log(20e-6), np.log(1e-3)
+    x = jnp.asarray(x)
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    sims = jax.vmap(lambda k: model.simulate(k, x, data)["lengths"].length)(keys)
+    resid = np.asarray(sims - model.predict(x, data)["lengths"][0])[:, :10]
+    cov = np.asarray(model.noise_covariance(x, data)["lengths"])[:10, :10]
+    sd = np.sqrt(np.diag(cov))
+    np.testing.assert_allclose(
+        np.cov(resid.T) / np.outer(sd, sd), cov / np.outer(sd, sd), atol=0.07
+    )
+
+
+def test_paper_data_under_the_seating_model(paper, seating_cal, cal_gaussian):
+    """The paper's lengths prefer shared seating errors by a wide margin (MLE log-likelihood,
+    one more parameter); the seating sd is about 1.1 mm per coordinate."""
+    cal = seating_cal
+    assert cal.model.error_models == {"lengths": "seating"}
+    assert cal.regression is None  # correlated errors: no unweighted least squares
+    gain = cal.mle.diagnostics["log_likelihood"] - cal_gaussian.mle.diagnostics["log_likelihood"]
+    assert gain > 600
+    seat = np.exp(cal.mle.value("lambda_seating")) * 1e3
+    assert 0.9 < seat < 1.3
+    noise = calibration_report(cal)["fsbm"]["noise"]["lengths"]
+    assert noise["error_model"] == "seating"
+    assert set(noise) >= {"sigma_mm", "length_noise_mm", "seating_sd_mm", "floor_mm"}
+    # The paper's [prior] sigma_mm applies to iid errors: not used, and said so.
+    assert any("sigma_mm" in w and "not used" in w for w in cal.warnings)
+    # Parameters are less certain than under iid errors (fewer independent directions).
+    sd_ratio = cal.fsbm.block("deviation").sd / cal_gaussian.fsbm.block("deviation").sd
+    assert np.median(sd_ratio) > 1.1
+
+
+def test_group_log_likelihood_sums_to_the_log_likelihood(paper, seating_cal, cal_gaussian):
+    for cal in (seating_cal, cal_gaussian):
+        draws = cal.fsbm.mean + 1e-5 * np.random.default_rng(1).standard_normal((1, 3, 1))
+        draws = draws * np.ones((1, 3, cal.model.num_params))
+        ll, names = group_log_likelihood(cal.model, draws, cal.data)
+        assert ll.shape == (1, 3, 44) and names[:2] == ["lengths:c1", "lengths:c2"]
+        total = float(compiled(cal.model).log_likelihood(jnp.asarray(draws[0, 1]), cal.data))
+        assert ll[0, 1].sum() == pytest.approx(total, rel=1e-12)
+
+
+def test_cli_calibrate_with_the_seating_model(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["calibrate", "--error-model", "seating", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["param_names"][-2:] == ["lambda", "lambda_seating"]
+    assert rep["model"]["blocks"]["lambda"] == ["lambda", "lambda_seating"]
+    assert rep["fsbm"]["noise"]["lengths"]["error_model"] == "seating"
+    assert "regression" not in rep or rep["regression"] is None
+    assert "not used" in capsys.readouterr().err
+
+
+def test_cli_compare_models(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["compare-models", "--chains", "2", "--warmup", "150", "--draws", "150"]
+    assert main([*argv, "--out", str(out)]) == 0
+    rep = json.loads((out / "models.json").read_text())
+    assert set(rep["models"]) == {"iid", "seating"} and rep["best"] == "seating"
+    assert len(rep["groups"]) == 44
+    diff = next(d for d in rep["differences"] if d["model"] == "seating")
+    assert diff["elpd_diff"] > 5 * diff["se"] and diff["log_evidence_diff"] > 300
+    for entry in rep["models"].values():
+        assert len(entry["pointwise"]["pareto_k"]) == 44
+    assert (out / "elpd_by_group.png").read_bytes()[:4] == b"\x89PNG"
+    assert "seating predicts left-out groups best" in capsys.readouterr().out
+
+
+def _one_line_error(argv, capsys):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize(
+    "errors, message",
+    [
+        ('model = "gaussian"', r"\[errors\] model: unknown error model 'gaussian'"),
+        ("model = 3", r"\[errors\] model: unknown error model 3"),
+        ("floor_mm = 0", r"\[errors\] floor_mm must be a positive number"),
+        ('floor_mm = "1"', r"\[errors\] floor_mm: expected a number"),
+        ("floor = 1", r"unknown key\(s\) floor in \[errors\]"),
+    ],
+)
+def test_bad_error_settings_are_one_line(tmp_path, capsys, errors, message):
+    folder = copy_paper_dataset(tmp_path / "ds")
+    with (folder / "dataset.toml").open("a") as f:
+        f.write(f"\n[errors]\n{errors}\n")
+    out = tmp_path / "out"
+    err = _one_line_error(["calibrate", str(folder), "--out", str(out)], capsys)
+    assert "dataset.toml" in err
+    import re
+
+    assert re.search(message, err), err
+    assert not out.exists()
+
+
+def test_bad_error_model_choices_are_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", "--error-model", "bogus", "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2 and "invalid choice" in capsys.readouterr().err
+    err = _one_line_error(
+        ["calibrate", "six-dof-tracker", "--error-model", "seating", "--out", str(tmp_path / "o")],
+        capsys,
+    )
+    assert "seating error model is one of lengths" in err and "points only" in err
+    err = _one_line_error(
+        ["calibrate", "--error-model", "seating", "--likelihood", "paper", "--out", str(tmp_path)],
+        capsys,
+    )
+    assert "has no 'paper' normalisation" in err
+    err = _one_line_error(
+        ["calibrate", "--error-model", "seating", "--prior-sigma-mm", "3", "--out", str(tmp_path)],
+        capsys,
+    )
+    assert "sigma_mm" in err and "do not apply" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_seating_prior_settings_are_checked(paper):
+    model = model_for(paper.with_error_model("seating"))
+    with pytest.raises(DataError, match="length_noise_mm"):
+        make_prior(model, length_noise_mm=0.05, length_noise_halfrange_mm=0.05)
+    with pytest.raises(DataError, match="seating_sd_mm"):
+        make_prior(model, seating_sd_mm=-1.0)
+
+
+def test_error_model_names_agree():
+    assert tuple(ERROR_MODELS) == CLI_ERROR_MODELS
+
+
+def test_seating_mle_recovers_simulated_noise_levels(paper):
+    """Exact seating errors (1 mm) and per-length noise (30 um) at the paper's design: the MLE
+    finds both levels (the per-length level includes the linearisation's second-order part)."""
+    model = model_for(paper.with_error_model("seating"))
+    data = model.check_data(paper.measurements())
+    truth = np.zeros(model.num_params)
+    truth[-2:] = np.log(30e-6), np.log(1e-3)
+    sim = model.simulate(jax.random.PRNGKey(5), jnp.asarray(truth), data)
+    mle = fit_mle(model, sim)
+    own, seat = np.exp(mle.mean[-2:])
+    assert seat == pytest.approx(1e-3, rel=0.1)
+    assert 20e-6 < own < 60e-6
