@@ -52,7 +52,10 @@ def setups():
     iid = paper.with_error_model("iid")
     seating = paper.with_error_model("seating")
     models = {"iid": model_for(iid), "seating": model_for(seating)}
-    priors = {"iid": prior_for(iid, models["iid"]), "seating": prior_for(seating, models["seating"])}
+    priors = {
+        "iid": prior_for(iid, models["iid"]),
+        "seating": prior_for(seating, models["seating"]),
+    }
     truth_priors = {
         "seating": priors["seating"],
         "iid": prior_for(iid, models["iid"], sigma_mm=1.5, sigma_halfrange_mm=0.5),
@@ -101,7 +104,11 @@ def coverage_run(num: int, seed: int) -> dict:
                 "parameter_coverage_band": clopper_pearson(inside, z.size),
                 "parameter_z_rms": float(np.sqrt(np.mean(z**2))),
                 "parameter_z_rms_each": dict(
-                    zip(models[name].arm.free, np.sqrt(np.mean(z**2, axis=0)).round(3).tolist())
+                    zip(
+                        models[name].arm.free,
+                        np.sqrt(np.mean(z**2, axis=0)).round(3).tolist(),
+                        strict=True,
+                    )
                 ),
                 "held_out_coverage_95": float(np.mean(s["held"])),
             }
@@ -134,9 +141,7 @@ def cost_run() -> dict:
             "gradient_s": _time(g, x, data[name]),
             "grad_hessian_rolled_s": _time(gh, x, data[name], repeat=10),
         }
-    out["ratio_seating_over_iid"] = {
-        k: out["seating"][k] / out["iid"][k] for k in out["iid"]
-    }
+    out["ratio_seating_over_iid"] = {k: out["seating"][k] / out["iid"][k] for k in out["iid"]}
     print(out)
     return out
 

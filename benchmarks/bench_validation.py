@@ -15,9 +15,13 @@ Runs (each a :func:`bayesarm.validation.validate` call, timed in this process):
    fsbm + laplace-map, 1000 simulations (how the noise level's bias shrinks with more points);
 6. six-dof-mixed (120 lengths and 20 tracker points, two noise levels): fsbm + laplace-map,
    1000 simulations, and NUTS over 50.
+7. paper arm under the seating error model (data simulated from the EXACT seating model, fitted
+   with its second-order moments): fsbm + fsbm-marginal, 1000 simulations, and NUTS over 50;
+8. the noise levels' expansion (fsbm against fsbm-marginal) where it matters most: six-dof-
+   tracker over 1000 simulations and with NUTS over 50; six-dof-mixed over 1000.
 
 Writes benchmarks/results/bench_validation.json (the validation summaries, seconds, date and
-machine) and the figures of runs 1, 4 and 6 into benchmarks/results/validation_<design>/.
+machine) and the figures of runs 1, 4, 6 and 7 into benchmarks/results/validation_<design>/.
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ FIGURES = {
     "paper_gaussian_with_nuts": "validation_paper",
     "tracker_with_nuts": "validation_tracker",
     "mixed_with_nuts": "validation_mixed",
+    "paper_seating_with_nuts": "validation_paper_seating",
+    "tracker_marginal_with_nuts": "validation_tracker_marginal",
 }
 
 
@@ -72,12 +78,14 @@ def main() -> None:
     nuts = dict(num_chains=2, num_warmup=500, num_samples=500, num_workers=2)
     paper, six = load_problem("paper"), load_problem("six-dof")
     tracker, mixed = load_problem("six-dof-tracker"), load_problem("six-dof-mixed")
+    seating = load_problem("paper", error_model="seating")
     work = Path(tempfile.mkdtemp(prefix="bayesarm-bench-"))
     name = "bench_validation_quick" if args.quick else "bench_validation"
     runs = {}
     try:
         gaussian = ("fsbm", "laplace-map")
         with_nuts = (*gaussian, "nuts")
+        marginal = "fsbm-marginal"
         plan = [  # label, problem, engines, simulations, likelihood
             ("paper_gaussian_fsbm_laplace", paper, gaussian, n_gauss, "gaussian"),
             ("paper_gaussian_with_nuts", paper, with_nuts, n_nuts, "gaussian"),
@@ -89,6 +97,17 @@ def main() -> None:
             ("tracker_120_fsbm_laplace", tracker_design(120), gaussian, n_gauss, "gaussian"),
             ("mixed_fsbm_laplace", mixed, gaussian, n_gauss, "gaussian"),
             ("mixed_with_nuts", mixed, with_nuts, n_six_nuts, "gaussian"),
+            ("paper_seating_fsbm", seating, ("fsbm", marginal), n_gauss, "gaussian"),
+            ("paper_seating_with_nuts", seating, ("fsbm", "nuts"), n_six_nuts, "gaussian"),
+            ("tracker_marginal", tracker, ("fsbm", marginal), n_gauss, "gaussian"),
+            (
+                "tracker_marginal_with_nuts",
+                tracker,
+                ("fsbm", marginal, "nuts"),
+                n_six_nuts,
+                "gaussian",
+            ),
+            ("mixed_marginal", mixed, ("fsbm", marginal), n_gauss, "gaussian"),
         ]
         only = [o for o in args.only.split(",") if o]
         for label, problem, engines, n, likelihood in plan:

@@ -105,7 +105,7 @@ def test_bad_prior_option(tmp_path, capsys):
     code, err = _run_error(
         ["calibrate", "--prior-sigma-mm", "1", "--out", str(tmp_path / "o")], capsys
     )
-    assert code == 2 and "sigma_mm > halfrange_mm" in err and "Traceback" not in err
+    assert code == 2 and "sigma_mm > sigma_halfrange_mm > 0" in err and "Traceback" not in err
 
 
 def test_k_and_level_are_exclusive(tmp_path, capsys):

@@ -113,21 +113,33 @@ def fitted(case):
     return mle, fit_fsbm(case.model, case.data, case.prior, mle=mle)
 
 
-def _seating_covariance(data, own_sd, seat_sd):
-    """Every configuration's Sigma_c = seat_sd^2 B B^T + own_sd^2 I, B built row by row from the
-    seatings and the hole-to-hole unit vectors (independently of bayesarm.seating)."""
+def _seating_moments(data, own_sd, seat_sd):
+    """Every configuration's residual mean and covariance under seating errors, to second order
+    (independently of bayesarm.seating): with ``x`` the configuration's seating errors
+    (N(0, seat_sd^2 I)) stacked, a length's error is ``B_i x + x^T A_i x`` (``B_i`` the unit
+    vectors with signs, ``A_i = S_i^T P_perp S_i / 2L``), whose mean is ``seat_sd^2 tr A_i`` and
+    covariance ``seat_sd^2 B B^T + 2 seat_sd^4 tr(A_i A_j)`` (Gaussian quadratic forms); the
+    residual is minus it, plus the per-length noise."""
     config, seats = np.asarray(data.config), np.c_[data.seat_a, data.seat_b]
-    u = np.asarray(data.direction)
+    u, length = np.asarray(data.direction), np.asarray(data.length)
     out = {}
     for c in np.unique(config):
         rows = np.flatnonzero(config == c)
         ids = np.unique(seats[rows])
         b = np.zeros((rows.size, 3 * ids.size))
+        quad = []
         for i, r in enumerate(rows):
             ia, ib = np.searchsorted(ids, seats[r])
-            b[i, 3 * ia : 3 * ia + 3] += u[r]
-            b[i, 3 * ib : 3 * ib + 3] -= u[r]
-        out[c] = (rows, seat_sd**2 * b @ b.T + own_sd**2 * np.eye(rows.size))
+            select = np.zeros((3, 3 * ids.size))
+            select[:, 3 * ia : 3 * ia + 3] = np.eye(3)
+            select[:, 3 * ib : 3 * ib + 3] = -np.eye(3)
+            b[i] = u[r] @ select
+            perp = np.eye(3) - np.outer(u[r], u[r])
+            quad.append(select.T @ perp @ select / (2 * length[r]))
+        mean = -(seat_sd**2) * np.array([np.trace(a) for a in quad])
+        second = np.array([[2 * np.trace(ai @ aj) for aj in quad] for ai in quad])
+        cov = seat_sd**2 * b @ b.T + seat_sd**4 * second + own_sd**2 * np.eye(rows.size)
+        out[c] = (rows, mean, cov)
     return out
 
 
@@ -152,8 +164,9 @@ def test_log_likelihood_is_the_normal_density_of_the_residuals(case):
             sd = np.exp(params["lambda_points"][0])
         if term.error_model == "seating":
             own = np.hypot(term.floor_mm * 1e-3, np.exp(params["lambda"][0]))
-            for rows, cov in _seating_covariance(data, own, np.exp(params["lambda"][1])).values():
-                expected += scipy.stats.multivariate_normal(cov=cov).logpdf(resid[rows])
+            moments = _seating_moments(data, own, np.exp(params["lambda"][1]))
+            for rows, mean, cov in moments.values():
+                expected += scipy.stats.multivariate_normal(mean, cov).logpdf(resid[rows])
         else:
             expected += scipy.stats.norm.logpdf(resid, scale=sd).sum()
     got = float(compiled(case.model).log_likelihood(jnp.asarray(x), case.data))
@@ -216,6 +229,38 @@ def test_fsbm_recovers_the_truth(case, fitted):
     assert fsbm.names == case.model.names and fsbm.layout == case.model.layout
     z = (fsbm.mean - case.truth) / fsbm.sd
     assert np.max(np.abs(z)) < 4.5, dict(zip(fsbm.names, z.round(2), strict=True))
+
+
+def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
+    """fsbm-marginal: the noise levels rise by about 1/2 ln(n / (n - p)) over the MLE's (REML's
+    correction; exactly so for a flat prior), the kinematic parameters barely move."""
+    from bayesarm.fsbm import marginal_grad_hessian_fn, marginal_log_likelihood, theta_precision
+
+    mle, fsbm = fitted
+    marg = fit_fsbm(case.model, case.data, case.prior, mle=mle, expansion="marginal")
+    assert marg.engine == "fsbm-marginal"
+    x_star = np.asarray(marg.diagnostics["expansion_point"])
+    kin = case.model.layout.kind_indices("kinematic", "placement")
+    assert np.max(np.abs((marg.mean[kin] - fsbm.mean[kin]) / fsbm.sd[kin])) < 0.2
+    if case.model.single_noise:
+        (term,) = case.model.terms
+        n, p = term.num_values(case.data[term.key]), len(case.model.reads(term))
+        lift = x_star[case.model.names.index(term.noise)] - mle.value(term.noise)
+        assert lift == pytest.approx(0.5 * np.log(n / (n - p)), rel=0.3)
+    # Its derivatives: the log-likelihood's in theta, the correction's added in the noise block
+    # (central differences of the value).
+    precision = jnp.asarray(theta_precision(case.model, case.prior))
+    g, _ = marginal_grad_hessian_fn(case.model)(jnp.asarray(x_star), case.data, precision)
+    g_ll, _ = compiled(case.model).grad_hessian(jnp.asarray(x_star), case.data)
+    np.testing.assert_allclose(np.asarray(g)[kin], np.asarray(g_ll)[kin], rtol=1e-9, atol=1e-6)
+    for i in case.model.layout.kind_indices("noise"):
+        step = np.zeros_like(x_star)
+        step[i] = 1e-5
+        up, down = (
+            float(marginal_log_likelihood(case.model, x_star + s, case.data, precision))
+            for s in (step, -step)
+        )
+        assert float(g[i]) == pytest.approx((up - down) / 2e-5, rel=1e-5, abs=1e-4)
 
 
 def test_laplace_is_the_posterior_mode(case, fitted):
@@ -357,17 +402,18 @@ def test_validation_runs_on_every_model(case):
     problem = Problem(case.kind, case.model, case.data, case.held, prior)
     run = validate(
         problem,
-        engines=("fsbm",),
+        engines=("fsbm", "fsbm-marginal"),
         num_simulations=24,
         num_khat_simulations=0,
         num_rank_draws=19,
     )
-    s = run.summary["engines"]["fsbm"]
-    assert s["num_failed"] == 0
-    assert set(s["coverage"]) == {"parameters", *case.model.keys, "per_parameter"}
-    for key in case.model.keys:
-        c = s["coverage"][key]["0.95"]
-        assert c["lo"] <= 0.95 <= c["hi"], (key, c)
+    for engine in ("fsbm", "fsbm-marginal"):
+        s = run.summary["engines"][engine]
+        assert s["num_failed"] == 0
+        assert set(s["coverage"]) == {"parameters", *case.model.keys, "per_parameter"}
+        for key in case.model.keys:
+            c = s["coverage"][key]["0.95"]
+            assert c["lo"] <= 0.95 <= c["hi"], (engine, key, c)
 
 
 def test_too_few_measurements_are_refused_before_any_fit(case):

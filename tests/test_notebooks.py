@@ -14,6 +14,7 @@ NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
 #: What the default tier runs instead of each notebook's ``parameters`` cell.
 SMALL = {
     "02_fsbm_vs_nuts": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
+    "05_error_models": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
     "03_posterior_validation": {
         "NUM_SIMULATIONS": 24,
         "NUM_NUTS_SIMULATIONS": 2,

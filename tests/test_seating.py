@@ -32,16 +32,15 @@ def seating_cal(seating_paper):
 
 def test_seating_structure_of_the_paper_design(paper):
     """44 configurations of 10 calibration lengths between 5 coplanar holes: G_c = B B^T has
-    rank 7 (in-plane seating errors less the plate's rigid in-plane motion), and its
-    eigen-decomposition rebuilds it."""
+    rank 7 (in-plane seating errors less the plate's rigid in-plane motion), trace 20 (each
+    length's two ends), and entries +-u_i . u_j where two lengths share a seating."""
     data = paper.lengths("calibration")
     s = seatings_of(data)
     assert s.index.shape == (44, 10) and s.mask.all()
-    w = np.asarray(s.weight)
+    gram = np.asarray(s.gram)
+    w = np.linalg.eigvalsh(gram)
     assert np.all(np.sum(w > 1e-6, axis=1) == 7)
-    assert np.allclose(w.sum(axis=1), 20.0)  # trace: 10 lengths x |u_a|^2 + |u_b|^2
-    q = np.asarray(s.basis[0])
-    gram = q @ np.diag(w[0]) @ q.T
+    assert np.allclose(np.trace(gram, axis1=1, axis2=2), 20.0)
     u = np.asarray(data.direction)[s.index[0]]
     a, b = np.asarray(data.seat_a)[s.index[0]], np.asarray(data.seat_b)[s.index[0]]
     for i in range(10):
@@ -50,7 +49,7 @@ def test_seating_structure_of_the_paper_design(paper):
                 int(x == y) for x, y in ((a[i], a[j]), (a[i], b[j]), (b[i], a[j]), (b[i], b[j]))
             ]
             sign = same[0] - same[1] - same[2] + same[3]
-            assert gram[i, j] == pytest.approx(sign * u[i] @ u[j], abs=1e-12)
+            assert gram[0, i, j] == pytest.approx(sign * u[i] @ u[j], abs=1e-12)
 
 
 def test_uneven_configurations_are_padded():
@@ -72,8 +71,16 @@ def test_uneven_configurations_are_padded():
     )
     s = seatings_of(data)
     assert s.index.shape == (2, 3) and s.mask.sum() == 4
-    assert np.asarray(s.weight)[1].tolist() == pytest.approx([2.0, 0.0, 0.0])
-    np.testing.assert_array_equal(np.asarray(s.basis[1])[1:, 1:], np.eye(2))
+    np.testing.assert_array_equal(np.asarray(s.gram)[1], np.diag([2.0, 0.0, 0.0]))
+    term = SeatingLengthTerm()
+    residual = jnp.asarray(rng.normal(size=4) * 1e-3)
+    own, seat = 1e-8, 1e-6
+    got = term._group_log_likelihood(residual, s, own, seat)
+    # Configuration 2 alone: one length of variance 2 seat + 4 seat^2 / L^2 + own.
+    var = 2 * seat + 4 * seat**2 / np.linalg.norm(d[3]) ** 2 + own
+    mean = -2 * seat / np.linalg.norm(d[3])
+    expected = -0.5 * ((residual[3] - mean) ** 2 / var + np.log(2 * np.pi * var))
+    assert float(got[1]) == pytest.approx(float(expected), rel=1e-12)
 
 
 def test_likelihood_stays_defined_as_the_per_length_noise_vanishes(paper):
@@ -89,10 +96,10 @@ def test_likelihood_stays_defined_as_the_per_length_noise_vanishes(paper):
         SeatingLengthTerm(floor_mm=0.0)
 
 
-def test_exact_simulation_has_the_linearised_covariance(paper):
+def test_exact_simulation_has_the_modelled_moments(paper):
     """Simulated from the exact (non-linear) model, one configuration's residuals have the
-    linearised Sigma_c to within Monte Carlo error: at 1 mm seating errors on 0.1-0.3 m lengths
-    the linearisation is good to ~1e-2 relative."""
+    modelled mean and covariance to within Monte Carlo error (at 1 mm seating errors the
+    second-order part, ~10 um, is what the per-length noise of 20 um is compared with)."""
     model = Model(paper.arm, (SeatingLengthTerm(),))
     data = model.check_data(paper.measurements())
     x = np.zeros(model.num_params)
@@ -103,6 +110,13 @@ def test_exact_simulation_has_the_linearised_covariance(paper):
     resid = np.asarray(sims - model.predict(x, data)["lengths"][0])[:, :10]
     cov = np.asarray(model.noise_covariance(x, data)["lengths"])[:10, :10]
     sd = np.sqrt(np.diag(cov))
+    mean = -2e-6 / np.asarray(data["lengths"].length[:10])
+    np.testing.assert_allclose(resid.mean(axis=0), mean, atol=4 * sd.max() / np.sqrt(4000))
+    # The second-order part: the three combinations blind to in-plane errors.
+    null = np.linalg.eigh(np.asarray(data["lengths"].seatings.gram[0]))[1][:, :3]
+    np.testing.assert_allclose(
+        np.var(resid @ null, axis=0), np.diag(null.T @ cov @ null), rtol=6 / np.sqrt(2 * 4000)
+    )
     np.testing.assert_allclose(
         np.cov(resid.T) / np.outer(sd, sd), cov / np.outer(sd, sd), atol=0.07
     )

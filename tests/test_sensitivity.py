@@ -38,7 +38,7 @@ def test_table_vi_sigma(rows):
 
 def test_prior_settings_are_validated(paper):
     model = model_for(paper)
-    with pytest.raises(DataError, match="sigma_mm > halfrange_mm"):
+    with pytest.raises(DataError, match="sigma_mm > sigma_halfrange_mm > 0"):
         make_prior(model, sigma_mm=1.0)
     with pytest.raises(DataError, match="rho must lie in"):
         make_prior(model, rho=1.0)

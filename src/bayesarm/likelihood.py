@@ -97,18 +97,28 @@ def profile_lambda(residuals, normalisation: str = "gaussian"):
     return 0.5 * jnp.log(_sum_squares(residuals) / (_WEIGHT[normalisation] * m))
 
 
-def lambda_prior(sigma_mm: float, halfrange_mm: float, what: str = "a length") -> tuple:
+def lambda_prior(
+    sigma_mm: float,
+    halfrange_mm: float,
+    what: str = "a length",
+    keys: tuple[str, str] = ("sigma_mm", "halfrange_mm"),
+) -> tuple:
     """Mean and sd of a noise level's lambda from a central sd and a +-2 sd range (sec. 6.2.1).
 
     ``exp(lambda)`` is believed to lie in ``sigma +- halfrange`` with 95 % probability, read as
     +- 2 sd of lambda: ``sd = (ln(sigma + h) - ln(sigma - h)) / 4``; ``mean = ln(sigma)``.
-    The paper's 4 +- 1.5 mm gives mean ln 0.004 = -5.521 and sd 0.19711.
+    The paper's 4 +- 1.5 mm gives mean ln 0.004 = -5.521 and sd 0.19711. ``keys``: the two
+    settings' names, for the message.
     """
-    ok = all(isinstance(v, int | float) and math.isfinite(v) for v in (sigma_mm, halfrange_mm))
+    values = (sigma_mm, halfrange_mm)
+    ok = all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values
+    )
     if not (ok and sigma_mm > 0 and 0 < halfrange_mm < sigma_mm):
+        k1, k2 = keys
         raise DataError(
-            f"prior on the sd of {what}: need sigma_mm > halfrange_mm > 0, got "
-            f"sigma_mm={sigma_mm}, halfrange_mm={halfrange_mm}"
+            f"prior on the sd of {what}: need {k1} > {k2} > 0, got {k1}={sigma_mm!r}, "
+            f"{k2}={halfrange_mm!r}"
         )
     s, h = sigma_mm * 1e-3, halfrange_mm * 1e-3
     return math.log(s), (math.log(s + h) - math.log(s - h)) / 4.0
@@ -275,7 +285,9 @@ class Term:
     def noise_prior(self, settings: dict) -> tuple[np.ndarray, np.ndarray]:
         """Means and sds of the noise block's parameters from the prior settings."""
         sigma, half = list(self.prior_defaults)[:2]
-        mean, sd = lambda_prior(settings[sigma], settings[half], f"a {self.quantity}")
+        mean, sd = lambda_prior(
+            settings[sigma], settings[half], f"a {self.quantity}", (sigma, half)
+        )
         return np.array([mean]), np.array([sd])
 
     def predict(self, arm: Arm, params: dict, data) -> tuple:
@@ -288,11 +300,16 @@ class Term:
         pred = self.predict(arm, params, data)
         return tuple(o - p for o, p in zip(self.observed(data), pred, strict=True))
 
+    def whiten(self, residuals: tuple, params: dict, data) -> tuple:
+        """The residuals (or any vector of their shape) mapped linearly so that, at the noise
+        levels of ``params``, they are independent standard normal: here divided by their sd."""
+        scale = jnp.exp(-params[self.noise][0])
+        return tuple(r * scale for r in residuals)
+
     def whitened_residuals(self, arm: Arm, params: dict, data) -> tuple:
         """Residuals whose sum of squares is ``-2 x`` the log-likelihood's data part with the
         noise levels held: least squares on them is the MLE given the noise."""
-        scale = jnp.exp(-params[self.noise][0])
-        return tuple(r * scale for r in self.residuals(arm, params, data))
+        return self.whiten(self.residuals(arm, params, data), params, data)
 
     def pointwise_log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
         """The log-likelihood of every independent unit: here every value, per component; what

@@ -234,6 +234,12 @@ class Model:
         params = self.split(x)
         return {t.key: t.whitened_residuals(self.arm, params, data[t.key]) for t in self.terms}
 
+    def whiten(self, residuals: Mapping, x, data) -> dict:
+        """``{kind: residual-shaped values whitened at x's noise levels}``: linear in
+        ``residuals`` (:meth:`Term.whiten`)."""
+        params = self.split(x)
+        return {t.key: t.whiten(residuals[t.key], params, data[t.key]) for t in self.terms}
+
     def noise_sd(self, x, data) -> dict:
         """``{kind: per-component marginal sd of every value's noise}`` (m)."""
         params = self.split(x)

@@ -112,8 +112,9 @@ def _few_residuals(model: Model, data) -> list[str]:
                 f"{n} {term.quantity} values ({term.key}) for {p} parameters that move them: "
                 f"the MLE noise level FSBM expands at is expected low by "
                 f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
-                "(`bayesarm validate` on the design measures how far); check with `bayesarm "
-                "compare` (NUTS) or measure more"
+                "(`bayesarm validate` on the design measures how far); use --expansion marginal "
+                "(noise levels that account for the fitted parameters), check with `bayesarm "
+                "compare` (NUTS), or measure more"
             )
     return notes
 
@@ -125,6 +126,7 @@ def calibrate(
     k: float = 2.0,
     prior: Prior | None = None,
     mle: Posterior | None = None,
+    expansion: str = "mle",
     **prior_overrides,
 ) -> Calibration:
     """Regression (one kind of measurement), MLE and the FSBM update on the calibration split.
@@ -143,6 +145,9 @@ def calibrate(
     mle : Posterior, optional
         A previous MLE of the same model, to skip refitting (the MLE does not depend on the
         prior).
+    expansion : {"mle", "marginal"}
+        Where FSBM expands the log-likelihood: the MLE (the paper's) or where the noise levels
+        account for the fitted parameters (:func:`bayesarm.fit_fsbm`).
 
     Raises
     ------
@@ -171,8 +176,8 @@ def calibrate(
         mle = fit_mle(model, data, init=regression)
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
-    fsbm = fit_fsbm(model, data, prior, mle=mle)
-    notes = _few_residuals(model, data)
+    fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
+    notes = _few_residuals(model, data) if expansion == "mle" else []
     unused = unused_settings(model, dataset.prior_settings)
     if unused:
         notes.append(
@@ -246,6 +251,7 @@ def compare(
     num_samples: int = 1000,
     dense_mass: bool = True,
     num_khat_draws: int = 4000,
+    expansion: str = "mle",
     **prior_overrides,
 ) -> Comparison:
     """Calibrate (FSBM), then sample the exact posterior twice with NUTS (seeds ``seed`` and
@@ -257,7 +263,9 @@ def compare(
     from bayesarm.nuts import fit_nuts, posterior_log_density_fn
 
     seed = check_seed(seed)
-    cal = calibrate(dataset, normalisation=normalisation, k=k, **prior_overrides)
+    cal = calibrate(
+        dataset, normalisation=normalisation, k=k, expansion=expansion, **prior_overrides
+    )
     keys = jax.random.split(jax.random.PRNGKey(int(seed)), 4)
     options = dict(
         num_chains=num_chains,

@@ -2,29 +2,32 @@
 
 In one configuration the probe is seated once in each hole, and that seating's 3-D position
 error ``e ~ N(0, sigma_p^2 I3)`` (ball in cone, encoder noise at that pose) enters every length
-that uses the hole. To first order a length ``l_ab = |P_a - P_b|`` moves by ``u_ab . (e_a -
-e_b)``, ``u_ab`` the unit vector from hole b to hole a, so the residuals ``Y_c`` of one
-configuration are (linearised)::
+that uses the hole: the arm measures ``|d + e_a - e_b|`` where the artifact has ``L = |d|``.
+The residuals ``Y = L - l`` of one configuration are modelled as normal with their exact first
+two moments to second order in ``sigma_p / L`` (the exact law is the reference: data are
+simulated from it, and `bayesarm validate` measures what the approximation costs)::
 
-    Y_c ~ N(0, Sigma_c),   Sigma_c = sigma_p^2 G_c + sigma_l^2 I,
-    G_c[i, j] = u_i . u_j (d(a_i, a_j) - d(a_i, b_j) - d(b_i, a_j) + d(b_i, b_j))
+    E Y_i      = -2 sigma_p^2 / L_i                       (the out-of-line error lengthens)
+    Cov Y_c    = sigma_p^2 G_c + sigma_p^4 H_c + sigma_l^2 I
+    G_c[i, j]  = s_ij u_i . u_j,    H_c[i, j] = s_ij^2 (1 + (u_i . u_j)^2) / (2 L_i L_j)
+    s_ij       = d(a_i, a_j) - d(a_i, b_j) - d(b_i, a_j) + d(b_i, b_j)
 
-with ``d`` "the same seating", independently across configurations. ``G_c = B B^T`` depends only
-on the artifact's certified geometry (dot products of hole directions are invariant to where the
-plate stands), so it is computed once per dataset and diagonalised: ``Q^T Y_c`` has independent
-components of variance ``sigma_p^2 w_k + sigma_l^2``. ``G_c`` is rank-deficient (the 10 lengths
-between 5 coplanar holes respond to first order to only 7 combinations of in-plane seating
-errors; ``w_k = 0`` for the rest), so the per-length noise ``sigma_l`` carries those: it is
-``sqrt(floor^2 + exp(2 lambda))`` with a floor the user states (the artifact certificate, the
-encoder resolution), and the likelihood stays defined as ``lambda`` falls.
+with ``u_i`` the unit vector from hole b to hole a, ``d`` "the same seating", independently
+across configurations. ``G_c = B B^T`` is the first-order (linearised) part, ``H_c`` the
+covariance of the second-order part ``|P_perp (e_a - e_b)|^2 / 2L`` (Gaussian quadratic forms).
+Both depend only on the artifact's certified geometry (dot products of hole directions do not
+change with where the plate stands), so they are computed once per dataset. ``G_c`` is
+rank-deficient (the 10 lengths between 5 coplanar holes respond to first order to only 7
+combinations of in-plane seating errors), so the per-length noise ``sigma_l`` and the
+second-order part carry the rest: ``sigma_l = sqrt(floor^2 + exp(2 lambda))`` with a floor the
+user states (the artifact certificate, the encoder resolution), and the likelihood stays
+defined as ``lambda`` falls. Every configuration's covariance is factored (Cholesky) at every
+evaluation: ``K^3 / 3`` flops for ``K`` lengths in a configuration.
 
 Parameters: ``lambda`` (log of the per-length part of ``sigma_l`` above the floor) and
 ``lambda_seating`` (log ``sigma_p``, per coordinate); both with lognormal priors from a central
-value and a +-2 sd range (``length_noise_mm``, ``seating_sd_mm`` and their half-ranges).
-
-The linearisation is the model every engine sees (FSBM, Laplace, NUTS, validation); its
-accuracy against the exact model (latent seating errors in the lengths, non-linear) is measured
-in ``benchmarks/bench_seating.py``. Only the "gaussian" normalisation applies.
+value and a +-2 sd range (``length_noise_mm``, ``seating_sd_mm`` and their half-ranges). Only
+the "gaussian" normalisation applies.
 """
 
 from __future__ import annotations
@@ -61,11 +64,13 @@ class Seatings(NamedTuple):
     index : (g, K) int
         Positions of a group's lengths in the data (valid ones first; padding repeats 0).
     mask : (g, K) bool
-        Which entries are lengths; in the rotated frame, which components are.
-    basis : (g, K, K) float64
-        Eigenvectors (columns) of every ``G_c``, the identity over the padding.
-    weight : (g, K) float64
-        Eigenvalues of ``G_c`` (>= 0; 0 over the padding).
+        Which entries are lengths.
+    gram : (g, K, K) float64
+        ``G_c`` (zero over the padding).
+    quad : (g, K, K) float64
+        ``H_c`` (m^-2; zero over the padding).
+    inv_length : (g, K) float64
+        ``1 / L`` of every length (m^-1; zero over the padding).
     config : (g,) int
         Configuration number of every group.
     seat_a, seat_b : (num_lengths,) int
@@ -76,8 +81,9 @@ class Seatings(NamedTuple):
 
     index: np.ndarray
     mask: np.ndarray
-    basis: jnp.ndarray
-    weight: jnp.ndarray
+    gram: jnp.ndarray
+    quad: jnp.ndarray
+    inv_length: jnp.ndarray
     config: np.ndarray
     seat_a: np.ndarray
     seat_b: np.ndarray
@@ -85,13 +91,13 @@ class Seatings(NamedTuple):
 
 
 def seatings_of(data: LengthData) -> Seatings:
-    """The :class:`Seatings` of ``data`` (NumPy, once per dataset and split)."""
+    """The :class:`Seatings` of ``data`` (NumPy, once per dataset and split), from its labels,
+    seatings, hole directions and certified lengths."""
     config = np.asarray(data.config)
     seat_a, seat_b = np.asarray(data.seat_a), np.asarray(data.seat_b)
-    u = np.asarray(data.direction)
+    u, length = np.asarray(data.direction), np.asarray(data.length)
     groups, inverse, counts = np.unique(config, return_inverse=True, return_counts=True)
-    size = int(counts.max())
-    num = groups.size
+    num, size = groups.size, int(counts.max())
     index = np.zeros((num, size), dtype=int)
     mask = np.zeros((num, size), dtype=bool)
     order = np.argsort(inverse, kind="stable")
@@ -99,29 +105,25 @@ def seatings_of(data: LengthData) -> Seatings:
     index[inverse[order], slot] = order
     mask[inverse[order], slot] = True
     a, b = seat_a[index], seat_b[index]
-    same = (
+    shared = (
         (a[:, :, None] == a[:, None, :]).astype(float)
         - (a[:, :, None] == b[:, None, :])
         - (b[:, :, None] == a[:, None, :])
         + (b[:, :, None] == b[:, None, :])
     )
-    gram = np.einsum("gik,gjk->gij", u[index], u[index]) * same
-    # Diagonalised per group size, so that the valid components come first and the padding
-    # is the identity.
-    basis_out = np.tile(np.eye(size), (num, 1, 1))
-    weight_out = np.zeros((num, size))
-    for n in np.unique(counts):
-        rows = np.flatnonzero(counts == n)
-        w, q = np.linalg.eigh(gram[rows][:, :n, :n])
-        weight_out[rows, :n] = np.clip(w, 0.0, None)
-        basis_out[np.ix_(rows, np.arange(n), np.arange(n))] = q
+    both = mask[:, :, None] & mask[:, None, :]
+    cos = np.einsum("gik,gjk->gij", u[index], u[index])
+    inv = np.where(mask, 1.0 / length[index], 0.0)
+    gram = np.where(both, shared * cos, 0.0)
+    quad = np.where(both, shared**2 * (1 + cos**2) * 0.5 * inv[:, :, None] * inv[:, None, :], 0.0)
     seats, compact = np.unique(np.r_[seat_a, seat_b], return_inverse=True)
     m = config.size
     return Seatings(
         index,
         mask,
-        jnp.asarray(basis_out),
-        jnp.asarray(weight_out),
+        jnp.asarray(gram),
+        jnp.asarray(quad),
+        jnp.asarray(inv),
         groups,
         compact[:m],
         compact[m:],
@@ -129,10 +131,51 @@ def seatings_of(data: LengthData) -> Seatings:
     )
 
 
-def _rotate(residual, s: Seatings):
-    """``Q^T Y_c`` of every group: (g, K), zero over the padding."""
-    r = jnp.where(s.mask, residual[s.index], 0.0)
-    return jnp.einsum("gkj,gk->gj", s.basis, r)
+#: Up to this many lengths per configuration the factorisation is unrolled (faster than a loop
+#: on CPU, and the programs stay small); above, a scan.
+_UNROLL = 24
+
+
+def _cholesky(a):
+    """Lower Cholesky factors of (..., K, K) symmetric positive definite matrices, in plain JAX
+    ops, column by column. Not ``jnp.linalg.cholesky``: jaxlib's batched LAPACK kernels can
+    deadlock XLA's CPU thread pool inside a vmapped while loop (the validation suite's MLE,
+    jaxlib 0.10); differentiable to any order."""
+    k = a.shape[-1]
+    rows = jnp.arange(k)
+
+    def column(low, j):
+        v = a[..., :, j] - jnp.einsum("...ik,...k->...i", low, low[..., j, :])
+        pivot = jnp.sqrt(jnp.take(v, j, axis=-1))
+        return low.at[..., :, j].set(jnp.where(rows >= j, v / pivot[..., None], 0.0)), None
+
+    low = jnp.zeros_like(a)
+    if k > _UNROLL:
+        return jax.lax.scan(column, low, rows)[0]
+    for j in range(k):
+        low, _ = column(low, j)
+    return low
+
+
+def _forward_solve(low, y):
+    """``low^-1 y`` for lower-triangular (..., K, K) and (..., K), by forward substitution in
+    plain JAX ops (see :func:`_cholesky`)."""
+
+    def row(z, i):
+        dot = jnp.einsum("...k,...k->...", low[..., i, :], z)
+        return z.at[..., i].set((jnp.take(y, i, axis=-1) - dot) / low[..., i, i]), None
+
+    z = jnp.zeros_like(y)
+    if y.shape[-1] > _UNROLL:
+        return jax.lax.scan(row, z, jnp.arange(y.shape[-1]))[0]
+    for i in range(y.shape[-1]):
+        z, _ = row(z, i)
+    return z
+
+
+def _grouped(residual, s: Seatings):
+    """The residuals of every group, (g, K), zero over the padding."""
+    return jnp.where(s.mask, residual[s.index], 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,15 +226,15 @@ class SeatingLengthTerm(LengthTerm):
         return Block(self.noise, (self.noise, self.seating), "noise", ("log m", "log m"))
 
     def noise_prior(self, settings):
+        keys = list(self.prior_defaults)
         lam = lambda_prior(
-            settings["length_noise_mm"],
-            settings["length_noise_halfrange_mm"],
-            "a length's own noise (length_noise_mm)",
+            settings[keys[0]], settings[keys[1]], "a length's own noise", (keys[0], keys[1])
         )
         seat = lambda_prior(
-            settings["seating_sd_mm"],
-            settings["seating_sd_halfrange_mm"],
-            "a seating error per coordinate (seating_sd_mm)",
+            settings[keys[2]],
+            settings[keys[3]],
+            "a seating error per coordinate",
+            (keys[2], keys[3]),
         )
         return np.array([lam[0], seat[0]]), np.array([lam[1], seat[1]])
 
@@ -206,42 +249,62 @@ class SeatingLengthTerm(LengthTerm):
         floor = self.floor_mm * 1e-3
         return floor**2 + jnp.exp(2.0 * lam), jnp.exp(2.0 * lam_s)
 
-    def _rotated(self, arm, params, data):
-        """Rotated residuals ``z`` and their variances (g, K)."""
-        s = data.seatings
-        assert s is not None, "seating data not prepared (Model.check_data)"
-        z = _rotate(self.residuals(arm, params, data)[0], s)
-        own, seat = self._variances(params, data)
-        return z, seat * s.weight + own, s.mask
+    @staticmethod
+    def _moments(s: Seatings, own, seat):
+        """Every group's residual mean (g, K) and Cholesky factor of its covariance (g, K, K),
+        the identity over the padding."""
+        eye = jnp.eye(s.mask.shape[1])
+        cov = seat * s.gram + seat**2 * s.quad + own * eye
+        cov = jnp.where(s.mask[:, :, None] & s.mask[:, None, :], cov, eye)
+        return -2.0 * seat * s.inv_length, _cholesky(cov)
+
+    @staticmethod
+    def _solve(chol, y):
+        return _forward_solve(chol, y)
+
+    def _group_log_likelihood(self, residual, s: Seatings, own, seat):
+        mean, chol = self._moments(s, own, seat)
+        z = self._solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
+        logdet = 2.0 * jnp.sum(jnp.where(s.mask, jnp.log(jnp.diagonal(chol, 0, 1, 2)), 0.0), 1)
+        return -0.5 * (jnp.sum(z * z, axis=1) + logdet + jnp.sum(s.mask, axis=1) * _LOG_2PI)
 
     def pointwise_log_likelihood(self, arm, params, data, normalisation):
         """The log-likelihood of every configuration (its lengths are not independent)."""
-        z, var, mask = self._rotated(arm, params, data)
-        each = -0.5 * (z * z / var + jnp.log(var) + _LOG_2PI)
-        return (jnp.sum(jnp.where(mask, each, 0.0), axis=-1),)
+        s = data.seatings
+        assert s is not None, "seating data not prepared (Model.check_data)"
+        own, seat = self._variances(params, data)
+        residual = self.residuals(arm, params, data)[0]
+        return (self._group_log_likelihood(residual, s, own, seat),)
 
     def log_likelihood(self, arm, params, data, normalisation):
         return jnp.sum(self.pointwise_log_likelihood(arm, params, data, normalisation)[0])
 
+    def whiten(self, residuals, params, data):
+        """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
+        s = data.seatings
+        _, chol = self._moments(s, *self._variances(params, data))
+        return (self._solve(chol, _grouped(residuals[0], s)).reshape(-1),)
+
     def whitened_residuals(self, arm, params, data):
-        z, var, mask = self._rotated(arm, params, data)
-        return (jnp.where(mask, z / jnp.sqrt(var), 0.0).reshape(-1),)
+        s = data.seatings
+        _, seat = self._variances(params, data)
+        mean = jnp.zeros(data.num_lengths).at[s.index].add(-2.0 * seat * s.inv_length)
+        residual = self.residuals(arm, params, data)[0]
+        return self.whiten((residual - mean,), params, data)
 
     def profile_noise(self, arm, params, data, normalisation):
         """Both noise levels at their joint maximum given the other parameters (BFGS on two
         variables; ``lambda`` stops 8 below the floor's log, where it no longer matters)."""
         s = data.seatings
-        z = _rotate(self.residuals(arm, params, data)[0], s)
+        residual = self.residuals(arm, params, data)[0]
         floor = self.floor_mm * 1e-3
         n = jnp.sum(s.mask)
-        ms = jnp.sum(jnp.where(s.mask, z * z, 0.0)) / n
 
         def negative(v, _):
-            var = jnp.exp(2.0 * v[1]) * s.weight + floor**2 + jnp.exp(2.0 * v[0])
-            each = z * z / var + jnp.log(var)
-            return 0.5 * jnp.sum(jnp.where(s.mask, each, 0.0)) / n
+            own, seat = floor**2 + jnp.exp(2.0 * v[0]), jnp.exp(2.0 * v[1])
+            return -jnp.sum(self._group_log_likelihood(residual, s, own, seat)) / n
 
-        start = 0.5 * jnp.log(ms) + jnp.array([-1.0, -0.5])
+        start = 0.5 * jnp.log(jnp.mean(residual**2)) + jnp.array([-1.0, -0.5])
         sol = optx.minimise(
             negative, optx.BFGS(rtol=1e-10, atol=1e-10), start, max_steps=200, throw=False
         )
@@ -259,21 +322,21 @@ class SeatingLengthTerm(LengthTerm):
         }
 
     def noise_sd(self, params, data):
+        """The marginal sd of every length: ``sqrt(2 sigma_p^2 + 4 sigma_p^4 / L^2 +
+        sigma_l^2)``."""
         own, seat = self._variances(params, data)
-        return (jnp.full((data.num_lengths,), jnp.sqrt(2.0 * seat + own)),)
+        return (jnp.sqrt(2.0 * seat + 4.0 * seat**2 / data.length**2 + own),)
 
     def noise_covariance(self, params, data):
-        """``sigma_p^2 G + sigma_l^2 I`` over the lengths (m^2), block-diagonal by
-        configuration."""
+        """``Cov Y`` over the lengths (m^2), block-diagonal by configuration."""
         s = data.seatings
         own, seat = self._variances(params, data)
-        gram = jnp.einsum("gik,gk,gjk->gij", s.basis, s.weight, s.basis)
         both = s.mask[:, :, None] & s.mask[:, None, :]
-        rows = jnp.broadcast_to(s.index[:, :, None], gram.shape)
-        cols = jnp.broadcast_to(s.index[:, None, :], gram.shape)
+        block = jnp.where(both, seat * s.gram + seat**2 * s.quad, 0.0)
+        rows = jnp.broadcast_to(s.index[:, :, None], block.shape)
+        cols = jnp.broadcast_to(s.index[:, None, :], block.shape)
         m = data.num_lengths
-        full = jnp.zeros((m, m)).at[rows, cols].add(jnp.where(both, gram, 0.0))
-        return seat * full + own * jnp.eye(m)
+        return jnp.zeros((m, m)).at[rows, cols].add(block) + own * jnp.eye(m)
 
     def simulate(self, rng_key, arm, params, data):
         """New lengths from the EXACT (non-linear) seating model, not its linearisation: every

@@ -132,6 +132,7 @@ def _calibrate(args) -> int:
         dataset,
         normalisation=args.likelihood,
         k=k,
+        expansion=args.expansion,
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )
@@ -164,6 +165,7 @@ def _compare(args) -> int:
         num_warmup=args.warmup,
         num_samples=args.draws,
         dense_mass=not args.diagonal_mass,
+        expansion=args.expansion,
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )

@@ -64,6 +64,14 @@ def _add_common(cmd: argparse.ArgumentParser) -> None:
     _add_dataset(cmd)
     _add_error_model(cmd)
     cmd.add_argument(
+        "--expansion",
+        choices=("mle", "marginal"),
+        default="mle",
+        help="where FSBM expands the log-likelihood: at the MLE (the paper's; default) or where "
+        "the noise levels account for the fitted parameters (marginal: REML-like; honest noise "
+        "levels with few measurements per parameter)",
+    )
+    cmd.add_argument(
         "--likelihood",
         choices=("gaussian", "paper"),
         default="gaussian",
@@ -183,7 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument(
         "--engines",
         default="fsbm,laplace-map",
-        help="comma-separated: fsbm, laplace-map, nuts (default fsbm,laplace-map)",
+        help="comma-separated: fsbm, laplace-map, fsbm-marginal (FSBM with noise levels that "
+        "account for the fitted parameters), nuts (default fsbm,laplace-map)",
     )
     val.add_argument("--num-simulations", type=_positive_int, default=200)
     val.add_argument(

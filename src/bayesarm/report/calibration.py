@@ -109,6 +109,7 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
     report["prior"] = _belief_entry(cal, "prior", cal.prior.to_posterior())
     report["fsbm"] = _belief_entry(cal, "fsbm", cal.fsbm)
     report["fsbm"]["noise"] = _noise(cal, cal.fsbm)
+    report["fsbm"]["engine"] = cal.fsbm.engine  # "fsbm", or "fsbm-marginal" (--expansion)
     if sensitivity is not None:
         report["sensitivity"] = sensitivity
     return report
@@ -122,7 +123,8 @@ def calibration_figures(cal: Calibration) -> dict[str, object]:
     titles = {
         "regression": "Regression errors",
         "prior": "Prior",
-        "fsbm": f"FSBM posterior ({norm} likelihood)",
+        "fsbm": f"FSBM posterior ({norm} likelihood"
+        + (", marginal expansion)" if cal.fsbm.engine == "fsbm-marginal" else ")"),
     }
     for belief, title in titles.items():
         for kind, preds in cal.predictions.get(belief, {}).items():

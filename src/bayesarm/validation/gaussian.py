@@ -1,6 +1,7 @@
-"""The Gaussian engines of the validation suite (``fsbm``, ``laplace-map``), vectorised: one JAX
-program over all simulations, made of the very functions the single-dataset engines run
-(:func:`bayesarm.mle.mle_fn`, :func:`bayesarm.fsbm.fsbm_moments`, :func:`bayesarm.laplace.map_fn`,
+"""The Gaussian engines of the validation suite (``fsbm``, ``laplace-map``, ``fsbm-marginal``),
+vectorised: one JAX program over all simulations, made of the very functions the single-dataset
+engines run (:func:`bayesarm.mle.mle_fn`, :func:`bayesarm.fsbm.fsbm_moments`,
+:func:`bayesarm.fsbm.marginal_grad_hessian`, :func:`bayesarm.laplace.map_fn`,
 :func:`bayesarm.bounds.predictive_moments`) under ``vmap``.
 """
 
@@ -14,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.bounds import k_for_level, predictive_moments
-from bayesarm.fsbm import fsbm_moments
+from bayesarm.fsbm import fsbm_moments, marginal_grad_hessian, theta_precision
 from bayesarm.laplace import map_fn
 from bayesarm.mle import mle_fn, newton_polish
 from bayesarm.model import Model
@@ -22,7 +23,8 @@ from bayesarm.validation.problem import Problem
 
 __all__ = ["GAUSSIAN_ENGINES", "LEVELS", "run_gaussian"]
 
-GAUSSIAN_ENGINES = ("fsbm", "laplace-map")
+#: In this order (each engine's rank draws are salted by its position).
+GAUSSIAN_ENGINES = ("fsbm", "laplace-map", "fsbm-marginal")
 LEVELS = (0.5, 0.8, 0.9, 0.95)
 #: Simulations per compiled batch (fewer are padded): one shape for any number of them.
 _CHUNK = 64
@@ -56,9 +58,13 @@ def _stages(model: Model):
     def least_squares(design, observed, x0):
         return mle(model.with_observed(design, observed), x0)
 
+    def marginal(design, precision, x, observed):
+        return marginal_grad_hessian(model, x, model.with_observed(design, observed), precision)
+
     return {
         "mle": jax.jit(jax.vmap(least_squares, in_axes=(None, 0, 0))),
         "grad_hessian": jax.jit(jax.vmap(grad_hessian, in_axes=(None, 0, 0))),
+        "marginal_grad_hessian": jax.jit(jax.vmap(marginal, in_axes=(None, None, 0, 0))),
         "moments": jax.jit(jax.vmap(moments, in_axes=(None, None, 0, 0, 0))),
         "mode": jax.jit(jax.vmap(posterior_mode, in_axes=(None, None, None, 0, 0, 0))),
     }
@@ -79,6 +85,17 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     x, g, h, ok_mle, _, _ = newton_polish(grad_hessian, x, observed, gtol=_GTOL)
     mean, cov, pd = _chunked(stage["moments"], prior, g, h, x)
     out = {"fsbm": (mean, cov, ok_mle & pd)}
+    if "fsbm-marginal" in engines:
+        precision = jnp.asarray(theta_precision(model, problem.prior))
+
+        def marginal(xs, obs):
+            return _chunked(
+                stage["marginal_grad_hessian"], (design, precision), np.asarray(xs), obs
+            )
+
+        xm, gm, hm, ok_m, _, _ = newton_polish(marginal, x, observed, gtol=_GTOL, max_steps=20)
+        mean_m, cov_m, pd_m = _chunked(stage["moments"], prior, gm, hm, xm)
+        out["fsbm-marginal"] = (mean_m, cov_m, ok_mle & ok_m & pd_m)
     if "laplace-map" in engines:
         ok = out["fsbm"][2]
         # Laplace starts at and whitens by FSBM's result (the prior's where FSBM failed).

@@ -10,8 +10,9 @@ every check up to Monte Carlo noise (simulation-based calibration, Talts et al. 
 with the "paper" normalisation is the misspecified case.
 
 Engines: ``fsbm`` (MLE, then eqs. (19)-(20) expanded there: the paper's method), ``laplace-map``
-(the same equations at the posterior mode: the usual Laplace approximation) and ``nuts`` (the
-exact posterior).
+(the same equations at the posterior mode: the usual Laplace approximation), ``fsbm-marginal``
+(FSBM expanded where the noise levels account for the fitted parameters,
+:mod:`bayesarm.fsbm`) and ``nuts`` (the exact posterior).
 
 Metrics, per engine (:mod:`~bayesarm.validation.summary`):
 
@@ -52,7 +53,7 @@ from bayesarm.validation.summary import ECDF_POINTS, summarise
 
 __all__ = ["ENGINES", "Validation", "validate"]
 
-ENGINES = ("fsbm", "laplace-map", "nuts")
+ENGINES = ("fsbm", "laplace-map", "fsbm-marginal", "nuts")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -99,7 +100,7 @@ def validate(
         :func:`~bayesarm.validation.problem.load_problem` (``"paper"``, ``"six-dof"``,
         ``"six-dof-tracker"``, a dataset folder) or
         :func:`~bayesarm.validation.problem.problem_from_dataset`.
-    engines : sequence of {"fsbm", "laplace-map", "nuts"}
+    engines : sequence of {"fsbm", "laplace-map", "fsbm-marginal", "nuts"}
     normalisation : {"gaussian", "paper"}
         The likelihood the engines FIT with; data are always simulated from the Gaussian
         model, so "paper" is the misspecified case.
@@ -126,6 +127,8 @@ def validate(
         raise DataError(f"unknown engine(s) {unknown}: expected some of {', '.join(ENGINES)}")
     if normalisation not in NORMALISATIONS:
         raise DataError(f"unknown likelihood {normalisation!r}: expected {NORMALISATIONS}")
+    if "fsbm-marginal" in engines and normalisation != "gaussian":
+        raise DataError("fsbm-marginal is defined for the gaussian likelihood normalisation only")
     for label, value, least in (
         ("num_simulations", num_simulations, 2),
         ("num_rank_draws", num_rank_draws, 1),
