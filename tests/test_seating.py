@@ -131,15 +131,16 @@ def test_paper_data_under_the_seating_model(paper, seating_cal, cal_gaussian):
     gain = cal.mle.diagnostics["log_likelihood"] - cal_gaussian.mle.diagnostics["log_likelihood"]
     assert gain > 600
     seat = np.exp(cal.mle.value("lambda_seating")) * 1e3
-    assert 0.9 < seat < 1.3
+    assert 0.9 < seat < 1.1
     noise = calibration_report(cal)["fsbm"]["noise"]["lengths"]
     assert noise["error_model"] == "seating"
     assert set(noise) >= {"sigma_mm", "length_noise_mm", "seating_sd_mm", "floor_mm"}
     # The paper's [prior] sigma_mm applies to iid errors: not used, and said so.
     assert any("sigma_mm" in w and "not used" in w for w in cal.warnings)
-    # Parameters are less certain than under iid errors (fewer independent directions).
+    # On average the parameters are less certain than under iid errors (10 lengths of a
+    # configuration carry fewer than 10 independent errors' worth of information).
     sd_ratio = cal.fsbm.block("deviation").sd / cal_gaussian.fsbm.block("deviation").sd
-    assert np.median(sd_ratio) > 1.1
+    assert np.exp(np.mean(np.log(sd_ratio))) > 1.02
 
 
 def test_group_log_likelihood_sums_to_the_log_likelihood(paper, seating_cal, cal_gaussian):

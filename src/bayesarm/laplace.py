@@ -30,28 +30,44 @@ from bayesarm.priors import Prior
 __all__ = ["fit_laplace_map", "map_fn"]
 
 
-def map_fn(model: Model, *, gtol: float = 1e-6, max_steps: int = 50):
+def map_fn(model: Model, *, gtol: float = 1e-6, max_steps: int = 50, globalise: bool = False):
     """The posterior mode as a JAX function, ``(data, prior_mean, prior_precision, x0, chol0)
     -> (x, ok)``.
 
     ``x0``, ``chol0``: start and whitening (a Gaussian near the posterior, e.g. FSBM's mean and
     Cholesky factor). ``ok``: finite values and the whitened gradient of the log posterior
     below ``gtol``. Eqs. (19)-(20) then take the log-likelihood's gradient and Hessian at ``x``.
-    Traceable and vmappable; not jitted here.
+    ``globalise``: first descend the negative log posterior by BFGS with a line search (for a
+    start far from the mode, where Newton's steps on the gradient can run away: a noise level
+    whose likelihood is flat at the MLE, whose FSBM belief is then its prior). Traceable and
+    vmappable; not jitted here.
     """
     solver = optx.Newton(rtol=1e-10, atol=1e-9)
     loglik = model.log_likelihood
 
     def fit(data, prior_mean, prior_precision, x0, chol0):
-        def grad_log_post(u, d):
+        def log_post(u, d):
             x = x0 + chol0 @ u
-            g = jax.grad(loglik)(x, d) - prior_precision @ (x - prior_mean)
-            return chol0.T @ g
+            r = x - prior_mean
+            return loglik(x, d) - 0.5 * r @ prior_precision @ r
 
+        def grad_log_post(u, d):
+            return jax.grad(log_post)(u, d)
+
+        u0 = jnp.zeros_like(x0)
+        if globalise:
+            u0 = optx.minimise(
+                lambda u, d: -log_post(u, d),
+                optx.BFGS(rtol=1e-10, atol=1e-10),
+                u0,
+                args=data,
+                max_steps=500,
+                throw=False,
+            ).value
         sol = optx.root_find(
             grad_log_post,
             solver,
-            jnp.zeros_like(x0),
+            u0,
             args=data,
             max_steps=max_steps,
             throw=False,
@@ -68,8 +84,8 @@ def map_fn(model: Model, *, gtol: float = 1e-6, max_steps: int = 50):
 
 
 @functools.lru_cache(maxsize=16)
-def _map_program(model: Model):
-    return jax.jit(map_fn(model.rolled()))  # a few Newton steps: compiled rolled
+def _map_program(model: Model, globalise: bool = False):
+    return jax.jit(map_fn(model.rolled(), globalise=globalise))  # a few steps: compiled rolled
 
 
 def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Posterior:
@@ -85,15 +101,21 @@ def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Pos
     check_prior(model, prior)
     check_gaussian(model, init, "the start of the Laplace approximation (init)")
     data = model.check_data(data)
-    x, ok = _map_program(model)(
+    args = (
         data,
         jnp.asarray(prior.mean),
         jnp.asarray(prior.precision),
         jnp.asarray(init.mean),
         jnp.asarray(np.linalg.cholesky(init.cov)),
     )
+    x, ok = _map_program(model)(*args)
+    if not bool(ok):  # Newton from the start ran away: descend first, then Newton
+        x, ok = _map_program(model, globalise=True)(*args)
     if not bool(ok):
-        raise NumericalError("Laplace: the posterior mode was not found (Newton did not converge)")
+        raise NumericalError(
+            "Laplace: the posterior mode was not found (Newton did not converge, from the start "
+            "nor after a BFGS descent)"
+        )
     grad_hessian = compiled(model).grad_hessian
     return fsbm_update(
         lambda v: grad_hessian(jnp.asarray(v), data),

@@ -178,6 +178,14 @@ def calibrate(
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
     notes = _few_residuals(model, data) if expansion == "mle" else []
+    for i in model.layout.kind_indices("noise"):
+        if fsbm.sd[i] > 0.95 * prior.sd[i]:
+            notes.append(
+                f"the likelihood is flat in {model.names[i]} at FSBM's expansion point (a noise "
+                f"level at its floor or unidentified there): FSBM's {model.names[i]} is about its "
+                "prior, not the posterior's; `bayesarm compare` (NUTS) or fit_laplace_map (the "
+                "posterior mode) give the posterior's"
+            )
     unused = unused_settings(model, dataset.prior_settings)
     if unused:
         notes.append(
