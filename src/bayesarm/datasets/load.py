@@ -43,10 +43,11 @@ import numpy as np
 from bayesarm.data import PointData
 from bayesarm.dataset import Dataset
 from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
+from bayesarm.datasets.settings import error_settings, number, prior_settings
 from bayesarm.datasets.text import read_csv, read_text
 from bayesarm.errors import DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
-from bayesarm.model import ERROR_MODELS, KINDS, check_error_model
+from bayesarm.model import ERROR_MODELS, KINDS
 from bayesarm.priors import KINEMATIC_DEFAULTS
 
 __all__ = ["load_dataset", "paper_dataset"]
@@ -102,14 +103,6 @@ def _unit(table: dict, key: str, units: dict, default: str, where: str) -> float
     if name not in units:
         raise DataError(f"{where}: {key} = {name!r}; expected one of {', '.join(units)}")
     return units[name]
-
-
-def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise DataError(f"{where}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise DataError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
 
 
 def _check_radians(path: Path, lineno: int, row: dict, qcols: list[str], key: str) -> None:
@@ -240,14 +233,14 @@ def _load_arm(spec: dict, where: str) -> Arm:
             raise DataError(f"{at}: unknown key(s) {', '.join(unknown)}; expected {FIELDS}")
         for col, field in enumerate(FIELDS):
             scale = to_m if field in ("a", "d") else to_rad
-            table[i, col] = _number(joint.get(field, 0.0), f"{at}.{field}") * scale
+            table[i, col] = number(joint.get(field, 0.0), f"{at}.{field}") * scale
     free = spec["free"]
     if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
         raise DataError(f"{where}: [arm] free must be a list of parameter names such as 'a2'")
     tool = spec.get("tool", [0.0, 0.0, 0.0])
     if not isinstance(tool, list) or len(tool) != 3:
         raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
-    tool = np.array([_number(t, f"{where}: [arm] tool") for t in tool]) * to_m
+    tool = np.array([number(t, f"{where}: [arm] tool") for t in tool]) * to_m
     try:
         return Arm(
             nominal=table,
@@ -258,48 +251,6 @@ def _load_arm(spec: dict, where: str) -> Arm:
         )
     except DataError as err:
         raise DataError(str(err)) from None
-
-
-def _prior_settings(spec: dict, arm: Arm, where: str) -> dict:
-    """Keyword arguments of :func:`bayesarm.priors.make_prior` from a ``[prior]`` table."""
-    out = {}
-    for key, value in spec.items():
-        if key == "sd":
-            if not isinstance(value, dict):
-                raise DataError(f"{where}: [prior] sd must be a table {{name = sd}} (m, rad)")
-            unknown = sorted(set(value) - set(arm.free))
-            if unknown:
-                raise DataError(
-                    f"{where}: [prior] sd names {', '.join(unknown)}, which are not "
-                    f"free parameters ({', '.join(arm.free)})"
-                )
-            out["sd"] = {n: _number(v, f"{where}: [prior] sd.{n}") for n, v in value.items()}
-        else:
-            out[key] = _number(value, f"{where}: [prior] {key}")
-    if "encoder_resolution_rad" in out:
-        if "angle_sd_rad" in out:
-            raise DataError(
-                f"{where}: [prior] give angle_sd_rad or encoder_resolution_rad, not both"
-            )
-        # Sec. 4.1: half the encoder resolution.
-        out["angle_sd_rad"] = 0.5 * out.pop("encoder_resolution_rad")
-    return out
-
-
-def _error_settings(spec: dict, kinds: list[str], where: str) -> dict:
-    """The ``[errors]`` table: ``model`` (a name in ERROR_MODELS) and ``floor_mm`` (> 0)."""
-    out = {}
-    if "model" in spec:
-        out["model"] = check_error_model(spec["model"], kinds, f"{where}: [errors] model")
-    if "floor_mm" in spec:
-        floor = _number(spec["floor_mm"], f"{where}: [errors] floor_mm")
-        if floor <= 0:
-            raise DataError(
-                f"{where}: [errors] floor_mm must be a positive number of mm (the smallest sd "
-                f"of a length), got {floor}"
-            )
-        out["floor_mm"] = floor
-    return out
 
 
 def load_dataset(path: str | Path | None = None) -> Dataset:
@@ -392,8 +343,8 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     return Dataset(
         arm=arm,
         **fields,
-        prior_settings=_prior_settings(prior_spec, arm, where),
-        error_settings=_error_settings(spec.get("errors", {}), kinds, where),
+        prior_settings=prior_settings(prior_spec, arm, where),
+        error_settings=error_settings(spec.get("errors", {}), kinds, where),
         name=str(spec.get("name", folder.name)),
         source=where,
     )

@@ -1,0 +1,62 @@
+"""The settings tables of dataset.toml: numbers, ``[prior]`` and ``[errors]``, each checked with
+a message naming the file and key."""
+
+from __future__ import annotations
+
+import math
+
+from bayesarm.errors import DataError
+from bayesarm.kinematics import Arm
+from bayesarm.model import check_error_model
+
+__all__ = ["error_settings", "number", "prior_settings"]
+
+
+def number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DataError(f"{where}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise DataError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def prior_settings(spec: dict, arm: Arm, where: str) -> dict:
+    """Keyword arguments of :func:`bayesarm.priors.make_prior` from a ``[prior]`` table."""
+    out = {}
+    for key, value in spec.items():
+        if key == "sd":
+            if not isinstance(value, dict):
+                raise DataError(f"{where}: [prior] sd must be a table {{name = sd}} (m, rad)")
+            unknown = sorted(set(value) - set(arm.free))
+            if unknown:
+                raise DataError(
+                    f"{where}: [prior] sd names {', '.join(unknown)}, which are not "
+                    f"free parameters ({', '.join(arm.free)})"
+                )
+            out["sd"] = {n: number(v, f"{where}: [prior] sd.{n}") for n, v in value.items()}
+        else:
+            out[key] = number(value, f"{where}: [prior] {key}")
+    if "encoder_resolution_rad" in out:
+        if "angle_sd_rad" in out:
+            raise DataError(
+                f"{where}: [prior] give angle_sd_rad or encoder_resolution_rad, not both"
+            )
+        # Sec. 4.1: half the encoder resolution.
+        out["angle_sd_rad"] = 0.5 * out.pop("encoder_resolution_rad")
+    return out
+
+
+def error_settings(spec: dict, kinds: list[str], where: str) -> dict:
+    """The ``[errors]`` table: ``model`` (a name in ERROR_MODELS) and ``floor_mm`` (> 0)."""
+    out = {}
+    if "model" in spec:
+        out["model"] = check_error_model(spec["model"], kinds, f"{where}: [errors] model")
+    if "floor_mm" in spec:
+        floor = number(spec["floor_mm"], f"{where}: [errors] floor_mm")
+        if floor <= 0:
+            raise DataError(
+                f"{where}: [errors] floor_mm must be a positive number of mm (the smallest sd "
+                f"of a length), got {floor}"
+            )
+        out["floor_mm"] = floor
+    return out
