@@ -121,7 +121,7 @@ def _seating_moments(data, own_sd, seat_sd):
     covariance ``seat_sd^2 B B^T + 2 seat_sd^4 tr(A_i A_j)`` (Gaussian quadratic forms); the
     residual is minus it, plus the per-length noise."""
     config, seats = np.asarray(data.config), np.c_[data.seat_a, data.seat_b]
-    u, length = np.asarray(data.direction), np.asarray(data.length)
+    u, length = np.asarray(data.direction), np.asarray(data.seatings.length)  # certified
     out = {}
     for c in np.unique(config):
         rows = np.flatnonzero(config == c)

@@ -77,6 +77,9 @@ class Seatings(NamedTuple):
         Every length's seatings numbered 0 .. s-1.
     seats : (s,) int
         The seatings' own numbers (``LengthData.seat_a``/``seat_b``); its size is static.
+    length : (num_lengths,) float64
+        The certified (artifact) lengths, m: what the moments are of, kept when simulated or
+        other observed values replace ``LengthData.length``.
     """
 
     index: np.ndarray
@@ -88,6 +91,7 @@ class Seatings(NamedTuple):
     seat_a: np.ndarray
     seat_b: np.ndarray
     seats: np.ndarray
+    length: jnp.ndarray
 
 
 def seatings_of(data: LengthData) -> Seatings:
@@ -128,6 +132,7 @@ def seatings_of(data: LengthData) -> Seatings:
         compact[:m],
         compact[m:],
         seats,
+        jnp.asarray(length),
     )
 
 
@@ -325,7 +330,8 @@ class SeatingLengthTerm(LengthTerm):
         """The marginal sd of every length: ``sqrt(2 sigma_p^2 + 4 sigma_p^4 / L^2 +
         sigma_l^2)``."""
         own, seat = self._variances(params, data)
-        return (jnp.sqrt(2.0 * seat + 4.0 * seat**2 / data.length**2 + own),)
+        length = data.seatings.length
+        return (jnp.sqrt(2.0 * seat + 4.0 * seat**2 / length**2 + own),)
 
     def noise_covariance(self, params, data):
         """``Cov Y`` over the lengths (m^2), block-diagonal by configuration."""
@@ -350,10 +356,10 @@ class SeatingLengthTerm(LengthTerm):
         own, seat = self._variances(params, data)
         key_seat, key_own = jax.random.split(rng_key)
         e = jnp.sqrt(seat) * jax.random.normal(key_seat, (s.seats.shape[0], 3))
-        d = data.length[:, None] * data.direction
+        d = s.length[:, None] * data.direction
         moved = jnp.linalg.norm(d + e[s.seat_a] - e[s.seat_b], axis=-1)
         noise = jnp.sqrt(own) * jax.random.normal(key_own, pred.shape)
-        return self.with_observed(data, (pred + data.length - moved + noise,))
+        return self.with_observed(data, (pred + s.length - moved + noise,))
 
     def pointwise_ids(self, data):
         return [f"c{c}" for c in np.asarray(data.seatings.config).tolist()]
