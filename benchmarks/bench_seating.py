@@ -35,16 +35,10 @@ from bayesarm.datasets import paper_dataset
 from bayesarm.errors import NumericalError
 from bayesarm.model import compiled, model_for
 from bayesarm.priors import prior_for
+from bayesarm.validation.summary import clopper_pearson
 from common import write_result
 
 Z95 = scipy.stats.norm.ppf(0.975)
-
-
-def clopper_pearson(k: int, n: int, level: float = 0.95) -> list[float]:
-    a = (1 - level) / 2
-    lo = scipy.stats.beta.ppf(a, k, n - k + 1) if k > 0 else 0.0
-    hi = scipy.stats.beta.ppf(1 - a, k + 1, n - k) if k < n else 1.0
-    return [float(lo), float(hi)]
 
 
 def setups():
@@ -101,7 +95,7 @@ def coverage_run(num: int, seed: int) -> dict:
             entry[f"fit_{name}"] = {
                 "failed": s["failed"],
                 "parameter_coverage_95": inside / z.size,
-                "parameter_coverage_band": clopper_pearson(inside, z.size),
+                "parameter_coverage_band": list(clopper_pearson(inside, z.size)),
                 "parameter_z_rms": float(np.sqrt(np.mean(z**2))),
                 "parameter_z_rms_each": dict(
                     zip(

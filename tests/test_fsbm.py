@@ -92,3 +92,24 @@ def test_fsbm_gaussian_likelihood_gives_its_own_posterior(cal_gaussian, cal_pape
     np.testing.assert_allclose(
         h["paper"], 0.5 * h["gaussian"], rtol=1e-6, atol=1e-6 * np.abs(h["gaussian"]).max()
     )
+
+
+def test_marginal_correction_is_reml_for_one_kind_of_iid_errors(cal_gaussian):
+    """With no prior on the kinematic parameters, the marginal expansion's noise level for the
+    paper's lengths is REML's: exp(2 lambda) = S / (m - p), S the MLE's residual sum of squares,
+    p = 8 (the correction is -1/2 log det(exp(-2 lambda) J^T J) = p lambda + const)."""
+    from bayesarm.fsbm import marginal_grad_hessian_fn
+
+    cal = cal_gaussian
+    model, data = cal.model, cal.data
+    x = np.asarray(cal.mle.mean).copy()
+    r = np.asarray(model.residuals(jnp.asarray(x), data)["lengths"][0])
+    m, p = r.size, model.arm.num_free
+    i = model.names.index("lambda")
+    x[i] = 0.5 * np.log(np.sum(r**2) / (m - p))
+    g, h = marginal_grad_hessian_fn(model)(jnp.asarray(x), data, jnp.zeros((p, p)))
+    scale = 1.0 / np.sqrt(-float(h[i, i]))
+    assert abs(float(g[i])) * scale < 1e-6  # a maximum of the adjusted log-likelihood in lambda
+    # ... where the MLE's own lambda is not (it is low by 1/2 ln(m / (m - p))).
+    g0, _ = marginal_grad_hessian_fn(model)(jnp.asarray(cal.mle.mean), data, jnp.zeros((p, p)))
+    assert float(g0[i]) * scale > 0.1

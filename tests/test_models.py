@@ -234,7 +234,11 @@ def test_fsbm_recovers_the_truth(case, fitted):
 def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
     """fsbm-marginal: the noise levels rise by about 1/2 ln(n / (n - p)) over the MLE's (REML's
     correction; exactly so for a flat prior), the kinematic parameters barely move."""
-    from bayesarm.fsbm import marginal_grad_hessian_fn, marginal_log_likelihood, theta_precision
+    from bayesarm.fsbm import (
+        kinematic_prior_precision,
+        marginal_grad_hessian_fn,
+        marginal_log_likelihood,
+    )
 
     mle, fsbm = fitted
     marg = fit_fsbm(case.model, case.data, case.prior, mle=mle, expansion="marginal")
@@ -249,7 +253,7 @@ def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
         assert lift == pytest.approx(0.5 * np.log(n / (n - p)), rel=0.3)
     # Its derivatives: the log-likelihood's in theta, the correction's added in the noise block
     # (central differences of the value).
-    precision = jnp.asarray(theta_precision(case.model, case.prior))
+    precision = jnp.asarray(kinematic_prior_precision(case.model, case.prior))
     g, _ = marginal_grad_hessian_fn(case.model)(jnp.asarray(x_star), case.data, precision)
     g_ll, _ = compiled(case.model).grad_hessian(jnp.asarray(x_star), case.data)
     np.testing.assert_allclose(np.asarray(g)[kin], np.asarray(g_ll)[kin], rtol=1e-9, atol=1e-6)

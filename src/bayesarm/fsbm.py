@@ -50,10 +50,10 @@ __all__ = [
     "fit_fsbm",
     "fsbm_moments",
     "fsbm_update",
+    "kinematic_prior_precision",
     "marginal_grad_hessian",
     "marginal_grad_hessian_fn",
     "marginal_log_likelihood",
-    "theta_precision",
 ]
 
 #: Where FSBM expands the log-likelihood: at the MLE (the paper's), or at the maximum of the
@@ -196,7 +196,7 @@ def marginal_log_likelihood(model: Model, x, data, theta_precision):
     return model.log_likelihood(jnp.asarray(x), data) + c
 
 
-def theta_precision(model: Model, prior: Prior) -> np.ndarray:
+def kinematic_prior_precision(model: Model, prior: Prior) -> np.ndarray:
     """The prior precision of the kinematic and placement parameters (given the noise levels)."""
     idx = model.layout.kind_indices("kinematic", "placement")
     return np.asarray(prior.precision)[np.ix_(idx, idx)]
@@ -259,7 +259,7 @@ def fit_fsbm(
             mle.mean,
             normalisation=model.normalisation,
         )
-    fn, p = marginal_grad_hessian_fn(model), jnp.asarray(theta_precision(model, prior))
+    fn, p = marginal_grad_hessian_fn(model), jnp.asarray(kinematic_prior_precision(model, prior))
 
     def grad_hessian(x, d=data):
         return fn(jnp.asarray(x), d, p)

@@ -168,8 +168,10 @@ _predicted.defjvp(_predicted_jvp, symbolic_zeros=True)
 
 @dataclasses.dataclass(frozen=True)
 class Term:
-    """One kind of measurement with its own independent Gaussian noise level: a summand of a
-    model's log-likelihood. Equal (and hashable) by value: compiled functions are cached by it.
+    """One kind of measurement and its error model: a summand of a model's log-likelihood. This
+    class defines independent Gaussian errors of one noise level ("iid"); an error model of
+    other errors (shared, correlated: :class:`bayesarm.seating.SeatingLengthTerm`) overrides the
+    noise methods. Equal (and hashable) by value: compiled functions are cached by it.
 
     A subclass sets the class attributes and defines :meth:`predict_values`,
     :meth:`observed`, :meth:`with_observed`, :meth:`num_measurements` and :meth:`check`;

@@ -31,7 +31,7 @@ from bayesarm import _arviz
 from bayesarm.dataset import Dataset
 from bayesarm.diagnostics import mcmc_diagnostics
 from bayesarm.draws import pointwise_log_likelihood_fn
-from bayesarm.errors import DataError, check_seed
+from bayesarm.errors import DataError, NumericalError, check_seed
 from bayesarm.laplace import fit_laplace_map
 from bayesarm.model import ERROR_MODELS, Model, compiled, model_for
 from bayesarm.nuts import fit_nuts
@@ -54,7 +54,7 @@ def laplace_evidence(model: Model, data, prior: Prior, mode: Posterior) -> float
     logprior = float(scipy.stats.multivariate_normal(prior.mean, prior.cov).logpdf(x))
     sign, logdet = np.linalg.slogdet(mode.cov)
     if sign <= 0:
-        raise DataError("the Laplace covariance is not positive definite: no evidence")
+        raise NumericalError("the Laplace covariance is not positive definite: no evidence")
     return loglik + logprior + 0.5 * x.size * math.log(2 * math.pi) + 0.5 * logdet
 
 

@@ -20,6 +20,18 @@ __all__ = ["EXIT_DATA", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_NUMERICAL", "
 EXIT_DATA, EXIT_NUMERICAL, EXIT_INTERNAL, EXIT_INTERRUPTED = 2, 3, 1, 130
 
 
+def _write(args, files: dict, summary: str, start: float, warnings=()) -> None:
+    """Write the result set whole, print its summary and warnings, and say what was written."""
+    written = write_results(args.out, files)
+    print(summary)
+    for note in warnings:
+        print(f"bayesarm: warning: {note}", file=sys.stderr)
+    print(
+        f"wrote {', '.join(p.name for p in written)} to {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
+
+
 def _validate(args) -> int:
     from bayesarm import validation
     from bayesarm.report import format_validation, render_validation
@@ -41,12 +53,7 @@ def _validate(args) -> int:
         num_samples=args.draws,
         progress=not args.no_progress,
     )
-    written = write_results(args.out, render_validation(result))
-    print(format_validation(result))
-    print(
-        f"wrote {', '.join(p.name for p in written)} to {args.out} "
-        f"({time.perf_counter() - start:.1f} s)"
-    )
+    _write(args, render_validation(result), format_validation(result), start)
     if args.strict and not all(result.calibrated.values()):
         return EXIT_NUMERICAL
     return 0
@@ -138,14 +145,7 @@ def _calibrate(args) -> int:
     )
     sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
     files = render_calibration(cal, sensitivity=sens)
-    written = write_results(args.out, files)
-    print(format_summary(cal))
-    for note in cal.warnings:
-        print(f"bayesarm: warning: {note}", file=sys.stderr)
-    print(
-        f"wrote {', '.join(p.name for p in written)} to {args.out} "
-        f"({time.perf_counter() - start:.1f} s)"
-    )
+    _write(args, files, format_summary(cal), start, cal.warnings)
     return 0
 
 
@@ -169,12 +169,7 @@ def _compare(args) -> int:
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )
-    written = write_results(args.out, render_comparison(comp))
-    print(format_comparison(comp))
-    print(
-        f"wrote {', '.join(p.name for p in written)} to {args.out} "
-        f"({time.perf_counter() - start:.1f} s)"
-    )
+    _write(args, render_comparison(comp), format_comparison(comp), start)
     if not comp.diagnostics["trustworthy"]:
         print(
             "bayesarm: warning: the NUTS run is not trustworthy: "
@@ -201,14 +196,8 @@ def _compare_models(args) -> int:
         num_warmup=args.warmup,
         num_samples=args.draws,
     )
-    written = write_results(args.out, render_model_comparison(result))
-    print(format_model_comparison(result))
-    for note in result.warnings:
-        print(f"bayesarm: warning: {note}", file=sys.stderr)
-    print(
-        f"wrote {', '.join(p.name for p in written)} to {args.out} "
-        f"({time.perf_counter() - start:.1f} s)"
-    )
+    files = render_model_comparison(result)
+    _write(args, files, format_model_comparison(result), start, result.warnings)
     return 0
 
 

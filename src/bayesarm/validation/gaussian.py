@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.bounds import k_for_level, predictive_moments
-from bayesarm.fsbm import fsbm_moments, marginal_grad_hessian, theta_precision
+from bayesarm.fsbm import fsbm_moments, kinematic_prior_precision, marginal_grad_hessian
 from bayesarm.laplace import map_fn
 from bayesarm.mle import mle_fn, newton_polish
 from bayesarm.model import Model
@@ -86,7 +86,7 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     mean, cov, pd = _chunked(stage["moments"], prior, g, h, x)
     out = {"fsbm": (mean, cov, ok_mle & pd)}
     if "fsbm-marginal" in engines:
-        precision = jnp.asarray(theta_precision(model, problem.prior))
+        precision = jnp.asarray(kinematic_prior_precision(model, problem.prior))
 
         def marginal(xs, obs):
             return _chunked(
