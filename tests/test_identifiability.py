@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from bayesarm import Dataset
+from bayesarm import Arm, Dataset
 from bayesarm.cli import main
 from bayesarm.identifiability import all_parameters, free_set_advice, identifiability
 
@@ -46,7 +46,7 @@ def test_a_collinear_free_set_is_reported(paper):
 
 
 def test_all_parameters_order():
-    assert all_parameters(2) == (
+    assert all_parameters(Arm(nominal=np.zeros((2, 5)), free=("a1",))) == (
         "alpha1",
         "a1",
         "d1",

@@ -97,8 +97,8 @@ def test_unrolled_and_rolled_joint_loops_agree():
     arm = six_joint_arm()
     q = np.random.default_rng(4).uniform(-3, 3, (9, 6))
     dev = jnp.asarray(np.random.default_rng(5).normal(scale=1e-3, size=arm.num_free))
-    rolled = arm.rolled().probe(dev, np.cos(q), np.sin(q))
-    unrolled = arm.probe(dev, np.cos(q), np.sin(q))  # the default
+    rolled = arm.rolled().probe(dev, q, np.cos(q), np.sin(q))
+    unrolled = arm.probe(dev, q, np.cos(q), np.sin(q))  # the default
     assert arm.rolled() != arm and arm.unroll and not arm.rolled().unroll
     assert arm.rolled().unrolled() == arm
     np.testing.assert_allclose(np.asarray(unrolled), np.asarray(rolled), rtol=0, atol=1e-15)
@@ -173,3 +173,42 @@ def test_conventions_are_validated():
     np.testing.assert_array_equal(
         probe_positions(arm.nominal, q, convention=arm.convention), probe_positions(arm.nominal, q)
     )
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 6), data=st.data())
+def test_prismatic_joints_match_independent_implementation(n, data):
+    """A prismatic joint reads a displacement s (m): its d is d + s, its theta the constant gamma,
+    in each convention, by every implementation (rolled, unrolled, 4x4 product)."""
+    table = data.draw(tables(n))
+    slide = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    q = data.draw(arrays(np.float64, n, elements=angle))
+    tool = data.draw(arrays(np.float64, 3, elements=length))
+    for convention in ("generalized-dh", "modified-dh"):
+        if convention == "modified-dh":
+            table[:, 4] = 0.0
+        expected = np.eye(4)
+        for (alpha, a, d, gamma, beta), v, s in zip(table, q, slide, strict=True):
+            theta, d = (gamma, d + v) if s else (v + gamma, d)
+            if convention == "modified-dh":
+                expected = expected @ reference_modified_link(alpha, a, d, theta)
+            else:
+                expected = expected @ reference_link(alpha, a, d, theta, beta)
+        expected[:3, 3] += expected[:3, :3] @ tool
+        types = tuple("prismatic" if s else "revolute" for s in slide)
+        arm = Arm(nominal=table, free=("a1",), tool=tool, convention=convention, joint_types=types)
+        np.testing.assert_array_equal(arm.reading_units, ["m" if s else "rad" for s in slide])
+        got = forward_kinematics(table, q, tool, convention, prismatic=slide)
+        np.testing.assert_allclose(got, expected, atol=1e-12)
+        for variant in (arm, arm.rolled()):
+            xyz = variant.probe(jnp.zeros(1), q[None], np.cos(q)[None], np.sin(q)[None])
+            np.testing.assert_allclose(np.ravel(xyz), expected[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(arm.positions(np.zeros(1), q), expected[:3, 3], atol=1e-12)
+
+
+def test_joint_types_are_validated():
+    with pytest.raises(DataError, match="joint types must be one of revolute, prismatic"):
+        Arm(nominal=np.zeros((2, 5)), free=("a1",), joint_types=("revolute", "slider"))
+    with pytest.raises(DataError, match=r"per joint \(2\)"):
+        Arm(nominal=np.zeros((2, 5)), free=("a1",), joint_types=("revolute",))
+    assert Arm(nominal=np.zeros((2, 5)), free=("a1",)).joint_types == ("revolute",) * 2

@@ -20,9 +20,9 @@ import dataclasses
 
 import numpy as np
 
+from bayesarm.arm import SerialArm
 from bayesarm.data import LengthData, PointData
 from bayesarm.errors import DataError, as_float64
-from bayesarm.kinematics import Arm
 
 __all__ = ["SPLITS", "Dataset"]
 
@@ -68,7 +68,7 @@ class Dataset:
 
     Parameters
     ----------
-    arm : Arm
+    arm : SerialArm
     holes : (num_holes, 3) float64, optional
         Hole centres in the artifact's frame, m.
     hole_ids : (num_holes,) int
@@ -95,7 +95,7 @@ class Dataset:
         For reports and messages.
     """
 
-    arm: Arm
+    arm: SerialArm
     holes: np.ndarray | None = None
     hole_ids: np.ndarray | None = None
     angles: np.ndarray | None = None
@@ -111,8 +111,10 @@ class Dataset:
     source: str = "<memory>"
 
     def __post_init__(self):
-        if not isinstance(self.arm, Arm):
-            raise DataError(f"{self.source}: arm must be a bayesarm.Arm, got {type(self.arm)}")
+        if not isinstance(self.arm, SerialArm):
+            raise DataError(
+                f"{self.source}: arm must be a bayesarm.Arm or UrdfArm, got {type(self.arm)}"
+            )
         object.__setattr__(self, "_lengths", {})
         length_fields = (self.holes, self.hole_ids, self.angles, self.pose_config, self.pose_hole)
         if all(v is None for v in length_fields):
@@ -351,7 +353,7 @@ class Dataset:
         settings.update({k: v for k, v in options.items() if v is not None})
         return dataclasses.replace(self, error_settings=settings)
 
-    def with_arm(self, arm: Arm) -> Dataset:
+    def with_arm(self, arm: SerialArm) -> Dataset:
         """The same measurements with another arm model (e.g. another free set)."""
         if arm.num_joints != self.arm.num_joints:
             raise DataError(f"arm has {arm.num_joints} joints, the readings {self.arm.num_joints}")

@@ -28,19 +28,24 @@ import scipy.linalg
 from bayesarm.bounds import predict
 from bayesarm.dataset import SPLITS, Dataset
 from bayesarm.errors import NumericalError
-from bayesarm.kinematics import FIELDS
 from bayesarm.model import Model, compiled, model_for
 from bayesarm.posterior import Posterior
 from bayesarm.regression import least_squares_fn
 
-__all__ = ["Identifiability", "all_parameters", "free_set_advice", "identifiability"]
+__all__ = [
+    "Identifiability",
+    "all_parameters",
+    "free_set_advice",
+    "identifiability",
+    "preferred_identifiable_set",
+]
 
 
-def all_parameters(num_joints: int, convention: str = "generalized-dh") -> tuple[str, ...]:
-    """Every parameter of an arm: alpha1, a1, d1, gamma1, beta1, alpha2, ... (no beta outside
-    the generalized-DH convention)."""
-    fields = FIELDS if convention == "generalized-dh" else FIELDS[:4]
-    return tuple(f"{field}{j + 1}" for j in range(num_joints) for field in fields)
+def all_parameters(arm) -> tuple[str, ...]:
+    """Every parameter of an arm's description (DH: alpha1, a1, d1, gamma1, beta1, alpha2, ...,
+    no beta outside the generalized-DH convention; URDF: per movable joint its origin's x, y, z,
+    roll, pitch, yaw and its offset, then the tool's x, y, z)."""
+    return arm.parameter_names()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,7 +112,7 @@ def _jacobian_fn(model: Model):
 
 def _model(dataset: Dataset, names) -> Model:
     if names is None:
-        names = all_parameters(dataset.arm.num_joints, dataset.arm.convention)
+        names = all_parameters(dataset.arm)
     return model_for(dataset.with_arm(dataset.arm.with_free(tuple(names))))
 
 
@@ -177,6 +182,33 @@ def identifiability(
         rtol=rtol,
         scaled_jacobian=scaled,
     )
+
+
+def preferred_identifiable_set(
+    dataset: Dataset, *, order=None, rtol: float = 1e-5, **scales
+) -> tuple[str, ...]:
+    """A maximal identifiable set of the arm's parameters, taken greedily in ``order`` (default
+    :meth:`~bayesarm.arm.SerialArm.preference`: offsets, then lengths, then angles): each is
+    kept when it raises the rank of the kept columns (the placements always kept first), so
+    that of two parameters that move the data alike the preferred one is calibrated and the
+    other is held at its nominal value. Returned in the arm's parameter order; its size is the
+    rank :func:`identifiability` reports less the placements'.
+
+    ``rtol`` and ``scales`` (``length_sd_mm``, ``angle_sd_rad``) as in :func:`identifiability`.
+    """
+    arm = dataset.arm
+    names = arm.parameter_names()
+    ident = identifiability(dataset, names, rtol=rtol, **scales)
+    kept = [n for n in ident.names if n not in names]
+    rank = ident.rank_of(kept)
+    for name in arm.preference() if order is None else order:
+        if name in kept:
+            continue
+        new = ident.rank_of([*kept, name])
+        if new > rank:
+            kept.append(name)
+            rank = new
+    return tuple(n for n in names if n in kept)
 
 
 @functools.lru_cache(maxsize=8)

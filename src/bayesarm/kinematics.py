@@ -1,5 +1,5 @@
-"""Serial arms with revolute joints, in the generalized Denavit-Hartenberg (Hayati) convention
-(default), standard DH, or modified (Craig) DH.
+"""Serial arms described by a joint table, in the generalized Denavit-Hartenberg (Hayati)
+convention (default), standard DH, or modified (Craig) DH; revolute and prismatic joints.
 
 Per link ``i`` (paper sec. 5.2; factor order as in ``shared/REPRODUCTION.md``, which is the one
 that reproduces the published numbers, not the one eq. (28) prints)::
@@ -7,6 +7,8 @@ that reproduces the published numbers, not the one eq. (28) prints)::
     T_i = Rz(theta_i) . Tz(d_i) . Tx(a_i) . Rx(alpha_i) . Ry(beta_i),   theta_i = eta_i + gamma_i
 
 ``eta`` is the encoder reading (rad), ``gamma`` the encoder offset (level-1 model, eq. (1)).
+A prismatic joint reads a displacement ``s`` (m) instead: its ``d`` is ``d_i + s_i`` and its
+``theta`` is the constant ``gamma_i`` (``d_i`` is then the joint's zero offset).
 ``"standard-dh"`` is the same with every beta zero; ``"modified-dh"`` (Craig) is
 ``T_i = Rx(alpha_i) . Tx(a_i) . Rz(theta_i) . Tz(d_i)`` where row i's alpha and a are Craig's
 alpha_{i-1} and a_{i-1} (the twist and length of the link before joint i); beta must be zero.
@@ -18,12 +20,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
 
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from bayesarm.arm import JOINT_TYPES, SerialArm
 from bayesarm.errors import DataError, as_float64
 
 __all__ = [
@@ -69,7 +71,7 @@ def parse_parameter_name(name: str, num_joints: int) -> tuple[int, int]:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Arm:
+class Arm(SerialArm):
     """A serial arm: nominal joint table, which deviations are free, and a tool offset.
 
     Parameters
@@ -91,6 +93,8 @@ class Arm:
         NUTS sampler) faster, slower to compile. The engines' programs that run a few times
         per fit (least squares, exact Hessians, bounds, validation) compile :meth:`rolled`;
         NUTS and a user's own sampler get the unrolled default.
+    joint_types : sequence of str
+        ``"revolute"`` or ``"prismatic"`` per joint; empty (the default) for all revolute.
     """
 
     nominal: np.ndarray
@@ -99,6 +103,7 @@ class Arm:
     name: str = "arm"
     convention: str = "generalized-dh"
     unroll: bool = True
+    joint_types: tuple[str, ...] = ()
 
     def __post_init__(self):
         nominal = as_float64(self.nominal, f"{self.name}: joint table")
@@ -110,12 +115,14 @@ class Arm:
         tool = as_float64(self.tool, f"{self.name}: tool offset")
         if tool.shape != (3,):
             raise DataError(f"{self.name}: tool offset must have 3 entries, got {tool.shape}")
-        free = tuple(self.free)
-        if len(set(free)) != len(free):
-            dup = sorted({n for n in free if free.count(n) > 1})
-            raise DataError(f"{self.name}: free parameters listed twice: {', '.join(dup)}")
-        if not free:
-            raise DataError(f"{self.name}: no free parameters to calibrate")
+        types = tuple(self.joint_types) or ("revolute",) * nominal.shape[0]
+        if len(types) != nominal.shape[0] or not set(types) <= set(JOINT_TYPES):
+            raise DataError(
+                f"{self.name}: joint types must be one of {', '.join(JOINT_TYPES)} per joint "
+                f"({nominal.shape[0]}), got {list(types)}"
+            )
+        object.__setattr__(self, "joint_types", types)
+        free = self._check_free()
         index = np.array([parse_parameter_name(n, nominal.shape[0]) for n in free])
         if self.convention not in CONVENTIONS:
             expected = ", ".join(CONVENTIONS)
@@ -142,53 +149,52 @@ class Arm:
             self.tool.tobytes(),
             self.convention,
             bool(self.unroll),
+            self.joint_types,
         )
 
-    # Equal by value (the name aside), so that compiled functions cached per arm are reused by
-    # every equal arm: a dataset loaded twice, or the same arm built in two places.
-    def __eq__(self, other):
-        return isinstance(other, Arm) and self._key() == other._key()
-
-    def __hash__(self):
-        return hash(self._key())
-
     @property
-    def num_joints(self) -> int:
-        return self.nominal.shape[0]
+    def joint_names(self) -> tuple[str, ...]:
+        """``q1 .. qn``: the readings' columns."""
+        return tuple(f"q{i + 1}" for i in range(self.num_joints))
 
-    @property
-    def num_free(self) -> int:
-        return len(self.free)
+    def parameter_names(self) -> tuple[str, ...]:
+        """alpha1, a1, d1, gamma1, beta1, alpha2, ... (no beta outside generalized DH)."""
+        fields = FIELDS if self.convention == "generalized-dh" else FIELDS[:4]
+        return tuple(f"{field}{j + 1}" for j in range(self.num_joints) for field in fields)
+
+    def parameter_unit(self, name: str) -> str:
+        return "m" if is_length_parameter(name) else "rad"
+
+    def preference(self) -> tuple[str, ...]:
+        """Encoder offsets (gamma) first, then the lengths a and d, then the twists alpha
+        and beta, each joint by joint."""
+        names = self.parameter_names()
+        order = ("gamma", "a", "d", "alpha", "beta")
+        return tuple(sorted(names, key=lambda n: order.index(n.rstrip("0123456789"))))
 
     @property
     def free_index(self) -> np.ndarray:
         """(num_free, 2) array of (joint, column) of each free deviation."""
         return self._index
 
-    def is_length(self) -> np.ndarray:
-        """Boolean mask over ``free``: True for lengths (a, d), False for angles."""
-        return np.array([is_length_parameter(n) for n in self.free])
-
-    @property
-    def units(self) -> tuple[str, ...]:
-        """Unit of each free deviation: ``"m"`` or ``"rad"``."""
-        return tuple("m" if is_length_parameter(n) else "rad" for n in self.free)
-
-    def probe(self, deviation, cos_eta, sin_eta):
-        """x, y, z of the probe centre (m) with the free ``deviation`` applied, for readings given
-        by their cosines and sines (..., num_joints): the kinematics every measurement uses."""
+    def probe(self, deviation, q, cos_q, sin_q):
         return probe_xyz(
-            self.table(deviation), cos_eta, sin_eta, self.tool, self.convention, self.unroll
+            self.table(deviation),
+            cos_q,
+            sin_q,
+            self.tool,
+            self.convention,
+            self.unroll,
+            q=q,
+            prismatic=self.prismatic if "prismatic" in self.joint_types else None,
         )
 
-    def unrolled(self) -> Arm:
-        """The same arm, its joint loop compiled unrolled (for many gradient evaluations: NUTS)."""
-        return dataclasses.replace(self, unroll=True)
-
-    def rolled(self) -> Arm:
-        """The same arm, its joint loop a ``lax.scan`` (for exact Hessians: compiles ~4x faster
-        on 6 joints; unrolled anyway from :data:`UNROLL_FROM` positions)."""
-        return dataclasses.replace(self, unroll=False)
+    def positions(self, deviation, q):
+        """Probe positions (..., 3), m, by the 4x4-transform FK (:func:`forward_kinematics`),
+        an implementation independent of :meth:`probe` (simulations use it)."""
+        return forward_kinematics(
+            self.table(deviation), q, self.tool, self.convention, self.prismatic
+        )[..., :3, 3]
 
     def table(self, deviation):
         """Joint table ``nominal + deviation`` scattered into the free cells (eq. (4)).
@@ -198,22 +204,27 @@ class Arm:
         rows, cols = self._index[:, 0], self._index[:, 1]
         return jnp.asarray(self.nominal).at[rows, cols].add(deviation)
 
-    def with_free(self, free: Sequence[str]) -> Arm:
-        """The same arm with another set of free deviations."""
-        return dataclasses.replace(self, free=tuple(free))
+    def calibrated(self, deviation) -> Arm:
+        return self.with_nominal(np.asarray(self.table(np.asarray(deviation))))
 
     def with_nominal(self, nominal) -> Arm:
         """The same arm with another nominal table (e.g. a calibrated one)."""
         return dataclasses.replace(self, nominal=np.asarray(nominal))
 
 
-def _link_rotation_translation(table, angles, convention="generalized-dh"):
+def _link_rotation_translation(table, angles, convention="generalized-dh", prismatic=None):
     """Rotation (..., n, 3, 3) and translation (..., n, 3) of every link for joint readings.
 
-    ``angles`` has shape (..., n) (rad); ``table`` has shape (n, 5).
+    ``angles`` has shape (..., n) (rad; m for the joints ``prismatic`` marks); ``table`` has
+    shape (n, 5).
     """
     alpha, a, d, gamma, beta = (table[:, k] for k in range(5))
-    theta = angles + gamma
+    if prismatic is None:
+        theta = angles + gamma
+    else:
+        slide = np.asarray(prismatic, dtype=bool)
+        theta = jnp.where(slide, 0.0, angles) + gamma
+        d = jnp.where(slide, angles, 0.0) + d
     ct, st = jnp.cos(theta), jnp.sin(theta)
     ca, sa = jnp.cos(alpha), jnp.sin(alpha)
     cb, sb = jnp.cos(beta), jnp.sin(beta)
@@ -243,15 +254,16 @@ def _link_rotation_translation(table, angles, convention="generalized-dh"):
     return rot, trans
 
 
-def link_transforms(table, angles, convention="generalized-dh"):
-    """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad."""
-    rot, trans = _link_rotation_translation(table, angles, convention)
+def link_transforms(table, angles, convention="generalized-dh", prismatic=None):
+    """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad
+    (m for the joints ``prismatic`` marks)."""
+    rot, trans = _link_rotation_translation(table, angles, convention, prismatic)
     top = jnp.concatenate([rot, trans[..., None]], axis=-1)
     bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), (*top.shape[:-2], 1, 4))
     return jnp.concatenate([top, bottom], axis=-2)
 
 
-def forward_kinematics(table, angles, tool=None, convention="generalized-dh"):
+def forward_kinematics(table, angles, tool=None, convention="generalized-dh", prismatic=None):
     """Pose of the probe frame, shape (..., 4, 4): ``T_1 ... T_n`` with the tool offset applied.
 
     Parameters
@@ -264,8 +276,10 @@ def forward_kinematics(table, angles, tool=None, convention="generalized-dh"):
         Probe centre in the last frame, m.
     convention : str
         One of :data:`CONVENTIONS`.
+    prismatic : (n,) bool, optional
+        Joints whose reading is a displacement along z (m) rather than an angle.
     """
-    links = link_transforms(table, angles, convention)
+    links = link_transforms(table, angles, convention, prismatic)
     pose = links[..., 0, :, :]
     for i in range(1, links.shape[-3]):
         pose = pose @ links[..., i, :, :]
@@ -274,9 +288,20 @@ def forward_kinematics(table, angles, tool=None, convention="generalized-dh"):
     return pose
 
 
-def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", unroll=False):
+def probe_xyz(
+    table,
+    cos_eta,
+    sin_eta,
+    tool=None,
+    convention="generalized-dh",
+    unroll=False,
+    *,
+    q=None,
+    prismatic=None,
+):
     """x, y, z of the probe centre from the cosines and sines of the readings, each of shape
-    ``cos_eta.shape[:-1]``.
+    ``cos_eta.shape[:-1]``. With ``prismatic`` (a static (n,) bool mask), those joints read
+    ``q`` (m) and add it to d; their cosines and sines are not used.
 
     Evaluated from the tip inwards, ``p <- T_i p``, applying each link's elementary motions to
     the point directly (Ry, Rx, Tx, Tz, Rz), with ``cos(eta + gamma)`` expanded by the addition
@@ -300,10 +325,16 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", u
     else:
         start = tuple(jnp.broadcast_to(tool[k], batch) for k in range(3))
     modified = convention == "modified-dh"
+    if prismatic is not None:
+        slide = np.asarray(prismatic, dtype=bool)
+        cos_eta = jnp.where(slide, 1.0, cos_eta)
+        sin_eta = jnp.where(slide, 0.0, sin_eta)
 
     def link(point, row):
         x, y, z = point
-        (alpha, a, d, gamma, beta), ce, se = row
+        (alpha, a, d, gamma, beta), ce, se, *shift = row
+        if shift:
+            d = d + shift[0]
         cg, sg = jnp.cos(gamma), jnp.sin(gamma)
         ct = ce * cg - se * sg
         st = se * cg + ce * sg
@@ -322,17 +353,21 @@ def probe_xyz(table, cos_eta, sin_eta, tool=None, convention="generalized-dh", u
         return (x, y, z), None
 
     rows = tuple(table[::-1, k] for k in range(5))
-    readings = (jnp.moveaxis(cos_eta, -1, 0)[::-1], jnp.moveaxis(sin_eta, -1, 0)[::-1])
+    readings = [jnp.moveaxis(cos_eta, -1, 0)[::-1], jnp.moveaxis(sin_eta, -1, 0)[::-1]]
+    if prismatic is not None:
+        readings.append(jnp.moveaxis(jnp.where(slide, q, 0.0), -1, 0)[::-1])
     (x, y, z), _ = lax.scan(link, start, (rows, *readings), unroll=unroll)
     return x, y, z
 
 
-def probe_positions(table, angles, tool=None, convention="generalized-dh"):
-    """Probe-centre positions, shape (..., 3) in m, for readings (..., n) in rad.
+def probe_positions(table, angles, tool=None, convention="generalized-dh", prismatic=None):
+    """Probe-centre positions, shape (..., 3) in m, for readings (..., n) in rad (m where
+    ``prismatic``).
 
     The same kinematics as :func:`forward_kinematics` (tested against it), evaluated point-wise
     by :func:`probe_xyz`.
     """
     angles = jnp.asarray(angles)
     trig = jnp.cos(angles), jnp.sin(angles)
-    return jnp.stack(probe_xyz(table, *trig, tool, convention), axis=-1)
+    xyz = probe_xyz(table, *trig, tool, convention, q=angles, prismatic=prismatic)
+    return jnp.stack(xyz, axis=-1)

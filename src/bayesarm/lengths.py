@@ -14,17 +14,17 @@ from types import MappingProxyType
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.arm import SerialArm
 from bayesarm.data import LengthData
 from bayesarm.errors import DataError
-from bayesarm.kinematics import Arm
 from bayesarm.likelihood import Term
 
 __all__ = ["LengthTerm", "length_residuals", "predicted_lengths"]
 
 
-def _distances(arm: Arm, deviation, data: LengthData):
-    xa, ya, za = arm.probe(deviation, data.cos_a, data.sin_a)
-    xb, yb, zb = arm.probe(deviation, data.cos_b, data.sin_b)
+def _distances(arm: SerialArm, deviation, data: LengthData):
+    xa, ya, za = arm.probe(deviation, data.angles_a, data.cos_a, data.sin_a)
+    xb, yb, zb = arm.probe(deviation, data.angles_b, data.cos_b, data.sin_b)
     return jnp.sqrt((xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2)
 
 
@@ -76,7 +76,7 @@ class LengthTerm(Term):
 _TERM = LengthTerm()
 
 
-def predicted_lengths(deviation, arm: Arm, data: LengthData):
+def predicted_lengths(deviation, arm: SerialArm, data: LengthData):
     """Distances between the probe positions of each pair, eq. (5)/(9); shape (m,), in m.
 
     Differentiable in ``deviation`` to any order (not in ``data``), through its forward-mode
@@ -85,6 +85,6 @@ def predicted_lengths(deviation, arm: Arm, data: LengthData):
     return _TERM.predict(arm, {"deviation": jnp.asarray(deviation)}, data)[0]
 
 
-def length_residuals(deviation, arm: Arm, data: LengthData):
+def length_residuals(deviation, arm: SerialArm, data: LengthData):
     """Length errors ``Y = L - l(phi)``, eq. (6); shape (m,), in m."""
     return data.length - predicted_lengths(deviation, arm, data)

@@ -38,8 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
+from bayesarm.arm import SerialArm
 from bayesarm.errors import DataError
-from bayesarm.kinematics import Arm
 from bayesarm.parameters import Block
 
 __all__ = [
@@ -208,11 +208,11 @@ class Term:
 
     # --- what a kind defines -----------------------------------------------------------------
 
-    def placement_blocks(self, arm: Arm) -> tuple[Block, ...]:
+    def placement_blocks(self, arm: SerialArm) -> tuple[Block, ...]:
         """Blocks besides the deviations that its predictions read (e.g. a base transform)."""
         return ()
 
-    def predict_values(self, arm: Arm, params: dict, data) -> tuple:
+    def predict_values(self, arm: SerialArm, params: dict, data) -> tuple:
         """Predicted values, one array (num_measurements,) per component (JAX)."""
         raise NotImplementedError
 
@@ -227,16 +227,16 @@ class Term:
     def num_measurements(self, data) -> int:
         raise NotImplementedError
 
-    def check(self, arm: Arm, data) -> None:
+    def check(self, arm: SerialArm, data) -> None:
         """Raise DataError if ``data`` cannot be this kind's data for ``arm``."""
         raise NotImplementedError
 
-    def place(self, arm: Arm, data, deviation, near: dict) -> dict:
+    def place(self, arm: SerialArm, data, deviation, near: dict) -> dict:
         """Initial values of the placement blocks for the arm with ``deviation`` (NumPy), the
         representation nearest ``near`` (prior means) where there are several."""
         return {}
 
-    def placement_prior(self, arm: Arm, settings: dict) -> dict:
+    def placement_prior(self, arm: SerialArm, settings: dict) -> dict:
         """``{block: (mean, sd)}`` of the placement blocks from the prior settings."""
         return {}
 
@@ -276,7 +276,7 @@ class Term:
         """``data`` with what the error model precomputes from the design attached (NumPy)."""
         return data
 
-    def read_sizes(self, arm: Arm) -> tuple[tuple[str, int], ...]:
+    def read_sizes(self, arm: SerialArm) -> tuple[tuple[str, int], ...]:
         """(block name, size) of every block the predictions read, in order."""
         blocks = self.placement_blocks(arm)
         return (("deviation", arm.num_free), *((b.name, len(b.names)) for b in blocks))
@@ -292,12 +292,12 @@ class Term:
         )
         return np.array([mean]), np.array([sd])
 
-    def predict(self, arm: Arm, params: dict, data) -> tuple:
+    def predict(self, arm: SerialArm, params: dict, data) -> tuple:
         """Predicted values (differentiable in ``params``, by the forward-mode Jacobian)."""
         theta = jnp.concatenate([jnp.atleast_1d(params[name]) for name, _ in self.read_sizes(arm)])
         return _predicted((self, arm), theta, data)
 
-    def residuals(self, arm: Arm, params: dict, data) -> tuple:
+    def residuals(self, arm: SerialArm, params: dict, data) -> tuple:
         """Observed minus predicted values, per component."""
         pred = self.predict(arm, params, data)
         return tuple(o - p for o, p in zip(self.observed(data), pred, strict=True))
@@ -308,24 +308,24 @@ class Term:
         scale = jnp.exp(-params[self.noise][0])
         return tuple(r * scale for r in residuals)
 
-    def whitened_residuals(self, arm: Arm, params: dict, data) -> tuple:
+    def whitened_residuals(self, arm: SerialArm, params: dict, data) -> tuple:
         """Residuals whose sum of squares is ``-2 x`` the log-likelihood's data part with the
         noise levels held: least squares on them is the MLE given the noise."""
         return self.whiten(self.residuals(arm, params, data), params, data)
 
-    def pointwise_log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
+    def pointwise_log_likelihood(self, arm: SerialArm, params: dict, data, normalisation: str):
         """The log-likelihood of every independent unit: here every value, per component; what
         sums to :meth:`log_likelihood`, and what PSIS-LOO needs per observation."""
         return gaussian_pointwise_log_likelihood(
             self.residuals(arm, params, data), params[self.noise][0], normalisation
         )
 
-    def log_likelihood(self, arm: Arm, params: dict, data, normalisation: str):
+    def log_likelihood(self, arm: SerialArm, params: dict, data, normalisation: str):
         return gaussian_log_likelihood(
             self.residuals(arm, params, data), params[self.noise][0], normalisation
         )
 
-    def profile_noise(self, arm: Arm, params: dict, data, normalisation: str):
+    def profile_noise(self, arm: SerialArm, params: dict, data, normalisation: str):
         """The noise block maximising the likelihood given the other parameters, (k,)."""
         return jnp.reshape(profile_lambda(self.residuals(arm, params, data), normalisation), (1,))
 
@@ -354,7 +354,7 @@ class Term:
         PSIS-LOO (:mod:`bayesarm.model_comparison`): here each measurement alone."""
         return self.ids(data)
 
-    def simulate(self, rng_key, arm: Arm, params: dict, data):
+    def simulate(self, rng_key, arm: SerialArm, params: dict, data):
         """``data`` with observed values drawn from this kind's model at ``params``."""
         pred = self.predict(arm, params, data)
         keys = split_key(rng_key, len(pred))

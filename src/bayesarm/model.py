@@ -26,8 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.arm import SerialArm
 from bayesarm.errors import DataError, require_x64
-from bayesarm.kinematics import Arm
 from bayesarm.lengths import LengthTerm
 from bayesarm.likelihood import NORMALISATIONS, Term, split_key
 from bayesarm.parameters import Block, Layout
@@ -52,7 +52,7 @@ class Model:
 
     Parameters
     ----------
-    arm : Arm
+    arm : SerialArm
     terms : tuple of Term
         The kinds, e.g. ``(LengthTerm(),)`` or ``(LengthTerm(), PointTerm())``; each has its own
         noise level.
@@ -60,14 +60,16 @@ class Model:
         See :mod:`bayesarm.likelihood`.
     """
 
-    arm: Arm
+    arm: SerialArm
     terms: tuple[Term, ...]
     normalisation: str = "gaussian"
 
     def __post_init__(self):
         require_x64()
-        if not isinstance(self.arm, Arm):
-            raise DataError(f"model: arm must be a bayesarm.Arm, got {type(self.arm).__name__}")
+        if not isinstance(self.arm, SerialArm):
+            raise DataError(
+                f"model: arm must be a bayesarm.Arm or UrdfArm, got {type(self.arm).__name__}"
+            )
         terms = tuple(self.terms)
         if not terms or not all(isinstance(t, Term) for t in terms):
             raise DataError("model: needs one or more measurement kinds (Term instances)")
@@ -303,7 +305,7 @@ class Model:
 
     # --- variants ----------------------------------------------------------------------------
 
-    def with_arm(self, arm: Arm) -> Model:
+    def with_arm(self, arm: SerialArm) -> Model:
         return dataclasses.replace(self, arm=arm)
 
     def unrolled(self) -> Model:

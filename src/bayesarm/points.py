@@ -19,9 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bayesarm.arm import SerialArm
 from bayesarm.data import PointData
 from bayesarm.errors import DataError
-from bayesarm.kinematics import Arm
 from bayesarm.likelihood import Term
 from bayesarm.parameters import Block
 
@@ -73,13 +73,13 @@ def rotation_vector_near(rot, near) -> np.ndarray:
     return min(candidates, key=lambda c: float(np.sum((c - near) ** 2)))
 
 
-def _world(arm: Arm, deviation, base, data: PointData):
-    x, y, z = arm.probe(deviation, data.cos, data.sin)
+def _world(arm: SerialArm, deviation, base, data: PointData):
+    x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin)
     rot, t = rotation_matrix(base[:3]), base[3:6]
     return tuple(rot[i, 0] * x + rot[i, 1] * y + rot[i, 2] * z + t[i] for i in range(3))
 
 
-def predicted_points(deviation, base, arm: Arm, points: PointData):
+def predicted_points(deviation, base, arm: SerialArm, points: PointData):
     """``R(omega) p(phi, q) + t`` for every measured point; (n, 3), m (not for differentiated
     code: it stacks the coordinates)."""
     return jnp.stack(_world(arm, jnp.asarray(deviation), jnp.asarray(base), points), axis=-1)

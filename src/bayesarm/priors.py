@@ -36,8 +36,28 @@ __all__ = [
     "unused_settings",
 ]
 
-#: Settings of the deviations' prior and their defaults (eq. (31)).
-KINEMATIC_DEFAULTS = {"length_sd_mm": 1.0, "angle_sd_rad": 0.00314, "rho": 0.0, "sd": None}
+#: Settings of the deviations' prior and their defaults (eq. (31)), and the per-group sds of a
+#: URDF arm's deviations (:meth:`bayesarm.urdf.UrdfArm.prior_group`; unset: length_sd_mm for
+#: those in m, angle_sd_rad for those in rad).
+KINEMATIC_DEFAULTS = {
+    "length_sd_mm": 1.0,
+    "angle_sd_rad": 0.00314,
+    "rho": 0.0,
+    "sd": None,
+    "xyz_sd_mm": None,
+    "rpy_sd_mrad": None,
+    "offset_sd_mrad": None,
+    "offset_sd_mm": None,
+    "tool_sd_mm": None,
+}
+#: Each group sd setting's unit, as the factor to m or rad.
+GROUP_SDS = {
+    "xyz_sd_mm": 1e-3,
+    "rpy_sd_mrad": 1e-3,
+    "offset_sd_mrad": 1e-3,
+    "offset_sd_mm": 1e-3,
+    "tool_sd_mm": 1e-3,
+}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -150,6 +170,10 @@ def _positive(label: str, value) -> float:
     return float(value)
 
 
+def _any_group(arm) -> set:
+    return {arm.prior_group(n) for n in arm.parameter_names()}
+
+
 def make_prior(model: Model, **settings) -> Prior:
     """The prior of sec. 4.1 over a model's blocks (see the module docstring).
 
@@ -180,10 +204,19 @@ def make_prior(model: Model, **settings) -> Prior:
     angle_sd = _positive("angle_sd_rad", values["angle_sd_rad"])
     is_length = arm.is_length()
     dev_sd = np.where(is_length, length_sd, angle_sd)
+    groups = [arm.prior_group(n) for n in arm.free]
+    for key, factor in GROUP_SDS.items():
+        if values[key] is None:
+            continue
+        if key not in groups and key not in _any_group(arm):
+            raise DataError(f"prior setting {key} does not apply to this arm ({arm.name})")
+        sd = _positive(key, values[key]) * factor
+        dev_sd = np.where([g == key for g in groups], sd, dev_sd)
     for name, value in (values["sd"] or {}).items():
-        if name not in arm.free:
-            raise DataError(f"prior sd given for {name!r}, which is not a free parameter")
-        dev_sd[arm.free.index(name)] = _positive(f"sd of {name}", value)
+        if name not in arm.parameter_names():
+            raise DataError(f"prior sd given for {name!r}, which is not a parameter of the arm")
+        if name in arm.free:  # an sd of a parameter held at its nominal value has no effect
+            dev_sd[arm.free.index(name)] = _positive(f"sd of {name}", value)
     means = {"deviation": np.zeros(arm.num_free)}
     sds = {"deviation": dev_sd}
     for term in model.terms:

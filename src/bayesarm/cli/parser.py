@@ -156,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--example",
         default="paper",
         help="bundled dataset to start from: paper (artifact lengths, default), six-dof, "
-        "six-dof-tracker (laser tracker points) or six-dof-mixed (both)",
+        "six-dof-tracker (laser tracker points), six-dof-mixed (both) or ur5e-tracker (a URDF "
+        "arm, tracker points)",
     )
     ident = sub.add_parser(
         "identify",

@@ -16,10 +16,12 @@ def _paper_path() -> Path:
 PAPER_DATASET = _paper_path()
 #: The bundled datasets by name: the paper's, the simulated six-joint design of the validation
 #: suite, the same arm measured by a (simulated) laser tracker, points only, and by both an
-#: artifact and the tracker (:mod:`bayesarm.datasets.simulate`).
+#: artifact and the tracker, and a UR5e described by its URDF, measured by the tracker
+#: (:mod:`bayesarm.datasets.simulate`).
 BUNDLED = {
     "paper": PAPER_DATASET,
     "six-dof": PAPER_DATASET.parent / "six_dof",
     "six-dof-tracker": PAPER_DATASET.parent / "six_dof_tracker",
     "six-dof-mixed": PAPER_DATASET.parent / "six_dof_mixed",
+    "ur5e-tracker": PAPER_DATASET.parent / "ur5e_tracker",
 }

@@ -40,19 +40,24 @@ from pathlib import Path
 
 import numpy as np
 
+from bayesarm.arm import JOINT_TYPES, SerialArm
 from bayesarm.data import PointData
 from bayesarm.dataset import Dataset
 from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.settings import error_settings, number, prior_settings
 from bayesarm.datasets.text import read_csv, read_text
+from bayesarm.datasets.urdf import read_urdf_arm
 from bayesarm.errors import DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 from bayesarm.model import ERROR_MODELS, KINDS
 from bayesarm.priors import KINEMATIC_DEFAULTS
+from bayesarm.urdf import UrdfArm
 
 __all__ = ["load_dataset", "paper_dataset"]
 
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+#: ``[arm] free = "auto"``: the arm's preferred maximal identifiable set.
+AUTO = "auto"
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 #: Prior settings each kind of measurement takes under any error model (those of a kind the
 #: dataset lacks are refused).
@@ -74,15 +79,29 @@ _SCHEMA = {
         "split",
         "errors",
     },
-    "arm": {"convention", "length_unit", "angle_unit", "free", "joints", "tool"},
+    "arm": {
+        "convention",
+        "length_unit",
+        "angle_unit",
+        "free",
+        "joints",
+        "joint_types",
+        "tool",
+        "urdf",
+        "base_link",
+        "tip_link",
+    },
     "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
     "artifact": {"file", "unit"},
-    "readings": {"file", "unit"},
-    "points": {"file", "unit", "angle_unit"},
+    "readings": {"file", "unit", "prismatic_unit"},
+    "points": {"file", "unit", "angle_unit", "prismatic_unit"},
     "split": {"verification_holes", "verification_pairs", "verification_points"},
     "errors": {"model", "floor_mm"},
 }
-_REQUIRED = {"": {"arm"}, "arm": {"free", "joints"}}
+_REQUIRED = {"": {"arm"}}
+#: [arm] keys of a joint table and of a URDF chain (the others are refused with either).
+_TABLE_KEYS = {"convention", "angle_unit", "joints", "joint_types"}
+_URDF_KEYS = {"urdf", "base_link", "tip_link"}
 
 
 def _check_keys(table: dict, section: str, where: str) -> None:
@@ -105,6 +124,20 @@ def _unit(table: dict, key: str, units: dict, default: str, where: str) -> float
     return units[name]
 
 
+def _reading_scale(table: dict, angle_key: str, arm: SerialArm, where: str) -> np.ndarray:
+    """Per joint: the factor to rad (revolute, ``angle_key``) or m (prismatic,
+    ``prismatic_unit``) of the readings' columns."""
+    to_rad = _unit(table, angle_key, _ANGLE_UNITS, "rad", where)
+    to_m = _unit(table, "prismatic_unit", _LENGTH_UNITS, "m", where)
+    return np.where(arm.prismatic, to_m, to_rad)
+
+
+def _reading_columns(arm: SerialArm) -> tuple[list[str], dict]:
+    """Columns q1..qn, and the joint names a file may use instead (URDF arms)."""
+    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
+    return qcols, dict(zip(qcols, arm.joint_names, strict=True))
+
+
 def _check_radians(path: Path, lineno: int, row: dict, qcols: list[str], key: str) -> None:
     for q in qcols:
         if abs(row[q]) > 2 * math.pi + 1e-9:
@@ -123,7 +156,7 @@ def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
     return values
 
 
-def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
+def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the artifact and its readings."""
     art = spec["artifact"]
     art_path = folder / art.get("file", "artifact.csv")
@@ -141,9 +174,12 @@ def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
 
     rd = spec["readings"]
     rd_path = folder / rd.get("file", "readings.csv")
-    to_rad = _unit(rd, "unit", _ANGLE_UNITS, "rad", f"{where}: [readings]")
-    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
-    rows = read_csv(rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"})
+    scale = _reading_scale(rd, "unit", arm, f"{where}: [readings]")
+    qcols, names = _reading_columns(arm)
+    rows = read_csv(
+        rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"}, aliases=names
+    )
+    angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
     seen = {}
     for lineno, r in enumerate(rows, start=2):
         if r["hole"] not in set(hole_ids.tolist()):
@@ -158,8 +194,8 @@ def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
                 f"in row {seen[key]}"
             )
         seen[key] = lineno
-        if to_rad == 1.0:
-            _check_radians(rd_path, lineno, r, qcols, "[readings] unit")
+        if rd.get("unit", "rad") == "rad":
+            _check_radians(rd_path, lineno, r, angle_cols, "[readings] unit")
     split = spec.get("split", {})
     pairs = split.get("verification_pairs", [])
     if not isinstance(pairs, list) or not all(
@@ -169,7 +205,7 @@ def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
     return dict(
         holes=holes,
         hole_ids=hole_ids,
-        angles=np.array([[r[q] for q in qcols] for r in rows]) * to_rad,
+        angles=np.array([[r[q] for q in qcols] for r in rows]) * scale,
         pose_config=np.array([r["configuration"] for r in rows]),
         pose_hole=np.array([r["hole"] for r in rows]),
         verification_holes=tuple(_int_list(split, "verification_holes", "hole", where)),
@@ -177,14 +213,15 @@ def _load_lengths(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
     )
 
 
-def _load_points(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
+def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the measured points."""
     pts = spec["points"]
     path = folder / pts.get("file", "points.csv")
     to_m = _unit(pts, "unit", _LENGTH_UNITS, "m", f"{where}: [points]")
-    to_rad = _unit(pts, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [points]")
-    qcols = [f"q{i + 1}" for i in range(arm.num_joints)]
-    rows = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"})
+    scale = _reading_scale(pts, "angle_unit", arm, f"{where}: [points]")
+    qcols, names = _reading_columns(arm)
+    rows = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names)
+    angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
     seen = {}
     for lineno, r in enumerate(rows, start=2):
         if r["point"] in seen:
@@ -193,8 +230,8 @@ def _load_points(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
                 f"in row {seen[r['point']]}"
             )
         seen[r["point"]] = lineno
-        if to_rad == 1.0:
-            _check_radians(path, lineno, r, qcols, "[points] angle_unit")
+        if pts.get("angle_unit", "rad") == "rad":
+            _check_radians(path, lineno, r, angle_cols, "[points] angle_unit")
     ids = [r["point"] for r in rows]
     ver = _int_list(spec.get("split", {}), "verification_points", "point", where)
     unknown = sorted(set(ver) - set(ids))
@@ -204,15 +241,77 @@ def _load_points(spec: dict, folder: Path, arm: Arm, where: str) -> dict:
             f"(points {min(ids)}..{max(ids)})"
         )
     points = PointData.from_arrays(
-        np.array([[r[q] for q in qcols] for r in rows]) * to_rad,
+        np.array([[r[q] for q in qcols] for r in rows]) * scale,
         np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m,
         np.array(ids),
     )
     return dict(measured_points=points, verification_points=tuple(ver))
 
 
-def _load_arm(spec: dict, where: str) -> Arm:
+def _free(spec: dict, where: str):
+    """``[arm] free``: a list of names, or "auto" (the default: :func:`_choose_free`)."""
+    free = spec.get("free", AUTO)
+    if free == AUTO:
+        return AUTO
+    if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
+        raise DataError(
+            f"{where}: [arm] free must be a list of parameter names (such as 'a2', or "
+            f"'elbow_joint.offset' for a URDF arm) or \"{AUTO}\", got {free!r}"
+        )
+    return free
+
+
+def _tool(spec: dict, to_m: float, where: str) -> np.ndarray:
+    tool = spec.get("tool", [0.0, 0.0, 0.0])
+    if not isinstance(tool, list) or len(tool) != 3:
+        raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
+    return np.array([number(t, f"{where}: [arm] tool") for t in tool]) * to_m
+
+
+def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:
+    stray = sorted(set(spec) & _TABLE_KEYS)
+    if stray:
+        raise DataError(
+            f"{where}: [arm] {', '.join(stray)} describe a joint table; a URDF arm takes urdf, "
+            "base_link, tip_link, tool, length_unit and free"
+        )
+    for key in sorted(_URDF_KEYS):
+        if not isinstance(spec.get(key), str) or not spec.get(key):
+            raise DataError(
+                f"{where}: [arm] {key} must be a "
+                + ("file name" if key == "urdf" else "link name of the URDF")
+                + f" (a string), got {spec.get(key)!r}"
+            )
+    to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
+    path = folder / spec["urdf"]
+    arm = read_urdf_arm(
+        path,
+        spec["base_link"],
+        spec["tip_link"],
+        free=("tool.x",),
+        tool=_tool(spec, to_m, where),
+        name=f"{where}: [arm] urdf {spec['urdf']!r}",
+    )
+    return arm.with_free(arm.parameter_names() if free == AUTO else free)
+
+
+def _load_arm(spec: dict, folder: Path, where: str) -> SerialArm:
     _check_keys(spec, "arm", where)
+    free = _free(spec, where)
+    try:
+        if "urdf" in spec:
+            return _load_urdf_arm(spec, folder, where, free)
+        return _load_table_arm(spec, where, free)
+    except DataError as err:
+        raise DataError(str(err)) from None
+
+
+def _load_table_arm(spec: dict, where: str, free) -> Arm:
+    stray = sorted(set(spec) & (_URDF_KEYS - {"urdf"}))
+    if stray:
+        raise DataError(f"{where}: [arm] {', '.join(stray)} apply with [arm] urdf = only")
+    if "joints" not in spec:
+        raise DataError(f'{where}: missing key(s) joints in [arm] (or give urdf = "...")')
     convention = spec.get("convention", "generalized-dh")
     if convention not in CONVENTIONS:
         raise DataError(
@@ -234,23 +333,32 @@ def _load_arm(spec: dict, where: str) -> Arm:
         for col, field in enumerate(FIELDS):
             scale = to_m if field in ("a", "d") else to_rad
             table[i, col] = number(joint.get(field, 0.0), f"{at}.{field}") * scale
-    free = spec["free"]
-    if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
-        raise DataError(f"{where}: [arm] free must be a list of parameter names such as 'a2'")
-    tool = spec.get("tool", [0.0, 0.0, 0.0])
-    if not isinstance(tool, list) or len(tool) != 3:
-        raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
-    tool = np.array([number(t, f"{where}: [arm] tool") for t in tool]) * to_m
-    try:
-        return Arm(
-            nominal=table,
-            free=tuple(free),
-            tool=tool,
-            name=f"{where}: [arm]",
-            convention=convention,
+    types = spec.get("joint_types", ["revolute"] * len(joints))
+    if not isinstance(types, list) or len(types) != len(joints):
+        raise DataError(
+            f"{where}: [arm] joint_types must be a list of {len(joints)} of "
+            f"{', '.join(JOINT_TYPES)} (one per joint), got {types!r}"
         )
-    except DataError as err:
-        raise DataError(str(err)) from None
+    arm = Arm(
+        nominal=table,
+        free=("a1",),
+        tool=_tool(spec, to_m, where),
+        name=f"{where}: [arm]",
+        convention=convention,
+        joint_types=tuple(types),
+    )
+    return arm.with_free(arm.parameter_names() if free == AUTO else free)
+
+
+def _choose_free(dataset: Dataset) -> Dataset:
+    """``free = "auto"``: a maximal identifiable set of the arm's parameters, in the arm's order
+    of preference (:func:`bayesarm.identifiability.preferred_identifiable_set`)."""
+    from bayesarm.identifiability import preferred_identifiable_set
+
+    chosen = preferred_identifiable_set(dataset)
+    if not chosen:
+        raise DataError(f'{dataset.source}: [arm] free = "auto": the data identify no parameter')
+    return dataset.with_arm(dataset.arm.with_free(chosen))
 
 
 def load_dataset(path: str | Path | None = None) -> Dataset:
@@ -311,7 +419,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         if not isinstance(arm_spec, dict):
             raise DataError(f"{arm_path}: expected an [arm] table")
         arm_where = str(arm_path)
-    arm = _load_arm(arm_spec, arm_where)
+    arm = _load_arm(arm_spec, Path(arm_where).parent, arm_where)
 
     has_lengths = "artifact" in spec or "readings" in spec
     if has_lengths and not ("artifact" in spec and "readings" in spec):
@@ -340,7 +448,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
                 "dataset does not have"
             )
     kinds = [k for k, here in present.items() if here]
-    return Dataset(
+    dataset = Dataset(
         arm=arm,
         **fields,
         prior_settings=prior_settings(prior_spec, arm, where),
@@ -348,6 +456,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         name=str(spec.get("name", folder.name)),
         source=where,
     )
+    return _choose_free(dataset) if _free(arm_spec, arm_where) == AUTO else dataset
 
 
 def paper_dataset() -> Dataset:

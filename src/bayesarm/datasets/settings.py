@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 
+from bayesarm.arm import SerialArm
 from bayesarm.errors import DataError
-from bayesarm.kinematics import Arm
 from bayesarm.model import check_error_model
 
 __all__ = ["error_settings", "number", "prior_settings"]
@@ -20,13 +20,14 @@ def number(value, where: str) -> float:
     return float(value)
 
 
-def prior_settings(spec: dict, arm: Arm, where: str) -> dict:
+def prior_settings(spec: dict, arm: SerialArm, where: str) -> dict:
     """Keyword arguments of :func:`bayesarm.priors.make_prior` from a ``[prior]`` table."""
     out = {}
     for key, value in spec.items():
         if key == "sd":
             if not isinstance(value, dict):
                 raise DataError(f"{where}: [prior] sd must be a table {{name = sd}} (m, rad)")
+            # Under free = "auto" the arm has every parameter free here.
             unknown = sorted(set(value) - set(arm.free))
             if unknown:
                 raise DataError(

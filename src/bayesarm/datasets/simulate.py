@@ -19,6 +19,7 @@ check that it reproduces the shipped files.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import jax
@@ -26,7 +27,9 @@ import numpy as np
 import scipy.optimize
 from scipy.spatial.transform import Rotation
 
-from bayesarm.kinematics import Arm, forward_kinematics
+from bayesarm.datasets.template import arm_to_toml
+from bayesarm.kinematics import Arm
+from bayesarm.urdf import UrdfArm
 
 __all__ = [
     "SIX_DOF_FREE",
@@ -49,12 +52,6 @@ SIX_DOF_NOMINAL = np.array(
 )
 SIX_DOF_FREE = ("a2", "a3", "d4", "d5", "alpha2", "alpha3", "gamma2", "gamma3", "gamma4")
 SIX_DOF_PRIOR = "sigma_mm = 0.5\nsigma_halfrange_mm = 0.2\n"
-
-
-def _positions(table, q, arm: Arm):
-    """Probe positions by the 4x4-transform FK (not the point-wise kinematics the likelihood
-    uses: the tests then check one against data made by the other)."""
-    return forward_kinematics(table, q, arm.tool, arm.convention)[..., :3, 3]
 
 
 def six_dof_arm(free=None, convention: str = "generalized-dh") -> Arm:
@@ -83,23 +80,25 @@ def write_simulated_dataset(
     seed: int = 0,
     prior_toml: str = "",
     name: str = "simulated",
+    ranges=None,
 ) -> Path:
     """Simulate an artifact campaign on ``arm`` with ``true_deviation`` and write it in the
-    dataset format (readings in degrees, holes in mm): a plate of holes placed in random
-    reachable poses, the readings that put the probe in each hole (inverse kinematics by least
-    squares on the TRUE arm), plus encoder noise. Verification hole: the last one."""
+    dataset format (readings in degrees, mm for prismatic joints; holes in mm): a plate of
+    holes placed in random reachable poses (``ranges``: (num_joints, 2) readings to draw the
+    first from, default +-pi), the readings that put the probe in each hole (inverse kinematics
+    by least squares on the TRUE arm), plus encoder noise. Verification hole: the last one."""
     rng = np.random.default_rng(seed)
-    true_table = np.asarray(arm.table(np.asarray(true_deviation)))
+    true_deviation = np.asarray(true_deviation)
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
 
     def fk(q):
-        return _positions(true_table, q, arm)
+        return arm.positions(true_deviation, q)
 
     pos_fn, jac_fn = jax.jit(fk), jax.jit(jax.jacfwd(fk))
     rows, c = [], 0
     while c < num_configs:
         # A plate pose whose every hole the true arm reaches (else draw another pose).
-        q0 = rng.uniform(-np.pi, np.pi, arm.num_joints)
+        q0 = _draw_readings(rng, arm, ranges, ())
         centre = np.asarray(pos_fn(q0))
         rot = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
         config = []
@@ -116,14 +115,14 @@ def write_simulated_dataset(
             if np.max(np.abs(sol.fun)) > 1e-10:
                 break
             q = sol.x + reading_noise_rad * rng.standard_normal(arm.num_joints)
-            config.append((c + 1, h + 1, *np.rad2deg(q)))
+            config.append((c + 1, h + 1, *_reading_cells(arm, q)))
         if len(config) == num_holes:
             rows.extend(config)
             c += 1
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "dataset.toml").write_text(
-        _arm_toml(arm, name, prior_toml)
+        _arm_toml(arm, name, prior_toml, folder=folder)
         + f"""
 [artifact]
 file = "artifact.csv"
@@ -131,7 +130,7 @@ unit = "mm"
 [readings]
 file = "readings.csv"
 unit = "deg"
-[split]
+{_prismatic_unit(arm)}[split]
 verification_holes = [{num_holes}]
 """
     )
@@ -142,7 +141,7 @@ verification_holes = [{num_holes}]
             for h, (x, y, z) in enumerate(holes)
         )
     )
-    qcols = ",".join(f"q{i + 1}" for i in range(arm.num_joints))
+    qcols = ",".join(arm.joint_names)
     (folder / "readings.csv").write_text(
         f"configuration,hole,{qcols}\n"
         + "".join(
@@ -153,7 +152,35 @@ verification_holes = [{num_holes}]
     return folder
 
 
-def _arm_toml(arm: Arm, name: str, prior_toml: str, description: str = "") -> str:
+def _draw_readings(rng, arm, ranges, shape) -> np.ndarray:
+    if ranges is None:
+        if "prismatic" in arm.joint_types:
+            raise ValueError("give the readings' ranges for an arm with prismatic joints")
+        return rng.uniform(-np.pi, np.pi, (*shape, arm.num_joints))
+    lo, hi = np.asarray(ranges, dtype=np.float64).T
+    return rng.uniform(lo, hi, (*shape, arm.num_joints))
+
+
+def _reading_cells(arm, q) -> np.ndarray:
+    """Readings as the files hold them: degrees, mm for prismatic joints."""
+    return np.where(arm.prismatic, np.asarray(q) * 1e3, np.rad2deg(q))
+
+
+def _prismatic_unit(arm) -> str:
+    return 'prismatic_unit = "mm"\n' if "prismatic" in arm.joint_types else ""
+
+
+def _arm_toml(
+    arm, name: str, prior_toml: str, description: str = "", folder=None, auto_free=False
+) -> str:
+    desc = f'description = "{description}"\n' if description else ""
+    if isinstance(arm, UrdfArm):  # the file travels with the dataset
+        target = Path(folder) / Path(arm.source).name
+        if not target.exists() or not target.samefile(arm.source):
+            shutil.copyfile(arm.source, target)
+        table = arm_to_toml(arm, free=not auto_free)
+        return f'name = "{name}"\n{desc}{table}[prior]\n{prior_toml}'
+
     joints = ",\n".join(
         "  { "
         + ", ".join(
@@ -164,7 +191,6 @@ def _arm_toml(arm: Arm, name: str, prior_toml: str, description: str = "") -> st
         for row in arm.nominal
     )
     free = ", ".join(f'"{n}"' for n in arm.free)
-    desc = f'description = "{description}"\n' if description else ""
     return f"""name = "{name}"
 {desc}[arm]
 convention = "{arm.convention}"
@@ -185,19 +211,21 @@ def simulate_points(
     noise_m: float,
     reading_noise_rad: float = 2e-6,
     seed: int = 0,
+    ranges=None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(readings (n, joints) rad, xyz (n, 3) m)``: random readings (uniform in +-pi), the TRUE
+    """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
+    (num_joints, 2), default +-pi), the TRUE
     arm's probe positions (4x4-transform FK) moved by ``base`` = (rotation vector, translation)
     into the instrument's frame plus ``noise_m`` per coordinate; the readings returned carry
     encoder noise."""
     rng = np.random.default_rng(seed)
-    true_table = np.asarray(arm.table(np.asarray(true_deviation)))
-    q = rng.uniform(-np.pi, np.pi, (num_points, arm.num_joints))
-    p = np.asarray(_positions(true_table, q, arm))
+    q = _draw_readings(rng, arm, ranges, (num_points,))
+    p = np.asarray(arm.positions(np.asarray(true_deviation), q))
     base = np.asarray(base, dtype=np.float64)
     rot = Rotation.from_rotvec(base[:3]).as_matrix()
     xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
-    return q + reading_noise_rad * rng.standard_normal(q.shape), xyz
+    noise = np.where(arm.prismatic, 0.0, reading_noise_rad)
+    return q + noise * rng.standard_normal(q.shape), xyz
 
 
 def write_simulated_points(
@@ -215,6 +243,8 @@ def write_simulated_points(
     name: str = "simulated-points",
     description: str = "",
     add: bool = False,
+    ranges=None,
+    auto_free: bool = False,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -224,12 +254,14 @@ def write_simulated_points(
     ``folder`` (a mixed dataset); otherwise a points-only dataset is written.
     """
     readings, xyz = simulate_points(
-        arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed
+        arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed, ranges
     )
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     ver = ", ".join(str(i) for i in range(num_points - num_verification + 1, num_points + 1))
-    points_toml = '[points]\nfile = "points.csv"\nunit = "mm"\nangle_unit = "deg"\n'
+    points_toml = (
+        f'[points]\nfile = "points.csv"\nunit = "mm"\nangle_unit = "deg"\n{_prismatic_unit(arm)}'
+    )
     toml_path = folder / "dataset.toml"
     if add:
         text = toml_path.read_text()
@@ -237,14 +269,15 @@ def write_simulated_points(
         toml_path.write_text(f"{text}verification_points = [{ver}]\n{points_toml}")
     else:
         toml_path.write_text(
-            _arm_toml(arm, name, prior_toml, description)
+            _arm_toml(arm, name, prior_toml, description, folder, auto_free)
             + f"{points_toml}[split]\nverification_points = [{ver}]\n"
         )
-    qcols = ",".join(f"q{i + 1}" for i in range(arm.num_joints))
+    qcols = ",".join(arm.joint_names)
     (folder / "points.csv").write_text(
         f"point,x,y,z,{qcols}\n"
         + "".join(
-            ",".join([str(i + 1), *(repr(float(v)) for v in (*x * 1e3, *np.rad2deg(r)))]) + "\n"
+            ",".join([str(i + 1), *(repr(float(v)) for v in (*x * 1e3, *_reading_cells(arm, r)))])
+            + "\n"
             for i, (x, r) in enumerate(zip(xyz, readings, strict=True))
         )
     )
@@ -312,6 +345,51 @@ def write_six_dof_mixed(folder: Path) -> Path:
     )
 
 
+def ur5e_arm():
+    """The bundled UR5e URDF (ROS-Industrial's kinematics), world to tool0, a probe 100 mm out
+    of the flange and off the last axis (a tracker target on an arm), every deviation free."""
+    from bayesarm.datasets.bundled import BUNDLED
+    from bayesarm.datasets.urdf import read_urdf_arm
+
+    arm = read_urdf_arm(
+        BUNDLED["ur5e-tracker"] / "ur5e.urdf", "world", "tool0", free=("tool.x",), tool=UR5E_TOOL
+    )
+    return arm.with_free(arm.parameter_names())
+
+
+UR5E_TOOL = np.array([0.04, 0.03, 0.1])
+
+
+def ur5e_true_deviation(arm) -> np.ndarray:
+    """Every deviation of the UR5e drawn once (seed 7): 0.3 mm per translation and tool
+    coordinate, 0.5 mrad per rotation and offset."""
+    scale = np.where(arm.is_length(), 0.3e-3, 0.5e-3)
+    return scale * np.random.default_rng(7).standard_normal(arm.num_free)
+
+
+def write_ur5e_tracker(folder: Path) -> Path:
+    """The bundled URDF dataset: the UR5e measured by a laser tracker (80 points at 20 um per
+    coordinate, 25 held out), its truth every URDF deviation (:func:`ur5e_true_deviation`),
+    readings by joint name, ``free = "auto"``."""
+    arm = ur5e_arm()
+    return write_simulated_points(
+        folder,
+        arm,
+        ur5e_true_deviation(arm),
+        TRACKER_BASE,
+        num_points=80,
+        num_verification=25,
+        noise_m=20e-6,
+        seed=5,
+        prior_toml="xyz_sd_mm = 0.5\nrpy_sd_mrad = 1.0\noffset_sd_mrad = 1.0\ntool_sd_mm = 0.5\n"
+        "sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
+        name="ur5e-tracker",
+        description="Simulated by bayesarm.datasets.simulate: every URDF deviation of the UR5e "
+        "drawn at 0.3 mm / 0.5 mrad (ur5e_true_deviation)",
+        auto_free=True,
+    )
+
+
 def write_six_dof_design(folder: Path) -> Path:
     """The bundled six-joint validation design (nominal arm, seed 0)."""
     arm = six_dof_arm()
@@ -333,5 +411,6 @@ if __name__ == "__main__":
         write_six_dof_design(here / "six_dof"),
         write_six_dof_tracker(here / "six_dof_tracker"),
         write_six_dof_mixed(here / "six_dof_mixed"),
+        write_ur5e_tracker(here / "ur5e_tracker"),
     ):
         print(f"wrote {out}")

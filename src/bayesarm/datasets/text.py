@@ -26,8 +26,15 @@ def read_text(path: Path) -> str:
         ) from None
 
 
-def read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dict]:
-    """Rows of a CSV file with exactly these columns, numbers parsed, errors with row/column."""
+def read_csv(
+    path: Path, columns: list[str], int_columns: set[str], *, aliases: dict | None = None
+) -> list[dict]:
+    """Rows of a CSV file with exactly these columns, numbers parsed, errors with row/column.
+
+    With ``aliases`` ({column: other name}), a header naming the columns so (e.g. readings by
+    joint name rather than q1..qn) is accepted too; the rows are keyed by ``columns``.
+    """
+    named = [(aliases or {}).get(c, c) for c in columns]
     if not path.is_file():
         raise DataError(f"{path}: file not found")
     with io.StringIO(read_text(path), newline="") as fh:
@@ -36,8 +43,9 @@ def read_csv(path: Path, columns: list[str], int_columns: set[str]) -> list[dict
             header = [h.strip() for h in next(reader)]
         except StopIteration:
             raise DataError(f"{path}: file is empty; expected header {','.join(columns)}") from None
-        if header != columns:
-            raise DataError(f"{path}: header is {','.join(header)}; expected {','.join(columns)}")
+        if header != columns and header != named:
+            expected = ",".join(columns) + ("" if named == columns else f" or {','.join(named)}")
+            raise DataError(f"{path}: header is {','.join(header)}; expected {expected}")
         rows = []
         for lineno, raw in enumerate(reader, start=2):
             if not raw or all(not c.strip() for c in raw):

@@ -17,8 +17,11 @@ from bayesarm.pipeline import Calibration
 from bayesarm.plots import plot_errors, plot_errors_with_bounds
 from bayesarm.posterior import Posterior
 from bayesarm.report.render import render_files, version
+from bayesarm.report.urdf import URDF_FILE
+from bayesarm.urdf import UrdfArm
 
 __all__ = [
+    "calibrated_arm_files",
     "calibrated_arm_toml",
     "calibration_figures",
     "calibration_report",
@@ -140,7 +143,7 @@ def calibrated_arm_toml(cal: Calibration) -> str:
     from bayesarm.datasets import arm_to_toml
 
     ds, fsbm = cal.dataset, cal.fsbm
-    calibrated = ds.arm.with_nominal(np.asarray(ds.arm.table(fsbm.deviation)))
+    calibrated = ds.arm.calibrated(fsbm.deviation)
     sd = ", ".join(f"{n} {v:.3g}" for n, v in zip(fsbm.names, fsbm.sd, strict=True))
     header = (
         f"Calibrated by bayesarm {version()}: FSBM posterior mean ({cal.model.normalisation} "
@@ -153,7 +156,7 @@ def calibrated_arm_toml(cal: Calibration) -> str:
             f"\nThe sd of a {term.quantity} ({kind}, {term.error_model} errors) is "
             f"{noise['sigma_mm']:.4f} mm."
         )
-    text = arm_to_toml(calibrated, header=header)
+    text = arm_to_toml(calibrated, header=header, urdf=URDF_FILE)
     for block, desc in placements(cal, fsbm).items():
         text += f"\n# {desc['description']} (FSBM mean; sds in report.json).\n[{block}]\n"
         for key, value in desc.items():
@@ -171,7 +174,21 @@ def render_calibration(cal: Calibration, *, sensitivity: list[dict] | None = Non
     """report.json, calibrated_arm.toml and every figure, rendered in memory."""
     report = calibration_report(cal, sensitivity=sensitivity)
     files = render_files("report.json", report, calibration_figures(cal))
-    files["calibrated_arm.toml"] = calibrated_arm_toml(cal).encode()
+    files.update(calibrated_arm_files(cal))
+    return files
+
+
+def calibrated_arm_files(cal: Calibration) -> dict[str, bytes]:
+    """``calibrated_arm.toml``; for a URDF arm also the calibrated URDF it names and the sidecar
+    of the deviations' posterior (:mod:`bayesarm.report.urdf`)."""
+    files = {"calibrated_arm.toml": calibrated_arm_toml(cal).encode()}
+    if isinstance(cal.dataset.arm, UrdfArm):
+        from bayesarm.datasets.urdf import calibrated_urdf
+        from bayesarm.report.urdf import SIDECAR_FILE, urdf_sidecar
+
+        calibrated = cal.dataset.arm.calibrated(cal.fsbm.deviation)
+        files[URDF_FILE] = calibrated_urdf(calibrated)
+        files[SIDECAR_FILE] = (json.dumps(urdf_sidecar(cal), indent=2) + "\n").encode()
     return files
 
 

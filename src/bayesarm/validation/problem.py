@@ -66,11 +66,9 @@ class Problem:
         """A digest of everything that defines the simulations (to refuse mixing runs)."""
         h = hashlib.sha256()
         arm = self.model.arm
-        key = (arm.free, arm.convention, self.model.keys, self.prior.names)
-        if set(self.model.error_models.values()) != {"iid"}:  # iid problems keep their digests
-            key += (self.model.terms,)
+        key = (arm.rolled()._key(), self.model.keys, self.prior.names, self.model.terms)
         h.update(repr(key).encode())
-        for part in (arm.nominal, arm.tool, self.prior.mean, self.prior.cov):
+        for part in (self.prior.mean, self.prior.cov):
             h.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
         for data in (self.design, self.held_out):
             for key in sorted(data):

@@ -1,0 +1,184 @@
+"""URDF files: the serial chain between two links as a :class:`bayesarm.urdf.UrdfArm` (parsed by
+yourdfpy; meshes are not read), and a calibrated copy of the file.
+
+The calibrated file is the original with only the movable joints' ``<origin>`` attributes
+rewritten (comments, links, limits, meshes, every other element untouched): joint ``j``'s origin
+becomes ``F_j^-1 . C_j'``, where ``F_j`` is the product of the fixed joints the arm folded into
+it and ``C_j'`` its calibrated origin with the calibrated zero offset folded in
+(``C_j . Rot(axis, offset)``, or ``. Trans(axis * offset)`` for a prismatic joint: URDF has no
+offset field), so that the file's joint values mean the same readings as the data's.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from bayesarm.errors import DataError
+from bayesarm.urdf import UrdfArm
+
+__all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
+
+_MOVABLE = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+
+
+def _load(path: Path):
+    import yourdfpy
+
+    if not path.is_file():
+        raise DataError(f"{path}: URDF file not found")
+    # yourdfpy logs and recovers from malformed XML; the chain checks below catch what is lost.
+    logging.getLogger("yourdfpy").setLevel(logging.CRITICAL)
+    try:
+        return yourdfpy.URDF.load(
+            str(path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False
+        )
+    except Exception as err:  # yourdfpy raises bare exceptions (KeyError, AttributeError, ...)
+        raise DataError(f"{path}: not a readable URDF ({type(err).__name__}: {err})") from None
+
+
+def _chain(robot, path: Path, base_link: str, tip_link: str) -> list:
+    """The joints from ``base_link`` down to ``tip_link``."""
+    links = set(robot.link_map)
+    for key, link in (("base_link", base_link), ("tip_link", tip_link)):
+        if link not in links:
+            raise DataError(
+                f"{path}: [arm] {key} = {link!r} is not a link of the URDF (links: "
+                f"{', '.join(sorted(links))})"
+            )
+    parent_joint = {j.child: j for j in robot.joint_map.values()}
+    chain, link = [], tip_link
+    while link != base_link:
+        if link not in parent_joint:
+            raise DataError(
+                f"{path}: tip_link {tip_link!r} is not below base_link {base_link!r} (its chain "
+                f"ends at the root {link!r})"
+            )
+        joint = parent_joint[link]
+        chain.append(joint)
+        link = joint.parent
+    return chain[::-1]
+
+
+def _transform(joint) -> np.ndarray:
+    return np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=np.float64)
+
+
+def read_urdf_arm(
+    path, base_link: str, tip_link: str, *, free, tool=(0.0, 0.0, 0.0), name: str = ""
+) -> UrdfArm:
+    """The chain from ``base_link`` to ``tip_link`` of the URDF at ``path``; ``free`` names the
+    free deviations (:mod:`bayesarm.urdf`), ``tool`` (m) is the probe centre in ``tip_link``.
+
+    Raises
+    ------
+    DataError
+        Missing file or links, a tip not below the base, floating/planar or mimic joints in the
+        chain, zero or non-finite axes and origins, no movable joint.
+    """
+    path = Path(path)
+    robot = _load(path)
+    chain = _chain(robot, path, base_link, tip_link)
+    names, types, xyz, rot, axes = [], [], [], [], []
+    folded = np.eye(4)
+    for joint in chain:
+        where = f"{path}: joint {joint.name!r}"
+        if joint.type not in (*_MOVABLE, "fixed"):
+            raise DataError(
+                f"{where}: type {joint.type!r} is not supported in a serial chain (expected "
+                "revolute, continuous, prismatic or fixed)"
+            )
+        origin = _transform(joint)
+        if not np.all(np.isfinite(origin)):
+            raise DataError(f"{where}: <origin> has non-finite values")
+        if joint.type == "fixed":
+            folded = folded @ origin
+            continue
+        if joint.mimic is not None:
+            raise DataError(f"{where}: mimic joints are not supported (one reading per joint)")
+        axis = np.asarray(joint.axis, dtype=np.float64)
+        norm = float(np.linalg.norm(axis))
+        if axis.shape != (3,) or not np.isfinite(norm) or norm < 1e-12:
+            raise DataError(f"{where}: <axis xyz> must be a non-zero 3-vector, got {axis}")
+        composite = folded @ origin
+        names.append(joint.name)
+        types.append(_MOVABLE[joint.type])
+        xyz.append(composite[:3, 3])
+        rot.append(composite[:3, :3])
+        axes.append(axis / norm)
+        folded = np.eye(4)
+    if not names:
+        raise DataError(
+            f"{path}: no revolute, continuous or prismatic joint between {base_link!r} and "
+            f"{tip_link!r}"
+        )
+    return UrdfArm(
+        joint_names=tuple(names),
+        joint_types=tuple(types),
+        origin_xyz=np.array(xyz),
+        origin_rot=np.array(rot),
+        axis=np.array(axes),
+        free=tuple(free),
+        tool=np.asarray(tool, dtype=np.float64),
+        tip=folded,
+        name=name or f"{path.name}: {base_link} -> {tip_link}",
+        base_link=base_link,
+        tip_link=tip_link,
+        source=str(path),
+    )
+
+
+def urdf_rpy(rot) -> np.ndarray:
+    """Roll, pitch, yaw (rad) of a rotation, ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (URDF's order);
+    at pitch +-pi/2 (gimbal lock, where only roll -+ yaw is defined) yaw is 0."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Gimbal lock", UserWarning)
+        rpy = Rotation.from_matrix(rot).as_euler("xyz")  # extrinsic x, y, z: Rz Ry Rx
+    assert np.allclose(Rotation.from_euler("xyz", rpy).as_matrix(), rot, atol=1e-12), rot
+    return rpy
+
+
+def _fmt(values) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def calibrated_urdf(arm: UrdfArm, source=None) -> bytes:
+    """The URDF ``source`` (default: the file ``arm`` was read from) with the movable joints'
+    origins replaced by ``arm``'s (a calibrated arm: :meth:`UrdfArm.calibrated`), zero offsets
+    folded in (module docstring). The tool point is not part of a URDF (see the sidecar)."""
+    from lxml import etree
+
+    path = Path(source or arm.source)
+    robot = _load(path)
+    chain = _chain(robot, path, arm.base_link, arm.tip_link)
+    tree = etree.parse(str(path), etree.XMLParser(remove_comments=False))
+    elements = {j.get("name"): j for j in tree.getroot().findall("joint")}
+    folded = np.eye(4)
+    movable = dict(zip(arm.joint_names, range(arm.num_joints), strict=True))
+    for joint in chain:
+        if joint.type == "fixed":
+            folded = folded @ _transform(joint)
+            continue
+        j = movable[joint.name]
+        composite = np.eye(4)
+        rot = arm.origin_rot[j]
+        if arm.joint_types[j] == "prismatic":
+            composite[:3, 3] = arm.origin_xyz[j] + rot @ (arm.axis[j] * arm.offset[j])
+            composite[:3, :3] = rot
+        else:
+            composite[:3, 3] = arm.origin_xyz[j]
+            turn = Rotation.from_rotvec(arm.axis[j] * arm.offset[j]).as_matrix()
+            composite[:3, :3] = rot @ turn
+        own = np.linalg.solve(folded, composite)
+        element = elements[joint.name]
+        origin = element.find("origin")
+        if origin is None:
+            origin = etree.SubElement(element, "origin")
+        origin.set("xyz", _fmt(own[:3, 3]))
+        origin.set("rpy", _fmt(urdf_rpy(own[:3, :3])))
+        folded = np.eye(4)
+    return etree.tostring(tree, xml_declaration=True, encoding="utf-8")
