@@ -50,13 +50,18 @@ def _add_error_model(cmd: argparse.ArgumentParser) -> None:
     )
 
 
+#: The bundled datasets' names (bayesarm.datasets.BUNDLED, tested equal; not imported here,
+#: so that --help does not load JAX).
+BUNDLED_NAMES = ("paper", "six-dof", "six-dof-tracker", "six-dof-mixed", "ur5e-tracker")
+
+
 def _add_dataset(cmd: argparse.ArgumentParser) -> None:
     cmd.add_argument(
         "dataset",
         nargs="?",
         default=None,
-        help="dataset folder (dataset.toml + CSVs) or a bundled name (paper, six-dof, "
-        "six-dof-tracker, six-dof-mixed); default: the bundled paper data",
+        help="dataset folder (dataset.toml + CSVs) or a bundled name (" + ", ".join(BUNDLED_NAMES)
+        + "); default: the bundled paper data",
     )
 
 
@@ -185,8 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument(
         "--arm",
         default="paper",
-        help="the design of a bundled dataset (paper: Table VII's readings; six-dof, "
-        "six-dof-tracker, six-dof-mixed) or of a dataset folder: lengths, points or both",
+        help="the design of a bundled dataset (paper: Table VII's readings; "
+        + ", ".join(BUNDLED_NAMES[1:])
+        + ") or of a dataset folder: lengths, points or both",
     )
     _add_error_model(val)
     val.add_argument(

@@ -284,14 +284,14 @@ def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:
             )
     to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
     path = folder / spec["urdf"]
-    arm = read_urdf_arm(
-        path,
-        spec["base_link"],
-        spec["tip_link"],
-        free=("tool.x",),
-        tool=_tool(spec, to_m, where),
-        name=f"{where}: [arm] urdf {spec['urdf']!r}",
-    )
+    tool = _tool(spec, to_m, where)
+    label = f"{where}: [arm] urdf = {spec['urdf']!r}"
+    try:
+        arm = read_urdf_arm(
+            path, spec["base_link"], spec["tip_link"], free=("tool.x",), tool=tool, name=label
+        )
+    except DataError as err:
+        raise DataError(f"{label}: {err}") from None
     return arm.with_free(arm.parameter_names() if free == AUTO else free)
 
 

@@ -1,0 +1,253 @@
+"""URDF arms end to end (issue 12): the bundled UR5e tracker dataset loads with free = "auto",
+calibrates to the noise level with honest bounds on held-out points, writes a calibrated URDF
+that reloads to the same predictions; a PR2 (prismatic torso) and artifact lengths on a URDF arm
+calibrate too; bad [arm] tables fail with one line naming the file and key."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bayesarm import DataError, calibrate, load_dataset, make_prior, model_for
+from bayesarm.cli import main
+from bayesarm.cli.parser import BUNDLED_NAMES
+from bayesarm.datasets import BUNDLED
+from bayesarm.datasets.simulate import (
+    TRACKER_BASE,
+    simulate_points,
+    ur5e_arm,
+    ur5e_true_deviation,
+    write_simulated_dataset,
+    write_simulated_points,
+    write_ur5e_tracker,
+)
+from bayesarm.datasets.urdf import read_urdf_arm
+from bayesarm.identifiability import identifiability
+from bayesarm.urdf import UrdfArm
+
+from helpers import assert_regenerated
+
+UR5E = BUNDLED["ur5e-tracker"]
+PR2 = Path(__file__).parent / "data" / "urdf" / "pr2_right_arm.urdf"
+NOISE_M = 20e-6
+
+
+def test_bundled_names_match_the_cli():
+    assert tuple(BUNDLED) == BUNDLED_NAMES
+
+
+def test_ur5e_dataset_is_reproducible(tmp_path):
+    write_ur5e_tracker(tmp_path)
+    assert_regenerated(tmp_path, UR5E, ("dataset.toml", "points.csv", "ur5e.urdf"))
+
+
+def test_auto_free_is_a_maximal_identifiable_set_in_preference_order():
+    ds = load_dataset(UR5E)
+    arm = ds.arm
+    assert isinstance(arm, UrdfArm) and arm.num_joints == 6
+    full = ds.with_arm(arm.with_free(arm.parameter_names()))
+    ident = identifiability(full, arm.parameter_names())
+    base = [n for n in ident.names if n.startswith("base_")]
+    # Full column rank, and nothing more can be added.
+    assert len(arm.free) + 6 == ident.rank == ident.rank_of([*arm.free, *base])
+    # Redundant with a preferred one, so held at nominal: the revolute joints' yaw about their
+    # own z axis never wins over the offset (shoulder_pan/wrist_2 rotate about z).
+    assert "wrist_2_joint.offset" in arm.free and "wrist_2_joint.yaw" not in arm.free
+    # The first joint's deviations are the instrument placement's.
+    assert not any(n.startswith("shoulder_pan_joint.") for n in arm.free)
+
+
+@pytest.fixture(scope="module")
+def ur5e_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ur5e")
+    assert main(["calibrate", "ur5e-tracker", "--out", str(out)]) == 0
+    return out, json.loads((out / "report.json").read_text())
+
+
+def test_ur5e_calibration_predicts_held_out_points_at_the_noise_level(ur5e_run):
+    out, rep = ur5e_run
+    fsbm = rep["fsbm"]["points"]
+    assert rep["nominal"]["points"]["rms_mm"]["verification"] > 1.0  # a real miscalibration
+    # 3-D RMS of measured - predicted: the noise alone gives sqrt(3) * 20 um = 35 um.
+    assert fsbm["rms_mm"]["verification"] < 1.3 * np.sqrt(3) * NOISE_M * 1e3
+    assert 0.85 <= fsbm["coverage"]["verification"] <= 1.0
+    # Against the noise-free truth the calibrated arm errs well below the noise.
+    arm = ur5e_arm()
+    truth = ur5e_true_deviation(arm)
+    # The readings as in the file (encoder noise), the positions without the tracker's noise.
+    q, exact = simulate_points(arm, truth, TRACKER_BASE, 80, 0.0, seed=5)
+    ds = load_dataset(UR5E)
+    tool = json.loads((out / "calibrated_urdf.json").read_text())["calibrated_tool_m"]
+    reloaded = read_urdf_arm(out / "calibrated.urdf", "world", "tool0", free=("tool.x",), tool=tool)
+    base = rep["fsbm"]["mean"]
+    rot = Rotation.from_rotvec([base[f"base_r{c}"] for c in "xyz"]).as_matrix()
+    shift = np.array([base[f"base_t{c}"] for c in "xyz"])
+    held = np.array(ds.verification_points) - 1
+    predicted = np.asarray(reloaded.positions(np.zeros(1), q[held])) @ rot.T + shift
+    err = np.sqrt(np.mean(np.sum((predicted - exact[held]) ** 2, axis=1)))
+    assert err < NOISE_M
+
+
+def test_calibrated_urdf_outputs(ur5e_run):
+    out, rep = ur5e_run
+    side = json.loads((out / "calibrated_urdf.json").read_text())
+    ds = load_dataset(UR5E)
+    names = [f"{j}.{f}" for j, fields in side["joints"].items() for f in fields]
+    names += [f"tool.{f}" for f in side["tool"]]
+    assert sorted(names) == sorted(ds.arm.free) == sorted(side["correlation"]["names"])
+    assert sorted(side["held_at_nominal"] + names) == sorted(ds.arm.parameter_names())
+    entry = side["joints"]["elbow_joint"]["offset"]
+    assert entry["unit"] == "rad"
+    assert entry["mean"] == pytest.approx(rep["fsbm"]["mean"]["elbow_joint.offset"], rel=1e-12)
+    assert entry["sd"] == pytest.approx(rep["fsbm"]["sd"]["elbow_joint.offset"], rel=1e-12)
+    corr = np.array(side["correlation"]["matrix"])
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
+    # The calibrated arm table names the calibrated URDF and reloads (a dataset of its own).
+    folder = out / "again"
+    folder.mkdir()
+    shutil.copy(UR5E / "points.csv", folder)
+    text = (UR5E / "dataset.toml").read_text().split("[prior]")[1]
+    (folder / "dataset.toml").write_text(f'[arm]\nfile = "../calibrated_arm.toml"\n[prior]{text}')
+    again = load_dataset(folder)
+    assert isinstance(again.arm, UrdfArm) and again.arm.free == ds.arm.free
+    model = model_for(again)
+    assert model.names[: again.arm.num_free] == ds.arm.free
+
+
+def test_prior_groups_set_the_sds():
+    ds = load_dataset(UR5E)
+    prior = make_prior(model_for(ds), xyz_sd_mm=0.5, rpy_sd_mrad=1.0, offset_sd_mrad=2.0)
+    sd = dict(zip(prior.names, prior.sd, strict=True))
+    assert sd["elbow_joint.z"] == pytest.approx(0.5e-3)
+    assert sd["elbow_joint.roll"] == pytest.approx(1e-3)
+    assert sd["elbow_joint.offset"] == pytest.approx(2e-3)
+    assert sd["tool.x"] == pytest.approx(1e-3)  # length_sd_mm's default
+    paper = load_dataset()
+    with pytest.raises(DataError, match="xyz_sd_mm does not apply to this arm"):
+        make_prior(model_for(paper), xyz_sd_mm=0.5)
+
+
+def _pr2_ranges(arm):
+    import yourdfpy
+
+    robot = yourdfpy.URDF.load(str(PR2), build_scene_graph=False, load_meshes=False)
+    out = []
+    for name in arm.joint_names:
+        joint = robot.joint_map[name]
+        if joint.type == "continuous":
+            out.append((-np.pi, np.pi))
+        else:
+            out.append((joint.limit.lower, joint.limit.upper))
+    return np.array(out)
+
+
+def test_prismatic_urdf_arm_calibrates_from_points(tmp_path):
+    """The PR2's torso lift (prismatic, readings in mm in the file) and right arm: every
+    deviation perturbed, tracker points, free = "auto"; held-out points at the noise level."""
+    arm = read_urdf_arm(
+        PR2, "base_footprint", "r_gripper_tool_frame", free=("tool.x",), tool=(0.02, 0.01, 0.0)
+    )
+    arm = arm.with_free(arm.parameter_names())
+    truth = np.where(arm.is_length(), 0.3e-3, 0.5e-3) * np.random.default_rng(3).standard_normal(
+        arm.num_free
+    )
+    write_simulated_points(
+        tmp_path,
+        arm,
+        truth,
+        TRACKER_BASE,
+        num_points=90,
+        num_verification=30,
+        noise_m=NOISE_M,
+        seed=2,
+        ranges=_pr2_ranges(arm),
+        auto_free=True,
+        prior_toml="sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
+    )
+    text = (tmp_path / "points.csv").read_text()
+    assert text.startswith("point,x,y,z,torso_lift_joint,r_shoulder_pan_joint")
+    assert 'prismatic_unit = "mm"' in (tmp_path / "dataset.toml").read_text()
+    ds = load_dataset(tmp_path)
+    assert ds.arm.joint_types[0] == "prismatic"
+    assert "torso_lift_joint.offset" not in ds.arm.free  # a translation the base absorbs
+    torso = ds.point_data("all").angles[:, 0]
+    assert 0.0 <= float(np.min(torso)) and float(np.max(torso)) <= 0.33  # m, from mm
+    cal = calibrate(ds)
+    preds = cal.predictions["fsbm"]["points"]
+    assert preds["verification"].rms_error() < 1.3 * np.sqrt(3) * NOISE_M
+    assert preds["verification"].coverage() >= 0.85
+
+
+def test_urdf_arm_calibrates_from_artifact_lengths(tmp_path):
+    """Lengths on a URDF arm: the plate campaign simulated on the perturbed UR5e."""
+    arm = ur5e_arm()
+    write_simulated_dataset(
+        tmp_path,
+        arm,
+        ur5e_true_deviation(arm),
+        num_configs=30,
+        num_holes=5,
+        seed=1,
+        prior_toml="sigma_mm = 0.002\nsigma_halfrange_mm = 0.001\n",
+    )
+    toml = (tmp_path / "dataset.toml").read_text()
+    (tmp_path / "dataset.toml").write_text(
+        "\n".join(line for line in toml.splitlines() if not line.startswith("free = ")) + "\n"
+    )
+    ds = load_dataset(tmp_path)
+    assert isinstance(ds.arm, UrdfArm) and ds.has_lengths and not ds.has_points
+    cal = calibrate(ds)
+    preds = cal.predictions["fsbm"]["lengths"]
+    nominal = cal.predictions["nominal"]["lengths"]
+    assert nominal["verification"].rms_error() > 10 * preds["verification"].rms_error()
+    assert preds["verification"].coverage() >= 0.85
+
+
+def _dataset(tmp_path, arm_lines: str) -> Path:
+    shutil.copy(UR5E / "points.csv", tmp_path)
+    shutil.copy(UR5E / "ur5e.urdf", tmp_path)
+    text = (UR5E / "dataset.toml").read_text()
+    head, rest = text.split("[arm]\n", 1)
+    rest = rest[rest.index("[prior]") :]
+    (tmp_path / "dataset.toml").write_text(f"{head}[arm]\n{arm_lines}\n{rest}")
+    return tmp_path
+
+
+GOOD = 'urdf = "ur5e.urdf"\nbase_link = "world"\ntip_link = "tool0"\ntool = [0.04, 0.03, 0.1]'
+
+
+@pytest.mark.parametrize(
+    ("arm_lines", "message"),
+    [
+        (GOOD.replace("ur5e.urdf", "none.urdf"), r"none\.urdf: URDF file not found"),
+        (GOOD.replace('tip_link = "tool0"', ""), "tip_link must be a link name"),
+        (GOOD.replace('"tool0"', '"flange"'), "tip_link = 'flange' is not a link"),
+        (GOOD + '\nconvention = "standard-dh"', "convention describe a joint table"),
+        (GOOD + '\nfree = ["elbow.x"]', r"unknown parameter\(s\) elbow.x"),
+        (GOOD + "\nfree = 3", 'free must be a list of parameter names .* or "auto"'),
+        ('base_link = "world"\njoints = [{a = 1.0}]\nfree = ["a1"]', "apply with .arm. urdf"),
+    ],
+)
+def test_bad_urdf_arm_tables(tmp_path, arm_lines, message):
+    folder = _dataset(tmp_path, arm_lines)
+    with pytest.raises(DataError, match=message) as err:
+        load_dataset(folder)
+    assert "dataset.toml" in str(err.value)
+
+
+def test_readings_by_position_or_name(tmp_path):
+    folder = _dataset(tmp_path, GOOD)
+    by_name = load_dataset(folder).point_data("all").angles
+    text = (folder / "points.csv").read_text().splitlines()
+    text[0] = "point,x,y,z," + ",".join(f"q{i}" for i in range(1, 7))
+    (folder / "points.csv").write_text("\n".join(text) + "\n")
+    np.testing.assert_array_equal(load_dataset(folder).point_data("all").angles, by_name)
+    text[0] = "point,x,y,z,a,b,c,d,e,f"
+    (folder / "points.csv").write_text("\n".join(text) + "\n")
+    with pytest.raises(DataError, match=r"expected point,x,y,z,q1,.*,q6 or point,x,y,z,shoulder"):
+        load_dataset(folder)
