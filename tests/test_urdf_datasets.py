@@ -251,3 +251,80 @@ def test_readings_by_position_or_name(tmp_path):
     (folder / "points.csv").write_text("\n".join(text) + "\n")
     with pytest.raises(DataError, match=r"expected point,x,y,z,q1,.*,q6 or point,x,y,z,shoulder"):
         load_dataset(folder)
+
+
+def test_nuts_runs_on_a_urdf_arm_and_its_draws_file_reads_back(tmp_path):
+    """The sampler and posterior.nc take the URDF arm's dotted parameter names."""
+    import jax
+
+    from bayesarm import fit_fsbm, fit_nuts, prior_for
+    from bayesarm.draws import draws_file, load_draws
+
+    from helpers import NUTS_SHORT
+
+    ds = load_dataset(UR5E)
+    model, data = model_for(ds), ds.measurements("calibration")
+    prior = prior_for(ds, model)
+    fsbm = fit_fsbm(model, data, prior)
+    nuts = fit_nuts(jax.random.PRNGKey(0), model, data, prior, fsbm=fsbm, **NUTS_SHORT)
+    assert nuts.names == fsbm.names and np.all(np.isfinite(nuts.draws))
+    # Well inside the FSBM Gaussian: the posterior is near-Gaussian here (compare: k-hat 0.66).
+    z = (nuts.mean - fsbm.mean) / fsbm.sd
+    assert np.max(np.abs(z[: ds.arm.num_free])) < 0.5
+    path = tmp_path / "posterior.nc"
+    path.write_bytes(draws_file(nuts, model=model, data=data, prior=prior))
+    back = load_draws(path)
+    assert back.names == nuts.names
+    np.testing.assert_array_equal(back.draws, nuts.draws)
+
+
+def test_prismatic_dh_arm_from_a_dataset_file(tmp_path):
+    """A DH table with a prismatic joint ([arm] joint_types): a SCARA-like R-R-P-R arm measured
+    by the tracker, its d3 the slide; readings of the slide in mm."""
+    from bayesarm import Arm
+
+    nominal = np.array(
+        [
+            [0.0, 0.35, 0.4, 0.0, 0.0],
+            [np.pi, 0.3, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.05, 0.0, 0.0],
+            [0.0, 0.0, 0.1, 0.0, 0.0],
+        ]
+    )
+    arm = Arm(
+        nominal=nominal,
+        free=("a1", "a2", "d3", "gamma2", "alpha2", "gamma3", "a3"),
+        tool=np.array([0.03, 0.02, 0.0]),
+        joint_types=("revolute", "revolute", "prismatic", "revolute"),
+        convention="standard-dh",
+    )
+    truth = np.array([0.3e-3, -0.2e-3, 0.4e-3, 1e-3, -0.8e-3, 0.7e-3, 0.25e-3])
+    ranges = [(-2.5, 2.5), (-2.5, 2.5), (0.0, 0.2), (-np.pi, np.pi)]
+    write_simulated_points(
+        tmp_path,
+        arm,
+        truth,
+        TRACKER_BASE,
+        num_points=100,
+        num_verification=40,
+        noise_m=NOISE_M,
+        seed=4,
+        ranges=ranges,
+        prior_toml="sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
+    )
+    toml = (tmp_path / "dataset.toml").read_text()
+    assert 'joint_types = ["revolute", "revolute", "prismatic", "revolute"]' in toml
+    # free = "auto" on a DH table: the slide's d3 moves the probe along z as the base placement
+    # does (every axis vertical), so not both are free.
+    toml = "\n".join(line for line in toml.splitlines() if not line.startswith("free = "))
+    (tmp_path / "dataset.toml").write_text(toml + "\n")
+    ds = load_dataset(tmp_path)
+    assert ds.arm == arm.with_free(ds.arm.free) and ds.arm.joint_types[2] == "prismatic"
+    # the base's rotation about z is gamma1; a3 moves the probe as a2 does (the slide does
+    # not turn: x3 stays x2).
+    assert "gamma2" in ds.arm.free and "a2" in ds.arm.free
+    assert not {"d3", "gamma1", "a3"} & set(ds.arm.free)
+    cal = calibrate(ds)
+    preds = cal.predictions["fsbm"]["points"]
+    assert preds["verification"].rms_error() < 1.3 * np.sqrt(3) * NOISE_M
+    assert preds["verification"].coverage() >= 0.85

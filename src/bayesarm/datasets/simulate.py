@@ -178,29 +178,8 @@ def _arm_toml(
         target = Path(folder) / Path(arm.source).name
         if not target.exists() or not target.samefile(arm.source):
             shutil.copyfile(arm.source, target)
-        table = arm_to_toml(arm, free=not auto_free)
-        return f'name = "{name}"\n{desc}{table}[prior]\n{prior_toml}'
-
-    joints = ",\n".join(
-        "  { "
-        + ", ".join(
-            f"{f} = {float(v)!r}"
-            for f, v in zip(("alpha", "a", "d", "gamma", "beta"), row, strict=True)
-        )
-        + " }"
-        for row in arm.nominal
-    )
-    free = ", ".join(f'"{n}"' for n in arm.free)
-    return f"""name = "{name}"
-{desc}[arm]
-convention = "{arm.convention}"
-free = [{free}]
-tool = [{", ".join(repr(float(v)) for v in arm.tool)}]
-joints = [
-{joints}
-]
-[prior]
-{prior_toml}"""
+    table = arm_to_toml(arm, free=not auto_free)
+    return f'name = "{name}"\n{desc}{table}[prior]\n{prior_toml}'
 
 
 def simulate_points(
