@@ -60,7 +60,8 @@ def _add_dataset(cmd: argparse.ArgumentParser) -> None:
         "dataset",
         nargs="?",
         default=None,
-        help="dataset folder (dataset.toml + CSVs) or a bundled name (" + ", ".join(BUNDLED_NAMES)
+        help="dataset folder (dataset.toml + CSVs) or a bundled name ("
+        + ", ".join(BUNDLED_NAMES)
         + "); default: the bundled paper data",
     )
 
