@@ -156,8 +156,15 @@ def test_bad_links_and_files_are_refused(tmp_path):
         read_urdf_arm(UR5E, "wrist_3_link", "tool0", free=("tool.x",))
     with pytest.raises(DataError, match="URDF file not found"):
         read_urdf_arm(tmp_path / "none.urdf", "a", "b", free=("tool.x",))
-    (tmp_path / "bad.urdf").write_text("<robot><link></robot>")
-    with pytest.raises(DataError, match=r"bad\.urdf"):
-        read_urdf_arm(tmp_path / "bad.urdf", "a", "b", free=("tool.x",))
+    for text, message in (
+        ("<robot><link></robot>", "not well-formed XML"),
+        ("<model/>", "the root element is <model>"),
+        ('<robot><link name="a"/><link/></robot>', "line 1: a <link> without a name"),
+        ('<robot><link name="a"/><link name="a"/></robot>', "<link> names used twice: a"),
+        ('<robot><joint name="j" type="fixed"><parent link="a"/></joint></robot>', "no <child"),
+    ):
+        (tmp_path / "bad.urdf").write_text(text)
+        with pytest.raises(DataError, match=message):
+            read_urdf_arm(tmp_path / "bad.urdf", "a", "b", free=("tool.x",))
     with pytest.raises(DataError, match=r"unknown parameter\(s\) elbow.x"):
         read_urdf_arm(UR5E, "world", "tool0", free=("elbow.x",))

@@ -20,10 +20,12 @@ jax.config.update("jax_enable_x64", True)
 
 from importlib.metadata import PackageNotFoundError, version  # noqa: E402
 
+from bayesarm.arm import SerialArm  # noqa: E402
 from bayesarm.bounds import Prediction, k_for_level, predict  # noqa: E402
 from bayesarm.data import LengthData, PointData  # noqa: E402
 from bayesarm.dataset import SPLITS, Dataset  # noqa: E402
 from bayesarm.datasets import PAPER_DATASET, load_dataset, paper_dataset  # noqa: E402
+from bayesarm.datasets.urdf import calibrated_urdf, read_urdf_arm  # noqa: E402
 from bayesarm.errors import BayesarmError, DataError, NumericalError  # noqa: E402
 from bayesarm.fsbm import fit_fsbm, fsbm_update  # noqa: E402
 from bayesarm.identifiability import (  # noqa: E402
@@ -50,6 +52,7 @@ from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior, 
 from bayesarm.regression import fit_regression  # noqa: E402
 from bayesarm.seating import SeatingLengthTerm  # noqa: E402
 from bayesarm.sensitivity import sensitivity  # noqa: E402
+from bayesarm.urdf import UrdfArm  # noqa: E402
 
 # NUTS and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
 _LAZY = {
@@ -104,9 +107,12 @@ __all__ = [
     "Prediction",
     "Prior",
     "SeatingLengthTerm",
+    "SerialArm",
     "Term",
+    "UrdfArm",
     "block_correlation",
     "calibrate",
+    "calibrated_urdf",
     "compare",
     "compare_models",
     "fit_fsbm",
@@ -135,6 +141,7 @@ __all__ = [
     "prior_for",
     "probe_positions",
     "psis_khat",
+    "read_urdf_arm",
     "sample_nuts",
     "sensitivity",
     "to_inference_data",

@@ -213,10 +213,9 @@ def make_prior(model: Model, **settings) -> Prior:
         sd = _positive(key, values[key]) * factor
         dev_sd = np.where([g == key for g in groups], sd, dev_sd)
     for name, value in (values["sd"] or {}).items():
-        if name not in arm.parameter_names():
-            raise DataError(f"prior sd given for {name!r}, which is not a parameter of the arm")
-        if name in arm.free:  # an sd of a parameter held at its nominal value has no effect
-            dev_sd[arm.free.index(name)] = _positive(f"sd of {name}", value)
+        if name not in arm.free:
+            raise DataError(f"prior sd given for {name!r}, which is not a free parameter")
+        dev_sd[arm.free.index(name)] = _positive(f"sd of {name}", value)
     means = {"deviation": np.zeros(arm.num_free)}
     sds = {"deviation": dev_sd}
     for term in model.terms:
@@ -239,6 +238,8 @@ def prior_for(dataset, model: Model | None = None, **overrides) -> Prior:
     settings = dict(dataset.prior_settings)
     for key in unused_settings(model, settings):
         del settings[key]
+    if settings.get("sd"):  # free = "auto" may hold some at nominal: their sds do not apply
+        settings["sd"] = {n: v for n, v in settings["sd"].items() if n in model.arm.free}
     settings.update({k: v for k, v in overrides.items() if v is not None})
     try:
         return make_prior(model, **settings)

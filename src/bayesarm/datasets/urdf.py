@@ -26,11 +26,42 @@ __all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
 _MOVABLE = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 
 
+def _check_xml(path: Path) -> None:
+    """What yourdfpy needs and would otherwise fail on with a bare KeyError: well-formed XML, a
+    <robot> root, named links, joints with a name, a type and parent/child links."""
+    from lxml import etree
+
+    try:
+        root = etree.parse(str(path)).getroot()
+    except etree.XMLSyntaxError as err:
+        raise DataError(f"{path}: not well-formed XML ({err})") from None
+    if root.tag != "robot":
+        raise DataError(f"{path}: the root element is <{root.tag}>; a URDF's is <robot>")
+    for kind in ("link", "joint"):
+        names = []
+        for element in root.findall(kind):
+            if not element.get("name"):
+                raise DataError(f"{path}, line {element.sourceline}: a <{kind}> without a name")
+            names.append(element.get("name"))
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise DataError(f"{path}: <{kind}> names used twice: {', '.join(twice)}")
+    for joint in root.findall("joint"):
+        where = f"{path}, line {joint.sourceline}: joint {joint.get('name')!r}"
+        if not joint.get("type"):
+            raise DataError(f"{where}: no type attribute")
+        for end in ("parent", "child"):
+            element = joint.find(end)
+            if element is None or not element.get("link"):
+                raise DataError(f"{where}: no <{end} link=...>")
+
+
 def _load(path: Path):
     import yourdfpy
 
     if not path.is_file():
         raise DataError(f"{path}: URDF file not found")
+    _check_xml(path)
     # yourdfpy logs and recovers from malformed XML; the chain checks below catch what is lost.
     logging.getLogger("yourdfpy").setLevel(logging.CRITICAL)
     try:
