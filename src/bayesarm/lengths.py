@@ -68,9 +68,13 @@ class LengthTerm(Term):
     def label(self, labels):
         return f"c{labels['configuration']}:{labels['hole_a']}-{labels['hole_b']}"
 
+    def design_groups(self, data):
+        """A configuration is measured whole: one plate pose, every hole in it."""
+        return [f"c{c}" for c in np.asarray(data.config).tolist()]
+
     def loo_groups(self, data):
         """A configuration's lengths are left out together: they share its seatings."""
-        return [f"c{c}" for c in np.asarray(data.config).tolist()]
+        return self.design_groups(data)
 
 
 _TERM = LengthTerm()

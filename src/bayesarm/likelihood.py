@@ -349,6 +349,26 @@ class Term:
         """Names of the units of :meth:`pointwise_log_likelihood`."""
         return self.ids(data)
 
+    def take(self, data, index):
+        """The measurements at ``index`` (integers) as data of this kind: every per-measurement
+        array indexed, what an error model attached reset (:meth:`prepare` makes it again)."""
+        n = self.num_measurements(data)
+        index = np.asarray(index, dtype=int)
+        fields = {}
+        for name, value in data._asdict().items():
+            if hasattr(value, "shape") and value.shape[:1] == (n,):
+                fields[name] = value[index]
+            elif hasattr(value, "shape"):
+                fields[name] = value
+            else:
+                fields[name] = data._field_defaults.get(name, value)
+        return type(data)(**fields)
+
+    def design_groups(self, data) -> list[str]:
+        """The candidate every measurement belongs to in a design (:mod:`bayesarm.design`):
+        what is measured together; here each measurement alone."""
+        return self.ids(data)
+
     def loo_groups(self, data) -> list[str]:
         """The group of every unit of :meth:`pointwise_log_likelihood`, left out together in
         PSIS-LOO (:mod:`bayesarm.model_comparison`): here each measurement alone."""

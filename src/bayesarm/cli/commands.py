@@ -7,6 +7,7 @@ written on error (``validate`` keeps its finished NUTS simulations, to resume).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -201,6 +202,36 @@ def _compare_models(args) -> int:
     return 0
 
 
+def _design(args) -> int:
+    from bayesarm.datasets import load_dataset
+    from bayesarm.experiment import check_design, plan_experiment
+    from bayesarm.report.design import format_design, render_design
+
+    start = time.perf_counter()
+    dataset = load_dataset(args.dataset)
+    if args.error_model is not None:
+        dataset = dataset.with_error_model(args.error_model)
+    candidates = None if args.candidates is None else load_dataset(args.candidates)
+    if candidates is not None and args.error_model is not None:
+        candidates = candidates.with_error_model(args.error_model)
+    exp = plan_experiment(
+        dataset,
+        args.select,
+        criterion=args.criterion,
+        candidates=candidates,
+        start=args.start,
+        num_random=args.random,
+        seed=args.seed,
+    )
+    if args.check:
+        check = check_design(
+            exp, num_random=args.check_designs, num_simulations=args.check, seed=args.seed
+        )
+        exp = dataclasses.replace(exp, check=check)
+    _write(args, render_design(exp), format_design(exp), start)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bayesarm`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
@@ -216,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             "calibrate": _calibrate,
             "compare": _compare,
             "compare-models": _compare_models,
+            "design": _design,
             "identify": _identify,
             "init": _init,
             "validate": _validate,

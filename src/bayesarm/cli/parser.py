@@ -1,4 +1,4 @@
-"""The command line's arguments: ``bayesarm calibrate|compare|identify|validate|init``."""
+"""The command line's arguments: ``bayesarm calibrate|compare|identify|validate|init|design``."""
 
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ def _integer(lo: int, hi: int | None, expected: str):
 
 
 _positive_int = _integer(1, None, "a positive integer")
+_non_negative_int = _integer(0, None, "a non-negative integer")
 #: bayesarm.model.ERROR_MODELS's names (a test checks), without importing JAX to parse.
 ERROR_MODELS = ("iid", "seating")
 #: What a JAX PRNG key takes (bayesarm.errors.check_seed).
@@ -246,4 +247,46 @@ def build_parser() -> argparse.ArgumentParser:
     models.add_argument("--draws", type=_positive_int, default=1000)
     models.add_argument("--seed", type=_seed, default=0)
     models.add_argument("--out", required=True, help="output folder")
+    des = sub.add_parser(
+        "design",
+        help="choose the next measurements from a candidate pool; writes design.json",
+        description="Greedy Bayesian design: choose --select measurements (artifact "
+        "configurations or probe positions) from the dataset's calibration data, or from the "
+        "measurements of a candidate dataset of the same arm (then starting from the "
+        "posterior of the data already taken), by their linearised effect on the posterior: "
+        "expected information gain (d), A-optimality (a), or the mean (i) / largest (g) "
+        "parameter-driven sd of the verification measurements; random designs as a baseline, "
+        "and optionally a proof by simulation (--check).",
+    )
+    _add_dataset(des)
+    _add_error_model(des)
+    des.add_argument("--select", type=_positive_int, required=True, help="how many to choose")
+    des.add_argument(
+        "--criterion", choices=("d", "a", "i", "g"), default="i", help="what to optimise"
+    )
+    des.add_argument(
+        "--candidates",
+        default=None,
+        help="a dataset folder of the same arm whose measurements (both splits) are the pool; "
+        "the design then starts from the posterior of DATASET's calibration data",
+    )
+    des.add_argument(
+        "--start",
+        choices=("prior", "posterior"),
+        default=None,
+        help="the belief before the design (default: prior; posterior with --candidates)",
+    )
+    des.add_argument(
+        "--random", type=_non_negative_int, default=200, help="random designs as a baseline"
+    )
+    des.add_argument(
+        "--check",
+        type=_non_negative_int,
+        default=0,
+        help="simulations per design for a proof by simulation (0: none): the design and "
+        "--check-designs random ones, FSBM fitted to each simulated dataset",
+    )
+    des.add_argument("--check-designs", type=_positive_int, default=10)
+    des.add_argument("--seed", type=_seed, default=0)
+    des.add_argument("--out", required=True, help="output folder")
     return parser
