@@ -198,3 +198,19 @@ def test_check_by_simulation_is_honest_and_compares_with_random(paper):
     assert d["failed"] == 0 and 0.85 <= d["coverage"] <= 1.0
     assert check["rank"] <= 1
     assert all(r["region_sd"] > 0 for r in check["random"])
+
+
+def test_sampled_candidates_for_points(tmp_path, capsys):
+    """Quasi-Monte Carlo readings within the measured range, from the tracker posterior."""
+    from bayesarm.experiment import sample_candidates
+
+    ds = bayesarm.load_dataset("six-dof-tracker")
+    model = model_for(ds)
+    pool = sample_candidates(ds, model, 64, seed=2)["points"]
+    q, measured = np.asarray(pool.angles), np.asarray(ds.point_data("all").angles)
+    assert q.shape == (64, 6)
+    assert np.all(q >= measured.min(axis=0)) and np.all(q <= measured.max(axis=0))
+    exp = plan_experiment(ds, 6, num_sampled=64, criterion="g", num_random=20)
+    assert exp.start == "posterior" and exp.design.region_sd[-1] < exp.design.prior_region_sd
+    assert main(["design", "--sample", "10", "--select", "2", "--out", str(tmp_path / "o")]) == 2
+    assert "for artifact lengths give --candidates" in capsys.readouterr().err

@@ -15,6 +15,7 @@ NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
 SMALL = {
     "02_fsbm_vs_nuts": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
     "05_error_models": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
+    "06_design": {"NUM_RANDOM": 50, "CHECK_SIMULATIONS": 4, "CHECK_DESIGNS": 2},
     "03_posterior_validation": {
         "NUM_SIMULATIONS": 24,
         "NUM_NUTS_SIMULATIONS": 2,

@@ -84,6 +84,14 @@ def _prediction_jacobian_fn(model: Model):
     return jax.jit(jax.jacfwd(lambda x, d: _flat(model.predict(x, d), keys)))
 
 
+def _members(groups: np.ndarray) -> dict[str, np.ndarray]:
+    """``{group: indices of its values}``, in one pass."""
+    names, inverse = np.unique(groups, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.cumsum(np.bincount(inverse, minlength=len(names)))[:-1]
+    return dict(zip(names.tolist(), np.split(order, bounds), strict=True))
+
+
 def _noise_information(model: Model, x, data, groups: np.ndarray) -> dict:
     """``{group: N_g}``, (p, p) each, nonzero in the noise blocks only."""
     p = model.num_params
@@ -92,22 +100,31 @@ def _noise_information(model: Model, x, data, groups: np.ndarray) -> dict:
     for term in model.terms:
         d = data[term.key]
         n = term.num_values(d)
-        labels = groups[start : start + n]
+        members = _members(groups[start : start + n])
         start += n
         idx = np.arange(p)[model.layout.slice(term.noise)]
+        block = np.ix_(idx, idx)
+        if term.pointwise_dim is None:
+            # Independent values: N = 2 sum_v grad(log sd_v) grad(log sd_v)^T.
+            def log_sd(v, d=d, term=term, idx=idx):
+                sd = term.noise_sd(model.split(x.at[idx].set(v)), d)
+                return jnp.log(jnp.concatenate(sd))
+
+            grad = np.asarray(jax.jacfwd(log_sd)(x[idx]))  # (n, k)
+            for g, sel in members.items():
+                out[g][block] += 2.0 * grad[sel].T @ grad[sel]
+            continue
 
         def cov(v, d=d, term=term, idx=idx):
             return term.noise_covariance(model.split(x.at[idx].set(v)), d)
 
         sigma = np.asarray(cov(x[idx]))
         dsigma = np.asarray(jax.jacfwd(cov)(x[idx]))  # (n, n, k)
-        for g in np.unique(labels):
-            sel = np.flatnonzero(labels == g)
+        for g, sel in members.items():
             s = sigma[np.ix_(sel, sel)]
             ds = dsigma[np.ix_(sel, sel)]  # (m, m, k)
             a = np.linalg.solve(s, ds.reshape(len(sel), -1)).reshape(ds.shape)
-            info = 0.5 * np.einsum("ijk,jil->kl", a, a)
-            out[g][np.ix_(idx, idx)] += info
+            out[g][block] += 0.5 * np.einsum("ijk,jil->kl", a, a)
     return out
 
 
@@ -126,10 +143,11 @@ def information_factors(model: Model, belief: Posterior, data) -> tuple[list, li
         ]
     )
     noise = _noise_information(model, x, data, groups)
+    members = _members(groups)
     ids = list(dict.fromkeys(groups.tolist()))
     factors, whitened = [], []
     for g in ids:
-        rows = jac[groups == g]
+        rows = jac[members[g]]
         w, v = np.linalg.eigh(noise[g])
         keep = w > 1e-12 * max(1.0, float(w.max(initial=0.0)))
         factors.append(np.concatenate([rows.T, v[:, keep] * np.sqrt(w[keep])], axis=1))

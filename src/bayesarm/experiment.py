@@ -1,11 +1,12 @@
 """The next experiment for a dataset: a design (:mod:`bayesarm.design`) from its candidate pool,
 scored against random designs, and proved by simulation.
 
-- pool: the dataset's calibration measurements (which of them would have been worth taking), or
+- pool: the dataset's calibration measurements (which of them would have been worth taking),
   the measurements of a candidate dataset (the same arm: its configurations or readings, both
-  splits; observed values are not used);
-- start: the prior, or, for candidates from elsewhere, the FSBM posterior of the dataset's
-  calibration data (sequential design: "I have measured these; what next?");
+  splits; observed values are not used), or probe positions sampled by quasi-Monte Carlo within
+  the range of the dataset's readings (points);
+- start: the prior, or, for candidates from elsewhere (the default then), the FSBM posterior of
+  the dataset's calibration data (sequential design: "I have measured these; what next?");
 - region of interest: the dataset's verification measurements.
 """
 
@@ -17,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.data import PointData
 from bayesarm.dataset import Dataset
 from bayesarm.design import Design, Pool
 from bayesarm.errors import DataError, NumericalError
@@ -76,24 +78,51 @@ def select(model: Model, pool, selected) -> dict:
     return out
 
 
+def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -> dict:
+    """``num`` probe positions at readings drawn by a scrambled Sobol sequence (scipy's QMC)
+    within the range of the dataset's own readings, joint by joint (where the arm was measured:
+    no limit of the description is assumed); positions unknown (zeros)."""
+    from scipy.stats import qmc
+
+    if set(model.keys) != {"points"}:
+        raise DataError(
+            "design: sampled candidates are probe positions, for a points-only dataset; for "
+            "artifact lengths give --candidates (a dataset folder of planned configurations)"
+        )
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise DataError(f"design: the number of sampled candidates must be >= 1, got {num!r}")
+    q = np.asarray(dataset.point_data("all").angles)
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    hi = np.where(hi > lo, hi, lo + 1e-9)
+    unit = qmc.Sobol(d=q.shape[1], scramble=True, seed=seed).random(num)
+    readings = qmc.scale(unit, lo, hi)
+    return {"points": PointData.from_arrays(readings, np.zeros((num, 3)))}
+
+
 def plan_experiment(
     dataset: Dataset,
     num_select: int,
     *,
     criterion: str = "i",
     candidates: Dataset | None = None,
+    num_sampled: int = 0,
     start: str | None = None,
     num_random: int = 200,
     seed: int = 0,
 ) -> Experiment:
     """Design ``num_select`` measurements for ``dataset`` (module docstring) and score random
-    designs of every size up to it on the same linearisation."""
+    designs of every size up to it on the same linearisation. The pool: the dataset's
+    calibration data, ``candidates`` (a dataset of the same arm) or ``num_sampled`` probe
+    positions (:func:`sample_candidates`)."""
     model = model_for(dataset)
     prior = prior_for(dataset, model)
-    start = start or ("prior" if candidates is None else "posterior")
+    if candidates is not None and num_sampled:
+        raise DataError("design: give candidates or sampled candidates, not both")
+    elsewhere = candidates is not None or bool(num_sampled)
+    start = start or ("posterior" if elsewhere else "prior")
     if start not in STARTS:
         raise DataError(f"design: start {start!r}; expected one of {', '.join(STARTS)}")
-    if start == "posterior" and candidates is None:
+    if start == "posterior" and not elsewhere:
         raise DataError(
             "design: starting from the posterior of the calibration data needs candidates "
             "from elsewhere (--candidates): the pool is that same data"
@@ -111,11 +140,12 @@ def plan_experiment(
         from bayesarm.fsbm import fit_fsbm
 
         belief = fit_fsbm(model, dataset.measurements("calibration"), prior)
-    pool_data = (
-        dataset.measurements("calibration")
-        if candidates is None
-        else _all_measurements(candidates, model)
-    )
+    if num_sampled:
+        pool_data = sample_candidates(dataset, model, num_sampled, seed)
+    elif candidates is not None:
+        pool_data = _all_measurements(candidates, model)
+    else:
+        pool_data = dataset.measurements("calibration")
     region = dataset.measurements("verification")
     if not any(model.term(k).num_measurements(d) for k, d in region.items()):
         raise DataError(f"{dataset.source}: no verification measurements to design for ([split])")

@@ -219,6 +219,7 @@ def _design(args) -> int:
         args.select,
         criterion=args.criterion,
         candidates=candidates,
+        num_sampled=args.sample,
         start=args.start,
         num_random=args.random,
         seed=args.seed,

@@ -271,6 +271,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the design then starts from the posterior of DATASET's calibration data",
     )
     des.add_argument(
+        "--sample",
+        type=_non_negative_int,
+        default=0,
+        help="points data: a pool of this many readings drawn by quasi-Monte Carlo within the "
+        "range of the dataset's readings (the design then starts from the posterior)",
+    )
+    des.add_argument(
         "--start",
         choices=("prior", "posterior"),
         default=None,
