@@ -187,6 +187,7 @@ def test_design_takes_every_model(paper):
         ).design(2, "i")
 
 
+@pytest.mark.slow
 def test_check_by_simulation_is_honest_and_compares_with_random(paper):
     """--check: the designed configurations' FSBM bounds cover (truths drawn from the prior,
     the same for every design) and are narrower than the random designs' (common truths)."""

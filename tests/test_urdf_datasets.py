@@ -146,6 +146,7 @@ def _pr2_ranges(arm):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_prismatic_urdf_arm_calibrates_from_points(tmp_path):
     """The PR2's torso lift (prismatic, readings in mm in the file) and right arm: every
     deviation perturbed, tracker points, free = "auto"; held-out points at the noise level."""
@@ -183,6 +184,7 @@ def test_prismatic_urdf_arm_calibrates_from_points(tmp_path):
     assert preds["verification"].coverage() >= 0.85
 
 
+@pytest.mark.slow
 def test_urdf_arm_calibrates_from_artifact_lengths(tmp_path):
     """Lengths on a URDF arm: the plate campaign simulated on the perturbed UR5e."""
     arm = ur5e_arm()
@@ -253,6 +255,7 @@ def test_readings_by_position_or_name(tmp_path):
         load_dataset(folder)
 
 
+@pytest.mark.slow
 def test_nuts_runs_on_a_urdf_arm_and_its_draws_file_reads_back(tmp_path):
     """The sampler and posterior.nc take the URDF arm's dotted parameter names."""
     import jax
