@@ -331,3 +331,31 @@ def test_prismatic_dh_arm_from_a_dataset_file(tmp_path):
     preds = cal.predictions["fsbm"]["points"]
     assert preds["verification"].rms_error() < 1.3 * np.sqrt(3) * NOISE_M
     assert preds["verification"].coverage() >= 0.85
+
+
+def _with_reading(tmp_path, value_deg: float) -> Path:
+    folder = _dataset(tmp_path, GOOD)
+    lines = (folder / "points.csv").read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[6] = repr(value_deg)  # elbow_joint (third joint), limits +-pi
+    lines[3] = ",".join(cells)
+    (folder / "points.csv").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_readings_outside_the_urdf_limits_are_warned(tmp_path):
+    ds = load_dataset(UR5E)
+    assert ds.arm.limits.shape == (6, 2) and ds.plausibility() == []
+    np.testing.assert_allclose(ds.arm.limits[2], [-3.14159265359, 3.14159265359])
+    notes = load_dataset(_with_reading(tmp_path, 200.0)).plausibility()
+    assert len(notes) == 1
+    assert "1 of 80 points of joint elbow_joint lie outside its limits" in notes[0]
+    assert "data row 3" in notes[0] and "column order, units and signs" in notes[0]
+
+
+@pytest.mark.slow
+def test_plausibility_warnings_reach_report_json(tmp_path):
+    folder = _with_reading(tmp_path, 200.0)
+    assert main(["calibrate", str(folder), "--out", str(tmp_path / "out")]) == 0
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert any("outside its limits" in w for w in rep["warnings"])

@@ -64,6 +64,11 @@ class SerialArm:
         data identify (:func:`bayesarm.identifiability.preferred_identifiable_set`)."""
         raise NotImplementedError
 
+    def reading_limits(self) -> np.ndarray | None:
+        """(num_joints, 2) lower and upper limits of the readings (rad or m, +-inf where none)
+        where the description gives them (a URDF), else None: for plausibility warnings."""
+        return None
+
     def prior_group(self, name: str) -> str | None:
         """The ``[prior]`` setting (a key of :data:`bayesarm.priors.GROUP_SDS`) that sets this
         deviation's sd, or None for the generic ``length_sd_mm`` / ``angle_sd_rad``."""
@@ -128,11 +133,3 @@ class SerialArm:
     def with_free(self, free: Sequence[str]):
         """The same arm with another set of free deviations."""
         return dataclasses.replace(self, free=tuple(free))
-
-    def readings_check(self, q: np.ndarray, what: str) -> None:
-        """Refuse readings of the wrong width."""
-        if q.shape[-1] != self.num_joints:
-            raise DataError(
-                f"{what} have {q.shape[-1]} joints, the arm {self.num_joints} "
-                f"({', '.join(self.joint_names)})"
-            )

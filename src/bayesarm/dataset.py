@@ -344,6 +344,32 @@ class Dataset:
             out["verification_points"] = list(self.verification_points)
         return out
 
+    def plausibility(self) -> list[str]:
+        """Warnings about readings the arm's description makes implausible: outside a joint's
+        limits (a URDF's), by more than 1e-6 of the range (wrong units, column order or sign)."""
+        limits = self.arm.reading_limits()
+        if limits is None:
+            return []
+        readings = {}
+        if self.has_lengths:
+            readings["readings"] = np.asarray(self.angles)
+        if self.has_points:
+            readings["points"] = np.asarray(self.measured_points.angles)
+        notes = []
+        lo, hi = limits[:, 0], limits[:, 1]
+        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+        for where, q in readings.items():
+            outside = (q < lo - 1e-6 * span) | (q > hi + 1e-6 * span)
+            for j in np.flatnonzero(outside.any(axis=0)):
+                rows = np.flatnonzero(outside[:, j])
+                notes.append(
+                    f"{self.source}: {len(rows)} of {len(q)} {where} of joint "
+                    f"{self.arm.joint_names[j]} lie outside its limits [{lo[j]:.6g}, "
+                    f"{hi[j]:.6g}] {self.arm.reading_units[j]} (first: data row {rows[0] + 1}, "
+                    f"{q[rows[0], j]:.6g}): check the column order, units and signs"
+                )
+        return notes
+
     def with_error_model(self, name: str | None, **options) -> Dataset:
         """The same measurements under another error model ("iid", "seating"; None keeps the
         declared one), with its options (e.g. ``floor_mm``) replacing the declared ones."""

@@ -177,7 +177,8 @@ def calibrate(
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
-    notes = _few_residuals(model, data) if expansion == "mle" else []
+    notes = dataset.plausibility()
+    notes += _few_residuals(model, data) if expansion == "mle" else []
     for i in model.layout.kind_indices("noise"):
         if fsbm.sd[i] > 0.95 * prior.sd[i]:
             notes.append(

@@ -91,6 +91,9 @@ class UrdfArm(SerialArm):
         Zero offsets (rad or m): 0 for a URDF as written, a calibrated arm's otherwise.
     base_link, tip_link, source : str
         Where the chain came from (the URDF file), for writing a calibrated one.
+    limits : (n, 2) array, optional
+        The joints' lower and upper limits (rad or m; +-inf where none, e.g. continuous
+        joints), for plausibility checks of readings only: not part of the kinematics.
     """
 
     joint_names: tuple[str, ...]
@@ -107,6 +110,7 @@ class UrdfArm(SerialArm):
     base_link: str = ""
     tip_link: str = ""
     source: str = ""
+    limits: np.ndarray | None = None
 
     def __post_init__(self):
         names, types = tuple(self.joint_names), tuple(self.joint_types)
@@ -145,6 +149,12 @@ class UrdfArm(SerialArm):
             raise DataError(f"{self.name}: origin rotations must be rotations: {', '.join(bad)}")
         for field, arr in arrays.items():
             object.__setattr__(self, field, arr)
+        if self.limits is not None:
+            limits = np.array(self.limits, dtype=np.float64)
+            if limits.shape != (n, 2) or np.any(np.isnan(limits)):
+                raise DataError(f"{self.name}: limits must have shape ({n}, 2), no NaN")
+            limits.setflags(write=False)
+            object.__setattr__(self, "limits", limits)
         object.__setattr__(self, "joint_names", names)
         object.__setattr__(self, "joint_types", types)
         free = self._check_free()
@@ -190,6 +200,9 @@ class UrdfArm(SerialArm):
         if field == "offset":
             return "offset_sd_mm" if self.parameter_unit(name) == "m" else "offset_sd_mrad"
         return "xyz_sd_mm" if _ORIGIN[field] == "xyz" else "rpy_sd_mrad"
+
+    def reading_limits(self) -> np.ndarray | None:
+        return self.limits
 
     def preference(self) -> tuple[str, ...]:
         """The order in which :func:`bayesarm.identifiability.preferred_identifiable_set` takes

@@ -9,14 +9,20 @@ package reads its own format. Every error names the file, row and column and wha
     name = "..."
     [arm]      convention = "generalized-dh"|"standard-dh"|"modified-dh",
                length_unit = "m"|"mm", angle_unit = "rad"|"deg",
-               free = ["a2", ...], joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z]
+               free = ["a2", ...] or "auto" (the default: a maximal identifiable set),
+               joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z],
+               joint_types = ["revolute"|"prismatic", ...] (default all revolute)
+               or: urdf = "robot.urdf", base_link = "...", tip_link = "...", tool, free,
+               length_unit (a URDF chain: :mod:`bayesarm.urdf`)
                or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
     [prior]    length_sd_mm, angle_sd_rad (or encoder_resolution_rad: sd = half of it), sigma_mm,
                sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
-    [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg"
+    [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg",
+               prismatic_unit = "m"|"mm" (readings of prismatic joints)
     [points]   file = "points.csv" (columns point,x,y,z,q1..qn), unit = "m"|"mm" (of x, y, z),
-               angle_unit = "rad"|"deg" (of q): probe positions measured by an instrument
+               angle_unit = "rad"|"deg" (of q), prismatic_unit: probe positions measured by an
+               instrument. The reading columns may be named by joint (a URDF's movable joints)
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
                verification_points = [...]
     [errors]   model = "iid"|"seating" (how lengths err: independently, or with a shared error per

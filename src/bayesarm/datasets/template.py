@@ -70,8 +70,10 @@ _TEMPLATE_HEADER = """\
 #
 # [arm]      the nominal joint table, one { alpha, a, d, gamma, beta } per joint, in
 #            length_unit / angle_unit; `free` lists the deviations to calibrate (names: field +
-#            joint number); `tool` is the probe centre in the last frame. `bayesarm identify`
-#            tells which parameters your data can identify. Or: file = "arm.toml".
+#            joint number; free = "auto" or no `free`: a maximal identifiable set); `tool` is
+#            the probe centre in the last frame; joint_types = ["revolute", "prismatic", ...]
+#            for prismatic joints. `bayesarm identify` tells which parameters your data can
+#            identify. Or: file = "arm.toml". Or a URDF: `bayesarm init --example ur5e-tracker`.
 # [prior]    sds of length (mm) and angle (rad) deviations, the central length sd sigma_mm with
 #            its +-2 sd half-range, and the correlation rho within lengths and within angles.
 # [artifact] hole coordinates in `unit`; [readings] encoder readings in `unit` (rad or deg), one

@@ -114,7 +114,7 @@ def read_urdf_arm(
     path = Path(path)
     robot = _load(path)
     chain = _chain(robot, path, base_link, tip_link)
-    names, types, xyz, rot, axes = [], [], [], [], []
+    names, types, xyz, rot, axes, limits = [], [], [], [], [], []
     folded = np.eye(4)
     for joint in chain:
         where = f"{path}: joint {joint.name!r}"
@@ -141,6 +141,7 @@ def read_urdf_arm(
         xyz.append(composite[:3, 3])
         rot.append(composite[:3, :3])
         axes.append(axis / norm)
+        limits.append(_limits(joint))
         folded = np.eye(4)
     if not names:
         raise DataError(
@@ -160,7 +161,17 @@ def read_urdf_arm(
         base_link=base_link,
         tip_link=tip_link,
         source=str(path),
+        limits=np.array(limits),
     )
+
+
+def _limits(joint) -> tuple[float, float]:
+    lim = joint.limit
+    if joint.type == "continuous" or lim is None:
+        return (-np.inf, np.inf)
+    lower = -np.inf if lim.lower is None else float(lim.lower)
+    upper = np.inf if lim.upper is None else float(lim.upper)
+    return (lower, upper) if lower <= upper else (-np.inf, np.inf)
 
 
 def urdf_rpy(rot) -> np.ndarray:
