@@ -86,3 +86,17 @@ def test_identify_cli(tmp_path, capsys):
     rep = json.loads((tmp_path / "identify.json").read_text())
     assert rep["rank"] == 9 and rep["collinear_groups"] == [["d2", "d3"]]
     assert list(rep["free_set"]["could_free"]) == ["a1"]
+    # free = "auto": the paper's eight plus a1, with d2 for the collinear d2/d3 (gamma before
+    # a and d before the angles; of the pair the first in the table's order).
+    assert rep["auto_free"] == [
+        "alpha1",
+        "a1",
+        "alpha2",
+        "a2",
+        "d2",
+        "gamma2",
+        "beta2",
+        "a3",
+        "gamma3",
+    ]
+    assert 'free = "auto" (preference order) chooses: alpha1, a1' in out

@@ -62,13 +62,18 @@ def _validate(args) -> int:
 
 def _identify(args) -> int:
     from bayesarm.datasets import load_dataset
-    from bayesarm.identifiability import free_set_advice, identifiability
+    from bayesarm.identifiability import (
+        free_set_advice,
+        identifiability,
+        preferred_identifiable_set,
+    )
 
     dataset = load_dataset(args.dataset)
     names = None if args.params == "all" else [n.strip() for n in args.params.split(",")]
     ident = identifiability(dataset, names)
     advice = free_set_advice(dataset, ident)
-    report = {**ident.to_dict(), "free_set": advice}
+    auto = preferred_identifiable_set(dataset)
+    report = {**ident.to_dict(), "free_set": advice, "auto_free": list(auto)}
     write_results(args.out, {"identify.json": (json.dumps(report, indent=2) + "\n").encode()})
     s = ident.singular_values / ident.singular_values[0]
     print(
@@ -83,6 +88,7 @@ def _identify(args) -> int:
     for group in ident.collinear_groups:
         print(f"collinear, only their combination is identifiable: {', '.join(group)}")
     print(f"a maximal identifiable set: {', '.join(ident.identifiable_set)}")
+    print(f'free = "auto" (preference order) chooses: {", ".join(auto)}')
     free = ", ".join(advice["free"])
     if advice["not_identifiable"]:
         print(
