@@ -215,3 +215,14 @@ def test_sampled_candidates_for_points(tmp_path, capsys):
     assert exp.start == "posterior" and exp.design.region_sd[-1] < exp.design.prior_region_sd
     assert main(["design", "--sample", "10", "--select", "2", "--out", str(tmp_path / "o")]) == 2
     assert "for artifact lengths give --candidates" in capsys.readouterr().err
+
+
+def test_sampled_candidates_take_the_urdf_joint_limits():
+    from bayesarm.experiment import sample_candidates
+
+    ds = bayesarm.load_dataset("ur5e-tracker")
+    q = np.asarray(sample_candidates(ds, model_for(ds), 256, seed=0)["points"].angles)
+    lo, hi = ds.arm.limits.T
+    assert np.all(q >= lo) and np.all(q <= hi)
+    # The limits (+-2 pi, +-pi for the elbow), wider than the measured +-pi.
+    assert q[:, 0].max() > np.pi and q[:, 2].max() <= np.pi

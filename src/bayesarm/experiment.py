@@ -80,8 +80,8 @@ def select(model: Model, pool, selected) -> dict:
 
 def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -> dict:
     """``num`` probe positions at readings drawn by a scrambled Sobol sequence (scipy's QMC)
-    within the range of the dataset's own readings, joint by joint (where the arm was measured:
-    no limit of the description is assumed); positions unknown (zeros)."""
+    within the joints' limits where the arm's description gives them (a URDF), else within
+    the range of the dataset's own readings, joint by joint; positions unknown (zeros)."""
     from scipy.stats import qmc
 
     if set(model.keys) != {"points"}:
@@ -93,6 +93,10 @@ def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -
         raise DataError(f"design: the number of sampled candidates must be >= 1, got {num!r}")
     q = np.asarray(dataset.point_data("all").angles)
     lo, hi = q.min(axis=0), q.max(axis=0)
+    limits = dataset.arm.reading_limits()
+    if limits is not None:
+        lo = np.where(np.isfinite(limits[:, 0]), limits[:, 0], lo)
+        hi = np.where(np.isfinite(limits[:, 1]), limits[:, 1], hi)
     hi = np.where(hi > lo, hi, lo + 1e-9)
     unit = qmc.Sobol(d=q.shape[1], scramble=True, seed=seed).random(num)
     readings = qmc.scale(unit, lo, hi)

@@ -275,7 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_non_negative_int,
         default=0,
         help="points data: a pool of this many readings drawn by quasi-Monte Carlo within the "
-        "range of the dataset's readings (the design then starts from the posterior)",
+        "joint limits of a URDF arm, else the range of the dataset's readings (the design then "
+        "starts from the posterior)",
     )
     des.add_argument(
         "--start",
