@@ -12,6 +12,8 @@ import dataclasses
 import functools
 import math
 
+import numpy as np
+
 from bayesarm.bounds import Prediction, predict
 from bayesarm.dataset import SPLITS, Dataset
 from bayesarm.errors import DataError, check_seed
@@ -119,6 +121,40 @@ def _few_residuals(model: Model, data) -> list[str]:
     return notes
 
 
+#: Beyond these many prior sds from the prior mean a result is flagged: a deviation's FSBM mean
+#: (the paper's own gamma2 lies 9.7 prior sds out: eq. (31)'s 3.14 mrad is tight), a noise
+#: level's MLE (the paper's lambda: 5.0 sds below the prior's 4 mm; mm declared as m: ~35).
+FAR_DEVIATION_SD, FAR_NOISE_SD = 20.0, 8.0
+
+
+def _far_from_prior(model: Model, prior: Prior, mle: Posterior, fsbm: Posterior) -> list[str]:
+    """Warnings for results that land implausibly far from the prior: wrong units, a wrong free
+    set or a prior that does not describe the arm."""
+    notes = []
+    sd = np.sqrt(np.diag(prior.cov))
+    kin = model.layout.kind_indices("kinematic")
+    z = (np.asarray(fsbm.mean)[kin] - prior.mean[kin]) / sd[kin]
+    far = [(model.names[i], v) for i, v in zip(kin, z, strict=True) if abs(v) > FAR_DEVIATION_SD]
+    if far:
+        listed = ", ".join(f"{n} {v:+.0f}" for n, v in far)
+        notes.append(
+            f"FSBM puts {listed} prior sds from their prior means (beyond "
+            f"{FAR_DEVIATION_SD:g}): check the units of the arm table and the readings, the "
+            "prior sds, and whether the free set can be identified (`bayesarm identify`)"
+        )
+    for term in model.terms:
+        for i in np.arange(model.num_params)[model.layout.slice(term.noise)]:
+            zi = (float(mle.mean[i]) - prior.mean[i]) / sd[i]
+            if abs(zi) > FAR_NOISE_SD:
+                notes.append(
+                    f"the MLE noise level {model.names[i]} is {math.exp(mle.mean[i]) * 1e3:.4g} "
+                    f"mm, {zi:+.0f} prior sds from the prior's {math.exp(prior.mean[i]) * 1e3:.4g}"
+                    f" mm ({term.key}): check the units of the measurements (mm declared as m?), "
+                    "outliers, and the [prior] noise settings"
+                )
+    return notes
+
+
 def calibrate(
     dataset: Dataset | None = None,
     *,
@@ -177,7 +213,7 @@ def calibrate(
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
-    notes = dataset.plausibility()
+    notes = dataset.plausibility() + _far_from_prior(model, prior, mle, fsbm)
     notes += _few_residuals(model, data) if expansion == "mle" else []
     for i in model.layout.kind_indices("noise"):
         if fsbm.sd[i] > 0.95 * prior.sd[i]:
