@@ -260,3 +260,20 @@ def test_wrong_toml_types_are_named(tmp_path, edit, message):
     path.write_text(edit(path.read_text()))
     with pytest.raises(DataError, match=message):
         load_dataset(folder)
+
+
+def test_implausible_angles_are_warned(tmp_path):
+    """Legal but implausible (issue 15 class 4): a DH angle of 90 declared in rad, a reading of
+    1e20 deg; the bundled data have none."""
+    from bayesarm.datasets import paper_dataset
+
+    assert paper_dataset().plausibility() == []
+    folder = copy_paper_dataset(tmp_path / "ds")
+    toml = (folder / "dataset.toml").read_text().replace("alpha = 1.5708", "alpha = 90.0", 1)
+    (folder / "dataset.toml").write_text(toml)
+    rows = (folder / "readings.csv").read_text().replace("1,1,255.78,", "1,1,1e20,", 1)
+    (folder / "readings.csv").write_text(rows)
+    notes = load_dataset(folder).plausibility()
+    assert len(notes) == 2
+    assert "[arm] joint 1: alpha = 90 rad is beyond a full turn (degrees given as rad?" in notes[0]
+    assert "1 readings of revolute joints exceed two turns (joint q1" in notes[1]

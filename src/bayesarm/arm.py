@@ -69,6 +69,10 @@ class SerialArm:
         where the description gives them (a URDF), else None: for plausibility warnings."""
         return None
 
+    def description_notes(self) -> list[str]:
+        """Sentences about legal but implausible values of the description (for warnings)."""
+        return []
+
     def prior_group(self, name: str) -> str | None:
         """The ``[prior]`` setting (a key of :data:`bayesarm.priors.GROUP_SDS`) that sets this
         deviation's sd, or None for the generic ``length_sd_mm`` / ``angle_sd_rad``."""

@@ -345,17 +345,29 @@ class Dataset:
         return out
 
     def plausibility(self) -> list[str]:
-        """Warnings about readings the arm's description makes implausible: outside a joint's
-        limits (a URDF's), by more than 1e-6 of the range (wrong units, column order or sign)."""
-        limits = self.arm.reading_limits()
-        if limits is None:
-            return []
+        """Warnings about legal but implausible input: the arm's own (:meth:`SerialArm.
+        description_notes`: a DH angle beyond a turn), revolute readings beyond two turns,
+        readings outside a joint's limits (a URDF's) by more than 1e-6 of the range (wrong
+        units, column order or sign)."""
+        notes = [f"{self.source}: {n}" for n in self.arm.description_notes()]
         readings = {}
         if self.has_lengths:
             readings["readings"] = np.asarray(self.angles)
         if self.has_points:
             readings["points"] = np.asarray(self.measured_points.angles)
-        notes = []
+        turning = ~self.arm.prismatic
+        for where, q in readings.items():
+            many = np.abs(q[:, turning]) > 4 * np.pi
+            if many.any():
+                j = np.flatnonzero(turning)[np.flatnonzero(many.any(axis=0))[0]]
+                notes.append(
+                    f"{self.source}: {int(many.sum())} {where} of revolute joints exceed two "
+                    f"turns (joint {self.arm.joint_names[j]}: up to {np.abs(q[:, j]).max():.6g} "
+                    "rad): check the angle unit"
+                )
+        limits = self.arm.reading_limits()
+        if limits is None:
+            return notes
         lo, hi = limits[:, 0], limits[:, 1]
         span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
         for where, q in readings.items():

@@ -165,6 +165,17 @@ class Arm(SerialArm):
     def parameter_unit(self, name: str) -> str:
         return "m" if is_length_parameter(name) else "rad"
 
+    def description_notes(self) -> list[str]:
+        """A nominal angle (alpha, gamma, beta) beyond a full turn: degrees declared as rad?"""
+        notes = []
+        for col in (0, 3, 4):
+            for j in np.flatnonzero(np.abs(self.nominal[:, col]) > 2 * math.pi + 1e-9):
+                notes.append(
+                    f"[arm] joint {j + 1}: {FIELDS[col]} = {self.nominal[j, col]:.6g} rad is "
+                    "beyond a full turn (degrees given as rad? see angle_unit)"
+                )
+        return notes
+
     def preference(self) -> tuple[str, ...]:
         """Encoder offsets (gamma) first, then the lengths a and d, then the twists alpha
         and beta, each joint by joint."""
