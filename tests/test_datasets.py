@@ -205,6 +205,14 @@ def test_verification_pairs(tmp_path):
     )
     with pytest.raises(DataError, match=r"verification pair \[1, 9\] is not two artifact holes"):
         load_dataset(bad)
+    boolean = _corrupt(
+        tmp_path / "c",
+        "dataset.toml",
+        "verification_holes = [6]",
+        "verification_pairs = [[true, 2]]",
+    )
+    with pytest.raises(DataError, match=r"verification_pairs must be a list of \[hole, hole\]"):
+        load_dataset(boolean)  # TOML true is no hole id (it was taken as hole 1)
 
 
 def test_a_byte_order_mark_is_accepted(tmp_path):

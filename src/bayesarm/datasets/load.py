@@ -205,7 +205,10 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     split = spec.get("split", {})
     pairs = split.get("verification_pairs", [])
     if not isinstance(pairs, list) or not all(
-        isinstance(p, list) and len(p) == 2 and all(isinstance(h, int) for h in p) for p in pairs
+        isinstance(p, list)
+        and len(p) == 2
+        and all(isinstance(h, int) and not isinstance(h, bool) for h in p)
+        for p in pairs
     ):
         raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
     return dict(
