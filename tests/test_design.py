@@ -226,3 +226,20 @@ def test_sampled_candidates_take_the_urdf_joint_limits():
     assert np.all(q >= lo) and np.all(q <= hi)
     # The limits (+-2 pi, +-pi for the elbow), wider than the measured +-pi.
     assert q[:, 0].max() > np.pi and q[:, 2].max() <= np.pi
+
+
+def test_api_argument_types_are_data_errors(paper):
+    """Issue 15 class 8 for the design API: wrong types are the package's own error."""
+    model = model_for(paper)
+    prior = prior_for(paper, model).to_posterior()
+    data = paper.measurements("calibration")
+    with pytest.raises(DataError, match="must be a bayesarm Dataset"):
+        plan_experiment("paper", 3)
+    with pytest.raises(DataError, match="candidates must be a bayesarm Dataset"):
+        plan_experiment(paper, 3, candidates="paper")
+    with pytest.raises(DataError, match="takes a Posterior as the belief"):
+        Pool.from_data(model, "prior", data)
+    with pytest.raises(DataError, match="takes a bayesarm Model"):
+        Pool.from_data("model", prior, data)
+    with pytest.raises(DataError, match="must be an integer"):
+        plan_experiment(paper, 3.0, num_random=1)

@@ -265,6 +265,13 @@ class Pool:
     @classmethod
     def from_data(cls, model: Model, belief: Posterior, pool, region=None) -> Pool:
         """``pool`` and ``region``: a model's data (observed values are not used)."""
+        if not isinstance(model, Model):
+            raise DataError(f"design takes a bayesarm Model, got {type(model).__name__}")
+        if not isinstance(belief, Posterior):
+            raise DataError(
+                f"design takes a Posterior as the belief (e.g. prior.to_posterior()), got "
+                f"{type(belief).__name__}"
+            )
         if belief.cov is None or tuple(belief.names) != model.names:
             raise DataError("design needs a Gaussian belief (mean and covariance) over the model")
         ids, factors, whitened = information_factors(model, belief, pool)

@@ -118,6 +118,12 @@ def plan_experiment(
     designs of every size up to it on the same linearisation. The pool: the dataset's
     calibration data, ``candidates`` (a dataset of the same arm) or ``num_sampled`` probe
     positions (:func:`sample_candidates`)."""
+    for label, value in (("dataset", dataset), ("candidates", candidates)):
+        if value is not None and not isinstance(value, Dataset):
+            raise DataError(
+                f"design: {label} must be a bayesarm Dataset (bayesarm.load_dataset(path)), got "
+                f"{type(value).__name__}"
+            )
     model = model_for(dataset)
     prior = prior_for(dataset, model)
     if candidates is not None and num_sampled:
