@@ -32,18 +32,7 @@ import jax.numpy as jnp
 import bayesarm
 from bayesarm import fit_fsbm, fit_mle, fit_regression, forward_kinematics, model_for, prior_for
 from bayesarm.model import compiled
-from common import write_result
-
-
-def _timeit(fn, repeats: int) -> float:
-    """Median wall time of ``fn()`` in seconds over ``repeats`` calls (after one warm-up call)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+from common import timeit, write_result
 
 
 def _cli_seconds(dataset: str, cache: str | None, repeats: int) -> float:
@@ -136,10 +125,10 @@ def main() -> None:
     mle = fit_mle(model, data)
     x = jnp.asarray(mle.mean)
     fns = compiled(model)
-    t_ll = _timeit(lambda: fns.log_likelihood(x, data).block_until_ready(), args.repeats)
-    t_gh = _timeit(lambda: jax.block_until_ready(fns.grad_hessian(x, data)), args.repeats)
-    t_fsbm = _timeit(lambda: fit_fsbm(model, data, prior, mle=mle), args.repeats)
-    t_fits = _timeit(lambda: fit_mle(model, data, init=fit_regression(model, data)), 5)
+    t_ll = timeit(lambda: fns.log_likelihood(x, data).block_until_ready(), args.repeats)
+    t_gh = timeit(lambda: jax.block_until_ready(fns.grad_hessian(x, data)), args.repeats)
+    t_fsbm = timeit(lambda: fit_fsbm(model, data, prior, mle=mle), args.repeats)
+    t_fits = timeit(lambda: fit_mle(model, data, init=fit_regression(model, data)), 5)
     grads = _gradients(model, data)
     strategies = _strategies()
 

@@ -16,8 +16,6 @@ Run: python benchmarks/bench_urdf.py [--repeats N]
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
@@ -25,17 +23,7 @@ import numpy as np
 
 import bayesarm
 from bayesarm import PointData, model_for
-from common import write_result
-
-
-def _timeit(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+from common import timeit, write_result
 
 
 def _points(ds, num: int) -> PointData:
@@ -61,8 +49,8 @@ def _likelihood_times(name: str, num: int, repeats: int) -> dict:
     return {
         "num_parameters": len(model.names),
         "num_joints": ds.arm.num_joints,
-        "loglik_s": _timeit(block(loglik), repeats),
-        "grad_s": _timeit(block(grad), repeats),
+        "loglik_s": timeit(block(loglik), repeats),
+        "grad_s": timeit(block(grad), repeats),
     }
 
 
@@ -89,7 +77,7 @@ def main() -> None:
         )
     loads = {}
     for name in ("ur5e-tracker", "six-dof-tracker"):
-        loads[name] = _timeit(lambda n=name: bayesarm.load_dataset(n), max(3, args.repeats // 10))
+        loads[name] = timeit(lambda n=name: bayesarm.load_dataset(n), max(3, args.repeats // 10))
     result["load_s"] = {**loads, "ratio": loads["ur5e-tracker"] / loads["six-dof-tracker"]}
     print(
         f"load (warm): ur5e-tracker (free = auto) {loads['ur5e-tracker']:.2f} s, six-dof-tracker "

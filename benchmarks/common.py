@@ -6,6 +6,8 @@ import datetime
 import json
 import os
 import platform
+import statistics
+import time
 from pathlib import Path
 
 import jax
@@ -36,3 +38,14 @@ def write_result(name: str, result: dict) -> Path:
     out = RESULTS / f"{name}.json"
     out.write_text(json.dumps({**run_info(), **result}, indent=2) + "\n")
     return out
+
+
+def timeit(fn, repeats: int) -> float:
+    """Median wall time of ``fn()`` in seconds over ``repeats`` calls (after one warm-up call)."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)

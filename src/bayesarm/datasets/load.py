@@ -46,25 +46,26 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesarm.arm import JOINT_TYPES, SerialArm
+from bayesarm.arm import SerialArm
 from bayesarm.data import PointData
 from bayesarm.dataset import Dataset
+from bayesarm.datasets.arm_table import ARM_KEYS, AUTO, choose_free, free_setting, load_arm
 from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
-from bayesarm.datasets.settings import error_settings, number, prior_settings
+from bayesarm.datasets.settings import (
+    ANGLE_UNITS,
+    LENGTH_UNITS,
+    check_keys,
+    error_settings,
+    prior_settings,
+    unit,
+)
 from bayesarm.datasets.text import read_csv, read_text
-from bayesarm.datasets.urdf import read_urdf_arm
 from bayesarm.errors import DataError
-from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 from bayesarm.model import ERROR_MODELS, KINDS
 from bayesarm.priors import KINEMATIC_DEFAULTS
-from bayesarm.urdf import UrdfArm
 
 __all__ = ["load_dataset", "paper_dataset"]
 
-_LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
-#: ``[arm] free = "auto"``: the arm's preferred maximal identifiable set.
-AUTO = "auto"
-_ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 #: Prior settings each kind of measurement takes under any error model (those of a kind the
 #: dataset lacks are refused).
 _KIND_PRIOR = {
@@ -85,18 +86,7 @@ _SCHEMA = {
         "split",
         "errors",
     },
-    "arm": {
-        "convention",
-        "length_unit",
-        "angle_unit",
-        "free",
-        "joints",
-        "joint_types",
-        "tool",
-        "urdf",
-        "base_link",
-        "tip_link",
-    },
+    "arm": ARM_KEYS,
     "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
     "artifact": {"file", "unit"},
     "readings": {"file", "unit", "prismatic_unit"},
@@ -105,36 +95,18 @@ _SCHEMA = {
     "errors": {"model", "floor_mm"},
 }
 _REQUIRED = {"": {"arm"}}
-#: [arm] keys of a joint table and of a URDF chain (the others are refused with either).
-_TABLE_KEYS = {"convention", "angle_unit", "joints", "joint_types"}
-_URDF_KEYS = {"urdf", "base_link", "tip_link"}
 
 
 def _check_keys(table: dict, section: str, where: str) -> None:
-    unknown = sorted(set(table) - _SCHEMA[section])
     label = f"[{section}]" if section else "top level"
-    if unknown:
-        raise DataError(
-            f"{where}: unknown key(s) {', '.join(unknown)} in {label}; "
-            f"expected {', '.join(sorted(_SCHEMA[section]))}"
-        )
-    missing = sorted(_REQUIRED.get(section, set()) - set(table))
-    if missing:
-        raise DataError(f"{where}: missing key(s) {', '.join(missing)} in {label}")
-
-
-def _unit(table: dict, key: str, units: dict, default: str, where: str) -> float:
-    name = table.get(key, default)
-    if name not in units:
-        raise DataError(f"{where}: {key} = {name!r}; expected one of {', '.join(units)}")
-    return units[name]
+    check_keys(table, _SCHEMA[section], label, where, _REQUIRED.get(section, ()))
 
 
 def _reading_scale(table: dict, angle_key: str, arm: SerialArm, where: str) -> np.ndarray:
     """Per joint: the factor to rad (revolute, ``angle_key``) or m (prismatic,
     ``prismatic_unit``) of the readings' columns."""
-    to_rad = _unit(table, angle_key, _ANGLE_UNITS, "rad", where)
-    to_m = _unit(table, "prismatic_unit", _LENGTH_UNITS, "m", where)
+    to_rad = unit(table, angle_key, ANGLE_UNITS, "rad", where)
+    to_m = unit(table, "prismatic_unit", LENGTH_UNITS, "m", where)
     return np.where(arm.prismatic, to_m, to_rad)
 
 
@@ -166,7 +138,7 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the artifact and its readings."""
     art = spec["artifact"]
     art_path = folder / art.get("file", "artifact.csv")
-    to_m = _unit(art, "unit", _LENGTH_UNITS, "m", f"{where}: [artifact]")
+    to_m = unit(art, "unit", LENGTH_UNITS, "m", f"{where}: [artifact]")
     rows = read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
     hole_ids = np.array([r["hole"] for r in rows])
     holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
@@ -226,7 +198,7 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the measured points."""
     pts = spec["points"]
     path = folder / pts.get("file", "points.csv")
-    to_m = _unit(pts, "unit", _LENGTH_UNITS, "m", f"{where}: [points]")
+    to_m = unit(pts, "unit", LENGTH_UNITS, "m", f"{where}: [points]")
     scale = _reading_scale(pts, "angle_unit", arm, f"{where}: [points]")
     qcols, names = _reading_columns(arm)
     rows = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names)
@@ -255,119 +227,6 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
         np.array(ids),
     )
     return dict(measured_points=points, verification_points=tuple(ver))
-
-
-def _free(spec: dict, where: str):
-    """``[arm] free``: a list of names, or "auto" (the default: :func:`_choose_free`)."""
-    free = spec.get("free", AUTO)
-    if free == AUTO:
-        return AUTO
-    if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
-        raise DataError(
-            f"{where}: [arm] free must be a list of parameter names (such as 'a2', or "
-            f"'elbow_joint.offset' for a URDF arm) or \"{AUTO}\", got {free!r}"
-        )
-    return free
-
-
-def _tool(spec: dict, to_m: float, where: str) -> np.ndarray:
-    tool = spec.get("tool", [0.0, 0.0, 0.0])
-    if not isinstance(tool, list) or len(tool) != 3:
-        raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
-    return np.array([number(t, f"{where}: [arm] tool") for t in tool]) * to_m
-
-
-def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:
-    stray = sorted(set(spec) & _TABLE_KEYS)
-    if stray:
-        raise DataError(
-            f"{where}: [arm] {', '.join(stray)} describe a joint table; a URDF arm takes urdf, "
-            "base_link, tip_link, tool, length_unit and free"
-        )
-    for key in sorted(_URDF_KEYS):
-        if not isinstance(spec.get(key), str) or not spec.get(key):
-            raise DataError(
-                f"{where}: [arm] {key} must be a "
-                + ("file name" if key == "urdf" else "link name of the URDF")
-                + f" (a string), got {spec.get(key)!r}"
-            )
-    to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
-    path = folder / spec["urdf"]
-    tool = _tool(spec, to_m, where)
-    label = f"{where}: [arm] urdf = {spec['urdf']!r}"
-    try:
-        arm = read_urdf_arm(
-            path, spec["base_link"], spec["tip_link"], free=("tool.x",), tool=tool, name=label
-        )
-    except DataError as err:
-        raise DataError(f"{label}: {err}") from None
-    return arm.with_free(arm.parameter_names() if free == AUTO else free)
-
-
-def _load_arm(spec: dict, folder: Path, where: str) -> SerialArm:
-    _check_keys(spec, "arm", where)
-    free = _free(spec, where)
-    try:
-        if "urdf" in spec:
-            return _load_urdf_arm(spec, folder, where, free)
-        return _load_table_arm(spec, where, free)
-    except DataError as err:
-        raise DataError(str(err)) from None
-
-
-def _load_table_arm(spec: dict, where: str, free) -> Arm:
-    stray = sorted(set(spec) & (_URDF_KEYS - {"urdf"}))
-    if stray:
-        raise DataError(f"{where}: [arm] {', '.join(stray)} apply with [arm] urdf = only")
-    if "joints" not in spec:
-        raise DataError(f'{where}: missing key(s) joints in [arm] (or give urdf = "...")')
-    convention = spec.get("convention", "generalized-dh")
-    if convention not in CONVENTIONS:
-        raise DataError(
-            f"{where}: [arm] convention = {convention!r}; expected one of {', '.join(CONVENTIONS)}"
-        )
-    to_m = _unit(spec, "length_unit", _LENGTH_UNITS, "m", f"{where}: [arm]")
-    to_rad = _unit(spec, "angle_unit", _ANGLE_UNITS, "rad", f"{where}: [arm]")
-    joints = spec["joints"]
-    if not isinstance(joints, list) or not joints:
-        raise DataError(f"{where}: [arm] joints must be a non-empty list of tables")
-    table = np.zeros((len(joints), len(FIELDS)))
-    for i, joint in enumerate(joints):
-        at = f"{where}: [arm] joints[{i}]"
-        if not isinstance(joint, dict):
-            raise DataError(f"{at}: expected a table {{alpha=, a=, d=, gamma=, beta=}}")
-        unknown = sorted(set(joint) - set(FIELDS))
-        if unknown:
-            raise DataError(f"{at}: unknown key(s) {', '.join(unknown)}; expected {FIELDS}")
-        for col, field in enumerate(FIELDS):
-            scale = to_m if field in ("a", "d") else to_rad
-            table[i, col] = number(joint.get(field, 0.0), f"{at}.{field}") * scale
-    types = spec.get("joint_types", ["revolute"] * len(joints))
-    if not isinstance(types, list) or len(types) != len(joints):
-        raise DataError(
-            f"{where}: [arm] joint_types must be a list of {len(joints)} of "
-            f"{', '.join(JOINT_TYPES)} (one per joint), got {types!r}"
-        )
-    arm = Arm(
-        nominal=table,
-        free=("a1",),
-        tool=_tool(spec, to_m, where),
-        name=f"{where}: [arm]",
-        convention=convention,
-        joint_types=tuple(types),
-    )
-    return arm.with_free(arm.parameter_names() if free == AUTO else free)
-
-
-def _choose_free(dataset: Dataset) -> Dataset:
-    """``free = "auto"``: a maximal identifiable set of the arm's parameters, in the arm's order
-    of preference (:func:`bayesarm.identifiability.preferred_identifiable_set`)."""
-    from bayesarm.identifiability import preferred_identifiable_set
-
-    chosen = preferred_identifiable_set(dataset)
-    if not chosen:
-        raise DataError(f'{dataset.source}: [arm] free = "auto": the data identify no parameter')
-    return dataset.with_arm(dataset.arm.with_free(chosen))
 
 
 def load_dataset(path: str | Path | None = None) -> Dataset:
@@ -428,7 +287,8 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         if not isinstance(arm_spec, dict):
             raise DataError(f"{arm_path}: expected an [arm] table")
         arm_where = str(arm_path)
-    arm = _load_arm(arm_spec, Path(arm_where).parent, arm_where)
+    _check_keys(arm_spec, "arm", arm_where)
+    arm = load_arm(arm_spec, Path(arm_where).parent, arm_where)
 
     has_lengths = "artifact" in spec or "readings" in spec
     if has_lengths and not ("artifact" in spec and "readings" in spec):
@@ -465,7 +325,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         name=str(spec.get("name", folder.name)),
         source=where,
     )
-    return _choose_free(dataset) if _free(arm_spec, arm_where) == AUTO else dataset
+    return choose_free(dataset) if free_setting(arm_spec, arm_where) == AUTO else dataset
 
 
 def paper_dataset() -> Dataset:

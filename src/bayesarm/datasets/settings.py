@@ -9,7 +9,19 @@ from bayesarm.arm import SerialArm
 from bayesarm.errors import DataError
 from bayesarm.model import check_error_model
 
-__all__ = ["error_settings", "number", "prior_settings"]
+__all__ = [
+    "ANGLE_UNITS",
+    "LENGTH_UNITS",
+    "check_keys",
+    "error_settings",
+    "number",
+    "prior_settings",
+    "unit",
+]
+
+#: Unit names and their factors to m and rad.
+LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 
 
 def number(value, where: str) -> float:
@@ -18,6 +30,27 @@ def number(value, where: str) -> float:
     if not math.isfinite(value):
         raise DataError(f"{where}: expected a finite number, got {value!r}")
     return float(value)
+
+
+def unit(table: dict, key: str, units: dict, default: str, where: str) -> float:
+    """The factor of ``table[key]`` (a name in ``units``; ``default`` when absent)."""
+    name = table.get(key, default)
+    if name not in units:
+        raise DataError(f"{where}: {key} = {name!r}; expected one of {', '.join(units)}")
+    return units[name]
+
+
+def check_keys(table: dict, allowed, label: str, where: str, required=()) -> None:
+    """Refuse keys of a TOML table outside ``allowed``, and missing ``required`` ones."""
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise DataError(
+            f"{where}: unknown key(s) {', '.join(unknown)} in {label}; "
+            f"expected {', '.join(sorted(allowed))}"
+        )
+    missing = sorted(set(required) - set(table))
+    if missing:
+        raise DataError(f"{where}: missing key(s) {', '.join(missing)} in {label}")
 
 
 def prior_settings(spec: dict, arm: SerialArm, where: str) -> dict:

@@ -1,0 +1,140 @@
+"""The ``[arm]`` table of dataset.toml: a DH joint table (:class:`bayesarm.kinematics.Arm`,
+revolute and prismatic joints) or a URDF chain (:class:`bayesarm.urdf.UrdfArm`), and
+``free = "auto"``, resolved once the data are loaded (:func:`choose_free`). Every error names the
+file and key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bayesarm.arm import JOINT_TYPES, SerialArm
+from bayesarm.dataset import Dataset
+from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, number, unit
+from bayesarm.datasets.urdf import read_urdf_arm
+from bayesarm.errors import DataError
+from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
+from bayesarm.urdf import UrdfArm
+
+__all__ = ["ARM_KEYS", "AUTO", "choose_free", "free_setting", "load_arm"]
+
+#: ``[arm] free = "auto"``: the arm's preferred maximal identifiable set.
+AUTO = "auto"
+#: [arm] keys of a joint table and of a URDF chain (the others are refused with either).
+_TABLE_KEYS = {"convention", "angle_unit", "joints", "joint_types"}
+_URDF_KEYS = {"urdf", "base_link", "tip_link"}
+#: Every key [arm] takes.
+ARM_KEYS = {*_TABLE_KEYS, *_URDF_KEYS, "length_unit", "free", "tool"}
+
+
+def free_setting(spec: dict, where: str):
+    """``[arm] free``: a list of names, or "auto" (the default: :func:`_choose_free`)."""
+    free = spec.get("free", AUTO)
+    if free == AUTO:
+        return AUTO
+    if not isinstance(free, list) or not all(isinstance(f, str) for f in free):
+        raise DataError(
+            f"{where}: [arm] free must be a list of parameter names (such as 'a2', or "
+            f"'elbow_joint.offset' for a URDF arm) or \"{AUTO}\", got {free!r}"
+        )
+    return free
+
+
+def _tool(spec: dict, to_m: float, where: str) -> np.ndarray:
+    tool = spec.get("tool", [0.0, 0.0, 0.0])
+    if not isinstance(tool, list) or len(tool) != 3:
+        raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
+    return np.array([number(t, f"{where}: [arm] tool") for t in tool]) * to_m
+
+
+def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:
+    stray = sorted(set(spec) & _TABLE_KEYS)
+    if stray:
+        raise DataError(
+            f"{where}: [arm] {', '.join(stray)} describe a joint table; a URDF arm takes urdf, "
+            "base_link, tip_link, tool, length_unit and free"
+        )
+    for key in sorted(_URDF_KEYS):
+        if not isinstance(spec.get(key), str) or not spec.get(key):
+            raise DataError(
+                f"{where}: [arm] {key} must be a "
+                + ("file name" if key == "urdf" else "link name of the URDF")
+                + f" (a string), got {spec.get(key)!r}"
+            )
+    to_m = unit(spec, "length_unit", LENGTH_UNITS, "m", f"{where}: [arm]")
+    path = folder / spec["urdf"]
+    tool = _tool(spec, to_m, where)
+    label = f"{where}: [arm] urdf = {spec['urdf']!r}"
+    try:
+        arm = read_urdf_arm(
+            path, spec["base_link"], spec["tip_link"], free=("tool.x",), tool=tool, name=label
+        )
+    except DataError as err:
+        raise DataError(f"{label}: {err}") from None
+    return arm.with_free(arm.parameter_names() if free == AUTO else free)
+
+
+def load_arm(spec: dict, folder: Path, where: str) -> SerialArm:
+    free = free_setting(spec, where)
+    try:
+        if "urdf" in spec:
+            return _load_urdf_arm(spec, folder, where, free)
+        return _load_table_arm(spec, where, free)
+    except DataError as err:
+        raise DataError(str(err)) from None
+
+
+def _load_table_arm(spec: dict, where: str, free) -> Arm:
+    stray = sorted(set(spec) & (_URDF_KEYS - {"urdf"}))
+    if stray:
+        raise DataError(f"{where}: [arm] {', '.join(stray)} apply with [arm] urdf = only")
+    if "joints" not in spec:
+        raise DataError(f'{where}: missing key(s) joints in [arm] (or give urdf = "...")')
+    convention = spec.get("convention", "generalized-dh")
+    if convention not in CONVENTIONS:
+        raise DataError(
+            f"{where}: [arm] convention = {convention!r}; expected one of {', '.join(CONVENTIONS)}"
+        )
+    to_m = unit(spec, "length_unit", LENGTH_UNITS, "m", f"{where}: [arm]")
+    to_rad = unit(spec, "angle_unit", ANGLE_UNITS, "rad", f"{where}: [arm]")
+    joints = spec["joints"]
+    if not isinstance(joints, list) or not joints:
+        raise DataError(f"{where}: [arm] joints must be a non-empty list of tables")
+    table = np.zeros((len(joints), len(FIELDS)))
+    for i, joint in enumerate(joints):
+        at = f"{where}: [arm] joints[{i}]"
+        if not isinstance(joint, dict):
+            raise DataError(f"{at}: expected a table {{alpha=, a=, d=, gamma=, beta=}}")
+        unknown = sorted(set(joint) - set(FIELDS))
+        if unknown:
+            raise DataError(f"{at}: unknown key(s) {', '.join(unknown)}; expected {FIELDS}")
+        for col, field in enumerate(FIELDS):
+            scale = to_m if field in ("a", "d") else to_rad
+            table[i, col] = number(joint.get(field, 0.0), f"{at}.{field}") * scale
+    types = spec.get("joint_types", ["revolute"] * len(joints))
+    if not isinstance(types, list) or len(types) != len(joints):
+        raise DataError(
+            f"{where}: [arm] joint_types must be a list of {len(joints)} of "
+            f"{', '.join(JOINT_TYPES)} (one per joint), got {types!r}"
+        )
+    arm = Arm(
+        nominal=table,
+        free=("a1",),
+        tool=_tool(spec, to_m, where),
+        name=f"{where}: [arm]",
+        convention=convention,
+        joint_types=tuple(types),
+    )
+    return arm.with_free(arm.parameter_names() if free == AUTO else free)
+
+
+def choose_free(dataset: Dataset) -> Dataset:
+    """``free = "auto"``: a maximal identifiable set of the arm's parameters, in the arm's order
+    of preference (:func:`bayesarm.identifiability.preferred_identifiable_set`)."""
+    from bayesarm.identifiability import preferred_identifiable_set
+
+    chosen = preferred_identifiable_set(dataset)
+    if not chosen:
+        raise DataError(f'{dataset.source}: [arm] free = "auto": the data identify no parameter')
+    return dataset.with_arm(dataset.arm.with_free(chosen))
