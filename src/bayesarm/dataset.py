@@ -345,42 +345,11 @@ class Dataset:
         return out
 
     def plausibility(self) -> list[str]:
-        """Warnings about legal but implausible input: the arm's own (:meth:`SerialArm.
-        description_notes`: a DH angle beyond a turn), revolute readings beyond two turns,
-        readings outside a joint's limits (a URDF's) by more than 1e-6 of the range (wrong
-        units, column order or sign)."""
-        notes = [f"{self.source}: {n}" for n in self.arm.description_notes()]
-        readings = {}
-        if self.has_lengths:
-            readings["readings"] = np.asarray(self.angles)
-        if self.has_points:
-            readings["points"] = np.asarray(self.measured_points.angles)
-        turning = ~self.arm.prismatic
-        for where, q in readings.items():
-            many = np.abs(q[:, turning]) > 4 * np.pi
-            if many.any():
-                j = np.flatnonzero(turning)[np.flatnonzero(many.any(axis=0))[0]]
-                notes.append(
-                    f"{self.source}: {int(many.sum())} {where} of revolute joints exceed two "
-                    f"turns (joint {self.arm.joint_names[j]}: up to {np.abs(q[:, j]).max():.6g} "
-                    "rad): check the angle unit"
-                )
-        limits = self.arm.reading_limits()
-        if limits is None:
-            return notes
-        lo, hi = limits[:, 0], limits[:, 1]
-        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
-        for where, q in readings.items():
-            outside = (q < lo - 1e-6 * span) | (q > hi + 1e-6 * span)
-            for j in np.flatnonzero(outside.any(axis=0)):
-                rows = np.flatnonzero(outside[:, j])
-                notes.append(
-                    f"{self.source}: {len(rows)} of {len(q)} {where} of joint "
-                    f"{self.arm.joint_names[j]} lie outside its limits [{lo[j]:.6g}, "
-                    f"{hi[j]:.6g}] {self.arm.reading_units[j]} (first: data row {rows[0] + 1}, "
-                    f"{q[rows[0], j]:.6g}): check the column order, units and signs"
-                )
-        return notes
+        """Warnings about legal but implausible input (:func:`bayesarm.plausibility.
+        dataset_notes`)."""
+        from bayesarm.plausibility import dataset_notes
+
+        return dataset_notes(self)
 
     def with_error_model(self, name: str | None, **options) -> Dataset:
         """The same measurements under another error model ("iid", "seating"; None keeps the

@@ -24,6 +24,9 @@ AUTO = "auto"
 #: [arm] keys of a joint table and of a URDF chain (the others are refused with either).
 _TABLE_KEYS = {"convention", "angle_unit", "joints", "joint_types"}
 _URDF_KEYS = {"urdf", "base_link", "tip_link"}
+#: The fields every DH joint must state: a missing one is not silently 0 (beta, Hayati's extra
+#: rotation of the generalized convention, defaults to 0).
+_REQUIRED_FIELDS = ("alpha", "a", "d", "gamma")
 #: Every key [arm] takes.
 ARM_KEYS = {*_TABLE_KEYS, *_URDF_KEYS, "length_unit", "free", "tool"}
 
@@ -72,7 +75,16 @@ def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:
         )
     except DataError as err:
         raise DataError(f"{label}: {err}") from None
-    return arm.with_free(arm.parameter_names() if free == AUTO else free)
+    return _with_free(arm, free, where)
+
+
+def _with_free(arm: SerialArm, free, where: str) -> SerialArm:
+    if free == AUTO:
+        return arm.with_free(arm.parameter_names())
+    try:
+        return arm.with_free(free)
+    except DataError as err:
+        raise DataError(f"{where}: [arm] free: {err}") from None
 
 
 def load_arm(spec: dict, folder: Path, where: str) -> SerialArm:
@@ -109,6 +121,12 @@ def _load_table_arm(spec: dict, where: str, free) -> Arm:
         unknown = sorted(set(joint) - set(FIELDS))
         if unknown:
             raise DataError(f"{at}: unknown key(s) {', '.join(unknown)}; expected {FIELDS}")
+        missing = [f for f in _REQUIRED_FIELDS if f not in joint]
+        if missing:
+            raise DataError(
+                f"{at}: missing {', '.join(missing)}; every joint needs "
+                f"{', '.join(_REQUIRED_FIELDS)} (beta may be left out: 0)"
+            )
         for col, field in enumerate(FIELDS):
             scale = to_m if field in ("a", "d") else to_rad
             table[i, col] = number(joint.get(field, 0.0), f"{at}.{field}") * scale
@@ -126,7 +144,7 @@ def _load_table_arm(spec: dict, where: str, free) -> Arm:
         convention=convention,
         joint_types=tuple(types),
     )
-    return arm.with_free(arm.parameter_names() if free == AUTO else free)
+    return _with_free(arm, free, where)
 
 
 def choose_free(dataset: Dataset) -> Dataset:

@@ -59,10 +59,11 @@ from bayesarm.datasets.settings import (
     prior_settings,
     unit,
 )
-from bayesarm.datasets.text import read_csv, read_text
+from bayesarm.datasets.text import Table, read_csv, read_text
 from bayesarm.errors import DataError
 from bayesarm.model import ERROR_MODELS, KINDS
-from bayesarm.priors import KINEMATIC_DEFAULTS
+from bayesarm.plausibility import check_scale
+from bayesarm.priors import KINEMATIC_DEFAULTS, prior_for
 
 __all__ = ["load_dataset", "paper_dataset"]
 
@@ -116,13 +117,40 @@ def _reading_columns(arm: SerialArm) -> tuple[list[str], dict]:
     return qcols, dict(zip(qcols, arm.joint_names, strict=True))
 
 
-def _check_radians(path: Path, lineno: int, row: dict, qcols: list[str], key: str) -> None:
-    for q in qcols:
-        if abs(row[q]) > 2 * math.pi + 1e-9:
-            raise DataError(
-                f"{path}, row {lineno}, column {q}: {row[q]} exceeds 2 pi, but readings are "
-                f'declared in rad (set {key} = "deg"?)'
-            )
+def data_file(table: dict, section: str, default: str, folder: Path, where: str) -> Path:
+    """The path of ``[section] file`` (``default`` when absent): a file name that exists."""
+    name = table.get("file", default)
+    if not isinstance(name, str) or not name.strip():
+        raise DataError(f"{where}: [{section}] file must be a file name (a string), got {name!r}")
+    path = folder / name
+    if not path.is_file():
+        raise DataError(f"{where}: [{section}] file = {name!r}: {path} is not a file")
+    return path
+
+
+def _check_radians(table: Table, qcols: list[str], key: str) -> None:
+    """A revolute reading beyond a turn in a file declared in rad: most likely degrees."""
+    if not qcols:
+        return
+    beyond = np.abs(table.stack(qcols)) > 2 * math.pi + 1e-9
+    if beyond.any():
+        i = int(np.argmax(beyond.any(axis=1)))
+        q = qcols[int(np.argmax(beyond[i]))]
+        raise DataError(
+            f"{table.at(i, q)}: {table[q][i]} exceeds 2 pi, but readings are "
+            f'declared in rad (set {key} = "deg"?)'
+        )
+
+
+def _first_repeat(keys: np.ndarray) -> tuple[int, int] | None:
+    """``(i, j)``, ``j`` the first row whose key (a row of ``keys``) an earlier row ``i`` has."""
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    earlier = first[inverse.ravel()]
+    repeat = np.flatnonzero(earlier != np.arange(len(keys)))
+    if not repeat.size:
+        return None
+    j = int(repeat[0])
+    return int(earlier[j]), j
 
 
 def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
@@ -137,43 +165,41 @@ def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
 def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the artifact and its readings."""
     art = spec["artifact"]
-    art_path = folder / art.get("file", "artifact.csv")
+    art_path = data_file(art, "artifact", "artifact.csv", folder, where)
     to_m = unit(art, "unit", LENGTH_UNITS, "m", f"{where}: [artifact]")
-    rows = read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
-    hole_ids = np.array([r["hole"] for r in rows])
-    holes = np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m
-    seen = set()
-    for lineno, h in enumerate(hole_ids.tolist(), start=2):
-        if h in seen:
-            raise DataError(f"{art_path}, row {lineno}, column hole: hole {h} is listed twice")
-        seen.add(h)
+    artifact = read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
+    hole_ids = artifact["hole"]
+    repeat = _first_repeat(hole_ids[:, None])
+    if repeat is not None:
+        h = hole_ids[repeat[1]]
+        raise DataError(f"{artifact.at(repeat[1], 'hole')}: hole {h} is listed twice")
     if len(hole_ids) < 2:
         raise DataError(f"{art_path}: the artifact needs at least two holes, got {len(hole_ids)}")
 
     rd = spec["readings"]
-    rd_path = folder / rd.get("file", "readings.csv")
+    rd_path = data_file(rd, "readings", "readings.csv", folder, where)
     scale = _reading_scale(rd, "unit", arm, f"{where}: [readings]")
     qcols, names = _reading_columns(arm)
-    rows = read_csv(
+    table = read_csv(
         rd_path, ["configuration", "hole", *qcols], {"configuration", "hole"}, aliases=names
     )
-    angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
-    seen = {}
-    for lineno, r in enumerate(rows, start=2):
-        if r["hole"] not in set(hole_ids.tolist()):
-            raise DataError(
-                f"{rd_path}, row {lineno}, column hole: hole {r['hole']} is not in {art_path.name} "
-                f"(holes {sorted(hole_ids.tolist())})"
-            )
-        key = (r["configuration"], r["hole"])
-        if key in seen:
-            raise DataError(
-                f"{rd_path}, row {lineno}: configuration {key[0]}, hole {key[1]} already read "
-                f"in row {seen[key]}"
-            )
-        seen[key] = lineno
-        if rd.get("unit", "rad") == "rad":
-            _check_radians(rd_path, lineno, r, angle_cols, "[readings] unit")
+    unknown = ~np.isin(table["hole"], hole_ids)
+    if unknown.any():
+        i = int(np.argmax(unknown))
+        raise DataError(
+            f"{table.at(i, 'hole')}: hole {table['hole'][i]} is not in {art_path.name} "
+            f"(holes {sorted(hole_ids.tolist())})"
+        )
+    repeat = _first_repeat(np.stack([table["configuration"], table["hole"]], axis=1))
+    if repeat is not None:
+        i, j = repeat
+        raise DataError(
+            f"{table.at(j)}: configuration {table['configuration'][j]}, hole "
+            f"{table['hole'][j]} already read in row {table.rows[i]}"
+        )
+    if rd.get("unit", "rad") == "rad":
+        angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
+        _check_radians(table, angle_cols, "[readings] unit")
     split = spec.get("split", {})
     pairs = split.get("verification_pairs", [])
     if not isinstance(pairs, list) or not all(
@@ -184,11 +210,11 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     ):
         raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
     return dict(
-        holes=holes,
+        holes=artifact.stack(["x", "y", "z"]) * to_m,
         hole_ids=hole_ids,
-        angles=np.array([[r[q] for q in qcols] for r in rows]) * scale,
-        pose_config=np.array([r["configuration"] for r in rows]),
-        pose_hole=np.array([r["hole"] for r in rows]),
+        angles=table.stack(qcols) * scale,
+        pose_config=table["configuration"],
+        pose_hole=table["hole"],
         verification_holes=tuple(_int_list(split, "verification_holes", "hole", where)),
         verification_pairs=tuple(tuple(p) for p in pairs),
     )
@@ -197,34 +223,30 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
 def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the measured points."""
     pts = spec["points"]
-    path = folder / pts.get("file", "points.csv")
+    path = data_file(pts, "points", "points.csv", folder, where)
     to_m = unit(pts, "unit", LENGTH_UNITS, "m", f"{where}: [points]")
     scale = _reading_scale(pts, "angle_unit", arm, f"{where}: [points]")
     qcols, names = _reading_columns(arm)
-    rows = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names)
-    angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
-    seen = {}
-    for lineno, r in enumerate(rows, start=2):
-        if r["point"] in seen:
-            raise DataError(
-                f"{path}, row {lineno}, column point: point {r['point']} is already measured "
-                f"in row {seen[r['point']]}"
-            )
-        seen[r["point"]] = lineno
-        if pts.get("angle_unit", "rad") == "rad":
-            _check_radians(path, lineno, r, angle_cols, "[points] angle_unit")
-    ids = [r["point"] for r in rows]
+    table = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names)
+    ids = table["point"]
+    repeat = _first_repeat(ids[:, None])
+    if repeat is not None:
+        i, j = repeat
+        raise DataError(
+            f"{table.at(j, 'point')}: point {ids[j]} is already measured in row {table.rows[i]}"
+        )
+    if pts.get("angle_unit", "rad") == "rad":
+        angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
+        _check_radians(table, angle_cols, "[points] angle_unit")
     ver = _int_list(spec.get("split", {}), "verification_points", "point", where)
-    unknown = sorted(set(ver) - set(ids))
+    unknown = sorted(set(ver) - set(ids.tolist()))
     if unknown:
         raise DataError(
             f"{where}: [split] verification_points {unknown} are not in {path.name} "
-            f"(points {min(ids)}..{max(ids)})"
+            f"(points {ids.min()}..{ids.max()})"
         )
     points = PointData.from_arrays(
-        np.array([[r[q] for q in qcols] for r in rows]) * scale,
-        np.array([[r["x"], r["y"], r["z"]] for r in rows]) * to_m,
-        np.array(ids),
+        table.stack(qcols) * scale, table.stack(["x", "y", "z"]) * to_m, ids
     )
     return dict(measured_points=points, verification_points=tuple(ver))
 
@@ -263,23 +285,14 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
                 f"{where}: {section} must be a table ([{section}] with keys), got "
                 f"{type(spec[section]).__name__} {spec[section]!r}"
             )
-    for section in ("artifact", "readings", "points"):
-        value = spec.get(section, {}).get("file")
-        if value is not None and not isinstance(value, str):
-            raise DataError(
-                f"{where}: [{section}] file must be a file name (a string), got {value!r}"
-            )
+    for key in ("name", "description"):
+        if key in spec and not isinstance(spec[key], str):
+            raise DataError(f"{where}: {key} must be a string, got {spec[key]!r}")
     for section in ("prior", "artifact", "readings", "points", "split", "errors"):
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
-        if not isinstance(arm_spec["file"], str):
-            raise DataError(
-                f"{where}: [arm] file must be a file name (a string), got {arm_spec['file']!r}"
-            )
-        arm_path = folder / arm_spec["file"]
-        if not arm_path.is_file():
-            raise DataError(f"{where}: [arm] file {arm_spec['file']!r} not found")
+        arm_path = data_file(arm_spec, "arm", "", folder, where)
         try:
             arm_spec = tomllib.loads(read_text(arm_path)).get("arm")
         except tomllib.TOMLDecodeError as err:
@@ -325,7 +338,11 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         name=str(spec.get("name", folder.name)),
         source=where,
     )
-    return choose_free(dataset) if free_setting(arm_spec, arm_where) == AUTO else dataset
+    if free_setting(arm_spec, arm_where) == AUTO:
+        dataset = choose_free(dataset)
+    prior_for(dataset)  # every [prior] value checked now, not at the first fit
+    check_scale(dataset)
+    return dataset
 
 
 def paper_dataset() -> Dataset:

@@ -35,7 +35,7 @@ def number(value, where: str) -> float:
 def unit(table: dict, key: str, units: dict, default: str, where: str) -> float:
     """The factor of ``table[key]`` (a name in ``units``; ``default`` when absent)."""
     name = table.get(key, default)
-    if name not in units:
+    if not isinstance(name, str) or name not in units:
         raise DataError(f"{where}: {key} = {name!r}; expected one of {', '.join(units)}")
     return units[name]
 

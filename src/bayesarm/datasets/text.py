@@ -1,16 +1,25 @@
 """Reading a dataset's text files: UTF-8 (a byte-order mark accepted, anything else named), and
-CSV tables with exactly the expected columns, every error naming the file, row and column."""
+CSV tables with exactly the expected columns, every error naming the file, row and column.
+
+Tables are read column-wise, in chunks of rows: time linear in the rows and memory that of the
+parsed arrays (10^6 rows of readings in seconds; ``benchmarks/bench_loading.py``).
+"""
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
-import math
 from pathlib import Path
+
+import numpy as np
 
 from bayesarm.errors import DataError
 
-__all__ = ["read_csv", "read_text"]
+__all__ = ["Table", "read_csv", "read_text"]
+
+#: Rows parsed at a time: bounds the memory of the text rows held before they are arrays.
+_CHUNK = 1 << 16
 
 
 def read_text(path: Path) -> str:
@@ -26,46 +35,126 @@ def read_text(path: Path) -> str:
         ) from None
 
 
+@dataclasses.dataclass(frozen=True)
+class Table:
+    """A CSV file's data rows as columns: ``columns[name]`` an int64 or float64 array, and
+    ``rows`` the row number in the file of each (the header is row 1; blank rows skipped)."""
+
+    path: Path
+    columns: dict[str, np.ndarray]
+    rows: np.ndarray
+
+    def __len__(self) -> int:
+        return self.rows.size
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def stack(self, names: list[str]) -> np.ndarray:
+        """The named columns side by side, shape (rows, len(names))."""
+        return np.stack([self.columns[n] for n in names], axis=1).astype(float)
+
+    def at(self, index: int, column: str | None = None) -> str:
+        """``"file, row R[, column C]"`` of data row ``index``: the start of an error message."""
+        where = f"{self.path}, row {int(self.rows[index])}"
+        return where if column is None else f"{where}, column {column}"
+
+
+def _cell(path, lineno, col, text, is_int):
+    """One cell's number, parsed by Python's rules; anything else a DataError naming it."""
+    text = text.strip()
+    try:
+        value = int(text) if is_int else float(text)
+    except ValueError:
+        kind = "an integer" if is_int else "a number"
+        raise DataError(f"{path}, row {lineno}, column {col}: {text!r} is not {kind}") from None
+    if is_int and not -(2**63) <= value < 2**63:
+        raise DataError(f"{path}, row {lineno}, column {col}: {text} is too large")
+    if not np.isfinite(value):
+        raise DataError(f"{path}, row {lineno}, column {col}: {text} is not finite")
+    return value
+
+
+def _parse(path, lines, chunk, columns, int_columns):
+    """One chunk of text rows (all of the right width) as arrays, column by column: numpy's
+    parser first, and cell by cell (naming the first bad one) where it fails."""
+    out = []
+    for col, cells in zip(columns, zip(*chunk, strict=True), strict=True):
+        dtype = np.int64 if col in int_columns else np.float64
+        try:
+            values = np.array(cells, dtype=dtype)
+            ok = dtype is np.int64 or np.isfinite(values).all()
+        except (ValueError, OverflowError):
+            ok = False
+        if not ok:
+            values = np.array(
+                [
+                    _cell(path, n, col, t, dtype is np.int64)
+                    for n, t in zip(lines, cells, strict=True)
+                ],
+                dtype=dtype,
+            )
+        out.append(values)
+    return out
+
+
+def _data_rows(reader, path: Path, columns: list[str], int_columns: set[str]):
+    """The parsed chunks of a reader past the header, and the row number of each row."""
+    width = len(columns)
+    parts: list[list[np.ndarray]] = []
+    numbers: list[np.ndarray] = []
+    chunk: list[list[str]] = []
+    lines: list[int] = []
+    for lineno, raw in enumerate(reader, start=2):
+        if len(raw) != width or not raw[0].strip():
+            if not "".join(raw).strip():
+                continue  # a blank row
+            if len(raw) != width:
+                raise DataError(f"{path}, row {lineno}: {len(raw)} values, expected {width}")
+        chunk.append(raw)
+        lines.append(lineno)
+        if len(chunk) == _CHUNK:
+            parts.append(_parse(path, lines, chunk, columns, int_columns))
+            numbers.append(np.asarray(lines, dtype=np.int64))
+            chunk, lines = [], []
+    if chunk:
+        parts.append(_parse(path, lines, chunk, columns, int_columns))
+        numbers.append(np.asarray(lines, dtype=np.int64))
+    return parts, numbers
+
+
 def read_csv(
     path: Path, columns: list[str], int_columns: set[str], *, aliases: dict | None = None
-) -> list[dict]:
-    """Rows of a CSV file with exactly these columns, numbers parsed, errors with row/column.
+) -> Table:
+    """The data rows of a CSV file with exactly these columns, numbers parsed, errors with
+    row/column.
 
     With ``aliases`` ({column: other name}), a header naming the columns so (e.g. readings by
-    joint name rather than q1..qn) is accepted too; the rows are keyed by ``columns``.
+    joint name rather than q1..qn) is accepted too; the columns are keyed by ``columns``.
     """
     named = [(aliases or {}).get(c, c) for c in columns]
     if not path.is_file():
         raise DataError(f"{path}: file not found")
-    with io.StringIO(read_text(path), newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DataError(f"{path}: file is empty; expected header {','.join(columns)}") from None
-        if header != columns and header != named:
-            expected = ",".join(columns) + ("" if named == columns else f" or {','.join(named)}")
-            raise DataError(f"{path}: header is {','.join(header)}; expected {expected}")
-        rows = []
-        for lineno, raw in enumerate(reader, start=2):
-            if not raw or all(not c.strip() for c in raw):
-                continue
-            if len(raw) != len(columns):
-                raise DataError(f"{path}, row {lineno}: {len(raw)} values, expected {len(columns)}")
-            row = {}
-            for col, text in zip(columns, raw, strict=True):
-                text = text.strip()
-                try:
-                    value = int(text) if col in int_columns else float(text)
-                except ValueError:
-                    kind = "an integer" if col in int_columns else "a number"
-                    raise DataError(
-                        f"{path}, row {lineno}, column {col}: {text!r} is not {kind}"
-                    ) from None
-                if not math.isfinite(value):
-                    raise DataError(f"{path}, row {lineno}, column {col}: {text} is not finite")
-                row[col] = value
-            rows.append(row)
-    if not rows:
+    # Decoded as it is read (no second copy of the text); on a bad byte, read_text names it.
+    try:
+        with io.TextIOWrapper(io.BytesIO(path.read_bytes()), "utf-8-sig", newline="") as fh:
+            reader = csv.reader(fh)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise DataError(
+                    f"{path}: file is empty; expected header {','.join(columns)}"
+                ) from None
+            if header != columns and header != named:
+                expected = ",".join(columns)
+                if named != columns:
+                    expected += f" or {','.join(named)}"
+                raise DataError(f"{path}: header is {','.join(header)}; expected {expected}")
+            parts, numbers = _data_rows(reader, path, columns, int_columns)
+    except UnicodeDecodeError:
+        read_text(path)
+        raise
+    if not parts:
         raise DataError(f"{path}: no data rows")
-    return rows
+    arrays = {c: np.concatenate([p[i] for p in parts]) for i, c in enumerate(columns)}
+    return Table(path, arrays, np.concatenate(numbers))

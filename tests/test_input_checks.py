@@ -1,0 +1,137 @@
+"""Issue 15: fields of the wrong type or range named with file and key (class 1, 5), implausible
+sizes refused or warned (class 4), and the CSV reader's behaviour at scale (class 9)."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from bayesarm import DataError, load_dataset
+from bayesarm.datasets import BUNDLED
+from bayesarm.datasets import text as csv_text
+from bayesarm.plausibility import SCALE_WARN, scale_ratios
+
+
+def _edit(tmp_path, name, file, old, new):
+    folder = tmp_path / "ds"
+    shutil.copytree(BUNDLED[name], folder)
+    body = (folder / file).read_text()
+    assert old in body, old
+    (folder / file).write_text(body.replace(old, new, 1))
+    return folder
+
+
+PAPER_FREE = 'free = ["a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", "beta2"]'
+
+
+@pytest.mark.parametrize(
+    ("name", "old", "new", "message"),
+    [
+        # class 1: wrong TOML types where a string is expected
+        ("paper", 'length_unit = "m"', "length_unit = [1, 2]", r"\[arm\]: length_unit = \[1, 2\]"),
+        ("paper", 'unit = "deg"', "unit = {a = 1}", r"\[readings\]: unit = \{'a': 1\}; expected"),
+        ("paper", 'name = "paper"', "name = 5", r"dataset.toml: name must be a string, got 5"),
+        ("paper", 'file = "artifact.csv"', 'file = ""', r"\[artifact\] file must be a file name"),
+        (
+            "paper",
+            'file = "readings.csv"',
+            'file = "r.csv"',
+            r"dataset.toml: \[readings\] file = 'r.csv': .*r.csv is not a file",
+        ),
+        # class 4: a joint with a or d missing is not silently 0
+        (
+            "paper",
+            "{ alpha = 0.0000, a = 0.295, d = 0.000,",
+            "{ alpha = 0.0000, d = 0.000,",
+            r"\[arm\] joints\[1\]: missing a; every joint needs alpha, a, d, gamma",
+        ),
+        # class 5: range errors of [prior] and [arm] free, named with file and key, at load
+        ("paper", "length_sd_mm = 1.0", "length_sd_mm = -1.0", r"toml: prior length_sd_mm must"),
+        ("paper", "angle_sd_rad = 0.00314", "angle_sd_rad = 0", r"toml: prior angle_sd_rad must"),
+        ("paper", "rho = 0.0", "rho = 1.0", r"toml: prior correlation rho must lie in \(-1, 1\)"),
+        ("paper", PAPER_FREE, 'free = ["q7"]', r"toml: \[arm\] free: unknown parameter name 'q7'"),
+        ("paper", PAPER_FREE, 'free = ["a2", "a2"]', r"toml: \[arm\]: free parameters listed twice"),
+        (
+            "six-dof-tracker",
+            "[prior]",
+            "[prior]\nbase_translation_sd_m = 0.0",
+            r"toml: prior base_translation_sd_m must be a positive number, got 0.0",
+        ),
+        # class 4: sizes no arm error explains (units)
+        (
+            "six-dof-tracker",
+            'unit = "mm"',
+            'unit = "m"',
+            r"toml: the measured points' spread is 99\d\.\d times what the nominal arm gives.*"
+            r"check the \[points\] unit",
+        ),
+        (
+            "paper",
+            'unit = "mm"',
+            'unit = "m"',
+            r"toml: the artifact's lengths are 100\d times .*\[artifact\] unit and the arm's",
+        ),
+    ],
+)
+def test_bad_fields_name_the_file_and_key(tmp_path, name, old, new, message):
+    folder = _edit(tmp_path, name, "dataset.toml", old, new)
+    with pytest.raises(DataError, match=message) as err:
+        load_dataset(folder)
+    assert "\n" not in str(err.value)
+
+
+def test_bundled_data_are_at_the_arms_scale():
+    for name in BUNDLED:
+        for ratio in scale_ratios(load_dataset(name)).values():
+            assert abs(ratio - 1.0) < 2e-3, (name, ratio)
+
+
+def test_a_wrong_nominal_link_is_warned(tmp_path):
+    # a3 = 0.305 m written as 0.505: lengths still possible, but 1/SCALE_WARN off the arm's.
+    folder = _edit(tmp_path, "paper", "dataset.toml", "a = 0.305,", "a = 0.505,")
+    notes = load_dataset(folder).plausibility()
+    assert len(notes) == 1 and "the artifact's lengths are 0.77" in notes[0], notes
+    assert scale_ratios(load_dataset(folder))["lengths"] < 1 / SCALE_WARN
+
+
+def _write_csv(path, header, rows):
+    path.write_text(header + "\n" + "".join(r + "\n" for r in rows))
+    return path
+
+
+def test_csv_reader_columns_rows_and_blank_lines(tmp_path, monkeypatch):
+    monkeypatch.setattr(csv_text, "_CHUNK", 3)  # several chunks, a bad cell in a later one
+    rows = [f"{i}, {i * 0.5} ,1e-3" for i in range(1, 8)]
+    rows.insert(2, "")
+    rows.insert(4, " , , ")
+    path = _write_csv(tmp_path / "t.csv", "id,x,y", rows)
+    table = csv_text.read_csv(path, ["id", "x", "y"], {"id"})
+    assert table["id"].dtype == np.int64 and table["id"].tolist() == list(range(1, 8))
+    np.testing.assert_array_equal(table["x"], 0.5 * np.arange(1, 8))
+    assert table.rows.tolist() == [2, 3, 5, 7, 8, 9, 10]  # the header is row 1
+    assert table.at(3, "x") == f"{path}, row 7, column x"
+    rows[7] = "7,1_0,abc"  # Python's float takes 1_0; abc is the first bad cell (row 9)
+    _write_csv(path, "id,x,y", rows)
+    with pytest.raises(DataError, match=r"t.csv, row 9, column y: 'abc' is not a number"):
+        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
+    rows[7] = "99999999999999999999,1,2"
+    _write_csv(path, "id,x,y", rows)
+    with pytest.raises(DataError, match=r"row 9, column id: 99999999999999999999 is too large"):
+        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
+    rows[7] = "7.0,1,2"
+    _write_csv(path, "id,x,y", rows)
+    with pytest.raises(DataError, match=r"row 9, column id: '7.0' is not an integer"):
+        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
+    rows[7] = "7,1e400,2"
+    _write_csv(path, "id,x,y", rows)
+    with pytest.raises(DataError, match=r"row 9, column x: 1e400 is not finite"):
+        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
+
+
+def test_csv_reader_encodings(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_bytes(b"\xef\xbb\xbfid,x\n1,2.5\n")  # Excel's UTF-8 with a byte-order mark
+    assert csv_text.read_csv(path, ["id", "x"], {"id"})["x"].tolist() == [2.5]
+    path.write_bytes(b"id,x\n1,2.5\n2,3\xb05\n")  # Latin-1 degree sign
+    with pytest.raises(DataError, match=r"t.csv: not UTF-8 text \(byte 14: b'\\xb05\\n'\)"):
+        csv_text.read_csv(path, ["id", "x"], {"id"})
