@@ -328,6 +328,39 @@ def test_cli_validate_writes_the_report(tmp_path):
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
+def test_ctrl_c_of_a_dask_run_is_one_line(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group, workers included (issue 15 class 7):
+    one line, exit 130, finished tasks kept, no tracebacks of workers or nannies, no report."""
+    out = tmp_path / "run"
+    args = ("validate", "--engines", "fsbm,nuts", "--num-simulations", "16", "--chains", "2")
+    args += ("--warmup", "100", "--draws", "100", "--rank-draws", "19", "--workers", "2")
+    proc = subprocess.Popen(
+        _cli(*args, "--no-progress", "--out", str(out)),
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list((out / "tasks").glob("nuts-*.npz"))) >= 2:
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert err.count("\n") == 1 and "rerun the same command to resume" in err, err
+    assert "Traceback" not in err and not (out / "validation.json").exists()
+    assert len(list((out / "tasks").glob("nuts-*.npz"))) >= 2
+    assert not list(tmp_path.glob(".*tmp*")) and not list((out / "tasks").glob(".*.tmp"))
+
+
 def test_user_dataset_is_a_problem(tmp_path):
     problem = problem_from_dataset(bayesarm.paper_dataset())
     assert problem.design["lengths"].num_lengths == 440

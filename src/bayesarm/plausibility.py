@@ -11,6 +11,10 @@ and a scale off by more than :data:`SCALE_WARN`.
 
 from __future__ import annotations
 
+import functools
+
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.errors import DataError
@@ -22,9 +26,9 @@ __all__ = ["SCALE_REFUSE", "SCALE_WARN", "check_scale", "dataset_notes", "scale_
 SCALE_REFUSE = 30.0
 #: Beyond this factor (or 1 / it) a warning: a nominal arm this far off is worth a look.
 SCALE_WARN = 1.1
-#: Measurements used for the scale (evenly spaced): the ratio is a mean, and loading stays
-#: linear.
-_SAMPLE = 20000
+#: Probe positions computed for the scale (readings evenly spaced; fewer are padded to this
+#: shape): the ratio is a mean, and loading stays linear.
+_SAMPLE = 8192
 
 _WHAT = {
     "lengths": ("the artifact's lengths are", "[artifact] unit and the arm's length_unit"),
@@ -32,8 +36,17 @@ _WHAT = {
 }
 
 
-def _sample(n: int) -> np.ndarray:
-    return np.unique(np.linspace(0, n - 1, min(n, _SAMPLE)).astype(int))
+@functools.partial(jax.jit, static_argnums=0)
+def _nominal_positions(arm, q):
+    return arm.positions(jnp.zeros(arm.num_free), q)
+
+
+def _positions(arm, q: np.ndarray) -> np.ndarray:
+    """The nominal arm's probe positions at (at most :data:`_SAMPLE`, evenly spaced) readings,
+    computed at one padded shape (a single compilation per arm)."""
+    keep = np.unique(np.linspace(0, len(q) - 1, min(len(q), _SAMPLE)).astype(int))
+    padded = np.resize(np.asarray(q)[keep], (_SAMPLE, q.shape[1]))
+    return np.asarray(_nominal_positions(arm, padded))[: keep.size], keep
 
 
 def scale_ratios(dataset) -> dict[str, float]:
@@ -42,19 +55,18 @@ def scale_ratios(dataset) -> dict[str, float]:
     measured points' spread about their mean over the probe positions'. NaN where the nominal
     arm predicts no size (all readings alike)."""
     arm = dataset.arm
-    zero = np.zeros(arm.num_free)
     out = {}
     if dataset.has_lengths:
-        data = dataset.lengths("all")
-        keep = _sample(data.num_lengths)
-        pa = np.asarray(arm.positions(zero, np.asarray(data.angles_a)[keep]))
-        pb = np.asarray(arm.positions(zero, np.asarray(data.angles_b)[keep]))
-        predicted = np.linalg.norm(pa - pb, axis=-1)
+        data = dataset.lengths("calibration")  # built already
+        half = min(data.num_lengths, _SAMPLE // 2)
+        keep = np.unique(np.linspace(0, data.num_lengths - 1, half).astype(int))
+        both = np.concatenate([np.asarray(data.angles_a)[keep], np.asarray(data.angles_b)[keep]])
+        p, _ = _positions(arm, both)
+        predicted = np.linalg.norm(p[: keep.size] - p[keep.size :], axis=-1)
         out["lengths"] = _ratio(np.asarray(data.length)[keep], predicted)
     if dataset.has_points:
         points = dataset.measured_points
-        keep = _sample(points.num_points)
-        p = np.asarray(arm.positions(zero, np.asarray(points.angles)[keep]))
+        p, keep = _positions(arm, np.asarray(points.angles))
         xyz = np.asarray(points.xyz)[keep]
         out["points"] = _ratio(
             np.linalg.norm(xyz - xyz.mean(axis=0), axis=-1),

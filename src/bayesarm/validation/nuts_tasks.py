@@ -10,9 +10,13 @@ missing; a run with other settings in the same folder is refused.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import logging
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -138,6 +142,27 @@ def _run_manifest(folder: Path, manifest: dict) -> None:
     write_atomic(path, json.dumps(manifest, indent=2).encode())
 
 
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c():
+    """Start worker processes inside this: a terminal's Ctrl-C goes to its whole foreground
+    process group, and each Dask worker would print its own KeyboardInterrupt traceback. Started
+    while SIGINT is ignored, they inherit the ignore through exec (Python and asyncio keep an
+    inherited SIG_IGN), so only this process is interrupted, and it closes them. (A Ctrl-C in
+    the seconds the workers take to start is lost: press it again.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _quiet_logs() -> None:
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
 def run_nuts(
     problem: Problem,
     model: Model,
@@ -173,12 +198,13 @@ def run_nuts(
             except OSError as err:
                 raise DataError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
         else:
-            cluster = LocalCluster(
-                n_workers=num_workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",
-            )
+            with _workers_ignore_ctrl_c():
+                cluster = LocalCluster(
+                    n_workers=num_workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",
+                )
             client = Client(cluster)
         try:
             problem_future = client.scatter(problem, broadcast=True)
@@ -209,6 +235,13 @@ def run_nuts(
                     path = _task_path(folder, int(record["index"]))
                     write_atomic(path, _record_bytes(record))
                     bar.update(1)
+        except KeyboardInterrupt:
+            # Closing the cluster now logs every nanny's cancelled work as an ERROR with a
+            # traceback: not news to a user who pressed Ctrl-C.
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)
+            with contextlib.suppress(Exception):  # and each worker cancelling its task
+                client.run(_quiet_logs, wait=True)
+            raise
         finally:
             client.close()
             if cluster is not None:
