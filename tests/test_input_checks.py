@@ -50,7 +50,12 @@ PAPER_FREE = 'free = ["a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", 
         ("paper", "angle_sd_rad = 0.00314", "angle_sd_rad = 0", r"toml: prior angle_sd_rad must"),
         ("paper", "rho = 0.0", "rho = 1.0", r"toml: prior correlation rho must lie in \(-1, 1\)"),
         ("paper", PAPER_FREE, 'free = ["q7"]', r"toml: \[arm\] free: unknown parameter name 'q7'"),
-        ("paper", PAPER_FREE, 'free = ["a2", "a2"]', r"toml: \[arm\]: free parameters listed twice"),
+        (
+            "paper",
+            PAPER_FREE,
+            'free = ["a2", "a2"]',
+            r"toml: \[arm\]: free parameters listed twice",
+        ),
         (
             "six-dof-tracker",
             "[prior]",

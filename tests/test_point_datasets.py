@@ -221,7 +221,12 @@ FIRST = "1,2233.416420304004,"
             r"the calibration split of the points is empty",
         ),
         ("dataset.toml", 'unit = "mm"', 'unit = "inch"', r"\[points\]: unit = 'inch'"),
-        ("dataset.toml", 'file = "points.csv"', 'file = "pts.csv"', r"\[points\] file = 'pts.csv': .*pts.csv is not a file"),
+        (
+            "dataset.toml",
+            'file = "points.csv"',
+            'file = "pts.csv"',
+            r"\[points\] file = 'pts.csv': .*pts.csv is not a file",
+        ),
         ("dataset.toml", "[points]", "[points]\nscale = 2", r"unknown key\(s\) scale in \[points"),
         (
             "dataset.toml",

@@ -15,9 +15,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, as_float64, expect
 
-__all__ = ["JOINT_TYPES", "SerialArm"]
+__all__ = ["JOINT_TYPES", "SerialArm", "check_deviation"]
 
 #: Movable joint types (a URDF's continuous joint is revolute without limits).
 JOINT_TYPES = ("revolute", "prismatic")
@@ -81,6 +81,14 @@ class SerialArm:
     # -- shared ----------------------------------------------------------------------------
     def _check_free(self) -> tuple[str, ...]:
         """Validate ``free`` against :meth:`parameter_names`; returns it as a tuple."""
+        if (
+            isinstance(self.free, str)
+            or not isinstance(self.free, Sequence | np.ndarray)
+            or not all(isinstance(n, str) for n in self.free)
+        ):
+            raise DataError(
+                f"{self.name or 'arm'}: free must be a list of parameter names, got {self.free!r}"
+            )
         free = tuple(self.free)
         if len(set(free)) != len(free):
             dup = sorted({n for n in free if free.count(n) > 1})
@@ -137,3 +145,15 @@ class SerialArm:
     def with_free(self, free: Sequence[str]):
         """The same arm with another set of free deviations."""
         return dataclasses.replace(self, free=tuple(free))
+
+
+def check_deviation(arm, deviation, what: str) -> np.ndarray:
+    """``deviation`` as float64 of shape (arm.num_free,), ``arm`` a SerialArm; else DataError."""
+    expect(arm, SerialArm, f"{what}: arm", "an Arm, a UrdfArm, or dataset.arm")
+    values = as_float64(deviation, f"{what}: deviation")
+    if values.shape != (arm.num_free,):
+        raise DataError(
+            f"{what}: deviation must have shape ({arm.num_free},) (the arm's free parameters "
+            f"{', '.join(arm.free)}), got {values.shape}"
+        )
+    return values

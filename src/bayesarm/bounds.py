@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import ndtri
 
-from bayesarm.errors import DataError, NumericalError, require_x64
+from bayesarm.errors import DataError, NumericalError, positive, require_x64
 from bayesarm.model import Model
 from bayesarm.posterior import Posterior
 
@@ -232,8 +232,7 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
         raise DataError(f"predict takes a bayesarm Model, got {type(model).__name__}")
     if not isinstance(belief, Posterior):
         raise DataError(f"predict takes a Posterior as the belief, got {type(belief).__name__}")
-    if not (isinstance(k, int | float) and np.isfinite(k) and k > 0):
-        raise DataError(f"k must be a positive number of sds, got {k}")
+    positive(k, "k (the bounds' number of sds)")
     bare = not isinstance(data, dict)
     if bare:
         kinds = [t for t in model.terms if isinstance(data, t.data_type)]

@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from bayesarm._arviz import psis_khat as _khat
+from bayesarm.errors import DataError, expect
 from bayesarm.posterior import Posterior
 
 __all__ = [
@@ -50,8 +51,10 @@ def moments(posterior: Posterior) -> tuple[np.ndarray, np.ndarray]:
 
 def gaussian_metrics(gaussian: Posterior, reference: Posterior) -> dict:
     """Moment metrics of ``gaussian`` against ``reference`` (see the module docstring)."""
+    expect(gaussian, Posterior, "gaussian_metrics: gaussian")
+    expect(reference, Posterior, "gaussian_metrics: reference")
     if gaussian.names != reference.names:
-        raise ValueError(f"parameters differ: {gaussian.names} vs {reference.names}")
+        raise DataError(f"parameters differ: {gaussian.names} vs {reference.names}")
     mu_g, cov_g = moments(gaussian)
     mu_r, cov_r = moments(reference)
     sd_g, sd_r = np.sqrt(np.diag(cov_g)), np.sqrt(np.diag(cov_r))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from bayesarm import _arviz
+from bayesarm.errors import DataError, expect
 from bayesarm.posterior import Posterior
 
 __all__ = ["EBFMI_MIN", "ESS_MIN", "RHAT_MAX", "mcmc_diagnostics"]
@@ -33,8 +34,9 @@ def mcmc_diagnostics(posterior: Posterior) -> dict:
         ``tree_depth_max``, ``max_tree_depth_hits``, ``mean_steps``, ``seconds``;
         ``trustworthy`` (bool) and ``problems`` (list of sentences; empty when all is well).
     """
+    expect(posterior, Posterior, "mcmc_diagnostics: posterior", "fit_nuts's result")
     if posterior.draws is None:
-        raise ValueError(f"{posterior.engine} result has no draws")
+        raise DataError(f"{posterior.engine} result has no draws")
     out = {
         "rhat": _per_parameter(posterior, _arviz.rhat),
         "ess_bulk": _per_parameter(posterior, lambda d: _arviz.ess(d, "bulk")),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import tempfile
 from pathlib import Path
 
@@ -29,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm import _arviz
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, expect
 from bayesarm.parameters import Block, Layout
 from bayesarm.posterior import Posterior
 
@@ -75,6 +76,7 @@ def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None
     module's description for the groups. ``model`` and ``data`` (``{kind: data}``) add
     ``log_likelihood`` and ``observed_data``; ``prior`` (a :class:`~bayesarm.Prior`) adds
     ``prior``."""
+    expect(posterior, Posterior, "to_inference_data: posterior", "fit_nuts's result")
     if posterior.draws is None:
         raise DataError(f"{posterior.engine} result has no draws to write")
     draws = posterior.draws
@@ -189,6 +191,7 @@ def load_draws(path, simulation: int | None = None) -> Posterior:
     DataError
         If the file is missing, not an InferenceData netCDF file, or has no such draws.
     """
+    expect(path, (str, os.PathLike), "load_draws: path", "a posterior.nc file")
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: no such file")

@@ -19,6 +19,8 @@ __all__ = [
     "NumericalError",
     "as_float64",
     "check_seed",
+    "expect",
+    "positive",
     "require_x64",
 ]
 
@@ -72,3 +74,28 @@ def check_seed(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**31:
         raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
     return int(seed)
+
+
+def expect(value, kind, what: str, hint: str = ""):
+    """``value`` when it is a ``kind`` (a class or a tuple of them), else a DataError: ``what``
+    (the function and argument), what was expected (``hint``: how to get one) and what came."""
+    if isinstance(value, kind):
+        return value
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    names = " or ".join(k.__name__ for k in kinds)
+    shown = f" {value!r}" if isinstance(value, str | int | float | type(None)) else ""
+    raise DataError(
+        f"{what}: expected a {names}{f' ({hint})' if hint else ''}, got "
+        f"{type(value).__name__}{shown[:80]}"
+    )
+
+
+def positive(value, what: str) -> float:
+    """A positive finite real number (not a boolean), else a DataError naming ``what``."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float | np.integer | np.floating)
+        or not (np.isfinite(value) and value > 0)
+    ):
+        raise DataError(f"{what} must be a positive number, got {value!r}")
+    return float(value)

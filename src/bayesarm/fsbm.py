@@ -41,7 +41,7 @@ import numpy as np
 
 from bayesarm.errors import DataError, NumericalError
 from bayesarm.mle import fit_mle, newton_polish
-from bayesarm.model import Model, compiled
+from bayesarm.model import Model, check_model, compiled
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
@@ -239,6 +239,7 @@ def fit_fsbm(
     NumericalError
         If a fit does not converge or the posterior precision is not positive definite.
     """
+    check_model(model, "fit_fsbm")
     check_prior(model, prior)
     if expansion not in EXPANSIONS:
         raise DataError(f"unknown FSBM expansion {expansion!r}: expected one of mle, marginal")
@@ -249,6 +250,10 @@ def fit_fsbm(
     data = model.check_data(data)
     if mle is None:
         mle = fit_mle(model, data)
+    elif not isinstance(mle, Posterior):
+        raise DataError(
+            f"fit_fsbm: mle: expected a Posterior (fit_mle's), got {type(mle).__name__}"
+        )
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     if expansion == "mle":

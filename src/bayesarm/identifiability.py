@@ -27,7 +27,7 @@ import scipy.linalg
 
 from bayesarm.bounds import predict
 from bayesarm.dataset import SPLITS, Dataset
-from bayesarm.errors import NumericalError
+from bayesarm.errors import NumericalError, expect
 from bayesarm.model import Model, compiled, model_for
 from bayesarm.posterior import Posterior
 from bayesarm.regression import least_squares_fn
@@ -142,6 +142,7 @@ def identifiability(
         A parameter belongs to a collinear group when its weight in the unidentified direction
         exceeds this.
     """
+    expect(dataset, Dataset, "identifiability: dataset", "bayesarm.load_dataset(path)")
     model = _model(dataset, names)
     data = dataset.measurements("calibration")
     jac = np.asarray(_jacobian_fn(model)(jnp.asarray(model.initial_point(data)), data))
@@ -228,6 +229,8 @@ def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
     when freed. A model with several kinds has no regression: the entries are empty and there
     is no ``rms_mm``.
     """
+    expect(dataset, Dataset, "free_set_advice: dataset", "bayesarm.load_dataset(path)")
+    expect(ident, Identifiability, "free_set_advice: ident", "bayesarm.identifiability(dataset)")
     model = model_for(dataset)
     placements = tuple(n for b in model.layout.of_kind("placement") for n in b.names)
     free = (*dataset.arm.free, *placements)

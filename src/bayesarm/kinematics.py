@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
@@ -265,9 +266,25 @@ def _link_rotation_translation(table, angles, convention="generalized-dh", prism
     return rot, trans
 
 
+def _checked(table, angles, what: str):
+    """Concrete (not traced) arguments of the public FK functions checked: a (n, 5) table and
+    (..., n) readings, float64; traced ones pass as they are."""
+    if isinstance(table, jax.core.Tracer) or isinstance(angles, jax.core.Tracer):
+        return table, angles
+    table = as_float64(table, f"{what}: table")
+    angles = as_float64(angles, f"{what}: angles")
+    if table.ndim != 2 or table.shape[1] != len(FIELDS) or angles.shape[-1:] != table.shape[:1]:
+        raise DataError(
+            f"{what}: expected a joint table (n, {len(FIELDS)}) ({', '.join(FIELDS)}) and "
+            f"readings (..., n); got {table.shape} and {angles.shape}"
+        )
+    return table, angles
+
+
 def link_transforms(table, angles, convention="generalized-dh", prismatic=None):
     """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad
     (m for the joints ``prismatic`` marks)."""
+    table, angles = _checked(table, angles, "link_transforms")
     rot, trans = _link_rotation_translation(table, angles, convention, prismatic)
     top = jnp.concatenate([rot, trans[..., None]], axis=-1)
     bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), (*top.shape[:-2], 1, 4))
@@ -378,6 +395,7 @@ def probe_positions(table, angles, tool=None, convention="generalized-dh", prism
     The same kinematics as :func:`forward_kinematics` (tested against it), evaluated point-wise
     by :func:`probe_xyz`.
     """
+    table, angles = _checked(table, angles, "probe_positions")
     angles = jnp.asarray(angles)
     trig = jnp.cos(angles), jnp.sin(angles)
     xyz = probe_xyz(table, *trig, tool, convention, q=angles, prismatic=prismatic)

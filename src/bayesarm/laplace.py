@@ -23,7 +23,7 @@ import optimistix as optx
 
 from bayesarm.errors import NumericalError
 from bayesarm.fsbm import check_gaussian, check_prior, fsbm_update
-from bayesarm.model import Model, compiled
+from bayesarm.model import Model, check_model, compiled
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
@@ -98,6 +98,7 @@ def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Pos
     NumericalError
         If the mode is not found or the curvature there is not negative definite.
     """
+    check_model(model, "fit_laplace_map")
     check_prior(model, prior)
     check_gaussian(model, init, "the start of the Laplace approximation (init)")
     data = model.check_data(data)

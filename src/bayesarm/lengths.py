@@ -11,12 +11,13 @@ from __future__ import annotations
 import dataclasses
 from types import MappingProxyType
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.arm import SerialArm
+from bayesarm.arm import SerialArm, check_deviation
 from bayesarm.data import LengthData
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, expect
 from bayesarm.likelihood import Term
 
 __all__ = ["LengthTerm", "length_residuals", "predicted_lengths"]
@@ -86,9 +87,13 @@ def predicted_lengths(deviation, arm: SerialArm, data: LengthData):
     Differentiable in ``deviation`` to any order (not in ``data``), through its forward-mode
     Jacobian (:mod:`bayesarm.likelihood`).
     """
+    if not isinstance(deviation, jax.core.Tracer):
+        deviation = check_deviation(arm, deviation, "predicted_lengths")
+        expect(data, LengthData, "predicted_lengths: data", "dataset.lengths(split)")
     return _TERM.predict(arm, {"deviation": jnp.asarray(deviation)}, data)[0]
 
 
 def length_residuals(deviation, arm: SerialArm, data: LengthData):
     """Length errors ``Y = L - l(phi)``, eq. (6); shape (m,), in m."""
+    expect(data, LengthData, "length_residuals: data", "dataset.lengths(split)")
     return data.length - predicted_lengths(deviation, arm, data)

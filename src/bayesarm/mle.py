@@ -27,7 +27,7 @@ import numpy as np
 from jax import lax
 
 from bayesarm.errors import NumericalError
-from bayesarm.model import Model, compiled
+from bayesarm.model import Model, check_model, compiled
 from bayesarm.posterior import Posterior
 from bayesarm.regression import least_squares_fn, least_squares_program
 
@@ -170,6 +170,7 @@ def fit_mle(
     NumericalError
         If a solver fails, a value is not finite, or the gradient is above tolerance.
     """
+    check_model(model, "fit_mle")
     data = model.check_data(data)
     model.check_enough(data)
     x0 = model.starting_point(data, init)

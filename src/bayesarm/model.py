@@ -27,14 +27,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.arm import SerialArm
-from bayesarm.errors import DataError, require_x64
+from bayesarm.errors import DataError, expect, require_x64
 from bayesarm.lengths import LengthTerm
 from bayesarm.likelihood import NORMALISATIONS, Term, split_key
 from bayesarm.parameters import Block, Layout
 from bayesarm.points import PointTerm
 from bayesarm.seating import SeatingLengthTerm
 
-__all__ = ["ERROR_MODELS", "KINDS", "CompiledModel", "Model", "check_error_model", "model_for"]
+__all__ = [
+    "ERROR_MODELS",
+    "KINDS",
+    "CompiledModel",
+    "Model",
+    "check_error_model",
+    "check_model",
+    "model_for",
+]
 
 #: The measurement kinds, by data key, with their independent ("iid") errors.
 KINDS: dict[str, type[Term]] = {"lengths": LengthTerm, "points": PointTerm}
@@ -365,10 +373,18 @@ def check_error_model(name, kinds, where: str = "error model") -> str:
     return name
 
 
+def check_model(model, what: str) -> Model:
+    """``model`` if it is a :class:`Model`, else a DataError saying ``what`` takes one."""
+    return expect(model, Model, f"{what}: model", "bayesarm.model_for(dataset)")
+
+
 def model_for(dataset, normalisation: str = "gaussian") -> Model:
     """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm, under
     its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
     options, e.g. ``floor_mm``)."""
+    from bayesarm.dataset import Dataset
+
+    expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
     settings = dict(dataset.error_settings)
     name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
     terms = []

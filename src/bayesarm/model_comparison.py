@@ -113,6 +113,13 @@ def compare_models(
     than two models."""
     if not isinstance(dataset, Dataset):
         raise DataError(f"compare_models takes a bayesarm Dataset, got {type(dataset).__name__}")
+    from bayesarm.nuts import check_nuts_options
+
+    check_nuts_options(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)
+    if isinstance(error_models, str):
+        raise DataError(
+            f"compare_models: error_models must be a list of names, got {error_models!r}"
+        )
     names = list(error_models)
     if len(names) < 2 or len(set(names)) != len(names):
         raise DataError(f"compare_models needs two or more distinct error models, got {names}")

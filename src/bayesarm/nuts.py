@@ -35,7 +35,7 @@ from numpyro.infer.hmc import hmc
 
 from bayesarm.errors import DataError, NumericalError, require_x64
 from bayesarm.fsbm import check_gaussian, check_prior
-from bayesarm.model import Model
+from bayesarm.model import Model, check_model
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior
 
@@ -124,6 +124,41 @@ def _sampler(
     return run
 
 
+#: The least value of each integer NUTS option.
+_COUNTS = {"num_chains": 1, "num_warmup": 0, "num_samples": 1, "max_tree_depth": 1}
+
+
+def check_nuts_options(**options) -> None:
+    """Refuse (DataError) NUTS options of the wrong type or range: the counts (integers, not
+    booleans), ``dense_mass`` (a boolean) and ``target_accept_prob`` in (0, 1)."""
+    for name, value in options.items():
+        if name in _COUNTS:
+            least = _COUNTS[name]
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
+                raise DataError(f"NUTS: {name} must be an integer >= {least}, got {value!r}")
+        elif name == "dense_mass":
+            if not isinstance(value, bool | np.bool_):
+                raise DataError(f"NUTS: dense_mass must be True or False, got {value!r}")
+        elif name == "target_accept_prob":
+            if isinstance(value, bool) or not isinstance(value, float | int) or not 0 < value < 1:
+                raise DataError(f"NUTS: target_accept_prob must lie in (0, 1), got {value!r}")
+        else:
+            raise DataError(f"NUTS: unknown option {name!r}")
+
+
+def check_key(rng_key, what: str) -> None:
+    """Refuse anything but a JAX PRNG key (``jax.random.PRNGKey(seed)`` or ``jax.random.key``)."""
+    ok = isinstance(rng_key, jax.Array) and (
+        jnp.issubdtype(rng_key.dtype, jax.dtypes.prng_key)
+        or (rng_key.dtype == jnp.uint32 and rng_key.shape == (2,))
+    )
+    if not ok:
+        raise DataError(
+            f"{what}: rng_key must be a JAX PRNG key (jax.random.PRNGKey(seed)), got "
+            f"{type(rng_key).__name__}"
+        )
+
+
 def sample_nuts(
     rng_key,
     log_density_fn: Callable,
@@ -176,13 +211,15 @@ def sample_nuts(
     p = shift.shape[0]
     if chol.shape != (p, p) or len(names) != p:
         raise DataError(f"shift {shift.shape}, chol {chol.shape} and {len(names)} names disagree")
-    for label, value in (
-        ("num_chains", num_chains),
-        ("num_warmup", num_warmup),
-        ("num_samples", num_samples),
-    ):
-        if int(value) != value or value < (1 if label != "num_warmup" else 0):
-            raise DataError(f"NUTS: {label} must be a positive integer, got {value}")
+    check_nuts_options(
+        num_chains=num_chains,
+        num_warmup=num_warmup,
+        num_samples=num_samples,
+        dense_mass=dense_mass,
+        target_accept_prob=target_accept_prob,
+        max_tree_depth=max_tree_depth,
+    )
+    check_key(rng_key, "NUTS")
     start_density = float(log_density_fn(shift, data))
     if not np.isfinite(start_density):
         raise NumericalError(f"NUTS: the log density is {start_density} at the starting point")
@@ -250,6 +287,9 @@ def fit_nuts(
     only makes sampling slower. The sampler runs the model with its kinematics unrolled
     (:meth:`Model.unrolled`: the same numbers, ~3x faster per gradient, bench_core.py).
     """
+    check_model(model, "fit_nuts")
+    check_key(rng_key, "fit_nuts")
+    check_nuts_options(**nuts_options)
     check_prior(model, prior)
     check_gaussian(model, fsbm, "the Gaussian NUTS whitens by (fsbm)")
     data = model.check_data(data)

@@ -16,7 +16,7 @@ import numpy as np
 
 from bayesarm.bounds import Prediction, predict
 from bayesarm.dataset import SPLITS, Dataset
-from bayesarm.errors import DataError, check_seed
+from bayesarm.errors import DataError, check_seed, positive
 from bayesarm.fsbm import check_prior, fit_fsbm
 from bayesarm.mle import fit_mle
 from bayesarm.model import Model, model_for
@@ -199,8 +199,7 @@ def calibrate(
             f"calibrate takes a bayesarm Dataset (bayesarm.load_dataset(path)), got "
             f"{type(dataset).__name__}"
         )
-    if not (isinstance(k, int | float) and math.isfinite(k) and k > 0):
-        raise DataError(f"k must be a positive number of sds, got {k}")
+    positive(k, "k (the bounds' number of sds)")
     model = model_for(dataset, normalisation)
     data = model.check_data(dataset.measurements("calibration"), f"{dataset.source}: calibration")
     prior = prior_for(dataset, model, **prior_overrides) if prior is None else prior
@@ -305,9 +304,18 @@ def compare(
 
     from bayesarm.comparison import agreement, gaussian_metrics, psis_khat
     from bayesarm.diagnostics import mcmc_diagnostics
-    from bayesarm.nuts import fit_nuts, posterior_log_density_fn
+    from bayesarm.nuts import check_nuts_options, fit_nuts, posterior_log_density_fn
 
     seed = check_seed(seed)
+    check_nuts_options(
+        num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples, dense_mass=dense_mass
+    )
+    if (
+        isinstance(num_khat_draws, bool)
+        or not isinstance(num_khat_draws, int)
+        or num_khat_draws < 100
+    ):
+        raise DataError(f"num_khat_draws must be an integer >= 100, got {num_khat_draws!r}")
     cal = calibrate(
         dataset, normalisation=normalisation, k=k, expansion=expansion, **prior_overrides
     )

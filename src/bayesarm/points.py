@@ -19,9 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bayesarm.arm import SerialArm
+from bayesarm.arm import SerialArm, check_deviation
 from bayesarm.data import PointData
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, as_float64, expect
 from bayesarm.likelihood import Term
 from bayesarm.parameters import Block
 
@@ -82,6 +82,13 @@ def _world(arm: SerialArm, deviation, base, data: PointData):
 def predicted_points(deviation, base, arm: SerialArm, points: PointData):
     """``R(omega) p(phi, q) + t`` for every measured point; (n, 3), m (not for differentiated
     code: it stacks the coordinates)."""
+    deviation = check_deviation(arm, deviation, "predicted_points")
+    expect(points, PointData, "predicted_points: points", "dataset.point_data(split)")
+    base = as_float64(base, "predicted_points: base")
+    if base.shape != (6,):
+        raise DataError(
+            f"predicted_points: base must be (rx, ry, rz, tx, ty, tz), got {base.shape}"
+        )
     return jnp.stack(_world(arm, jnp.asarray(deviation), jnp.asarray(base), points), axis=-1)
 
 

@@ -84,6 +84,8 @@ class Posterior:
 
     def value(self, name: str) -> float:
         """The mean of one parameter, by name."""
+        if name not in self.names:
+            raise DataError(f"{self.engine} result has no parameter {name!r}; it has {self.names}")
         return float(self.mean[self.layout.indices([name])[0]])
 
     def block(self, name: str) -> Posterior:
@@ -132,6 +134,8 @@ class Posterior:
 
     def marginal(self, names) -> Posterior:
         """The belief over a subset of the parameters, in the order of ``names``."""
+        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+            raise DataError(f"marginal takes a list of parameter names, got {names!r}")
         names = tuple(names)
         missing = [n for n in names if n not in self.names]
         if missing:

@@ -19,9 +19,9 @@ import math
 
 import numpy as np
 
-from bayesarm.errors import DataError, as_float64
+from bayesarm.errors import DataError, as_float64, expect
 from bayesarm.likelihood import lambda_prior
-from bayesarm.model import ERROR_MODELS, KINDS, Model, model_for
+from bayesarm.model import ERROR_MODELS, KINDS, Model, check_model, model_for
 from bayesarm.parameters import Layout
 from bayesarm.posterior import Posterior
 
@@ -133,8 +133,12 @@ def block_correlation(blocks, rho: float) -> np.ndarray:
     ``blocks`` labels every parameter (e.g. ``"length"``, ``"angle"``, ``"lambda"``); a block of
     one parameter has no partner. ``rho = 0`` is eq. (12), the identity.
     """
+    if isinstance(blocks, str) or np.ndim(blocks) != 1:
+        raise DataError(
+            f"block_correlation: blocks must be one label per parameter, got {blocks!r}"
+        )
     blocks = np.asarray(blocks)
-    if not (isinstance(rho, int | float) and -1.0 < rho < 1.0):
+    if isinstance(rho, bool) or not (isinstance(rho, int | float) and -1.0 < rho < 1.0):
         raise DataError(f"prior correlation rho must lie in (-1, 1), got {rho}")
     same = blocks[:, None] == blocks[None, :]
     corr = np.where(same, rho, 0.0)
@@ -234,7 +238,10 @@ def prior_for(dataset, model: Model | None = None, **overrides) -> Prior:
     """The prior declared with the dataset (its ``[prior]`` settings), with keyword overrides
     (None = keep), over ``model`` (the dataset's, :func:`bayesarm.model.model_for`, by
     default)."""
-    model = model_for(dataset) if model is None else model
+    from bayesarm.dataset import Dataset
+
+    expect(dataset, Dataset, "prior_for: dataset", "bayesarm.load_dataset(path)")
+    model = model_for(dataset) if model is None else check_model(model, "prior_for")
     settings = dict(dataset.prior_settings)
     for key in unused_settings(model, settings):
         del settings[key]

@@ -23,7 +23,7 @@ import numpy as np
 import optimistix as optx
 
 from bayesarm.errors import DataError, NumericalError
-from bayesarm.model import Model, compiled
+from bayesarm.model import Model, check_model, compiled
 from bayesarm.posterior import Posterior
 
 __all__ = ["fit_regression", "least_squares_fn", "least_squares_program", "rms"]
@@ -141,6 +141,7 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
     NumericalError
         If the solver did not converge or produced non-finite values.
     """
+    check_model(model, "fit_regression")
     if not model.single_noise:
         errors = ", ".join(f"{k} ({e} errors)" for k, e in model.error_models.items())
         raise DataError(

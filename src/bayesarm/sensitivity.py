@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from bayesarm.dataset import SPLITS, Dataset
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, expect, positive
 from bayesarm.model import model_for
 from bayesarm.pipeline import calibrate
 
@@ -29,6 +31,14 @@ def _settings(dataset: Dataset, sigma_factors) -> list[tuple[str, float]]:
         half = dataset.prior_settings.get(half_key, term.prior_defaults[half_key])
         out += [(sigma_key, f * sigma, half) for f in sigma_factors]
     return out
+
+
+def _numbers(values, what: str) -> list[float]:
+    if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
+        raise DataError(f"sensitivity: {what} must be a sequence of numbers, got {values!r}")
+    if not all(isinstance(v, int | float | np.number) and not isinstance(v, bool) for v in values):
+        raise DataError(f"sensitivity: {what} must be numbers, got {list(values)!r}")
+    return [float(v) for v in values]
 
 
 def sensitivity(
@@ -54,10 +64,11 @@ def sensitivity(
         from bayesarm.datasets import paper_dataset
 
         dataset = paper_dataset()
+    expect(dataset, Dataset, "sensitivity: dataset", "bayesarm.load_dataset(path)")
+    rhos, sigma_factors = _numbers(rhos, "rhos"), _numbers(sigma_factors, "sigma_factors")
     for f in sigma_factors:
-        if not (isinstance(f, int | float) and f > 0):
-            raise DataError(f"sensitivity: sigma factors must be positive numbers, got {f!r}")
-    settings = [("rho", float(r), None) for r in rhos] + _settings(dataset, sigma_factors)
+        positive(f, "sensitivity: each of sigma_factors")
+    settings = [("rho", r, None) for r in rhos] + _settings(dataset, sigma_factors)
     rows, mle = [], None
     for vary, value, half in settings:
         if half is not None and not value > half:

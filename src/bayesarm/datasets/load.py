@@ -41,6 +41,7 @@ and sigma_points_halfrange_mm (noise of one coordinate): each kind's prior setti
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -263,6 +264,11 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     """
     if path is None:
         path = PAPER_DATASET
+    elif not isinstance(path, str | os.PathLike):
+        raise DataError(
+            f"load_dataset: expected a folder (a str or Path) or a bundled name "
+            f"({', '.join(BUNDLED)}), got {type(path).__name__}"
+        )
     elif str(path) in BUNDLED and not Path(path).exists():
         path = BUNDLED[str(path)]
     path = Path(path)

@@ -12,13 +12,14 @@ offset field), so that the file's joint values mean the same readings as the dat
 from __future__ import annotations
 
 import logging
+import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, expect
 from bayesarm.urdf import UrdfArm
 
 __all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
@@ -111,6 +112,11 @@ def read_urdf_arm(
         Missing file or links, a tip not below the base, floating/planar or mimic joints in the
         chain, zero or non-finite axes and origins, no movable joint.
     """
+    expect(path, (str, os.PathLike), "read_urdf_arm: path", "a .urdf file")
+    expect(base_link, str, "read_urdf_arm: base_link", "a link name")
+    expect(tip_link, str, "read_urdf_arm: tip_link", "a link name")
+    if isinstance(free, str) or not isinstance(free, list | tuple):
+        raise DataError(f"read_urdf_arm: free must be a list of parameter names, got {free!r}")
     path = Path(path)
     robot = _load(path)
     chain = _chain(robot, path, base_link, tip_link)
@@ -194,6 +200,7 @@ def calibrated_urdf(arm: UrdfArm, source=None) -> bytes:
     folded in (module docstring). The tool point is not part of a URDF (see the sidecar)."""
     from lxml import etree
 
+    expect(arm, UrdfArm, "calibrated_urdf: arm", "a URDF arm, e.g. Calibration.calibrated_arm")
     path = Path(source or arm.source)
     robot = _load(path)
     chain = _chain(robot, path, arm.base_link, arm.tip_link)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import os
 from pathlib import Path
 
 import jax
@@ -141,6 +142,13 @@ def load_problem(spec: str, error_model: str | None = None) -> Problem:
     of a dataset folder, under ``error_model`` (None: the dataset's)."""
     from bayesarm.datasets import BUNDLED, load_dataset
 
+    if isinstance(spec, os.PathLike):
+        spec = os.fspath(spec)
+    if not isinstance(spec, str):
+        raise DataError(
+            f"load_problem: expected {', '.join(BUNDLED)} or a dataset folder, got "
+            f"{type(spec).__name__}"
+        )
     if spec in BUNDLED and not Path(spec).exists():
         dataset, name = load_dataset(BUNDLED[spec]), spec
     elif not Path(spec).exists():
