@@ -146,7 +146,7 @@ def test_bad_arguments(cal_gaussian, paper):
     model = model_for(paper)
     with pytest.raises(DataError, match="confidence level must lie in"):
         k_for_level(1.5)
-    with pytest.raises(DataError, match="positive number of sds"):
+    with pytest.raises(DataError, match=r"k \(the bounds. number of sds\) must be a positive"):
         predict(model, cal_gaussian.fsbm, data, k=-1)
     with pytest.raises(DataError, match="readings have 3 joints, the arm 6"):
         predict(length_model(six_joint_arm()), cal_gaussian.fsbm, data)

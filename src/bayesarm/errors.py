@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 __all__ = [
+    "FAR_M",
     "BayesarmError",
     "DataError",
     "NumericalError",
@@ -23,6 +24,11 @@ __all__ = [
     "positive",
     "require_x64",
 ]
+
+
+#: No length on or measured by an arm is this large (m): a unit or typing mistake, and squares of
+#: such numbers overflow. Coordinates, link lengths and tools beyond it are refused.
+FAR_M = 1e6
 
 
 class BayesarmError(Exception):

@@ -75,11 +75,19 @@ def scale_ratios(dataset) -> dict[str, float]:
     return out
 
 
+def _rms(values: np.ndarray) -> float:
+    """Root mean square, without overflow for absurd values (1e200 m stays finite here)."""
+    top = float(np.max(np.abs(values), initial=0.0))
+    if not top > 0 or not np.isfinite(top):
+        return top
+    return top * float(np.sqrt(np.mean(np.square(values / top))))
+
+
 def _ratio(measured: np.ndarray, predicted: np.ndarray) -> float:
-    scale = np.sqrt(np.mean(predicted**2))
+    scale = _rms(predicted)
     if not scale > 1e-9:
         return float("nan")
-    return float(np.sqrt(np.mean(measured**2)) / scale)
+    return _rms(measured) / scale
 
 
 def _scale_sentence(kind: str, ratio: float) -> str:
@@ -94,7 +102,7 @@ def check_scale(dataset, ratios: dict[str, float] | None = None) -> None:
     """Refuse a kind of measurement whose size is beyond :data:`SCALE_REFUSE` of the arm's."""
     ratios = scale_ratios(dataset) if ratios is None else ratios
     for kind, ratio in ratios.items():
-        if np.isfinite(ratio) and not 1 / SCALE_REFUSE < ratio < SCALE_REFUSE:
+        if not np.isnan(ratio) and not 1 / SCALE_REFUSE < ratio < SCALE_REFUSE:
             raise DataError(f"{dataset.source}: {_scale_sentence(kind, ratio)}")
 
 

@@ -13,7 +13,7 @@ from bayesarm.arm import JOINT_TYPES, SerialArm
 from bayesarm.dataset import Dataset
 from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, number, unit
 from bayesarm.datasets.urdf import read_urdf_arm
-from bayesarm.errors import DataError
+from bayesarm.errors import FAR_M, DataError
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 from bayesarm.urdf import UrdfArm
 
@@ -48,7 +48,15 @@ def _tool(spec: dict, to_m: float, where: str) -> np.ndarray:
     tool = spec.get("tool", [0.0, 0.0, 0.0])
     if not isinstance(tool, list) or len(tool) != 3:
         raise DataError(f"{where}: [arm] tool must be a list of 3 numbers [x, y, z]")
-    return np.array([number(t, f"{where}: [arm] tool") for t in tool]) * to_m
+    return np.array([_length(t, to_m, f"{where}: [arm] tool") for t in tool])
+
+
+def _length(value, to_m: float, where: str) -> float:
+    """A length of the arm's description, in m, refused beyond FAR_M."""
+    metres = number(value, where) * to_m
+    if abs(metres) > FAR_M:
+        raise DataError(f"{where}: {value!r} is beyond {FAR_M:.0e} m: check the unit and number")
+    return metres
 
 
 def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:
@@ -128,8 +136,11 @@ def _load_table_arm(spec: dict, where: str, free) -> Arm:
                 f"{', '.join(_REQUIRED_FIELDS)} (beta may be left out: 0)"
             )
         for col, field in enumerate(FIELDS):
-            scale = to_m if field in ("a", "d") else to_rad
-            table[i, col] = number(joint.get(field, 0.0), f"{at}.{field}") * scale
+            value = joint.get(field, 0.0)
+            if field in ("a", "d"):
+                table[i, col] = _length(value, to_m, f"{at}.{field}")
+            else:
+                table[i, col] = number(value, f"{at}.{field}") * to_rad
     types = spec.get("joint_types", ["revolute"] * len(joints))
     if not isinstance(types, list) or len(types) != len(joints):
         raise DataError(
