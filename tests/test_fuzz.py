@@ -27,6 +27,8 @@ from bayesarm.cli import main
 from bayesarm.datasets import BUNDLED
 
 NAMES = ("paper", "six-dof-tracker", "six-dof-mixed", "ur5e-tracker")
+
+
 def _settings(max_examples: int):
     return settings(
         max_examples=max_examples,

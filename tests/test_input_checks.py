@@ -140,3 +140,81 @@ def test_csv_reader_encodings(tmp_path):
     path.write_bytes(b"id,x\n1,2.5\n2,3\xb05\n")  # Latin-1 degree sign
     with pytest.raises(DataError, match=r"t.csv: not UTF-8 text \(byte 14: b'\\xb05\\n'\)"):
         csv_text.read_csv(path, ["id", "x"], {"id"})
+
+
+def test_absurd_sizes_are_refused_before_they_overflow(tmp_path):
+    folder = _edit(tmp_path, "paper", "artifact.csv", "1,40.609,", "1,1e200,")
+    with pytest.raises(DataError, match=r"hole coordinates: 1e\+197 m .* is beyond 1e\+06 m"):
+        load_dataset(folder)
+    shutil.rmtree(folder)
+    folder = _edit(tmp_path, "paper", "dataset.toml", "a = 0.295,", "a = 1e300,")
+    with pytest.raises(DataError, match=r"joints\[1\]\.a: 1e\+300 is beyond 1e\+06 m"):
+        load_dataset(folder)
+    shutil.rmtree(folder)
+    folder = _edit(tmp_path, "paper", "dataset.toml", "length_sd_mm = 1.0", "length_sd_mm = 1e300")
+    with pytest.raises(DataError, match=r"prior sds up to 1e\+297 \(m, rad\) are too large"):
+        load_dataset(folder)
+
+
+def _api_calls():
+    """``(call, message)``: public functions given an argument of the wrong type or range."""
+    import jax
+
+    import bayesarm as ba
+    from bayesarm.validation import load_problem
+
+    ds = ba.paper_dataset()
+    model, data = ba.model_for(ds), ds.measurements("calibration")
+    prior = ba.prior_for(ds)
+    post = prior.to_posterior()
+    key = jax.random.PRNGKey(0)
+    return [
+        (lambda: ba.model_for("paper"), r"model_for: dataset: expected a Dataset"),
+        (lambda: ba.prior_for(ds.angles), r"prior_for: dataset: expected a Dataset"),
+        (lambda: ba.identifiability("paper"), r"identifiability: dataset: expected a Dataset"),
+        (lambda: ba.fit_mle("model", data), r"fit_mle: model: expected a Model"),
+        (lambda: ba.fit_regression(None, data), r"fit_regression: model: expected a Model"),
+        (lambda: ba.fit_fsbm(model, data, prior, mle=5), r"fit_fsbm: mle: expected a Posterior"),
+        (lambda: ba.fit_laplace_map(1, data, prior, init=post), r"fit_laplace_map: model"),
+        (lambda: ba.fit_nuts(5, model, data, prior, fsbm=post), r"fit_nuts: rng_key must be"),
+        (
+            lambda: ba.fit_nuts(key, model, data, prior, fsbm=post, num_chains=True),
+            r"NUTS: num_chains must be an integer >= 1, got True",
+        ),
+        (
+            lambda: ba.compare(ds, num_samples="1000"),
+            r"NUTS: num_samples must be an integer >= 1, got '1000'",
+        ),
+        (lambda: ba.calibrate(ds, k=True), r"k \(the bounds' number of sds\) must be a positive"),
+        (lambda: ba.calibrate(ds, k=-1), r"k \(the bounds' number of sds\) must be a positive"),
+        (lambda: ba.predict(model, post, data, k=0), r"must be a positive number, got 0"),
+        (lambda: post.marginal("a2"), r"marginal takes a list of parameter names, got 'a2'"),
+        (lambda: post.marginal(["a9"]), r"has no parameter\(s\) \['a9'\]"),
+        (lambda: post.value("a9"), r"has no parameter 'a9'"),
+        (lambda: ba.mcmc_diagnostics(post), r"has no draws"),
+        (lambda: ba.mcmc_diagnostics({}), r"mcmc_diagnostics: posterior: expected a Posterior"),
+        (lambda: ba.gaussian_metrics(post, "x"), r"gaussian_metrics: reference: expected"),
+        (lambda: ba.to_inference_data(None), r"to_inference_data: posterior: expected"),
+        (lambda: ba.load_draws(5), r"load_draws: path: expected a str or PathLike"),
+        (lambda: ba.load_dataset(5), r"load_dataset: expected a folder"),
+        (lambda: load_problem(["paper"]), r"load_problem: expected paper"),
+        (lambda: ba.predicted_lengths([0.0] * 3, ds.arm, data["lengths"]), r"shape \(8,\)"),
+        (lambda: ba.predicted_lengths([0.0] * 8, "arm", data["lengths"]), r"arm: expected a"),
+        (lambda: ba.length_residuals([0.0] * 8, ds.arm, ds.angles), r"data: expected a Length"),
+        (lambda: ba.probe_positions("table", ds.angles), r"probe_positions: table: expected"),
+        (lambda: ba.forward_kinematics(ds.arm.nominal, ds.angles[:, :2]), r"readings \(\.\.\., n\)"),
+        (lambda: ba.sensitivity(ds, rhos=0.2), r"rhos must be a sequence of numbers, got 0.2"),
+        (lambda: ba.block_correlation("abc", 0.1), r"blocks must be one label per parameter"),
+        (lambda: ba.block_correlation(["a"], True), r"rho must lie in \(-1, 1\), got True"),
+        (lambda: ba.Arm(nominal=ds.arm.nominal, free=5), r"free must be a list of parameter"),
+        (lambda: ba.calibrated_urdf(ds.arm), r"calibrated_urdf: arm: expected a UrdfArm"),
+        (lambda: ba.compare_models(ds, "iid"), r"error_models must be a list of names"),
+    ]
+
+
+def test_the_api_refuses_wrong_arguments_with_data_errors():
+    """Issue 15 class 8: a DataError naming the function and argument, never an AttributeError,
+    TypeError or KeyError from inside."""
+    for call, message in _api_calls():
+        with pytest.raises(DataError, match=message):
+            call()

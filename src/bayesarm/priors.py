@@ -231,7 +231,13 @@ def make_prior(model: Model, **settings) -> Prior:
     labels = np.array([f"#{n}" for n in layout.names], dtype=object)
     labels[layout.slice("deviation")] = np.where(is_length, "length", "angle")
     corr = block_correlation(labels, values["rho"])
-    return Prior(names=layout.names, mean=mean, cov=corr * np.outer(sd, sd), layout=layout)
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = corr * np.outer(sd, sd)
+    if not np.all(np.isfinite(cov)):
+        raise DataError(
+            f"prior sds up to {sd.max():.3g} (m, rad) are too large: their squares overflow"
+        )
+    return Prior(names=layout.names, mean=mean, cov=cov, layout=layout)
 
 
 def prior_for(dataset, model: Model | None = None, **overrides) -> Prior:
