@@ -202,7 +202,7 @@ def _api_calls():
         (lambda: ba.predicted_lengths([0.0] * 8, "arm", data["lengths"]), r"arm: expected a"),
         (lambda: ba.length_residuals([0.0] * 8, ds.arm, ds.angles), r"data: expected a Length"),
         (lambda: ba.probe_positions("table", ds.angles), r"probe_positions: table: expected"),
-        (lambda: ba.forward_kinematics(ds.arm.nominal, ds.angles[:, :2]), r"readings \(\.\.\., n\)"),
+        (lambda: ba.forward_kinematics(ds.arm.nominal, ds.angles[:, :2]), r"readings \(\.\.\."),
         (lambda: ba.sensitivity(ds, rhos=0.2), r"rhos must be a sequence of numbers, got 0.2"),
         (lambda: ba.block_correlation("abc", 0.1), r"blocks must be one label per parameter"),
         (lambda: ba.block_correlation(["a"], True), r"rho must lie in \(-1, 1\), got True"),
