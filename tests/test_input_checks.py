@@ -218,3 +218,14 @@ def test_the_api_refuses_wrong_arguments_with_data_errors():
     for call, message in _api_calls():
         with pytest.raises(DataError, match=message):
             call()
+
+
+def test_identical_points_are_refused_naming_the_file(tmp_path):
+    folder = tmp_path / "ds"
+    shutil.copytree(BUNDLED["six-dof-tracker"], folder)
+    lines = (folder / "points.csv").read_text().splitlines()
+    first = lines[1].split(",", 1)[1]
+    body = [f"{line.split(',', 1)[0]},{first}" for line in lines[1:]]
+    (folder / "points.csv").write_text("\n".join([lines[0], *body]) + "\n")
+    with pytest.raises(DataError, match=r"dataset.toml: the points' probe positions lie on one"):
+        load_dataset(folder)

@@ -99,7 +99,16 @@ def _scale_sentence(kind: str, ratio: float) -> str:
 
 
 def check_scale(dataset, ratios: dict[str, float] | None = None) -> None:
-    """Refuse a kind of measurement whose size is beyond :data:`SCALE_REFUSE` of the arm's."""
+    """Refuse a kind of measurement whose size is beyond :data:`SCALE_REFUSE` of the arm's, and
+    points whose probe positions (by the nominal arm) lie on one line: nothing then places the
+    instrument (identical readings, or only the last joint turned)."""
+    if dataset.has_points:
+        p, _ = _positions(dataset.arm, np.asarray(dataset.measured_points.angles))
+        if np.linalg.matrix_rank(p - p.mean(axis=0), tol=1e-9) < 2:
+            raise DataError(
+                f"{dataset.source}: the points' probe positions lie on one line (identical "
+                "readings?): at least 3 non-collinear positions are needed to place the instrument"
+            )
     ratios = scale_ratios(dataset) if ratios is None else ratios
     for kind, ratio in ratios.items():
         if not np.isnan(ratio) and not 1 / SCALE_REFUSE < ratio < SCALE_REFUSE:
