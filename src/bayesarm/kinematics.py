@@ -267,12 +267,10 @@ def _link_rotation_translation(table, angles, convention="generalized-dh", prism
 
 
 def _checked(table, angles, what: str):
-    """Concrete (not traced) arguments of the public FK functions checked: a (n, 5) table and
-    (..., n) readings, float64; traced ones pass as they are."""
+    """A public FK function's concrete arguments as float64, (n, 5) and (..., n); traced pass."""
     if isinstance(table, jax.core.Tracer) or isinstance(angles, jax.core.Tracer):
         return table, angles
-    table = as_float64(table, f"{what}: table")
-    angles = as_float64(angles, f"{what}: angles")
+    table, angles = as_float64(table, f"{what}: table"), as_float64(angles, f"{what}: angles")
     if table.ndim != 2 or table.shape[1] != len(FIELDS) or angles.shape[-1:] != table.shape[:1]:
         raise DataError(
             f"{what}: expected a joint table (n, {len(FIELDS)}) ({', '.join(FIELDS)}) and "
