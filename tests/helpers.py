@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytransform3d.rotations as pr
 import pytransform3d.transformations as pt
 
 from bayesarm import Arm, LengthTerm, Model, PointTerm
-from bayesarm.datasets import PAPER_DATASET
+from bayesarm.datasets import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.simulate import six_dof_arm
 
 #: The short NUTS run every quick test uses (one compiled sampler per model, shared by the tests,
@@ -107,6 +108,17 @@ def copy_paper_dataset(dest: Path) -> Path:
     for name in ("dataset.toml", "artifact.csv", "readings.csv"):
         (dest / name).write_text((PAPER_DATASET / name).read_text())
     return dest
+
+
+def edited_dataset(tmp_path: Path, name: str, file: str, old: str, new: str) -> Path:
+    """A copy of bundled dataset ``name`` in tmp_path/ds with the first ``old`` in ``file``
+    replaced by ``new`` (which must be there: a corruption that changes nothing tests nothing)."""
+    folder = tmp_path / "ds"
+    shutil.copytree(BUNDLED[name], folder)
+    text = (folder / file).read_text()
+    assert old in text, old
+    (folder / file).write_text(text.replace(old, new, 1))
+    return folder
 
 
 def all_pairs(n: int):

@@ -215,14 +215,16 @@ def test_init_writes_a_working_template_and_refuses_to_overwrite(tmp_path, capsy
 
 def test_results_far_from_the_prior_are_warned(tmp_path, capsys):
     """A joint's a written 0 (a2 then moves ~0.3 m, hundreds of prior sds; leaving it out is
-    refused at load) and a noise prior 30x too small are flagged in report.json and on stderr; the paper's
-    own results (gamma2 ~10 prior sds out, lambda 5) are not."""
+    refused at load) and a noise prior 30x too small are flagged in report.json and on stderr;
+    the paper's own results (gamma2 ~10 prior sds out, lambda 5) are not."""
     from bayesarm import calibrate, paper_dataset
 
     assert calibrate(paper_dataset()).warnings == ()
     folder = copy_paper_dataset(tmp_path / "ds")
     toml = (folder / "dataset.toml").read_text()
-    toml = toml.replace("a = 0.295, ", "a = 0.0, ", 1).replace("sigma_mm = 4.0", "sigma_mm = 0.05", 1)
+    toml = toml.replace("a = 0.295, ", "a = 0.0, ", 1).replace(
+        "sigma_mm = 4.0", "sigma_mm = 0.05", 1
+    )
     toml = toml.replace("sigma_halfrange_mm = 1.5", "sigma_halfrange_mm = 0.02", 1)
     (folder / "dataset.toml").write_text(toml)
     assert main(["calibrate", str(folder), "--out", str(tmp_path / "out")]) == 0

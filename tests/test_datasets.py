@@ -5,7 +5,7 @@ import pytest
 
 from bayesarm import DataError, Dataset, LengthData, load_dataset
 
-from helpers import copy_paper_dataset
+from helpers import copy_paper_dataset, edited_dataset
 
 
 def test_paper_dataset_matches_the_paper(paper):
@@ -29,11 +29,7 @@ def test_paper_dataset_matches_the_paper(paper):
 
 
 def _corrupt(tmp_path, file, old, new):
-    folder = copy_paper_dataset(tmp_path / "ds")
-    text = (folder / file).read_text()
-    assert old in text, old
-    (folder / file).write_text(text.replace(old, new, 1))
-    return folder
+    return edited_dataset(tmp_path, "paper", file, old, new)
 
 
 @pytest.mark.parametrize(

@@ -11,15 +11,7 @@ from bayesarm.datasets import BUNDLED
 from bayesarm.datasets import text as csv_text
 from bayesarm.plausibility import SCALE_WARN, scale_ratios
 
-
-def _edit(tmp_path, name, file, old, new):
-    folder = tmp_path / "ds"
-    shutil.copytree(BUNDLED[name], folder)
-    body = (folder / file).read_text()
-    assert old in body, old
-    (folder / file).write_text(body.replace(old, new, 1))
-    return folder
-
+from helpers import edited_dataset
 
 PAPER_FREE = 'free = ["a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", "beta2"]'
 
@@ -79,7 +71,7 @@ PAPER_FREE = 'free = ["a2", "a3", "d3", "alpha1", "alpha2", "gamma2", "gamma3", 
     ],
 )
 def test_bad_fields_name_the_file_and_key(tmp_path, name, old, new, message):
-    folder = _edit(tmp_path, name, "dataset.toml", old, new)
+    folder = edited_dataset(tmp_path, name, "dataset.toml", old, new)
     with pytest.raises(DataError, match=message) as err:
         load_dataset(folder)
     assert "\n" not in str(err.value)
@@ -93,7 +85,7 @@ def test_bundled_data_are_at_the_arms_scale():
 
 def test_a_wrong_nominal_link_is_warned(tmp_path):
     # a3 = 0.305 m written as 0.505: lengths still possible, but 1/SCALE_WARN off the arm's.
-    folder = _edit(tmp_path, "paper", "dataset.toml", "a = 0.305,", "a = 0.505,")
+    folder = edited_dataset(tmp_path, "paper", "dataset.toml", "a = 0.305,", "a = 0.505,")
     notes = load_dataset(folder).plausibility()
     assert len(notes) == 1 and "the artifact's lengths are 0.77" in notes[0], notes
     assert scale_ratios(load_dataset(folder))["lengths"] < 1 / SCALE_WARN
@@ -115,21 +107,24 @@ def test_csv_reader_columns_rows_and_blank_lines(tmp_path, monkeypatch):
     np.testing.assert_array_equal(table["x"], 0.5 * np.arange(1, 8))
     assert table.rows.tolist() == [2, 3, 5, 7, 8, 9, 10]  # the header is row 1
     assert table.at(3, "x") == f"{path}, row 7, column x"
-    rows[7] = "7,1_0,abc"  # Python's float takes 1_0; abc is the first bad cell (row 9)
-    _write_csv(path, "id,x,y", rows)
-    with pytest.raises(DataError, match=r"t.csv, row 9, column y: 'abc' is not a number"):
-        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
-    rows[7] = "99999999999999999999,1,2"
-    _write_csv(path, "id,x,y", rows)
-    with pytest.raises(DataError, match=r"row 9, column id: 99999999999999999999 is too large"):
-        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
-    rows[7] = "7.0,1,2"
-    _write_csv(path, "id,x,y", rows)
-    with pytest.raises(DataError, match=r"row 9, column id: '7.0' is not an integer"):
-        csv_text.read_csv(path, ["id", "x", "y"], {"id"})
-    rows[7] = "7,1e400,2"
-    _write_csv(path, "id,x,y", rows)
-    with pytest.raises(DataError, match=r"row 9, column x: 1e400 is not finite"):
+
+
+@pytest.mark.parametrize(
+    ("row", "message"),
+    [
+        # Python's float takes 1_0 (numpy's parser does not: the cell-by-cell path), abc is bad
+        ("7,1_0,abc", r"t.csv, row 9, column y: 'abc' is not a number"),
+        ("99999999999999999999,1,2", r"row 9, column id: 99999999999999999999 is too large"),
+        ("7.0,1,2", r"row 9, column id: '7.0' is not an integer"),
+        ("7,1e400,2", r"row 9, column x: 1e400 is not finite"),
+    ],
+)
+def test_csv_reader_names_the_first_bad_cell(tmp_path, monkeypatch, row, message):
+    monkeypatch.setattr(csv_text, "_CHUNK", 3)  # the bad cell in a later chunk than the first
+    rows = [f"{i},{i * 0.5},1e-3" for i in range(1, 9)]
+    rows[7] = row  # file row 9
+    path = _write_csv(tmp_path / "t.csv", "id,x,y", rows)
+    with pytest.raises(DataError, match=message):
         csv_text.read_csv(path, ["id", "x", "y"], {"id"})
 
 
@@ -143,15 +138,17 @@ def test_csv_reader_encodings(tmp_path):
 
 
 def test_absurd_sizes_are_refused_before_they_overflow(tmp_path):
-    folder = _edit(tmp_path, "paper", "artifact.csv", "1,40.609,", "1,1e200,")
+    folder = edited_dataset(tmp_path, "paper", "artifact.csv", "1,40.609,", "1,1e200,")
     with pytest.raises(DataError, match=r"hole coordinates: 1e\+197 m .* is beyond 1e\+06 m"):
         load_dataset(folder)
     shutil.rmtree(folder)
-    folder = _edit(tmp_path, "paper", "dataset.toml", "a = 0.295,", "a = 1e300,")
-    with pytest.raises(DataError, match=r"joints\[1\]\.a: 1e\+300 is beyond 1e\+06 m"):
+    folder = edited_dataset(tmp_path, "paper", "dataset.toml", "a = 0.295,", "a = 1e300,")
+    with pytest.raises(DataError, match=r"joints\[1\]\.a: 1e\+300 m is beyond 1e\+06 m"):
         load_dataset(folder)
     shutil.rmtree(folder)
-    folder = _edit(tmp_path, "paper", "dataset.toml", "length_sd_mm = 1.0", "length_sd_mm = 1e300")
+    folder = edited_dataset(
+        tmp_path, "paper", "dataset.toml", "length_sd_mm = 1.0", "length_sd_mm = 1e300"
+    )
     with pytest.raises(DataError, match=r"prior sds up to 1e\+297 \(m, rad\) are too large"):
         load_dataset(folder)
 

@@ -27,7 +27,7 @@ from bayesarm.points import BASE_NAMES, predicted_points
 from bayesarm.sensitivity import sensitivity
 from bayesarm.validation import load_problem
 
-from helpers import assert_regenerated, point_model
+from helpers import assert_regenerated, edited_dataset, point_model
 
 TRACKER = BUNDLED["six-dof-tracker"]
 NOISE_M = 20e-6  # of the bundled tracker dataset, per coordinate
@@ -184,12 +184,7 @@ def test_validation_of_a_point_design_centres_the_base_prior(tmp_path):
 
 
 def _edit(tmp_path, file, old, new):
-    folder = tmp_path / "ds"
-    shutil.copytree(TRACKER, folder)
-    text = (folder / file).read_text()
-    assert old in text, old
-    (folder / file).write_text(text.replace(old, new, 1))
-    return folder
+    return edited_dataset(tmp_path, "six-dof-tracker", file, old, new)
 
 
 FIRST = "1,2233.416420304004,"

@@ -358,7 +358,7 @@ def test_ctrl_c_of_a_dask_run_is_one_line(tmp_path):
     assert err.count("\n") == 1 and "rerun the same command to resume" in err, err
     assert "Traceback" not in err and not (out / "validation.json").exists()
     assert len(list((out / "tasks").glob("nuts-*.npz"))) >= 2
-    assert not list(tmp_path.glob(".*tmp*")) and not list((out / "tasks").glob(".*.tmp"))
+    assert not list(tmp_path.glob(".run.*")) and not list((out / "tasks").glob(".nuts-*.tmp"))
 
 
 def test_user_dataset_is_a_problem(tmp_path):

@@ -22,7 +22,7 @@ import numpy as np
 
 from bayesarm.arm import SerialArm
 from bayesarm.data import LengthData, PointData
-from bayesarm.errors import FAR_M, DataError, as_float64
+from bayesarm.errors import DataError, as_float64, check_size
 
 __all__ = ["SPLITS", "Dataset"]
 
@@ -33,16 +33,6 @@ _ALL = (*SPLITS, "all")
 def _check_split(split: str) -> None:
     if split not in _ALL:
         raise DataError(f"unknown split {split!r}: expected one of {_ALL}")
-
-
-def _check_size(xyz: np.ndarray, what: str) -> None:
-    far = np.abs(xyz) > FAR_M
-    if far.any():
-        i = np.argwhere(far)[0]
-        raise DataError(
-            f"{what}: {xyz[tuple(i)]:.6g} m (row {i[0] + 1} of the data) is beyond "
-            f"{FAR_M:.0e} m: check the unit and the number"
-        )
 
 
 def _pair_rows(pose_config: np.ndarray, pose_hole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +147,7 @@ class Dataset:
             raise DataError(f"{where}: the artifact needs at least two holes, got {holes.shape[0]}")
         if hole_ids.shape != (holes.shape[0],) or len(np.unique(hole_ids)) != hole_ids.size:
             raise DataError(f"{where}: hole numbers must be unique, one per hole")
-        _check_size(holes, f"{where}: hole coordinates")
+        check_size(holes, f"{where}: hole coordinates")
         ia, ib = np.triu_indices(holes.shape[0], k=1)
         close = np.linalg.norm(holes[ia] - holes[ib], axis=-1) < 1e-6
         if np.any(close):
@@ -216,7 +206,7 @@ class Dataset:
 
     def _check_points(self):
         where, points = self.source, self.measured_points
-        _check_size(np.asarray(points.xyz), f"{where}: measured points")
+        check_size(points.xyz, f"{where}: measured points")
         if points.angles.shape[-1] != self.arm.num_joints:
             raise DataError(
                 f"{where}: point readings have {points.angles.shape[-1]} joints, the arm "

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.errors import DataError, NumericalError
+from bayesarm.errors import DataError, NumericalError, count
 from bayesarm.model import Model
 from bayesarm.posterior import Posterior
 
@@ -294,8 +294,7 @@ class Pool:
         if criterion not in CRITERIA:
             raise DataError(f"unknown design criterion {criterion!r}: expected one of {CRITERIA}")
         n = len(self.ids)
-        if isinstance(num_select, bool) or not isinstance(num_select, int | np.integer):
-            raise DataError(f"the number to select must be an integer, got {num_select!r}")
+        count(num_select, "the number to select", 1)
         if not 1 <= num_select <= n:
             raise DataError(f"cannot select {num_select} of a pool of {n} candidates (1..{n})")
         if criterion in ("i", "g") and not len(self.region):

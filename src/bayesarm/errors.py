@@ -20,6 +20,8 @@ __all__ = [
     "NumericalError",
     "as_float64",
     "check_seed",
+    "check_size",
+    "count",
     "expect",
     "positive",
     "require_x64",
@@ -77,9 +79,34 @@ def as_float64(value, name: str) -> np.ndarray:
 
 def check_seed(seed) -> int:
     """A random seed as an int in [0, 2^31) (what a JAX PRNG key takes), else a DataError."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**31:
+    if not _is_int(seed) or not 0 <= seed < 2**31:
         raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
     return int(seed)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def count(value, what: str, least: int = 0) -> int:
+    """An integer (not a boolean) ``>= least``, else a DataError naming ``what``."""
+    if not _is_int(value) or value < least:
+        raise DataError(f"{what} must be an integer >= {least}, got {value!r}")
+    return int(value)
+
+
+def check_size(values, what: str) -> np.ndarray:
+    """Lengths or coordinates (m) within :data:`FAR_M`, else a DataError naming ``what`` and the
+    first value beyond (with its row, for a table)."""
+    values = np.asarray(values, dtype=np.float64)
+    far = np.abs(values) > FAR_M
+    if far.any():
+        i = tuple(np.argwhere(far)[0])
+        row = f" (row {i[0] + 1} of the data)" if values.ndim > 1 else ""
+        raise DataError(
+            f"{what}: {values[i]:.6g} m{row} is beyond {FAR_M:.0e} m: check the unit and the number"
+        )
+    return values
 
 
 def expect(value, kind, what: str, hint: str = ""):

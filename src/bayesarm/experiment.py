@@ -21,7 +21,7 @@ import numpy as np
 from bayesarm.data import PointData
 from bayesarm.dataset import Dataset
 from bayesarm.design import Design, Pool
-from bayesarm.errors import DataError, NumericalError
+from bayesarm.errors import DataError, NumericalError, count
 from bayesarm.model import Model, model_for
 from bayesarm.posterior import Posterior
 from bayesarm.priors import Prior, prior_for
@@ -89,8 +89,7 @@ def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -
             "design: sampled candidates are probe positions, for a points-only dataset; for "
             "artifact lengths give --candidates (a dataset folder of planned configurations)"
         )
-    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-        raise DataError(f"design: the number of sampled candidates must be >= 1, got {num!r}")
+    count(num, "design: the number of sampled candidates", 1)
     q = np.asarray(dataset.point_data("all").angles)
     lo, hi = q.min(axis=0), q.max(axis=0)
     limits = dataset.arm.reading_limits()
@@ -142,8 +141,7 @@ def plan_experiment(
             f"design: the candidates ({candidates.source}) are for another arm than the "
             f"dataset's ({dataset.source}); give the same [arm]"
         )
-    if isinstance(num_random, bool) or not isinstance(num_random, int) or num_random < 0:
-        raise DataError(f"design: num_random must be a non-negative integer, got {num_random!r}")
+    count(num_random, "design: num_random", 0)
     if start == "prior":
         belief = prior.to_posterior()
     else:

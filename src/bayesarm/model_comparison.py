@@ -31,7 +31,7 @@ from bayesarm import _arviz
 from bayesarm.dataset import Dataset
 from bayesarm.diagnostics import mcmc_diagnostics
 from bayesarm.draws import pointwise_log_likelihood_fn
-from bayesarm.errors import DataError, NumericalError, check_seed
+from bayesarm.errors import DataError, NumericalError, check_seed, expect
 from bayesarm.laplace import fit_laplace_map
 from bayesarm.model import ERROR_MODELS, Model, compiled, model_for
 from bayesarm.nuts import fit_nuts
@@ -111,8 +111,7 @@ def compare_models(
     """Fit ``dataset`` under every error model in ``error_models`` and compare them (see the
     module's description). Raises DataError for an unknown or inapplicable model name, or fewer
     than two models."""
-    if not isinstance(dataset, Dataset):
-        raise DataError(f"compare_models takes a bayesarm Dataset, got {type(dataset).__name__}")
+    expect(dataset, Dataset, "compare_models: dataset", "bayesarm.load_dataset(path)")
     from bayesarm.nuts import check_nuts_options
 
     check_nuts_options(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)

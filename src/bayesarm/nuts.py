@@ -33,7 +33,7 @@ import numpyro.distributions as dist
 from jax import lax
 from numpyro.infer.hmc import hmc
 
-from bayesarm.errors import DataError, NumericalError, require_x64
+from bayesarm.errors import DataError, NumericalError, count, require_x64
 from bayesarm.fsbm import check_gaussian, check_prior
 from bayesarm.model import Model, check_model
 from bayesarm.posterior import Posterior
@@ -133,9 +133,7 @@ def check_nuts_options(**options) -> None:
     booleans), ``dense_mass`` (a boolean) and ``target_accept_prob`` in (0, 1)."""
     for name, value in options.items():
         if name in _COUNTS:
-            least = _COUNTS[name]
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
-                raise DataError(f"NUTS: {name} must be an integer >= {least}, got {value!r}")
+            count(value, f"NUTS: {name}", _COUNTS[name])
         elif name == "dense_mass":
             if not isinstance(value, bool | np.bool_):
                 raise DataError(f"NUTS: dense_mass must be True or False, got {value!r}")

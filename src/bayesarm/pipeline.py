@@ -16,7 +16,7 @@ import numpy as np
 
 from bayesarm.bounds import Prediction, predict
 from bayesarm.dataset import SPLITS, Dataset
-from bayesarm.errors import DataError, check_seed, positive
+from bayesarm.errors import DataError, check_seed, count, expect, positive
 from bayesarm.fsbm import check_prior, fit_fsbm
 from bayesarm.mle import fit_mle
 from bayesarm.model import Model, model_for
@@ -194,11 +194,7 @@ def calibrate(
         from bayesarm.datasets import paper_dataset
 
         dataset = paper_dataset()
-    if not isinstance(dataset, Dataset):
-        raise DataError(
-            f"calibrate takes a bayesarm Dataset (bayesarm.load_dataset(path)), got "
-            f"{type(dataset).__name__}"
-        )
+    expect(dataset, Dataset, "calibrate: dataset", "bayesarm.load_dataset(path)")
     positive(k, "k (the bounds' number of sds)")
     model = model_for(dataset, normalisation)
     data = model.check_data(dataset.measurements("calibration"), f"{dataset.source}: calibration")
@@ -310,12 +306,7 @@ def compare(
     check_nuts_options(
         num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples, dense_mass=dense_mass
     )
-    if (
-        isinstance(num_khat_draws, bool)
-        or not isinstance(num_khat_draws, int)
-        or num_khat_draws < 100
-    ):
-        raise DataError(f"num_khat_draws must be an integer >= 100, got {num_khat_draws!r}")
+    count(num_khat_draws, "num_khat_draws", 100)
     cal = calibrate(
         dataset, normalisation=normalisation, k=k, expansion=expansion, **prior_overrides
     )

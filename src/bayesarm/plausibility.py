@@ -54,8 +54,14 @@ def scale_ratios(dataset) -> dict[str, float]:
     same readings: the artifact lengths over the distances between the probe positions, and the
     measured points' spread about their mean over the probe positions'. NaN where the nominal
     arm predicts no size (all readings alike)."""
+    return _measure(dataset)[0]
+
+
+def _measure(dataset) -> tuple[dict[str, float], int | None]:
+    """:func:`scale_ratios`, and the rank of the points' nominal probe positions about their
+    mean (None without points): one forward-kinematics pass per kind."""
     arm = dataset.arm
-    out = {}
+    out, rank = {}, None
     if dataset.has_lengths:
         data = dataset.lengths("calibration")  # built already
         half = min(data.num_lengths, _SAMPLE // 2)
@@ -68,11 +74,12 @@ def scale_ratios(dataset) -> dict[str, float]:
         points = dataset.measured_points
         p, keep = _positions(arm, np.asarray(points.angles))
         xyz = np.asarray(points.xyz)[keep]
+        centred = p - p.mean(axis=0)
+        rank = int(np.linalg.matrix_rank(centred, tol=1e-9))
         out["points"] = _ratio(
-            np.linalg.norm(xyz - xyz.mean(axis=0), axis=-1),
-            np.linalg.norm(p - p.mean(axis=0), axis=-1),
+            np.linalg.norm(xyz - xyz.mean(axis=0), axis=-1), np.linalg.norm(centred, axis=-1)
         )
-    return out
+    return out, rank
 
 
 def _rms(values: np.ndarray) -> float:
@@ -98,18 +105,16 @@ def _scale_sentence(kind: str, ratio: float) -> str:
     )
 
 
-def check_scale(dataset, ratios: dict[str, float] | None = None) -> None:
+def check_scale(dataset) -> None:
     """Refuse a kind of measurement whose size is beyond :data:`SCALE_REFUSE` of the arm's, and
     points whose probe positions (by the nominal arm) lie on one line: nothing then places the
     instrument (identical readings, or only the last joint turned)."""
-    if dataset.has_points:
-        p, _ = _positions(dataset.arm, np.asarray(dataset.measured_points.angles))
-        if np.linalg.matrix_rank(p - p.mean(axis=0), tol=1e-9) < 2:
-            raise DataError(
-                f"{dataset.source}: the points' probe positions lie on one line (identical "
-                "readings?): at least 3 non-collinear positions are needed to place the instrument"
-            )
-    ratios = scale_ratios(dataset) if ratios is None else ratios
+    ratios, rank = _measure(dataset)
+    if rank is not None and rank < 2:
+        raise DataError(
+            f"{dataset.source}: the points' probe positions lie on one line (identical "
+            "readings?): at least 3 non-collinear positions are needed to place the instrument"
+        )
     for kind, ratio in ratios.items():
         if not np.isnan(ratio) and not 1 / SCALE_REFUSE < ratio < SCALE_REFUSE:
             raise DataError(f"{dataset.source}: {_scale_sentence(kind, ratio)}")

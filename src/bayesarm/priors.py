@@ -15,11 +15,10 @@ Blocks are uncorrelated with each other.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
-from bayesarm.errors import DataError, as_float64, expect
+from bayesarm.errors import DataError, as_float64, expect, positive
 from bayesarm.likelihood import lambda_prior
 from bayesarm.model import ERROR_MODELS, KINDS, Model, check_model, model_for
 from bayesarm.parameters import Layout
@@ -167,11 +166,7 @@ def unused_settings(model: Model, settings) -> list[str]:
 
 
 def _positive(label: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise DataError(f"prior {label} must be a positive number, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise DataError(f"prior {label} must be a positive number, got {value}")
-    return float(value)
+    return positive(value, f"prior {label}")
 
 
 def _any_group(arm) -> set:

@@ -13,7 +13,7 @@ from bayesarm.arm import JOINT_TYPES, SerialArm
 from bayesarm.dataset import Dataset
 from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, number, unit
 from bayesarm.datasets.urdf import read_urdf_arm
-from bayesarm.errors import FAR_M, DataError
+from bayesarm.errors import DataError, check_size
 from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
 from bayesarm.urdf import UrdfArm
 
@@ -53,10 +53,7 @@ def _tool(spec: dict, to_m: float, where: str) -> np.ndarray:
 
 def _length(value, to_m: float, where: str) -> float:
     """A length of the arm's description, in m, refused beyond FAR_M."""
-    metres = number(value, where) * to_m
-    if abs(metres) > FAR_M:
-        raise DataError(f"{where}: {value!r} is beyond {FAR_M:.0e} m: check the unit and number")
-    return metres
+    return float(check_size(number(value, where) * to_m, where))
 
 
 def _load_urdf_arm(spec: dict, folder: Path, where: str, free) -> UrdfArm:

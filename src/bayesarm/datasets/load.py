@@ -118,7 +118,7 @@ def _reading_columns(arm: SerialArm) -> tuple[list[str], dict]:
     return qcols, dict(zip(qcols, arm.joint_names, strict=True))
 
 
-def data_file(table: dict, section: str, default: str, folder: Path, where: str) -> Path:
+def _data_file(table: dict, section: str, default: str, folder: Path, where: str) -> Path:
     """The path of ``[section] file`` (``default`` when absent): a file name that exists."""
     name = table.get("file", default)
     if not isinstance(name, str) or not name.strip():
@@ -166,7 +166,7 @@ def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
 def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the artifact and its readings."""
     art = spec["artifact"]
-    art_path = data_file(art, "artifact", "artifact.csv", folder, where)
+    art_path = _data_file(art, "artifact", "artifact.csv", folder, where)
     to_m = unit(art, "unit", LENGTH_UNITS, "m", f"{where}: [artifact]")
     artifact = read_csv(art_path, ["hole", "x", "y", "z"], {"hole"})
     hole_ids = artifact["hole"]
@@ -178,7 +178,7 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
         raise DataError(f"{art_path}: the artifact needs at least two holes, got {len(hole_ids)}")
 
     rd = spec["readings"]
-    rd_path = data_file(rd, "readings", "readings.csv", folder, where)
+    rd_path = _data_file(rd, "readings", "readings.csv", folder, where)
     scale = _reading_scale(rd, "unit", arm, f"{where}: [readings]")
     qcols, names = _reading_columns(arm)
     table = read_csv(
@@ -224,7 +224,7 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
 def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     """The Dataset fields of the measured points."""
     pts = spec["points"]
-    path = data_file(pts, "points", "points.csv", folder, where)
+    path = _data_file(pts, "points", "points.csv", folder, where)
     to_m = unit(pts, "unit", LENGTH_UNITS, "m", f"{where}: [points]")
     scale = _reading_scale(pts, "angle_unit", arm, f"{where}: [points]")
     qcols, names = _reading_columns(arm)
@@ -298,7 +298,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
-        arm_path = data_file(arm_spec, "arm", "", folder, where)
+        arm_path = _data_file(arm_spec, "arm", "", folder, where)
         try:
             arm_spec = tomllib.loads(read_text(arm_path)).get("arm")
         except tomllib.TOMLDecodeError as err:

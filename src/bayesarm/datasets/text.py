@@ -44,9 +44,6 @@ class Table:
     columns: dict[str, np.ndarray]
     rows: np.ndarray
 
-    def __len__(self) -> int:
-        return self.rows.size
-
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
 

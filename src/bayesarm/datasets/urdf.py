@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bayesarm.errors import FAR_M, DataError, expect
+from bayesarm.errors import DataError, check_size, expect
 from bayesarm.urdf import UrdfArm
 
 __all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
@@ -132,8 +132,7 @@ def read_urdf_arm(
         origin = _transform(joint)
         if not np.all(np.isfinite(origin)):
             raise DataError(f"{where}: <origin> has non-finite values")
-        if np.any(np.abs(origin[:3, 3]) > FAR_M):
-            raise DataError(f"{where}: <origin> xyz beyond {FAR_M:.0e} m: check the number")
+        check_size(origin[:3, 3], f"{where}: <origin> xyz")
         if joint.type == "fixed":
             folded = folded @ origin
             continue

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.dataset import Dataset
-from bayesarm.errors import DataError, require_x64
+from bayesarm.errors import DataError, check_seed, require_x64
 from bayesarm.model import Model, model_for
 from bayesarm.priors import Prior, prior_for
 
@@ -184,9 +184,7 @@ def simulate(problem: Problem, seed: int, indices) -> tuple:
     ``indices``, each kind's values a tuple of (N, n) arrays per component: ``theta`` from the
     prior, observed values from the model's Gaussian noise."""
     require_x64()
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**31:
-        raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
-    base = jax.random.PRNGKey(int(seed))
+    base = jax.random.PRNGKey(check_seed(seed))
     keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(indices, dtype=jnp.uint32))
     mean = jnp.asarray(problem.prior.mean)
     chol = jnp.asarray(np.linalg.cholesky(problem.prior.cov))

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesarm.errors import DataError, check_seed, require_x64
+from bayesarm.errors import DataError, check_seed, count, require_x64
 from bayesarm.likelihood import NORMALISATIONS
 from bayesarm.validation.gaussian import GAUSSIAN_ENGINES, LEVELS, run_gaussian
 from bayesarm.validation.nuts_tasks import run_nuts
@@ -129,12 +129,8 @@ def validate(
         raise DataError(f"unknown likelihood {normalisation!r}: expected {NORMALISATIONS}")
     if "fsbm-marginal" in engines and normalisation != "gaussian":
         raise DataError("fsbm-marginal is defined for the gaussian likelihood normalisation only")
-    for label, value, least in (
-        ("num_simulations", num_simulations, 2),
-        ("num_rank_draws", num_rank_draws, 1),
-    ):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
-            raise DataError(f"{label} must be an integer >= {least}, got {value!r}")
+    count(num_simulations, "num_simulations", 2)
+    count(num_rank_draws, "num_rank_draws", 1)
     if (num_rank_draws + 1) % ECDF_POINTS:
         raise DataError(
             f"num_rank_draws + 1 must be a multiple of {ECDF_POINTS} (e.g. 99, 199), got "
