@@ -5,7 +5,7 @@ Prints, and writes to benchmarks/results/bench_core.json with the date and machi
   one exact gradient + Hessian, one FSBM update given the MLE, regression + MLE (all warm);
 - the log-likelihood gradient inside one compiled loop (as in NUTS): bayesarm's (rolled and
   unrolled joint loop) against the same likelihood written with 4x4 transforms and reverse mode;
-- the compilation strategy (:func:`bayesarm.kinematics.probe_xyz`): compile time and warm time of
+- the compilation strategy (:func:`bayesarm.arms.dh.probe_xyz`): compile time and warm time of
   the exact Hessian of the tracker (6 joints, points) and paper models, with the joint loop a
   ``lax.scan`` (what bayesarm compiles) and unrolled (what the sampler runs);
 - the whole ``bayesarm calibrate`` command on the bundled paper, tracker and mixed datasets (fresh
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 
 import bayesarm
 from bayesarm import fit_fsbm, fit_mle, fit_regression, forward_kinematics, model_for, prior_for
-from bayesarm.model import compiled
+from bayesarm.model.model import compiled
 from common import timeit, write_result
 
 

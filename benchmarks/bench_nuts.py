@@ -8,7 +8,8 @@ On the paper data (gaussian likelihood, 440 calibration lengths), same posterior
     the other engines compile it); default initialisation (uniform in (-2, 2) in unconstrained
     space) and adaptation. The FK lever is measured by bench_core.py (gradient of the lean
     likelihood vs 4x4 link transforms with plain autodiff).
-(b) :func:`bayesarm.nuts.fit_nuts` as shipped: whitened by the FSBM Gaussian, started at its
+(b) :func:`bayesarm.inference.nuts.fit_nuts` as shipped: whitened by the FSBM Gaussian, started at
+its
     mode, the lean likelihood with the joint loop unrolled.
 (c) FSBM (regression + MLE + update), for scale.
 
@@ -33,8 +34,8 @@ from numpyro.infer import MCMC, NUTS
 
 import bayesarm
 from bayesarm import Posterior
-from bayesarm.diagnostics import mcmc_diagnostics
-from bayesarm.nuts import fit_nuts
+from bayesarm.inference.diagnostics import mcmc_diagnostics
+from bayesarm.inference.nuts import fit_nuts
 from common import write_result
 
 

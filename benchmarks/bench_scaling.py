@@ -30,7 +30,7 @@ import numpy as np
 
 import bayesarm
 from bayesarm import LengthData, fsbm_update, make_prior, model_for, predicted_lengths
-from bayesarm.model import compiled
+from bayesarm.model.model import compiled
 from bayesarm.validation import Problem, problem_from_dataset, validate
 from common import RESULTS, write_result
 

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-import bayesarm.pipeline
+import bayesarm.workflows.calibration
 from bayesarm import NumericalError
 from bayesarm.cli import main
 
@@ -91,7 +91,7 @@ def test_numerical_failure_exits_3(tmp_path, capsys, monkeypatch):
     def fail(*args, **kwargs):
         raise NumericalError("regression did not converge after 2 evaluations")
 
-    monkeypatch.setattr("bayesarm.pipeline.fit_regression", fail)
+    monkeypatch.setattr("bayesarm.workflows.calibration.fit_regression", fail)
     code, err = _run_error(["calibrate", "--out", str(tmp_path / "out")], capsys)
     assert code == 3
     assert (
@@ -118,9 +118,11 @@ def test_k_and_level_are_exclusive(tmp_path, capsys):
 def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monkeypatch):
     """A deliberately short NUTS run: compare.json has its keys, and the run is flagged (ESS)."""
     monkeypatch.setenv("BAYESARM_CACHE_DIR", "")
-    seen, real = {}, bayesarm.pipeline.compare
+    seen, real = {}, bayesarm.workflows.calibration.compare
     monkeypatch.setattr(
-        bayesarm.pipeline, "compare", lambda *a, **kw: seen.setdefault("comp", real(*a, **kw))
+        bayesarm.workflows.calibration,
+        "compare",
+        lambda *a, **kw: seen.setdefault("comp", real(*a, **kw)),
     )
     out = tmp_path / "cmp"
     argv = [
@@ -156,7 +158,7 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     np.testing.assert_array_equal(draws.draws, seen["comp"].nuts.draws)
     assert draws.layout == seen["comp"].calibration.model.layout
     # --strict turns the warning into exit status 3 (the same comparison, not sampled again).
-    monkeypatch.setattr(bayesarm.pipeline, "compare", lambda *a, **kw: seen["comp"])
+    monkeypatch.setattr(bayesarm.workflows.calibration, "compare", lambda *a, **kw: seen["comp"])
     assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 3
 
 

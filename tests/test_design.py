@@ -16,10 +16,10 @@ import pytest
 
 import bayesarm
 from bayesarm import DataError, model_for, prior_for
+from bayesarm.analysis.design import Pool, information_factors, observability_indices
 from bayesarm.cli import main
 from bayesarm.datasets import BUNDLED
-from bayesarm.design import Pool, information_factors, observability_indices
-from bayesarm.experiment import plan_experiment, select
+from bayesarm.workflows.next_experiment import plan_experiment, select
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +191,7 @@ def test_design_takes_every_model(paper):
 def test_check_by_simulation_is_honest_and_compares_with_random(paper):
     """--check: the designed configurations' FSBM bounds cover (truths drawn from the prior,
     the same for every design) and are narrower than the random designs' (common truths)."""
-    from bayesarm.experiment import check_design
+    from bayesarm.workflows.next_experiment import check_design
 
     exp = plan_experiment(paper, 11, criterion="i", num_random=0)
     check = check_design(exp, num_random=3, num_simulations=6, seed=1)
@@ -203,7 +203,7 @@ def test_check_by_simulation_is_honest_and_compares_with_random(paper):
 
 def test_sampled_candidates_for_points(tmp_path, capsys):
     """Quasi-Monte Carlo readings within the measured range, from the tracker posterior."""
-    from bayesarm.experiment import sample_candidates
+    from bayesarm.workflows.next_experiment import sample_candidates
 
     ds = bayesarm.load_dataset("six-dof-tracker")
     model = model_for(ds)
@@ -218,7 +218,7 @@ def test_sampled_candidates_for_points(tmp_path, capsys):
 
 
 def test_sampled_candidates_take_the_urdf_joint_limits():
-    from bayesarm.experiment import sample_candidates
+    from bayesarm.workflows.next_experiment import sample_candidates
 
     ds = bayesarm.load_dataset("ur5e-tracker")
     q = np.asarray(sample_candidates(ds, model_for(ds), 256, seed=0)["points"].angles)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bayesarm import Block, DataError, Layout, _arviz, load_draws
-from bayesarm.draws import simulations_file
+from bayesarm.inference.draws import simulations_file
 
 
 def _write(path, groups, **kw):

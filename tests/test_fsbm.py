@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bayesarm import NumericalError, Prior, fsbm_update
-from bayesarm.model import compiled
+from bayesarm.model.model import compiled
 
 from helpers import EQ34, MIRRORED, half_unit
 
@@ -98,7 +98,7 @@ def test_marginal_correction_is_reml_for_one_kind_of_iid_errors(cal_gaussian):
     """With no prior on the kinematic parameters, the marginal expansion's noise level for the
     paper's lengths is REML's: exp(2 lambda) = S / (m - p), S the MLE's residual sum of squares,
     p = 8 (the correction is -1/2 log det(exp(-2 lambda) J^T J) = p lambda + const)."""
-    from bayesarm.fsbm import marginal_grad_hessian_fn
+    from bayesarm.inference.fsbm import marginal_grad_hessian_fn
 
     cal = cal_gaussian
     model, data = cal.model, cal.data

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bayesarm import Arm, Dataset
+from bayesarm.analysis.identifiability import all_parameters, free_set_advice, identifiability
 from bayesarm.cli import main
-from bayesarm.identifiability import all_parameters, free_set_advice, identifiability
 
 from helpers import six_joint_arm
 

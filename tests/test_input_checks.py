@@ -9,7 +9,7 @@ import pytest
 from bayesarm import DataError, load_dataset
 from bayesarm.datasets import BUNDLED
 from bayesarm.datasets import text as csv_text
-from bayesarm.plausibility import SCALE_WARN, scale_ratios
+from bayesarm.measurements.plausibility import SCALE_WARN, scale_ratios
 
 from helpers import edited_dataset
 

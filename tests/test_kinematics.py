@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from bayesarm import Arm, DataError, forward_kinematics, link_transforms, probe_positions
-from bayesarm.kinematics import parse_parameter_name
+from bayesarm.arms.dh import parse_parameter_name
 
 from helpers import reference_fk, reference_link, reference_modified_link, six_joint_arm
 

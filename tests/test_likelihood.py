@@ -7,8 +7,8 @@ import pytest
 import scipy.stats
 
 from bayesarm import DataError, LengthTerm, Model, NumericalError, predicted_lengths
-from bayesarm.lengths import _distances
-from bayesarm.likelihood import gaussian_log_likelihood, gaussian_pointwise_log_likelihood
+from bayesarm.model.lengths import _distances
+from bayesarm.model.likelihood import gaussian_log_likelihood, gaussian_pointwise_log_likelihood
 
 from helpers import length_model, simulate_lengths, six_joint_arm
 

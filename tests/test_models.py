@@ -32,13 +32,13 @@ from bayesarm import (
     make_prior,
     predict,
 )
-from bayesarm.comparison import psis_khat
+from bayesarm.analysis.agreement import psis_khat
 from bayesarm.datasets.simulate import simulate_points
-from bayesarm.diagnostics import mcmc_diagnostics
-from bayesarm.draws import draws_file, load_draws
-from bayesarm.model import compiled
-from bayesarm.nuts import posterior_log_density_fn
-from bayesarm.priors import prior_settings_keys
+from bayesarm.inference.diagnostics import mcmc_diagnostics
+from bayesarm.inference.draws import draws_file, load_draws
+from bayesarm.inference.nuts import posterior_log_density_fn
+from bayesarm.model.model import compiled
+from bayesarm.model.priors import prior_settings_keys
 from bayesarm.validation import Problem, validate
 
 from helpers import NUTS_SHORT, reference_fk
@@ -115,7 +115,7 @@ def fitted(case):
 
 def _seating_moments(data, own_sd, seat_sd):
     """Every configuration's residual mean and covariance under seating errors, to second order
-    (independently of bayesarm.seating): with ``x`` the configuration's seating errors
+    (independently of bayesarm.model.seating): with ``x`` the configuration's seating errors
     (N(0, seat_sd^2 I)) stacked, a length's error is ``B_i x + x^T A_i x`` (``B_i`` the unit
     vectors with signs, ``A_i = S_i^T P_perp S_i / 2L``), whose mean is ``seat_sd^2 tr A_i`` and
     covariance ``seat_sd^2 B B^T + 2 seat_sd^4 tr(A_i A_j)`` (Gaussian quadratic forms); the
@@ -234,7 +234,7 @@ def test_fsbm_recovers_the_truth(case, fitted):
 def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
     """fsbm-marginal: the noise levels rise by about 1/2 ln(n / (n - p)) over the MLE's (REML's
     correction; exactly so for a flat prior), the kinematic parameters barely move."""
-    from bayesarm.fsbm import (
+    from bayesarm.inference.fsbm import (
         kinematic_prior_precision,
         marginal_grad_hessian_fn,
         marginal_log_likelihood,
@@ -368,7 +368,7 @@ def _head(data, n):
 def test_predictive_covariance_of_new_measurements(case, fitted):
     """The full first-order covariance: its diagonal is eq. (27)'s sd^2, and its parameter part
     is the covariance of the predictions over draws from the Gaussian (Monte Carlo)."""
-    from bayesarm.bounds import predictive_covariance
+    from bayesarm.analysis.prediction import predictive_covariance
 
     _, fsbm = fitted
     held = case.model.check_data({k: _head(v, 12) for k, v in case.held.items()})
@@ -391,7 +391,7 @@ def test_predictive_covariance_of_new_measurements(case, fitted):
 
 
 def test_every_parameter_is_identifiable(case):
-    from bayesarm.identifiability import _jacobian_fn
+    from bayesarm.analysis.identifiability import _jacobian_fn
 
     x0 = case.model.initial_point(case.data)
     jac = np.asarray(_jacobian_fn(case.model)(jnp.asarray(x0), case.data))

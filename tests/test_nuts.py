@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from bayesarm import NumericalError, Posterior, Prior, fsbm_update
-from bayesarm.comparison import agreement, gaussian_metrics, psis_khat
-from bayesarm.diagnostics import mcmc_diagnostics
-from bayesarm.nuts import sample_nuts
+from bayesarm.analysis.agreement import agreement, gaussian_metrics, psis_khat
+from bayesarm.inference.diagnostics import mcmc_diagnostics
+from bayesarm.inference.nuts import sample_nuts
 
 P = 4
 NAMES = ("x0", "x1", "x2", "lambda")

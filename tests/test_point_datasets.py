@@ -12,6 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bayesarm import DataError, PointData, calibrate, fit_fsbm, fit_mle, load_dataset, make_prior
+from bayesarm.analysis.identifiability import free_set_advice, identifiability
 from bayesarm.cli import main
 from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.simulate import (
@@ -22,10 +23,9 @@ from bayesarm.datasets.simulate import (
     write_six_dof_mixed,
     write_six_dof_tracker,
 )
-from bayesarm.identifiability import free_set_advice, identifiability
-from bayesarm.points import BASE_NAMES, predicted_points
-from bayesarm.sensitivity import sensitivity
+from bayesarm.model.points import BASE_NAMES, predicted_points
 from bayesarm.validation import load_problem
+from bayesarm.workflows.sensitivity import sensitivity
 
 from helpers import assert_regenerated, edited_dataset, point_model
 

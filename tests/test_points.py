@@ -6,8 +6,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bayesarm import DataError, PointData, fit_fsbm, fit_mle, make_prior, predict
-from bayesarm.kinematics import probe_positions
-from bayesarm.points import kabsch, predicted_points, rotation_matrix, rotation_vector_near
+from bayesarm.arms.dh import probe_positions
+from bayesarm.model.points import kabsch, predicted_points, rotation_matrix, rotation_vector_near
 
 from helpers import length_model, point_model, simulate_lengths, six_joint_arm
 

@@ -1,4 +1,4 @@
-"""The per-seating error model (bayesarm.seating): its structure, likelihood, simulation, the
+"""The per-seating error model (bayesarm.model.seating): its structure, likelihood, simulation, the
 paper data under it, the model comparison and the refusals of bad settings."""
 
 import json
@@ -12,10 +12,10 @@ import bayesarm
 from bayesarm import DataError, Model, SeatingLengthTerm, fit_mle, make_prior
 from bayesarm.cli import main
 from bayesarm.cli.parser import ERROR_MODELS as CLI_ERROR_MODELS
-from bayesarm.model import ERROR_MODELS, compiled, model_for
-from bayesarm.model_comparison import group_log_likelihood
+from bayesarm.model.model import ERROR_MODELS, compiled, model_for
+from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report
-from bayesarm.seating import seatings_of
+from bayesarm.workflows.model_selection import group_log_likelihood
 
 from helpers import copy_paper_dataset
 

@@ -14,6 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bayesarm import DataError, calibrate, load_dataset, make_prior, model_for
+from bayesarm.analysis.identifiability import identifiability
+from bayesarm.arms.urdf import UrdfArm
 from bayesarm.cli import main
 from bayesarm.cli.parser import BUNDLED_NAMES
 from bayesarm.datasets import BUNDLED
@@ -27,8 +29,6 @@ from bayesarm.datasets.simulate import (
     write_ur5e_tracker,
 )
 from bayesarm.datasets.urdf import read_urdf_arm
-from bayesarm.identifiability import identifiability
-from bayesarm.urdf import UrdfArm
 
 from helpers import assert_regenerated
 
@@ -261,7 +261,7 @@ def test_nuts_runs_on_a_urdf_arm_and_its_draws_file_reads_back(tmp_path):
     import jax
 
     from bayesarm import fit_fsbm, fit_nuts, prior_for
-    from bayesarm.draws import draws_file, load_draws
+    from bayesarm.inference.draws import draws_file, load_draws
 
     from helpers import NUTS_SHORT
 

@@ -17,8 +17,8 @@ import bayesarm
 from bayesarm import DataError
 from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.simulate import write_six_dof_design
-from bayesarm.laplace import fit_laplace_map
-from bayesarm.model import compiled
+from bayesarm.inference.laplace import fit_laplace_map
+from bayesarm.model.model import compiled
 from bayesarm.report import render_validation
 from bayesarm.validation import (
     clopper_pearson,

@@ -1,14 +1,20 @@
 """bayesarm: Bayesian kinematic calibration of serial robot arms and coordinate-measuring arms.
 
-The pipeline, one module per step::
+The layers, one folder each; a module imports only from the layers above its own (workflows
+also load ``datasets/``, reports draw with ``plots/``)::
 
-    kinematics (Arm, FK) -> data, dataset, datasets (measurements, split, files)
-        -> likelihood (THE log-likelihood core, Term) -> lengths, points (kinds of measurement)
-        -> model (Model: the one interface every engine takes), parameters (named blocks)
-        -> priors -> regression, mle, fsbm, laplace, nuts (engines, each returns a Posterior)
-        -> bounds (predict, coverage) -> diagnostics (ArviZ), comparison
-        -> pipeline (calibrate, compare), sensitivity, identifiability, validation (SBC)
-        -> report, plots, files -> cli
+    arms/          what an engine asks of an arm; DH tables, URDF chains
+    measurements/  data types, a dataset and its split, plausibility checks
+    model/         parameter layout, the log-likelihood, kinds of measurement composed with
+                   noise models, the Model every engine takes, priors, the Posterior
+    inference/     engines (regression, MLE, FSBM, Laplace, NUTS), draws, MCMC diagnostics
+    analysis/      predictions and bounds, agreement with the exact posterior,
+                   identifiability, Bayesian design
+    workflows/     calibrate, compare, model selection, sensitivity, the next experiment
+    datasets/, validation/, report/, plots/, cli/   files, SBC on Dask, outputs, the CLI
+
+with ``errors`` (the error types and argument checks), ``files`` (atomic results) and
+``compilation`` (what is compiled and cached) beside them. Everything public is re-exported here.
 
 Importing bayesarm switches JAX to float64 (calibration lives at the micrometre level); every
 entry point refuses to run if x64 is switched off afterwards.
@@ -20,51 +26,51 @@ jax.config.update("jax_enable_x64", True)
 
 from importlib.metadata import PackageNotFoundError, version  # noqa: E402
 
-from bayesarm.arm import SerialArm  # noqa: E402
-from bayesarm.bounds import Prediction, k_for_level, predict  # noqa: E402
-from bayesarm.data import LengthData, PointData  # noqa: E402
-from bayesarm.dataset import SPLITS, Dataset  # noqa: E402
-from bayesarm.datasets import PAPER_DATASET, load_dataset, paper_dataset  # noqa: E402
-from bayesarm.datasets.urdf import calibrated_urdf, read_urdf_arm  # noqa: E402
-from bayesarm.errors import BayesarmError, DataError, NumericalError  # noqa: E402
-from bayesarm.fsbm import fit_fsbm, fsbm_update  # noqa: E402
-from bayesarm.identifiability import (  # noqa: E402
+from bayesarm.analysis.identifiability import (  # noqa: E402
     Identifiability,
     free_set_advice,
     identifiability,
 )
-from bayesarm.kinematics import (  # noqa: E402
+from bayesarm.analysis.prediction import Prediction, k_for_level, predict  # noqa: E402
+from bayesarm.arms.dh import (  # noqa: E402
     Arm,
     forward_kinematics,
     link_transforms,
     probe_positions,
 )
-from bayesarm.laplace import fit_laplace_map  # noqa: E402
-from bayesarm.lengths import LengthTerm, length_residuals, predicted_lengths  # noqa: E402
-from bayesarm.likelihood import NORMALISATIONS, Term  # noqa: E402
-from bayesarm.mle import fit_mle  # noqa: E402
-from bayesarm.model import ERROR_MODELS, KINDS, Model, model_for  # noqa: E402
-from bayesarm.parameters import Block, Layout  # noqa: E402
-from bayesarm.pipeline import Calibration, Comparison, calibrate, compare  # noqa: E402
-from bayesarm.points import PointTerm, predicted_points  # noqa: E402
-from bayesarm.posterior import Posterior  # noqa: E402
-from bayesarm.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
-from bayesarm.regression import fit_regression  # noqa: E402
-from bayesarm.seating import SeatingLengthTerm  # noqa: E402
-from bayesarm.sensitivity import sensitivity  # noqa: E402
-from bayesarm.urdf import UrdfArm  # noqa: E402
+from bayesarm.arms.serial import SerialArm  # noqa: E402
+from bayesarm.arms.urdf import UrdfArm  # noqa: E402
+from bayesarm.datasets import PAPER_DATASET, load_dataset, paper_dataset  # noqa: E402
+from bayesarm.datasets.urdf import calibrated_urdf, read_urdf_arm  # noqa: E402
+from bayesarm.errors import BayesarmError, DataError, NumericalError  # noqa: E402
+from bayesarm.inference.fsbm import fit_fsbm, fsbm_update  # noqa: E402
+from bayesarm.inference.laplace import fit_laplace_map  # noqa: E402
+from bayesarm.inference.mle import fit_mle  # noqa: E402
+from bayesarm.inference.regression import fit_regression  # noqa: E402
+from bayesarm.measurements.data import LengthData, PointData  # noqa: E402
+from bayesarm.measurements.dataset import SPLITS, Dataset  # noqa: E402
+from bayesarm.model.layout import Block, Layout  # noqa: E402
+from bayesarm.model.lengths import LengthTerm, length_residuals, predicted_lengths  # noqa: E402
+from bayesarm.model.likelihood import NORMALISATIONS, Term  # noqa: E402
+from bayesarm.model.model import ERROR_MODELS, KINDS, Model, model_for  # noqa: E402
+from bayesarm.model.points import PointTerm, predicted_points  # noqa: E402
+from bayesarm.model.posterior import Posterior  # noqa: E402
+from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
+from bayesarm.model.seating import SeatingLengthTerm  # noqa: E402
+from bayesarm.workflows.calibration import Calibration, Comparison, calibrate, compare  # noqa: E402
+from bayesarm.workflows.sensitivity import sensitivity  # noqa: E402
 
 # NUTS and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
 _LAZY = {
-    "fit_nuts": "bayesarm.nuts",
-    "sample_nuts": "bayesarm.nuts",
-    "mcmc_diagnostics": "bayesarm.diagnostics",
-    "to_inference_data": "bayesarm.draws",
-    "load_draws": "bayesarm.draws",
-    "gaussian_metrics": "bayesarm.comparison",
-    "psis_khat": "bayesarm.comparison",
-    "compare_models": "bayesarm.model_comparison",
-    "ModelComparison": "bayesarm.model_comparison",
+    "fit_nuts": "bayesarm.inference.nuts",
+    "sample_nuts": "bayesarm.inference.nuts",
+    "mcmc_diagnostics": "bayesarm.inference.diagnostics",
+    "to_inference_data": "bayesarm.inference.draws",
+    "load_draws": "bayesarm.inference.draws",
+    "gaussian_metrics": "bayesarm.analysis.agreement",
+    "psis_khat": "bayesarm.analysis.agreement",
+    "compare_models": "bayesarm.workflows.model_selection",
+    "ModelComparison": "bayesarm.workflows.model_selection",
 }
 
 

@@ -61,12 +61,12 @@ def _validate(args) -> int:
 
 
 def _identify(args) -> int:
-    from bayesarm.datasets import load_dataset
-    from bayesarm.identifiability import (
+    from bayesarm.analysis.identifiability import (
         free_set_advice,
         identifiability,
         preferred_identifiable_set,
     )
+    from bayesarm.datasets import load_dataset
 
     dataset = load_dataset(args.dataset)
     names = None if args.params == "all" else [n.strip() for n in args.params.split(",")]
@@ -128,16 +128,16 @@ def _init(args) -> int:
 
 
 def _k(args) -> float:
-    from bayesarm.bounds import k_for_level
+    from bayesarm.analysis.prediction import k_for_level
 
     return k_for_level(args.level) if args.level is not None else (args.k or 2.0)
 
 
 def _calibrate(args) -> int:
     from bayesarm.datasets import load_dataset
-    from bayesarm.pipeline import calibrate
     from bayesarm.report import format_summary, render_calibration
-    from bayesarm.sensitivity import sensitivity
+    from bayesarm.workflows.calibration import calibrate
+    from bayesarm.workflows.sensitivity import sensitivity
 
     start = time.perf_counter()
     k = _k(args)
@@ -157,13 +157,13 @@ def _calibrate(args) -> int:
 
 
 def _compare(args) -> int:
-    from bayesarm import pipeline
     from bayesarm.datasets import load_dataset
     from bayesarm.report import format_comparison, render_comparison
+    from bayesarm.workflows import calibration
 
     start = time.perf_counter()
     dataset = load_dataset(args.dataset).with_error_model(args.error_model)
-    comp = pipeline.compare(
+    comp = calibration.compare(
         dataset,
         normalisation=args.likelihood,
         k=_k(args),
@@ -189,8 +189,8 @@ def _compare(args) -> int:
 
 def _compare_models(args) -> int:
     from bayesarm.datasets import load_dataset
-    from bayesarm.model_comparison import compare_models
     from bayesarm.report import format_model_comparison, render_model_comparison
+    from bayesarm.workflows.model_selection import compare_models
 
     start = time.perf_counter()
     dataset = load_dataset(args.dataset)
@@ -210,8 +210,8 @@ def _compare_models(args) -> int:
 
 def _design(args) -> int:
     from bayesarm.datasets import load_dataset
-    from bayesarm.experiment import check_design, plan_experiment
     from bayesarm.report.design import format_design, render_design
+    from bayesarm.workflows.next_experiment import check_design, plan_experiment
 
     start = time.perf_counter()
     dataset = load_dataset(args.dataset)

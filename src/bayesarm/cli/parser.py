@@ -34,7 +34,7 @@ def _integer(lo: int, hi: int | None, expected: str):
 
 _positive_int = _integer(1, None, "a positive integer")
 _non_negative_int = _integer(0, None, "a non-negative integer")
-#: bayesarm.model.ERROR_MODELS's names (a test checks), without importing JAX to parse.
+#: bayesarm.model.model.ERROR_MODELS's names (a test checks), without importing JAX to parse.
 ERROR_MODELS = ("iid", "seating")
 #: What a JAX PRNG key takes (bayesarm.errors.check_seed).
 _seed = _integer(0, 2**31, "an integer in [0, 2^31)")

@@ -1,5 +1,5 @@
-"""The ``[arm]`` table of dataset.toml: a DH joint table (:class:`bayesarm.kinematics.Arm`,
-revolute and prismatic joints) or a URDF chain (:class:`bayesarm.urdf.UrdfArm`), and
+"""The ``[arm]`` table of dataset.toml: a DH joint table (:class:`bayesarm.arms.dh.Arm`,
+revolute and prismatic joints) or a URDF chain (:class:`bayesarm.arms.urdf.UrdfArm`), and
 ``free = "auto"``, resolved once the data are loaded (:func:`choose_free`). Every error names the
 file and key."""
 
@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesarm.arm import JOINT_TYPES, SerialArm
-from bayesarm.dataset import Dataset
+from bayesarm.arms.dh import CONVENTIONS, FIELDS, Arm
+from bayesarm.arms.serial import JOINT_TYPES, SerialArm
+from bayesarm.arms.urdf import UrdfArm
 from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, number, unit
 from bayesarm.datasets.urdf import read_urdf_arm
 from bayesarm.errors import DataError, check_size
-from bayesarm.kinematics import CONVENTIONS, FIELDS, Arm
-from bayesarm.urdf import UrdfArm
+from bayesarm.measurements.dataset import Dataset
 
 __all__ = ["ARM_KEYS", "AUTO", "choose_free", "free_setting", "load_arm"]
 
@@ -157,8 +157,8 @@ def _load_table_arm(spec: dict, where: str, free) -> Arm:
 
 def choose_free(dataset: Dataset) -> Dataset:
     """``free = "auto"``: a maximal identifiable set of the arm's parameters, in the arm's order
-    of preference (:func:`bayesarm.identifiability.preferred_identifiable_set`)."""
-    from bayesarm.identifiability import preferred_identifiable_set
+    of preference (:func:`bayesarm.analysis.identifiability.preferred_identifiable_set`)."""
+    from bayesarm.analysis.identifiability import preferred_identifiable_set
 
     chosen = preferred_identifiable_set(dataset)
     if not chosen:

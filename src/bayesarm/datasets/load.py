@@ -13,7 +13,7 @@ package reads its own format. Every error names the file, row and column and wha
                joints = [{alpha=, a=, d=, gamma=, beta=}, ...], tool = [x, y, z],
                joint_types = ["revolute"|"prismatic", ...] (default all revolute)
                or: urdf = "robot.urdf", base_link = "...", tip_link = "...", tool, free,
-               length_unit (a URDF chain: :mod:`bayesarm.urdf`)
+               length_unit (a URDF chain: :mod:`bayesarm.arms.urdf`)
                or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
     [prior]    length_sd_mm, angle_sd_rad (or encoder_resolution_rad: sd = half of it), sigma_mm,
                sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
@@ -26,7 +26,7 @@ package reads its own format. Every error names the file, row and column and wha
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
                verification_points = [...]
     [errors]   model = "iid"|"seating" (how lengths err: independently, or with a shared error per
-               seating of the probe, :mod:`bayesarm.seating`), floor_mm = smallest sd of a
+               seating of the probe, :mod:`bayesarm.model.seating`), floor_mm = smallest sd of a
                length (seating model; default 0.001)
 
 Under the seating error model ``[prior]`` takes length_noise_mm, length_noise_halfrange_mm,
@@ -35,7 +35,8 @@ seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrang
 A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
 base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm
 and sigma_points_halfrange_mm (noise of one coordinate): each kind's prior settings are its
-:attr:`bayesarm.likelihood.Term.prior_defaults` (see :func:`bayesarm.priors.make_prior`).
+:attr:`bayesarm.model.likelihood.Term.prior_defaults` (see
+:func:`bayesarm.model.priors.make_prior`).
 """
 
 from __future__ import annotations
@@ -47,9 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bayesarm.arm import SerialArm
-from bayesarm.data import PointData
-from bayesarm.dataset import Dataset
+from bayesarm.arms.serial import SerialArm
 from bayesarm.datasets.arm_table import ARM_KEYS, AUTO, choose_free, free_setting, load_arm
 from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.settings import (
@@ -62,9 +61,11 @@ from bayesarm.datasets.settings import (
 )
 from bayesarm.datasets.text import Table, read_csv, read_text
 from bayesarm.errors import DataError
-from bayesarm.model import ERROR_MODELS, KINDS
-from bayesarm.plausibility import check_scale
-from bayesarm.priors import KINEMATIC_DEFAULTS, prior_for
+from bayesarm.measurements.data import PointData
+from bayesarm.measurements.dataset import Dataset
+from bayesarm.measurements.plausibility import check_scale
+from bayesarm.model.model import ERROR_MODELS, KINDS
+from bayesarm.model.priors import KINEMATIC_DEFAULTS, prior_for
 
 __all__ = ["load_dataset", "paper_dataset"]
 

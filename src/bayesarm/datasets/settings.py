@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import math
 
-from bayesarm.arm import SerialArm
+from bayesarm.arms.serial import SerialArm
 from bayesarm.errors import DataError
-from bayesarm.model import check_error_model
+from bayesarm.model.model import check_error_model
 
 __all__ = [
     "ANGLE_UNITS",
@@ -54,7 +54,7 @@ def check_keys(table: dict, allowed, label: str, where: str, required=()) -> Non
 
 
 def prior_settings(spec: dict, arm: SerialArm, where: str) -> dict:
-    """Keyword arguments of :func:`bayesarm.priors.make_prior` from a ``[prior]`` table."""
+    """Keyword arguments of :func:`bayesarm.model.priors.make_prior` from a ``[prior]`` table."""
     out = {}
     for key, value in spec.items():
         if key == "sd":

@@ -27,9 +27,9 @@ import numpy as np
 import scipy.optimize
 from scipy.spatial.transform import Rotation
 
+from bayesarm.arms.dh import Arm
+from bayesarm.arms.urdf import UrdfArm
 from bayesarm.datasets.template import arm_to_toml
-from bayesarm.kinematics import Arm
-from bayesarm.urdf import UrdfArm
 
 __all__ = [
     "SIX_DOF_FREE",

@@ -6,12 +6,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bayesarm.arm import SerialArm
+from bayesarm.arms.dh import FIELDS
+from bayesarm.arms.serial import SerialArm
+from bayesarm.arms.urdf import UrdfArm
 from bayesarm.datasets.bundled import BUNDLED
 from bayesarm.errors import DataError
 from bayesarm.files import write_files
-from bayesarm.kinematics import FIELDS
-from bayesarm.urdf import UrdfArm
 
 __all__ = ["arm_to_toml", "write_template"]
 
@@ -32,7 +32,7 @@ def arm_to_toml(
         return "\n".join([*lines, *_urdf_arm_lines(arm, urdf, free)]) + "\n"
     lines += [
         "[arm]",
-        f'convention = "{arm.convention}"   # see bayesarm.kinematics',
+        f'convention = "{arm.convention}"   # see bayesarm.arms.dh',
         'length_unit = "m"',
         'angle_unit = "rad"',
         "free = [" + ", ".join(f'"{n}"' for n in arm.free) + "]",

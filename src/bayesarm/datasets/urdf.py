@@ -1,4 +1,5 @@
-"""URDF files: the serial chain between two links as a :class:`bayesarm.urdf.UrdfArm` (parsed by
+"""URDF files: the serial chain between two links as a :class:`bayesarm.arms.urdf.UrdfArm` (parsed
+by
 yourdfpy; meshes are not read), and a calibrated copy of the file.
 
 The calibrated file is the original with only the movable joints' ``<origin>`` attributes
@@ -19,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bayesarm.arms.urdf import UrdfArm
 from bayesarm.errors import DataError, check_size, expect
-from bayesarm.urdf import UrdfArm
 
 __all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
 
@@ -104,7 +105,7 @@ def read_urdf_arm(
     path, base_link: str, tip_link: str, *, free, tool=(0.0, 0.0, 0.0), name: str = ""
 ) -> UrdfArm:
     """The chain from ``base_link`` to ``tip_link`` of the URDF at ``path``; ``free`` names the
-    free deviations (:mod:`bayesarm.urdf`), ``tool`` (m) is the probe centre in ``tip_link``.
+    free deviations (:mod:`bayesarm.arms.urdf`), ``tool`` (m) is the probe centre in ``tip_link``.
 
     Raises
     ------

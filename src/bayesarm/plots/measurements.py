@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from bayesarm.bounds import Prediction
+from bayesarm.analysis.prediction import Prediction
 
 __all__ = [
     "plot_coverage",

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from bayesarm.posterior import Posterior
+from bayesarm.model.posterior import Posterior
 
 __all__ = ["plot_correlations", "plot_marginals", "plot_pairs", "plot_trace_rank"]
 

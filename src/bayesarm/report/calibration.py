@@ -12,13 +12,13 @@ import math
 
 import numpy as np
 
-from bayesarm.dataset import SPLITS
-from bayesarm.pipeline import Calibration
+from bayesarm.arms.urdf import UrdfArm
+from bayesarm.measurements.dataset import SPLITS
+from bayesarm.model.posterior import Posterior
 from bayesarm.plots import plot_errors, plot_errors_with_bounds
-from bayesarm.posterior import Posterior
 from bayesarm.report.render import render_files, version
 from bayesarm.report.urdf import URDF_FILE
-from bayesarm.urdf import UrdfArm
+from bayesarm.workflows.calibration import Calibration
 
 __all__ = [
     "calibrated_arm_files",

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 
-from bayesarm.dataset import SPLITS
-from bayesarm.pipeline import Comparison
+from bayesarm.measurements.dataset import SPLITS
 from bayesarm.plots import plot_coverage, plot_marginals, plot_pairs, plot_trace_rank
 from bayesarm.report.calibration import prediction_entry
 from bayesarm.report.render import finite, render_files
+from bayesarm.workflows.calibration import Comparison
 
 __all__ = ["comparison_figures", "comparison_report", "format_comparison", "render_comparison"]
 
@@ -119,8 +119,8 @@ def format_comparison(comp: Comparison) -> str:
 
 def render_comparison(comp: Comparison) -> dict[str, bytes]:
     """compare.json, every comparison figure and the NUTS draws (``posterior.nc``: an ArviZ
-    InferenceData file, :mod:`bayesarm.draws`), rendered in memory."""
-    from bayesarm.draws import draws_file
+    InferenceData file, :mod:`bayesarm.inference.draws`), rendered in memory."""
+    from bayesarm.inference.draws import draws_file
 
     cal = comp.calibration
     files = render_files("compare.json", comparison_report(comp), comparison_figures(comp))

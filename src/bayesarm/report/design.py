@@ -1,13 +1,13 @@
 """``design.json``, its figure and the printed summary of a designed experiment
-(:mod:`bayesarm.experiment`). Sds are SI (m, rad) unless named ``*_mm``."""
+(:mod:`bayesarm.workflows.next_experiment`). Sds are SI (m, rad) unless named ``*_mm``."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bayesarm.experiment import Experiment
 from bayesarm.plots.design import plot_design
 from bayesarm.report.render import render_files, version
+from bayesarm.workflows.next_experiment import Experiment
 
 __all__ = ["design_report", "format_design", "render_design"]
 

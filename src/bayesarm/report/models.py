@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from bayesarm.model_comparison import ModelComparison
 from bayesarm.report.calibration import prediction_entry
 from bayesarm.report.render import finite, render_files
+from bayesarm.workflows.model_selection import ModelComparison
 
 __all__ = ["format_model_comparison", "model_comparison_report", "render_model_comparison"]
 

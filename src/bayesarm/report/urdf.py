@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from bayesarm.pipeline import Calibration
+from bayesarm.arms.urdf import FIELDS, TOOL
 from bayesarm.report.render import version
-from bayesarm.urdf import FIELDS, TOOL
+from bayesarm.workflows.calibration import Calibration
 
 __all__ = ["urdf_sidecar"]
 
@@ -21,7 +21,7 @@ def urdf_sidecar(cal: Calibration) -> dict:
     """The FSBM posterior of a URDF arm's deviations, JSON-ready.
 
     ``joints``: ``{joint: {field: {"mean", "sd", "unit"}}}`` for the free deviations (fields
-    x, y, z, roll, pitch, yaw, offset; see :mod:`bayesarm.urdf` for what each moves), ``tool``
+    x, y, z, roll, pitch, yaw, offset; see :mod:`bayesarm.arms.urdf` for what each moves), ``tool``
     likewise; ``held_at_nominal``: the parameters not calibrated (``free``'s complement: not
     identifiable from these data, or left out); ``correlation``: names and matrix over the free
     deviations; ``calibrated_tool_m``: the probe centre in the tip link; ``folded_offsets``:

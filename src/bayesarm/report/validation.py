@@ -46,7 +46,7 @@ def render_validation(validation) -> dict[str, bytes]:
     files = render_files("validation.json", report, validation_figures(validation))
     nuts = validation.records.get("nuts")
     if nuts is not None and any("draws" in run for run in nuts["runs"]):
-        from bayesarm.draws import simulations_file
+        from bayesarm.inference.draws import simulations_file
 
         files["posterior.nc"] = simulations_file(
             validation.problem.prior.names,

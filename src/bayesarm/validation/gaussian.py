@@ -1,8 +1,8 @@
 """The Gaussian engines of the validation suite (``fsbm``, ``laplace-map``, ``fsbm-marginal``),
 vectorised: one JAX program over all simulations, made of the very functions the single-dataset
-engines run (:func:`bayesarm.mle.mle_fn`, :func:`bayesarm.fsbm.fsbm_moments`,
-:func:`bayesarm.fsbm.marginal_grad_hessian`, :func:`bayesarm.laplace.map_fn`,
-:func:`bayesarm.bounds.predictive_moments`) under ``vmap``.
+engines run (:func:`bayesarm.inference.mle.mle_fn`, :func:`bayesarm.inference.fsbm.fsbm_moments`,
+:func:`bayesarm.inference.fsbm.marginal_grad_hessian`, :func:`bayesarm.inference.laplace.map_fn`,
+:func:`bayesarm.analysis.prediction.predictive_moments`) under ``vmap``.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.bounds import k_for_level, predictive_moments
-from bayesarm.fsbm import fsbm_moments, kinematic_prior_precision, marginal_grad_hessian
-from bayesarm.laplace import map_fn
-from bayesarm.mle import mle_fn, newton_polish
-from bayesarm.model import Model
+from bayesarm.analysis.prediction import k_for_level, predictive_moments
+from bayesarm.inference.fsbm import fsbm_moments, kinematic_prior_precision, marginal_grad_hessian
+from bayesarm.inference.laplace import map_fn
+from bayesarm.inference.mle import mle_fn, newton_polish
+from bayesarm.model.model import Model
 from bayesarm.validation.problem import Problem
 
 __all__ = ["GAUSSIAN_ENGINES", "LEVELS", "run_gaussian"]
@@ -28,7 +28,7 @@ GAUSSIAN_ENGINES = ("fsbm", "laplace-map", "fsbm-marginal")
 LEVELS = (0.5, 0.8, 0.9, 0.95)
 #: Simulations per compiled batch (fewer are padded): one shape for any number of them.
 _CHUNK = 64
-#: Acceptance of an MLE, as :func:`bayesarm.mle.fit_mle`'s default.
+#: Acceptance of an MLE, as :func:`bayesarm.inference.mle.fit_mle`'s default.
 _GTOL = 1e-6
 
 
@@ -72,7 +72,8 @@ def _stages(model: Model):
 
 def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     """``{engine: (mean, cov, ok)}`` over simulations: the MLE (least squares, then the Newton
-    polish of :func:`bayesarm.mle.newton_polish`, as :func:`bayesarm.mle.fit_mle`), FSBM there,
+    polish of :func:`bayesarm.inference.mle.newton_polish`, as
+    :func:`bayesarm.inference.mle.fit_mle`), FSBM there,
     and the Laplace approximation at the mode found from FSBM's result."""
     stage = _stages(model)
     design = problem.design
@@ -201,7 +202,7 @@ def run_gaussian(problem, model, seed, indices, sims, num_rank_draws, khat, engi
     """Records of the Gaussian engines fitted with ``model``, one row per simulation.
     ``khat = (num_simulations, num_draws)``: PSIS k-hat on the first simulations only (it costs
     more than a fit); NaN for the others."""
-    from bayesarm.comparison import khat_from_log_weights
+    from bayesarm.analysis.agreement import khat_from_log_weights
 
     start = time.perf_counter()
     theta, observed, held = sims

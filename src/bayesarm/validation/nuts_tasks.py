@@ -2,7 +2,8 @@
 
 Each task simulates its dataset, fits FSBM to whiten by (the prior where FSBM fails: NUTS
 targets the exact posterior whatever it is whitened by), samples with the engine of
-:mod:`bayesarm.nuts`, and returns a record: its summaries, its draws and sampler statistics.
+:mod:`bayesarm.inference.nuts`, and returns a record: its summaries, its draws and sampler
+statistics.
 The client writes every record atomically into ``out/tasks`` as it arrives (workers need no
 shared filesystem), so an interrupted run, rerun with the same arguments, computes only what is
 missing; a run with other settings in the same folder is refused.
@@ -23,10 +24,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from bayesarm.bounds import k_for_level, predict
+from bayesarm.analysis.prediction import k_for_level, predict
 from bayesarm.errors import DataError, NumericalError
 from bayesarm.files import write_atomic
-from bayesarm.model import Model
+from bayesarm.model.model import Model
 from bayesarm.validation.gaussian import LEVELS
 from bayesarm.validation.problem import Problem, simulate
 
@@ -59,9 +60,9 @@ def nuts_task(
     task (and the run).
     """
     from bayesarm.compilation import enable_compilation_cache
-    from bayesarm.diagnostics import mcmc_diagnostics
-    from bayesarm.fsbm import fit_fsbm
-    from bayesarm.nuts import fit_nuts
+    from bayesarm.inference.diagnostics import mcmc_diagnostics
+    from bayesarm.inference.fsbm import fit_fsbm
+    from bayesarm.inference.nuts import fit_nuts
 
     enable_compilation_cache()
     theta, observed, held = simulate(problem, seed, [index])

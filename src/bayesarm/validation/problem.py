@@ -19,10 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.dataset import Dataset
 from bayesarm.errors import DataError, check_seed, require_x64
-from bayesarm.model import Model, model_for
-from bayesarm.priors import Prior, prior_for
+from bayesarm.measurements.dataset import Dataset
+from bayesarm.model.model import Model, model_for
+from bayesarm.model.priors import Prior, prior_for
 
 __all__ = [
     "PLACEMENT_SD",

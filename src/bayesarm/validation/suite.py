@@ -12,7 +12,7 @@ with the "paper" normalisation is the misspecified case.
 Engines: ``fsbm`` (MLE, then eqs. (19)-(20) expanded there: the paper's method), ``laplace-map``
 (the same equations at the posterior mode: the usual Laplace approximation), ``fsbm-marginal``
 (FSBM expanded where the noise levels account for the fitted parameters,
-:mod:`bayesarm.fsbm`) and ``nuts`` (the exact posterior).
+:mod:`bayesarm.inference.fsbm`) and ``nuts`` (the exact posterior).
 
 Metrics, per engine (:mod:`~bayesarm.validation.summary`):
 
@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from bayesarm.errors import DataError, check_seed, count, require_x64
-from bayesarm.likelihood import NORMALISATIONS
+from bayesarm.model.likelihood import NORMALISATIONS
 from bayesarm.validation.gaussian import GAUSSIAN_ENGINES, LEVELS, run_gaussian
 from bayesarm.validation.nuts_tasks import run_nuts
 from bayesarm.validation.problem import Problem, simulate

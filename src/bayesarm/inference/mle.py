@@ -1,0 +1,208 @@
+"""Maximum-likelihood estimate of every parameter of a model, appendix A, eq. (A4).
+
+For one kind of measurement, the kinematic (and placement) part of the MLE is the regression
+solution and each noise level its profile value (eq. (B2)): :func:`mle_fn` is
+:func:`bayesarm.inference.regression.least_squares_fn` followed by the profile. With several kinds,
+each
+weighed by its own noise level, it alternates least squares on the residuals whitened by the
+current noise levels with their profile (three rounds). Then :func:`newton_polish` takes exact
+Newton steps on the full log-likelihood, each kept only if it lowers the scaled gradient: very
+precise data (um noise on metre-sized positions) resolve the least-squares objective only to
+~1e-12 relative, so the solver can stop a few 1e-6 sd short, while the exact gradient is
+resolved far better (and with several kinds, the noise weights converge only linearly).
+
+Both paths run the same two functions: for one dataset (:func:`fit_mle`) and for many at once
+(the validation suite: ``vmap``, and a batched gradient/Hessian). :func:`accept` is the one
+acceptance test: finite values and a gradient below ``gtol`` in units of each parameter's
+curvature sd.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from bayesarm.errors import NumericalError
+from bayesarm.inference.regression import least_squares_fn, least_squares_program
+from bayesarm.model.model import Model, check_model, compiled
+from bayesarm.model.posterior import Posterior
+
+__all__ = ["accept", "curvature_scale", "fit_mle", "information_cov", "mle_fn", "newton_polish"]
+
+#: Rounds of (least squares, noise profile) for models with several kinds.
+ROUNDS = 3
+#: Newton steps at most in :func:`newton_polish`.
+POLISH_STEPS = 10
+
+
+def curvature_scale(h):
+    """About one sd per parameter: ``1 / sqrt(-H_ii)`` where the curvature is negative, else 1;
+    for one Hessian (p, p) or a batch (..., p, p), NumPy or JAX."""
+    xp = jnp if isinstance(h, jax.Array) else np
+    curv = -xp.diagonal(h, axis1=-2, axis2=-1)
+    return xp.where(curv > 0, 1.0 / xp.sqrt(xp.where(curv > 0, curv, 1.0)), 1.0)
+
+
+def accept(g, h, gtol: float):
+    """``(ok, gmax)``: every value finite and the largest gradient entry times its curvature
+    sd below ``gtol`` (the estimate is within ~gtol sd of the maximum); per batch row."""
+    xp = jnp if isinstance(h, jax.Array) else np
+    gmax = xp.max(xp.abs(g * curvature_scale(h)), axis=-1)
+    finite = xp.all(xp.isfinite(g), axis=-1) & xp.all(xp.isfinite(h), axis=(-2, -1))
+    gmax = xp.where(finite, gmax, xp.inf)
+    return finite & (gmax <= gtol), gmax
+
+
+def mle_fn(model: Model, *, max_steps: int = 200):
+    """The least-squares stage of the MLE as a JAX function ``(data, x0) -> (x, ok,
+    num_steps)``: traceable, vmappable, not jitted. ``ok`` is the solvers' own success (for
+    diagnostics); :func:`newton_polish` finishes and :func:`accept` judges the result."""
+    lsq = least_squares_fn(model, max_steps=max_steps)
+    num = 1 if model.single_noise else ROUNDS
+
+    def fit(data, x0):
+        def one(carry, _):
+            x, ok, steps = carry
+            x, ok_lsq, n = lsq(data, x)
+            return (model.profile_noise(x, data), ok & ok_lsq, steps + n), None
+
+        start = (model.profile_noise(x0, data), jnp.array(True), jnp.array(0))
+        return lax.scan(one, start, None, length=num)[0]
+
+    return fit
+
+
+def _solve(h, g) -> np.ndarray:
+    """``H^-1 g`` for one or a batch of systems; NaN where a Hessian is singular."""
+    with np.errstate(all="ignore"):
+        try:
+            return np.linalg.solve(h, g[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            if h.ndim == 2:
+                return np.full_like(g, np.nan)
+            return np.stack([_solve(hi, gi) for hi, gi in zip(h, g, strict=True)])
+
+
+def newton_polish(grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH_STEPS):
+    """Exact Newton steps from ``x`` (one estimate (p,), or a batch (n, p) with a batched
+    ``grad_hessian``), each kept only if it lowers the scaled gradient, until :func:`accept`
+    holds: ``(x, g, h, ok, gmax, steps)``, NumPy."""
+    x = np.array(x, dtype=np.float64)
+    g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(x), data))
+    ok, gmax = accept(g, h, gtol)
+    steps = 0
+    for _ in range(max_steps):
+        if np.all(ok):
+            break
+        step = -_solve(h, g)
+        trial = np.where(np.isfinite(step), x + step, x)
+        g2, h2 = (np.asarray(v) for v in grad_hessian(jnp.asarray(trial), data))
+        ok2, gmax2 = accept(g2, h2, gtol)
+        better = (gmax2 < gmax) & ~ok
+        if not np.any(better):
+            break
+        steps += 1
+        x = np.where(better[..., None], trial, x)
+        g = np.where(better[..., None], g2, g)
+        h = np.where(better[..., None, None], h2, h)
+        ok, gmax = np.where(better, ok2, ok), np.where(better, gmax2, gmax)
+    return x, g, h, ok, gmax, steps
+
+
+@functools.lru_cache(maxsize=32)
+def _mle_program(model: Model, max_steps: int):
+    if model.single_noise:  # eq. (B2): the regression's own program, then the profile
+        lsq = least_squares_program(model, max_steps)
+        profile = compiled(model).profile_noise
+
+        def run(data, x0):
+            x, ok, steps, _, _ = lsq(data, x0)
+            return profile(x, data), ok, steps
+
+        return run
+    return jax.jit(mle_fn(model.rolled(), max_steps=max_steps))
+
+
+def information_cov(h, scale) -> tuple[np.ndarray | None, str]:
+    """``(-H)^-1`` and "positive definite", or None and why not (some parameter unidentified)."""
+    info = -np.asarray(h)
+    eig = np.linalg.eigvalsh(info * np.outer(scale, scale))
+    if eig[0] > 1e-10 * eig[-1]:
+        cov = np.linalg.inv(info)
+        return 0.5 * (cov + cov.T), "positive definite"
+    return None, (
+        f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
+        "parameters are not identifiable from these data"
+    )
+
+
+def fit_mle(
+    model: Model, data, *, init=None, gtol: float = 1e-6, max_steps: int = 200
+) -> Posterior:
+    """Maximise the log-likelihood over every parameter.
+
+    Parameters
+    ----------
+    model : Model
+    data : {kind: data} or a one-kind model's data
+    init : Posterior or (p,) array, optional
+        Where to start (e.g. a regression); by default :meth:`Model.initial_point`.
+    gtol : float
+        Convergence: every gradient entry times its curvature sd (about one sd of the
+        parameter) below ``gtol``, i.e. the estimate is within ~``gtol`` sd of the maximum;
+        checked on the result whatever the solvers report.
+    max_steps : int
+        Budget of each least-squares solve.
+
+    Returns
+    -------
+    Posterior
+        ``engine="mle"``; ``cov`` is the inverse observed information ``(-H)^-1`` when ``-H`` is
+        positive definite (every parameter identifiable), else None with the reason in
+        ``diagnostics["information"]``.
+
+    Raises
+    ------
+    NumericalError
+        If a solver fails, a value is not finite, or the gradient is above tolerance.
+    """
+    check_model(model, "fit_mle")
+    data = model.check_data(data)
+    model.check_enough(data)
+    x0 = model.starting_point(data, init)
+    start = time.perf_counter()
+    x, ok, steps = _mle_program(model, int(max_steps))(data, jnp.asarray(x0))
+    x, _, h, good, gmax, polish = newton_polish(compiled(model).grad_hessian, x, data, gtol=gtol)
+    seconds = time.perf_counter() - start
+    # The gradient test decides: near the maximum, float64 rounding can keep the least-squares
+    # solver from meeting its own tolerance (it then runs out of steps at the maximum).
+    if not bool(good):
+        gtext = f"{float(gmax):.2e}" if np.isfinite(gmax) else "not finite"
+        raise NumericalError(
+            f"maximum-likelihood fit did not converge (least squares "
+            f"{'converged' if ok else 'did not converge'}; scaled gradient {gtext} against a "
+            f"tolerance of {gtol:g}; {int(steps)} solver steps, {polish} Newton steps)"
+        )
+    cov, information = information_cov(h, curvature_scale(h))
+    return Posterior(
+        names=model.names,
+        mean=x,
+        cov=cov,
+        engine="mle",
+        normalisation=model.normalisation,
+        layout=model.layout,
+        diagnostics={
+            "log_likelihood": float(compiled(model).log_likelihood(jnp.asarray(x), data)),
+            "scaled_gradient_max": float(gmax),
+            "iterations": int(steps),
+            "least_squares_converged": bool(ok),
+            "newton_polish_steps": int(polish),
+            "information": information,
+            "seconds": seconds,
+        },
+    )

@@ -1,0 +1,304 @@
+"""The exact posterior by NumPyro's NUTS, on the same log-likelihood as every other engine.
+
+The target is ``log p(x) = log_likelihood(x) + log N(x; prior)``: the likelihood of
+:mod:`bayesarm.model.likelihood` and the prior's :class:`numpyro.distributions.MultivariateNormal`,
+nothing else. NUTS samples it in whitened coordinates ``x = m + L z`` where ``m`` and ``L L^T``
+are the FSBM mean and covariance: an affine change of variables with a constant Jacobian, so the
+target is still the exact posterior; but in ``z`` it is close to a standard normal, the mass-matrix
+adaptation (which regularises toward ``1e-3 I`` in NumPyro) starts at the right scale, and every
+chain starts at the mode. Without it (posterior variances from 2e-8 to 1e-3 on the paper data,
+far from the 1e-3 the regularisation pulls toward) NumPyro's default set-up takes 46 leapfrog
+steps per iteration where the whitened sampler takes 6.5 (benchmarks/bench_nuts.py).
+
+NUTS is NumPyro's own kernel through its functional interface (:func:`numpyro.infer.hmc.hmc`
+with ``potential_fn_gen``): warm-up and sampling are one compiled program per arm, likelihood,
+prior and run shape, whose arguments are the data, the whitening and the key; chains are
+vectorised with ``vmap``. A second dataset of the same shape (another seed, another simulation of
+the validation suite) compiles nothing: on the paper data, 2 chains x (500 + 500) take 0.9 s
+after an 8.5 s first call, where :class:`numpyro.infer.MCMC` re-initialises for ~3.8 s on every
+run (benchmarks/bench_nuts.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro.distributions as dist
+from jax import lax
+from numpyro.infer.hmc import hmc
+
+from bayesarm.errors import DataError, NumericalError, count, require_x64
+from bayesarm.inference.fsbm import check_gaussian, check_prior
+from bayesarm.model.model import Model, check_model
+from bayesarm.model.posterior import Posterior
+from bayesarm.model.priors import Prior
+
+__all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
+
+
+@functools.lru_cache(maxsize=16)
+def _log_posterior_fn(model: Model) -> Callable:
+    """``(x, (data, prior mean, prior scale_tril)) -> log p(data | x) + log p(x)``: the prior is
+    an argument, so one compiled sampler serves every prior of a model."""
+    log_likelihood = model.log_likelihood
+
+    def log_density(x, args):
+        data, mean, scale_tril = args
+        prior = dist.MultivariateNormal(mean, scale_tril=scale_tril)
+        return log_likelihood(x, data) + prior.log_prob(x)
+
+    return log_density
+
+
+def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
+    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a model
+    (its one log-likelihood) and prior (NumPyro's multivariate normal)."""
+    log_density = _log_posterior_fn(model)
+    mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
+
+    def density(x, data):
+        return log_density(x, (data, mean, tril))
+
+    return density
+
+
+@functools.lru_cache(maxsize=16)
+def _sampler(
+    log_density_fn: Callable,
+    num_params: int,
+    num_chains: int,
+    num_warmup: int,
+    num_samples: int,
+    dense_mass: bool,
+    target_accept_prob: float,
+    max_tree_depth: int,
+) -> Callable:
+    """``(key, data, shift, chol) -> per-draw states`` (chains first): NUTS in ``x = shift +
+    chol z``, started at ``z = 0``, with NumPyro's window adaptation of step size and mass
+    matrix during warm-up; jitted once per arguments of this function."""
+
+    def potential_fn_gen(data, shift, chol):
+        return lambda z: -log_density_fn(shift + chol @ z, data)
+
+    init_kernel, sample_kernel = hmc(potential_fn_gen=potential_fn_gen, algo="NUTS")
+
+    def chain(key, data, shift, chol):
+        args = (data, shift, chol)
+        state = init_kernel(
+            jnp.zeros(num_params),
+            num_warmup,
+            dense_mass=dense_mass,
+            target_accept_prob=target_accept_prob,
+            max_tree_depth=max_tree_depth,
+            model_args=args,
+            rng_key=key,
+        )
+
+        def step(state, _):
+            state = sample_kernel(state, model_args=args)
+            stats = (
+                state.z,
+                state.diverging,
+                state.num_steps,
+                state.energy,
+                state.potential_energy,
+                state.accept_prob,
+                state.adapt_state.step_size,
+            )
+            return state, stats
+
+        state, _ = lax.scan(step, state, None, length=num_warmup)
+        return lax.scan(step, state, None, length=num_samples)[1]
+
+    @jax.jit
+    def run(key, data, shift, chol):
+        keys = jax.random.split(key, num_chains)
+        return jax.vmap(chain, in_axes=(0, None, None, None))(keys, data, shift, chol)
+
+    return run
+
+
+#: The least value of each integer NUTS option.
+_COUNTS = {"num_chains": 1, "num_warmup": 0, "num_samples": 1, "max_tree_depth": 1}
+
+
+def check_nuts_options(**options) -> None:
+    """Refuse (DataError) NUTS options of the wrong type or range: the counts (integers, not
+    booleans), ``dense_mass`` (a boolean) and ``target_accept_prob`` in (0, 1)."""
+    for name, value in options.items():
+        if name in _COUNTS:
+            count(value, f"NUTS: {name}", _COUNTS[name])
+        elif name == "dense_mass":
+            if not isinstance(value, bool | np.bool_):
+                raise DataError(f"NUTS: dense_mass must be True or False, got {value!r}")
+        elif name == "target_accept_prob":
+            if isinstance(value, bool) or not isinstance(value, float | int) or not 0 < value < 1:
+                raise DataError(f"NUTS: target_accept_prob must lie in (0, 1), got {value!r}")
+        else:
+            raise DataError(f"NUTS: unknown option {name!r}")
+
+
+def check_key(rng_key, what: str) -> None:
+    """Refuse anything but a JAX PRNG key (``jax.random.PRNGKey(seed)`` or ``jax.random.key``)."""
+    ok = isinstance(rng_key, jax.Array) and (
+        jnp.issubdtype(rng_key.dtype, jax.dtypes.prng_key)
+        or (rng_key.dtype == jnp.uint32 and rng_key.shape == (2,))
+    )
+    if not ok:
+        raise DataError(
+            f"{what}: rng_key must be a JAX PRNG key (jax.random.PRNGKey(seed)), got "
+            f"{type(rng_key).__name__}"
+        )
+
+
+def sample_nuts(
+    rng_key,
+    log_density_fn: Callable,
+    data,
+    names: tuple[str, ...],
+    *,
+    shift,
+    chol,
+    num_chains: int = 4,
+    num_warmup: int = 1000,
+    num_samples: int = 1000,
+    dense_mass: bool = True,
+    target_accept_prob: float = 0.8,
+    max_tree_depth: int = 10,
+    engine: str = "nuts",
+) -> Posterior:
+    """NUTS on ``log_density_fn(x, data)`` in coordinates ``x = shift + chol @ z``.
+
+    Parameters
+    ----------
+    rng_key : jax PRNG key
+    log_density_fn : callable
+        ``(x, data) -> scalar`` unnormalised log posterior, JAX-traceable.
+    data : pytree
+        Passed through to ``log_density_fn``.
+    names : tuple of str
+        Parameter names of ``x``.
+    shift, chol : (p,), (p, p)
+        Whitening: a point near the mode and a lower-triangular factor of a covariance near the
+        posterior's (FSBM's). Chains start at ``shift``.
+    num_chains, num_warmup, num_samples, dense_mass, target_accept_prob, max_tree_depth
+        NUTS settings (numpyro's meaning).
+
+    Returns
+    -------
+    Posterior
+        ``engine="nuts"`` with ``draws`` (num_chains, num_samples, p) in ``x`` coordinates, and
+        per-draw sampler statistics in ``diagnostics["sample_stats"]`` (diverging, num_steps,
+        tree_depth, energy, accept_prob, lp, step_size (in z), each (num_chains, num_samples)), plus
+        ``seconds``.
+
+    Raises
+    ------
+    NumericalError
+        If the log density is not finite at the start or the draws contain non-finite values.
+    """
+    require_x64()
+    shift = jnp.asarray(shift, dtype=jnp.float64)
+    chol = jnp.asarray(chol, dtype=jnp.float64)
+    p = shift.shape[0]
+    if chol.shape != (p, p) or len(names) != p:
+        raise DataError(f"shift {shift.shape}, chol {chol.shape} and {len(names)} names disagree")
+    check_nuts_options(
+        num_chains=num_chains,
+        num_warmup=num_warmup,
+        num_samples=num_samples,
+        dense_mass=dense_mass,
+        target_accept_prob=target_accept_prob,
+        max_tree_depth=max_tree_depth,
+    )
+    check_key(rng_key, "NUTS")
+    start_density = float(log_density_fn(shift, data))
+    if not np.isfinite(start_density):
+        raise NumericalError(f"NUTS: the log density is {start_density} at the starting point")
+
+    run = _sampler(
+        log_density_fn,
+        p,
+        int(num_chains),
+        int(num_warmup),
+        int(num_samples),
+        bool(dense_mass),
+        float(target_accept_prob),
+        int(max_tree_depth),
+    )
+    start = time.perf_counter()
+    z, diverging, num_steps, energy, potential, accept, step_size = (
+        np.asarray(v) for v in run(rng_key, data, shift, chol)
+    )
+    seconds = time.perf_counter() - start
+    draws = np.asarray(shift) + np.einsum("ij,cdj->cdi", np.asarray(chol), z)
+    if not np.all(np.isfinite(draws)):
+        raise NumericalError("NUTS produced non-finite draws")
+    num_steps = num_steps.astype(int)
+    stats = {
+        "diverging": diverging.astype(bool),
+        "num_steps": num_steps,
+        "tree_depth": np.ceil(np.log2(num_steps + 1)).astype(int),
+        "energy": energy,
+        "accept_prob": accept,
+        "lp": -potential,
+        "step_size": step_size,
+    }
+    return Posterior(
+        names=tuple(names),
+        mean=draws.reshape(-1, p).mean(axis=0),
+        draws=draws,
+        engine=engine,
+        diagnostics={
+            "sample_stats": stats,
+            "num_chains": int(num_chains),
+            "num_warmup": int(num_warmup),
+            "num_samples": int(num_samples),
+            "dense_mass": bool(dense_mass),
+            "max_tree_depth": int(max_tree_depth),
+            "target_accept_prob": float(target_accept_prob),
+            "seconds": seconds,
+        },
+    )
+
+
+def fit_nuts(
+    rng_key,
+    model: Model,
+    data,
+    prior: Prior,
+    *,
+    fsbm: Posterior,
+    **nuts_options,
+) -> Posterior:
+    """NUTS on the posterior of a model's data, whitened by (and started at) a Gaussian near it
+    (the FSBM result).
+
+    ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
+    ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is; a poor ``fsbm``
+    only makes sampling slower. The sampler runs the model with its kinematics unrolled
+    (:meth:`Model.unrolled`: the same numbers, ~3x faster per gradient, bench_core.py).
+    """
+    check_model(model, "fit_nuts")
+    check_key(rng_key, "fit_nuts")
+    check_nuts_options(**nuts_options)
+    check_prior(model, prior)
+    check_gaussian(model, fsbm, "the Gaussian NUTS whitens by (fsbm)")
+    data = model.check_data(data)
+    args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
+    result = sample_nuts(
+        rng_key,
+        _log_posterior_fn(model.unrolled()),  # the default; a rolled model is unrolled here
+        args,
+        model.names,
+        shift=fsbm.mean,
+        chol=np.linalg.cholesky(fsbm.cov),
+        **nuts_options,
+    )
+    return dataclasses.replace(result, normalisation=model.normalisation, layout=model.layout)

@@ -1,0 +1,185 @@
+"""Measurements in the form the likelihood consumes: JAX pytrees of arrays, one type per kind.
+
+- :class:`LengthData`: artifact lengths, each the distance between the probe positions at two
+  encoder readings, with the true (artifact) length (eqs. (5)-(6)).
+- :class:`PointData`: probe positions measured by an external instrument (laser tracker, CMM)
+  in its own frame, with the readings they were taken at.
+
+The trigonometry of the readings is computed here once: it does not depend on the parameters.
+A dataset on disk and its split (:mod:`bayesarm.measurements.dataset`, :mod:`bayesarm.datasets`)
+produce them.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.errors import DataError, as_float64
+
+__all__ = ["LengthData", "PointData"]
+
+
+class LengthData(NamedTuple):
+    """Length measurements in the form the likelihood consumes (a pytree of arrays).
+
+    Build with :meth:`create` or :meth:`from_pairs`; the trigonometry of the readings is computed
+    there once, since it does not depend on the parameters.
+
+    Attributes
+    ----------
+    angles_a, angles_b : (num_lengths, num_joints) float64
+        Encoder readings at the two ends of every length, rad.
+    cos_a, sin_a, cos_b, sin_b : (num_lengths, num_joints) float64
+        Their cosines and sines.
+    length : (num_lengths,) float64
+        True (artifact) length L_ab, m.
+    config, hole_a, hole_b : (num_lengths,) int
+        Labels: configuration number and hole numbers (as in the files), for reports.
+    seat_a, seat_b : (num_lengths,) int
+        Which seating of the probe (one encoder reading in one hole) each end is: lengths that
+        share a seating share its error (:mod:`bayesarm.model.seating`). Distinct for every end
+        when not known.
+    direction : (num_lengths, 3) float64
+        Unit vector from hole b to hole a in the artifact's frame (the direction a seating error
+        moves the length along, to first order); any unit vector when not known.
+    seatings : Seatings or None
+        The per-configuration structure the seating error model uses, attached by it
+        (:meth:`bayesarm.model.seating.SeatingLengthTerm.prepare`); None otherwise.
+    """
+
+    angles_a: jnp.ndarray
+    angles_b: jnp.ndarray
+    cos_a: jnp.ndarray
+    sin_a: jnp.ndarray
+    cos_b: jnp.ndarray
+    sin_b: jnp.ndarray
+    length: jnp.ndarray
+    config: np.ndarray
+    hole_a: np.ndarray
+    hole_b: np.ndarray
+    seat_a: np.ndarray
+    seat_b: np.ndarray
+    direction: jnp.ndarray
+    seatings: object = None
+
+    @property
+    def num_lengths(self) -> int:
+        return int(self.length.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return int(self.angles_a.shape[-1])
+
+    @classmethod
+    def create(
+        cls,
+        angles_a,
+        angles_b,
+        length,
+        config=None,
+        hole_a=None,
+        hole_b=None,
+        *,
+        seat_a=None,
+        seat_b=None,
+        direction=None,
+    ):
+        """From validated float64 arrays (see :meth:`from_pairs` for user input)."""
+        m = len(length)
+        labels = [
+            np.zeros(m, dtype=int) if v is None else np.asarray(v, dtype=int)
+            for v in (config, hole_a, hole_b)
+        ]
+        seats = [
+            np.arange(k, 2 * m, 2) if v is None else np.asarray(v, dtype=int)
+            for k, v in ((0, seat_a), (1, seat_b))
+        ]
+        if direction is None:
+            direction = np.tile([1.0, 0.0, 0.0], (m, 1))
+        direction = np.asarray(direction, dtype=np.float64).reshape(m, 3)
+        angles_a = np.asarray(angles_a, dtype=np.float64)
+        angles_b = np.asarray(angles_b, dtype=np.float64)
+        assert angles_a.shape == angles_b.shape and angles_a.shape[:1] == (m,), angles_a.shape
+        return cls(
+            *(
+                jnp.asarray(v)
+                for v in (
+                    angles_a,
+                    angles_b,
+                    np.cos(angles_a),
+                    np.sin(angles_a),
+                    np.cos(angles_b),
+                    np.sin(angles_b),
+                )
+            ),
+            jnp.asarray(np.asarray(length, dtype=np.float64)),
+            *labels,
+            *seats,
+            jnp.asarray(direction),
+        )
+
+    @classmethod
+    def from_pairs(cls, angles_a, angles_b, length) -> LengthData:
+        """Lengths from explicit encoder pairs: ``angles_a``, ``angles_b`` (m, n) rad, ``length``
+        (m,) in m (the true lengths; for a prediction where they are unknown, any placeholder,
+        and ignore ``error``/``coverage`` of the prediction)."""
+        angles_a = as_float64(angles_a, "angles_a")
+        angles_b = as_float64(angles_b, "angles_b")
+        length = as_float64(length, "length").reshape(-1)
+        if angles_a.ndim != 2 or angles_a.shape != angles_b.shape:
+            raise DataError(
+                f"angles_a and angles_b must both have shape (num_lengths, num_joints); "
+                f"got {angles_a.shape} and {angles_b.shape}"
+            )
+        m = angles_a.shape[0]
+        if length.shape != (m,):
+            raise DataError(f"length must have {m} entries (one per pair), got {length.shape}")
+        return cls.create(angles_a, angles_b, length, config=np.arange(1, m + 1))
+
+
+class PointData(NamedTuple):
+    """Measured probe positions (a pytree of arrays).
+
+    Attributes
+    ----------
+    angles, cos, sin : (n, num_joints) float64
+        Encoder readings (rad), their cosines and sines.
+    xyz : (n, 3) float64
+        Measured positions in the instrument's frame, m.
+    point : (n,) int
+        Labels, for reports.
+    """
+
+    angles: jnp.ndarray
+    cos: jnp.ndarray
+    sin: jnp.ndarray
+    xyz: jnp.ndarray
+    point: np.ndarray
+
+    @property
+    def num_points(self) -> int:
+        return int(self.xyz.shape[0])
+
+    @classmethod
+    def from_arrays(cls, angles, xyz, point=None) -> PointData:
+        """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m."""
+        angles = as_float64(angles, "point readings")
+        xyz = as_float64(xyz, "measured points")
+        if angles.ndim != 2 or xyz.shape != (angles.shape[0], 3):
+            raise DataError(
+                f"points: readings must be (n, num_joints) and positions (n, 3); got "
+                f"{angles.shape} and {xyz.shape}"
+            )
+        if angles.shape[0] == 0:
+            raise DataError("points: no measured points")
+        point = np.arange(1, angles.shape[0] + 1) if point is None else np.asarray(point, int)
+        return cls(
+            jnp.asarray(angles),
+            jnp.asarray(np.cos(angles)),
+            jnp.asarray(np.sin(angles)),
+            jnp.asarray(xyz),
+            point,
+        )

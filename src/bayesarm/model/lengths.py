@@ -1,0 +1,99 @@
+"""Artifact lengths: the paper's measurement (eqs. (5)-(10)).
+
+A measured length is normal with mean ``l_ab(phi)``, the distance between the probe positions at
+the two readings given the deviations ``phi``, and sd ``exp(lambda)``, independently across
+lengths (eqs. (9)-(10), (A1)-(A3)); the log-likelihood is :mod:`bayesarm.model.likelihood`'s.
+Lengths do not see where the arm stands: they read the deviations only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from types import MappingProxyType
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.arms.serial import SerialArm, check_deviation
+from bayesarm.errors import DataError, expect
+from bayesarm.measurements.data import LengthData
+from bayesarm.model.likelihood import Term
+
+__all__ = ["LengthTerm", "length_residuals", "predicted_lengths"]
+
+
+def _distances(arm: SerialArm, deviation, data: LengthData):
+    xa, ya, za = arm.probe(deviation, data.angles_a, data.cos_a, data.sin_a)
+    xb, yb, zb = arm.probe(deviation, data.angles_b, data.cos_b, data.sin_b)
+    return jnp.sqrt((xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class LengthTerm(Term):
+    """Lengths between probe positions, compared with the artifact's (m); noise ``lambda``."""
+
+    key = "lengths"
+    noise = "lambda"
+    quantity = "length"
+    dim = "length"
+    data_type = LengthData
+    prior_defaults = MappingProxyType({"sigma_mm": 4.0, "sigma_halfrange_mm": 1.5})
+
+    def predict_values(self, arm, params, data):
+        return (_distances(arm, params["deviation"], data),)
+
+    def observed(self, data):
+        return (data.length,)
+
+    def with_observed(self, data, values):
+        return data._replace(length=values[0])
+
+    def num_measurements(self, data):
+        return data.num_lengths
+
+    def check(self, arm, data):
+        if not isinstance(data, LengthData):
+            raise DataError(f"lengths: expected LengthData, got {type(data).__name__}")
+        if data.num_lengths == 0:
+            raise DataError("no length measurements")
+        if data.num_joints != arm.num_joints:
+            raise DataError(f"readings have {data.num_joints} joints, the arm {arm.num_joints}")
+
+    def sort_key(self, data):
+        return np.asarray(data.length)
+
+    def labels(self, data):
+        return {"configuration": data.config, "hole_a": data.hole_a, "hole_b": data.hole_b}
+
+    def label(self, labels):
+        return f"c{labels['configuration']}:{labels['hole_a']}-{labels['hole_b']}"
+
+    def design_groups(self, data):
+        """A configuration is measured whole: one plate pose, every hole in it."""
+        return [f"c{c}" for c in np.asarray(data.config).tolist()]
+
+    def loo_groups(self, data):
+        """A configuration's lengths are left out together: they share its seatings."""
+        return self.design_groups(data)
+
+
+_TERM = LengthTerm()
+
+
+def predicted_lengths(deviation, arm: SerialArm, data: LengthData):
+    """Distances between the probe positions of each pair, eq. (5)/(9); shape (m,), in m.
+
+    Differentiable in ``deviation`` to any order (not in ``data``), through its forward-mode
+    Jacobian (:mod:`bayesarm.model.likelihood`).
+    """
+    if not isinstance(deviation, jax.core.Tracer):
+        deviation = check_deviation(arm, deviation, "predicted_lengths")
+        expect(data, LengthData, "predicted_lengths: data", "dataset.lengths(split)")
+    return _TERM.predict(arm, {"deviation": jnp.asarray(deviation)}, data)[0]
+
+
+def length_residuals(deviation, arm: SerialArm, data: LengthData):
+    """Length errors ``Y = L - l(phi)``, eq. (6); shape (m,), in m."""
+    expect(data, LengthData, "length_residuals: data", "dataset.lengths(split)")
+    return data.length - predicted_lengths(deviation, arm, data)

@@ -1,0 +1,398 @@
+"""The one model interface every engine takes: an arm and the kinds of measurement it is seen by.
+
+A :class:`Model` is static (no data) and equal by value, so compiled functions are cached by it
+and shared by every equal model. Its parameters are named blocks (:mod:`bayesarm.model.layout`):
+the arm's free deviations (``deviation``), then for each kind its placement blocks (``base`` for
+points) and its noise level (``lambda``, ``lambda_points``). Data are passed as ``{kind: data}``
+(:meth:`bayesarm.measurements.dataset.Dataset.measurements`), as optimistix passes ``args``::
+
+    model = model_for(dataset)                      # lengths, points, or both
+    data = dataset.measurements("calibration")
+    model.log_likelihood(x, data)                   # JAX: the one every engine derives from
+    model.simulate(rng_key, x, data)                # new observed values at the same design
+    model.initial_point(data)                       # where fits start (NumPy)
+
+Engines (regression, MLE, FSBM, Laplace, NUTS), bounds and validation see only this interface.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.arms.serial import SerialArm
+from bayesarm.errors import DataError, expect, require_x64
+from bayesarm.model.layout import Block, Layout
+from bayesarm.model.lengths import LengthTerm
+from bayesarm.model.likelihood import NORMALISATIONS, Term, split_key
+from bayesarm.model.points import PointTerm
+from bayesarm.model.seating import SeatingLengthTerm
+
+__all__ = [
+    "ERROR_MODELS",
+    "KINDS",
+    "CompiledModel",
+    "Model",
+    "check_error_model",
+    "check_model",
+    "model_for",
+]
+
+#: The measurement kinds, by data key, with their independent ("iid") errors.
+KINDS: dict[str, type[Term]] = {"lengths": LengthTerm, "points": PointTerm}
+#: Error models by name: the term of each kind they change (the others keep iid errors: a
+#: tracker point is a seating of its own, so per-seating errors are iid there).
+ERROR_MODELS: dict[str, dict[str, type[Term]]] = {
+    "iid": {},
+    "seating": {"lengths": SeatingLengthTerm},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """An arm seen through one or more kinds of measurement, with a likelihood normalisation.
+
+    Parameters
+    ----------
+    arm : SerialArm
+    terms : tuple of Term
+        The kinds, e.g. ``(LengthTerm(),)`` or ``(LengthTerm(), PointTerm())``; each has its own
+        noise level.
+    normalisation : {"gaussian", "paper"}
+        See :mod:`bayesarm.model.likelihood`.
+    """
+
+    arm: SerialArm
+    terms: tuple[Term, ...]
+    normalisation: str = "gaussian"
+
+    def __post_init__(self):
+        require_x64()
+        if not isinstance(self.arm, SerialArm):
+            raise DataError(
+                f"model: arm must be a bayesarm.Arm or UrdfArm, got {type(self.arm).__name__}"
+            )
+        terms = tuple(self.terms)
+        if not terms or not all(isinstance(t, Term) for t in terms):
+            raise DataError("model: needs one or more measurement kinds (Term instances)")
+        keys = [t.key for t in terms]
+        if len(set(keys)) != len(keys):
+            raise DataError(f"model: a kind of measurement is listed twice: {keys}")
+        if self.normalisation not in NORMALISATIONS:
+            raise DataError(
+                f"unknown likelihood normalisation {self.normalisation!r}: expected one of "
+                f"{', '.join(NORMALISATIONS)}"
+            )
+        for t in terms:
+            if self.normalisation not in t.normalisations:
+                raise DataError(
+                    f"the {t.error_model} error model of {t.key} has no {self.normalisation!r} "
+                    f"normalisation (it has {', '.join(t.normalisations)})"
+                )
+        object.__setattr__(self, "terms", terms)
+
+    # --- the parameter vector ----------------------------------------------------------------
+
+    @functools.cached_property
+    def layout(self) -> Layout:
+        blocks = [Block("deviation", self.arm.free, "kinematic", self.arm.units)]
+        for term in self.terms:
+            for b in term.placement_blocks(self.arm):
+                if b.name not in {x.name for x in blocks}:
+                    blocks.append(b)
+            blocks.append(term.noise_block())
+        return Layout(tuple(blocks))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.layout.names
+
+    @property
+    def num_params(self) -> int:
+        return self.layout.size
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(t.key for t in self.terms)
+
+    def term(self, key: str) -> Term:
+        for t in self.terms:
+            if t.key == key:
+                return t
+        raise DataError(f"the model has no {key!r} measurements (it has {', '.join(self.keys)})")
+
+    def split(self, x) -> dict:
+        """``{block: values}`` of a parameter vector (NumPy or JAX)."""
+        return self.layout.split(x)
+
+    def reads(self, term: Term) -> tuple[str, ...]:
+        """Names of the parameters a kind's predictions depend on (deviations, placements)."""
+        return tuple(
+            n for name, _ in term.read_sizes(self.arm) for n in self.layout.block(name).names
+        )
+
+    @property
+    def single_noise(self) -> bool:
+        """One kind with one noise level in closed form: the residuals form one least-squares
+        problem whose solution is the MLE of everything but the noise (eq. (B2))."""
+        return len(self.terms) == 1 and self.terms[0].closed_form_profile
+
+    @property
+    def error_models(self) -> dict[str, str]:
+        """``{kind: error model name}``."""
+        return {t.key: t.error_model for t in self.terms}
+
+    # --- data ------------------------------------------------------------------------------
+
+    def check_data(self, data, where: str = "data") -> dict:
+        """``{kind: data}`` for this model: the kinds it needs, checked against the arm. A single
+        kind's data may be given bare (e.g. a LengthData for a lengths model)."""
+        if not isinstance(data, Mapping):
+            matches = [t for t in self.terms if isinstance(data, t.data_type)]
+            if len(self.terms) != 1 or not matches:
+                raise DataError(
+                    f"{where}: expected {{kind: data}} for kinds {', '.join(self.keys)}, got "
+                    f"{type(data).__name__}"
+                )
+            data = {matches[0].key: data}
+        missing = [k for k in self.keys if data.get(k) is None]
+        if missing:
+            raise DataError(f"{where}: no {', '.join(missing)} measurements given")
+        extra = sorted(set(data) - set(self.keys))
+        if extra:
+            raise DataError(f"{where}: the model has no kind(s) {extra} (it has {self.keys})")
+        for t in self.terms:
+            try:
+                t.check(self.arm, data[t.key])
+            except DataError as err:
+                raise DataError(f"{where}: {err}") from None
+        return {t.key: t.prepare(data[t.key]) for t in self.terms}
+
+    def check_enough(self, data, where: str = "data") -> None:
+        """Raise DataError unless ``data`` (checked) can determine the parameters without a
+        prior: more measured values than fitted (non-noise) parameters, and every kind more
+        values than the placement parameters only it reads (a noise level needs residuals).
+        What a fit from data alone (regression, MLE, FSBM at the MLE) needs; NUTS and the prior
+        do not."""
+        counts = self.num_values(data)
+        fitted = self.layout.of_kind("kinematic", "placement")
+        p = sum(len(b.names) for b in fitted)
+        n = sum(counts.values())
+        what = ", ".join(f"{counts[t.key]} {t.quantity} values" for t in self.terms)
+        if n <= p:
+            raise DataError(
+                f"{where}: {what} for {p} fitted parameters; a fit needs more than {p} values "
+                f"(and several per parameter for honest bounds): measure more, or free fewer "
+                "parameters"
+            )
+        for t in self.terms:
+            own = sum(len(b.names) for b in t.placement_blocks(self.arm))
+            if own and counts[t.key] <= own:
+                raise DataError(
+                    f"{where}: {counts[t.key]} {t.quantity} values cannot fix the {own} "
+                    f"parameters of its placement and leave residuals for its noise level "
+                    f"({t.noise}); more than {own} are needed"
+                )
+
+    def observed(self, data) -> dict:
+        return {t.key: t.observed(data[t.key]) for t in self.terms}
+
+    def with_observed(self, data, observed: Mapping) -> dict:
+        return {t.key: t.with_observed(data[t.key], observed[t.key]) for t in self.terms}
+
+    def num_values(self, data) -> dict[str, int]:
+        return {t.key: t.num_values(data[t.key]) for t in self.terms}
+
+    # --- the likelihood and what derives from it (JAX, traceable) ----------------------------
+
+    def log_likelihood(self, x, data):
+        """The log-likelihood of every kind's data at ``x``: the sum of the kinds' terms."""
+        assert x.shape == (self.num_params,), (x.shape, self.num_params)
+        params = self.split(x)
+        return sum(
+            t.log_likelihood(self.arm, params, data[t.key], self.normalisation) for t in self.terms
+        )
+
+    def pointwise_log_likelihood(self, x, data) -> dict:
+        """``{kind: per-component log-likelihood of every value}``: what sums to
+        :meth:`log_likelihood`."""
+        params = self.split(x)
+        return {
+            t.key: t.pointwise_log_likelihood(self.arm, params, data[t.key], self.normalisation)
+            for t in self.terms
+        }
+
+    def predict(self, x, data) -> dict:
+        """``{kind: per-component predicted values}``."""
+        params = self.split(x)
+        return {t.key: t.predict(self.arm, params, data[t.key]) for t in self.terms}
+
+    def residuals(self, x, data) -> dict:
+        """``{kind: per-component observed minus predicted values}`` (m)."""
+        params = self.split(x)
+        return {t.key: t.residuals(self.arm, params, data[t.key]) for t in self.terms}
+
+    def whitened_residuals(self, x, data) -> dict:
+        """Residuals divided by their noise sd at ``x``: the least-squares form of the
+        log-likelihood with the noise levels held fixed."""
+        params = self.split(x)
+        return {t.key: t.whitened_residuals(self.arm, params, data[t.key]) for t in self.terms}
+
+    def whiten(self, residuals: Mapping, x, data) -> dict:
+        """``{kind: residual-shaped values whitened at x's noise levels}``: linear in
+        ``residuals`` (:meth:`Term.whiten`)."""
+        params = self.split(x)
+        return {t.key: t.whiten(residuals[t.key], params, data[t.key]) for t in self.terms}
+
+    def noise_sd(self, x, data) -> dict:
+        """``{kind: per-component marginal sd of every value's noise}`` (m)."""
+        params = self.split(x)
+        return {t.key: t.noise_sd(params, data[t.key]) for t in self.terms}
+
+    def noise_covariance(self, x, data) -> dict:
+        """``{kind: covariance of the noise of its values}`` (m^2, components stacked)."""
+        params = self.split(x)
+        return {t.key: t.noise_covariance(params, data[t.key]) for t in self.terms}
+
+    def profile_noise(self, x, data, normalisation: str | None = None):
+        """``x`` with every noise level at its maximum given the other parameters."""
+        norm = normalisation or self.normalisation
+        params = self.split(x)
+        for t in self.terms:
+            params[t.noise] = t.profile_noise(self.arm, params, data[t.key], norm)
+        return self.layout.join(params, jnp)
+
+    def simulate(self, rng_key, x, data) -> dict:
+        """``data`` (the design) with observed values drawn from the model at ``x``."""
+        params = self.split(x)
+        keys = split_key(rng_key, len(self.terms))
+        return {
+            t.key: t.simulate(k, self.arm, params, data[t.key])
+            for t, k in zip(self.terms, keys, strict=True)
+        }
+
+    # --- starting points (NumPy) -------------------------------------------------------------
+
+    def initial_point(self, data, *, near=None, deviation=None) -> np.ndarray:
+        """Where fits start: ``deviation`` (zeros: the nominal arm), each placement fitted to
+        its data (the representation nearest ``near``, e.g. the prior mean), noise levels at
+        their profile values there."""
+        data = self.check_data(data)
+        layout = self.layout
+        dev = np.zeros(self.arm.num_free) if deviation is None else np.asarray(deviation)
+        near_blocks = {} if near is None else layout.split(np.asarray(near))
+        blocks = {b.name: np.zeros(len(b.names)) for b in layout.blocks}
+        blocks["deviation"] = dev
+        for t in self.terms:
+            blocks.update(t.place(self.arm, data[t.key], dev, near_blocks))
+        x = layout.join(blocks)
+        return np.array(compiled(self).profile_noise(jnp.asarray(x), data))
+
+    def starting_point(self, data, init=None) -> np.ndarray:
+        """``init`` (a belief over this model's parameters, or a vector) as a start, or the
+        :meth:`initial_point`."""
+        if init is None:
+            return self.initial_point(data)
+        if hasattr(init, "names") and hasattr(init, "mean"):
+            if tuple(init.names) != self.names:
+                raise DataError(f"init is over {tuple(init.names)}, the model's are {self.names}")
+            init = init.mean
+        x0 = np.asarray(init, dtype=np.float64)
+        if x0.shape != (self.num_params,):
+            raise DataError(
+                f"init has shape {x0.shape}; the model has {self.num_params} parameters "
+                f"({', '.join(self.names)})"
+            )
+        return x0
+
+    # --- variants ----------------------------------------------------------------------------
+
+    def with_arm(self, arm: SerialArm) -> Model:
+        return dataclasses.replace(self, arm=arm)
+
+    def unrolled(self) -> Model:
+        """The same model, its kinematics compiled unrolled (the default: faster gradients)."""
+        return self.with_arm(self.arm.unrolled())
+
+    def rolled(self) -> Model:
+        """The same model, its joint loop a ``lax.scan``: what exact Hessians are compiled with
+        (~4x faster to compile on 6 joints, as fast to run; benchmarks/bench_core.py)."""
+        return self.with_arm(self.arm.rolled())
+
+    def describe(self) -> dict:
+        return {
+            "kinds": list(self.keys),
+            "normalisation": self.normalisation,
+            "blocks": {b.name: list(b.names) for b in self.layout.blocks},
+        }
+
+
+class CompiledModel(NamedTuple):
+    """A model's jitted entry points, ``(x, data) -> ...``; shared by every equal model."""
+
+    log_likelihood: object
+    grad_hessian: object
+    profile_noise: object
+    predict: object
+
+
+@functools.lru_cache(maxsize=64)
+def compiled(model: Model) -> CompiledModel:
+    """Jitted log-likelihood, exact (gradient, Hessian), noise profile and predictions, with the
+    joint loop rolled (:meth:`Model.rolled`): what the engines call a few times per fit, where
+    compiling dominates. (Many gradient evaluations, as a sampler makes, want the model's own
+    unrolled ``log_likelihood``.)"""
+    model = model.rolled()
+    f = model.log_likelihood
+    return CompiledModel(
+        log_likelihood=jax.jit(f),
+        grad_hessian=jax.jit(lambda x, d: (jax.grad(f)(x, d), jax.hessian(f)(x, d))),
+        profile_noise=jax.jit(model.profile_noise, static_argnames=("normalisation",)),
+        predict=jax.jit(model.predict),
+    )
+
+
+def check_error_model(name, kinds, where: str = "error model") -> str:
+    """``name`` if it is an error model that applies to some of ``kinds``, else DataError."""
+    if not isinstance(name, str) or name not in ERROR_MODELS:
+        raise DataError(
+            f"{where}: unknown error model {name!r}: expected one of {', '.join(ERROR_MODELS)}"
+        )
+    changes = ERROR_MODELS[name]
+    if changes and not set(changes) & set(kinds):
+        raise DataError(
+            f"{where}: the {name} error model is one of {', '.join(changes)}; these data have "
+            f"{', '.join(kinds)} only (use iid)"
+        )
+    return name
+
+
+def check_model(model, what: str) -> Model:
+    """``model`` if it is a :class:`Model`, else a DataError saying ``what`` takes one."""
+    return expect(model, Model, f"{what}: model", "bayesarm.model_for(dataset)")
+
+
+def model_for(dataset, normalisation: str = "gaussian") -> Model:
+    """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm, under
+    its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
+    options, e.g. ``floor_mm``)."""
+    from bayesarm.measurements.dataset import Dataset
+
+    expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
+    settings = dict(dataset.error_settings)
+    name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
+    terms = []
+    for kind in dataset.kinds:
+        cls = ERROR_MODELS[name].get(kind, KINDS[kind])
+        fields = {f.name for f in dataclasses.fields(cls)}
+        try:
+            terms.append(cls(**{k: v for k, v in settings.items() if k in fields}))
+        except DataError as err:
+            raise DataError(f"{dataset.source}: [errors] {err}") from None
+    return Model(dataset.arm, tuple(terms), normalisation)

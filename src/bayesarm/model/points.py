@@ -1,0 +1,173 @@
+"""Point measurements: probe positions measured by an external instrument (laser tracker, CMM)
+in its own frame, whose placement (the base transform) is estimated with the arm.
+
+Model: a measured point is ``y = R(omega) p(phi, q) + t + e``, ``e ~ N(0, exp(2 lambda_points)
+I3)`` independently per coordinate, where ``p`` is the probe position in the arm's base frame
+(the same kinematics the lengths use), ``omega`` a rotation vector and ``t`` a translation (m)
+from the base frame to the instrument's: the ``base`` block (kind ``placement``). The
+log-likelihood is :mod:`bayesarm.model.likelihood`'s; with lengths too, a model sums both, each with
+its own noise level, never an unweighted sum of residuals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import MappingProxyType
+
+import jax.numpy as jnp
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from bayesarm.arms.serial import SerialArm, check_deviation
+from bayesarm.errors import DataError, as_float64, expect
+from bayesarm.measurements.data import PointData
+from bayesarm.model.layout import Block
+from bayesarm.model.likelihood import Term
+
+__all__ = [
+    "BASE_NAMES",
+    "PointTerm",
+    "kabsch",
+    "predicted_points",
+    "rotation_matrix",
+    "rotation_vector_near",
+]
+
+BASE_NAMES = ("base_rx", "base_ry", "base_rz", "base_tx", "base_ty", "base_tz")
+
+
+def rotation_matrix(rotvec):
+    """Rodrigues' formula, differentiable everywhere (a series near zero)."""
+    theta2 = rotvec @ rotvec
+    small = theta2 < 1e-12
+    theta = jnp.sqrt(jnp.where(small, 1.0, theta2))
+    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(theta) / theta)
+    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(theta)) / theta**2)
+    x, y, z = rotvec
+    k = jnp.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return jnp.eye(3) + a * k + b * (k @ k)
+
+
+def kabsch(source, target) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, t)`` minimising ``sum |R source_i + t - target_i|^2`` (proper rotation)."""
+    source, target = np.asarray(source), np.asarray(target)
+    ms, mt = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - ms).T @ (target - mt))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, mt - rot @ ms
+
+
+def rotation_vector_near(rot, near) -> np.ndarray:
+    """The rotation vector of ``rot`` nearest ``near``: every ``u (theta + 2 pi k)`` (``u`` the
+    axis, ``theta`` the angle) is the same rotation, and a prior or a previous estimate picks
+    which one the parameters describe (the principal one, ``|omega| <= pi``, for ``near = 0``)."""
+    omega = Rotation.from_matrix(np.asarray(rot)).as_rotvec()
+    theta = float(np.linalg.norm(omega))
+    if theta < 1e-12:
+        return omega
+    axis = omega / theta
+    k0 = round((float(axis @ np.asarray(near)) - theta) / (2 * math.pi))
+    candidates = [axis * (theta + 2 * math.pi * k) for k in (k0 - 1, k0, k0 + 1)]
+    return min(candidates, key=lambda c: float(np.sum((c - near) ** 2)))
+
+
+def _world(arm: SerialArm, deviation, base, data: PointData):
+    x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin)
+    rot, t = rotation_matrix(base[:3]), base[3:6]
+    return tuple(rot[i, 0] * x + rot[i, 1] * y + rot[i, 2] * z + t[i] for i in range(3))
+
+
+def predicted_points(deviation, base, arm: SerialArm, points: PointData):
+    """``R(omega) p(phi, q) + t`` for every measured point; (n, 3), m (not for differentiated
+    code: it stacks the coordinates)."""
+    deviation = check_deviation(arm, deviation, "predicted_points")
+    expect(points, PointData, "predicted_points: points", "dataset.point_data(split)")
+    base = as_float64(base, "predicted_points: base")
+    if base.shape != (6,):
+        raise DataError(
+            f"predicted_points: base must be (rx, ry, rz, tx, ty, tz), got {base.shape}"
+        )
+    return jnp.stack(_world(arm, jnp.asarray(deviation), jnp.asarray(base), points), axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class PointTerm(Term):
+    """Probe positions in an instrument's frame (m per coordinate); noise ``lambda_points``,
+    placement ``base``."""
+
+    key = "points"
+    noise = "lambda_points"
+    quantity = "coordinate"
+    dim = "point"
+    components = ("x", "y", "z")
+    data_type = PointData
+    prior_defaults = MappingProxyType(
+        {
+            "sigma_points_mm": 0.05,
+            "sigma_points_halfrange_mm": 0.025,
+            "base_rotation_sd_rad": math.pi / 2,
+            "base_translation_sd_m": 10.0,
+        }
+    )
+
+    def placement_blocks(self, arm):
+        return (Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3),)
+
+    def predict_values(self, arm, params, data):
+        return _world(arm, params["deviation"], params["base"], data)
+
+    def observed(self, data):
+        return tuple(data.xyz[:, k] for k in range(3))
+
+    def with_observed(self, data, values):
+        return data._replace(xyz=jnp.stack(values, axis=-1))
+
+    def num_measurements(self, data):
+        return data.num_points
+
+    def check(self, arm, data):
+        if not isinstance(data, PointData):
+            raise DataError(f"points: expected PointData, got {type(data).__name__}")
+        if data.angles.shape[-1] != arm.num_joints:
+            raise DataError(f"points have {data.angles.shape[-1]} joints, the arm {arm.num_joints}")
+
+    def place(self, arm, data, deviation, near):
+        """The base transform placing the arm's predicted points on the measured ones (Kabsch),
+        its rotation vector the one nearest ``near["base"]``."""
+        nominal = np.asarray(predicted_points(deviation, np.zeros(6), arm, data))
+        centred = nominal - nominal.mean(axis=0)
+        if data.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
+            raise DataError(
+                "points: at least 3 non-collinear probe positions are needed to place the "
+                f"instrument (base transform); got {data.num_points}"
+            )
+        rot, trans = kabsch(nominal, np.asarray(data.xyz))
+        near = np.zeros(6) if near.get("base") is None else np.asarray(near["base"])
+        return {"base": np.r_[rotation_vector_near(rot, near[:3]), trans]}
+
+    def placement_prior(self, arm, settings):
+        for key in ("base_rotation_sd_rad", "base_translation_sd_m"):
+            value = settings[key]
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise DataError(f"prior {key} must be a positive number, got {value}")
+        mean = np.asarray(settings.get("base_mean", np.zeros(6)), dtype=np.float64)
+        sd = np.r_[[settings["base_rotation_sd_rad"]] * 3, [settings["base_translation_sd_m"]] * 3]
+        return {"base": (mean, sd)}
+
+    def labels(self, data):
+        return {"point": data.point}
+
+    def label(self, labels):
+        return f"p{labels['point']}"
+
+    def describe_placement(self, mean, sd) -> dict:
+        """The instrument frame from the arm's base, ``y = R x + t``, with sds (rad, m)."""
+        return {
+            "description": "The instrument's frame from the arm's base, y = R x + t",
+            "rotation_vector_rad": [float(v) for v in mean[:3]],
+            "matrix": np.asarray(rotation_matrix(jnp.asarray(mean[:3]))).tolist(),
+            "translation_m": [float(v) for v in mean[3:]],
+            "sd": dict(zip(BASE_NAMES, (float(v) for v in sd), strict=True)),
+        }

@@ -1,0 +1,371 @@
+"""Per-seating length errors: the error model that matches how artifact lengths are taken.
+
+In one configuration the probe is seated once in each hole, and that seating's 3-D position
+error ``e ~ N(0, sigma_p^2 I3)`` (ball in cone, encoder noise at that pose) enters every length
+that uses the hole: the arm measures ``|d + e_a - e_b|`` where the artifact has ``L = |d|``.
+The residuals ``Y = L - l`` of one configuration are modelled as normal with their exact first
+two moments to second order in ``sigma_p / L`` (the exact law is the reference: data are
+simulated from it, and `bayesarm validate` measures what the approximation costs)::
+
+    E Y_i      = -2 sigma_p^2 / L_i                       (the out-of-line error lengthens)
+    Cov Y_c    = sigma_p^2 G_c + sigma_p^4 H_c + sigma_l^2 I
+    G_c[i, j]  = s_ij u_i . u_j,    H_c[i, j] = s_ij^2 (1 + (u_i . u_j)^2) / (2 L_i L_j)
+    s_ij       = d(a_i, a_j) - d(a_i, b_j) - d(b_i, a_j) + d(b_i, b_j)
+
+with ``u_i`` the unit vector from hole b to hole a, ``d`` "the same seating", independently
+across configurations. ``G_c = B B^T`` is the first-order (linearised) part, ``H_c`` the
+covariance of the second-order part ``|P_perp (e_a - e_b)|^2 / 2L`` (Gaussian quadratic forms).
+Both depend only on the artifact's certified geometry (dot products of hole directions do not
+change with where the plate stands), so they are computed once per dataset. ``G_c`` is
+rank-deficient (the 10 lengths between 5 coplanar holes respond to first order to only 7
+combinations of in-plane seating errors), so the per-length noise ``sigma_l`` and the
+second-order part carry the rest: ``sigma_l = sqrt(floor^2 + exp(2 lambda))`` with a floor the
+user states (the artifact certificate, the encoder resolution), and the likelihood stays
+defined as ``lambda`` falls. Every configuration's covariance is factored (Cholesky) at every
+evaluation: ``K^3 / 3`` flops for ``K`` lengths in a configuration.
+
+Parameters: ``lambda`` (log of the per-length part of ``sigma_l`` above the floor) and
+``lambda_seating`` (log ``sigma_p``, per coordinate); both with lognormal priors from a central
+value and a +-2 sd range (``length_noise_mm``, ``seating_sd_mm`` and their half-ranges). Only
+the "gaussian" normalisation applies.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import MappingProxyType
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from bayesarm.errors import DataError
+from bayesarm.measurements.data import LengthData
+from bayesarm.model.layout import Block
+from bayesarm.model.lengths import LengthTerm
+from bayesarm.model.likelihood import lambda_prior
+
+__all__ = ["DEFAULT_FLOOR_MM", "SeatingLengthTerm", "Seatings", "seatings_of"]
+
+#: The per-length noise floor by default (mm): a length known to 1 um at best.
+DEFAULT_FLOOR_MM = 0.001
+_LOG_2PI = math.log(2 * math.pi)
+
+
+class Seatings(NamedTuple):
+    """The seating structure of a set of lengths, grouped by configuration (``g``), each group's
+    lengths padded to ``K`` (a pytree of arrays).
+
+    Attributes
+    ----------
+    index : (g, K) int
+        Positions of a group's lengths in the data (valid ones first; padding repeats 0).
+    mask : (g, K) bool
+        Which entries are lengths.
+    gram : (g, K, K) float64
+        ``G_c`` (zero over the padding).
+    quad : (g, K, K) float64
+        ``H_c`` (m^-2; zero over the padding).
+    inv_length : (g, K) float64
+        ``1 / L`` of every length (m^-1; zero over the padding).
+    config : (g,) int
+        Configuration number of every group.
+    seat_a, seat_b : (num_lengths,) int
+        Every length's seatings numbered 0 .. s-1.
+    seats : (s,) int
+        The seatings' own numbers (``LengthData.seat_a``/``seat_b``); its size is static.
+    length : (num_lengths,) float64
+        The certified (artifact) lengths, m: what the moments are of, kept when simulated or
+        other observed values replace ``LengthData.length``.
+    """
+
+    index: np.ndarray
+    mask: np.ndarray
+    gram: jnp.ndarray
+    quad: jnp.ndarray
+    inv_length: jnp.ndarray
+    config: np.ndarray
+    seat_a: np.ndarray
+    seat_b: np.ndarray
+    seats: np.ndarray
+    length: jnp.ndarray
+
+
+def seatings_of(data: LengthData) -> Seatings:
+    """The :class:`Seatings` of ``data`` (NumPy, once per dataset and split), from its labels,
+    seatings, hole directions and certified lengths."""
+    config = np.asarray(data.config)
+    seat_a, seat_b = np.asarray(data.seat_a), np.asarray(data.seat_b)
+    u, length = np.asarray(data.direction), np.asarray(data.length)
+    groups, inverse, counts = np.unique(config, return_inverse=True, return_counts=True)
+    num, size = groups.size, int(counts.max())
+    index = np.zeros((num, size), dtype=int)
+    mask = np.zeros((num, size), dtype=bool)
+    order = np.argsort(inverse, kind="stable")
+    slot = np.arange(config.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    index[inverse[order], slot] = order
+    mask[inverse[order], slot] = True
+    a, b = seat_a[index], seat_b[index]
+    shared = (
+        (a[:, :, None] == a[:, None, :]).astype(float)
+        - (a[:, :, None] == b[:, None, :])
+        - (b[:, :, None] == a[:, None, :])
+        + (b[:, :, None] == b[:, None, :])
+    )
+    both = mask[:, :, None] & mask[:, None, :]
+    cos = np.einsum("gik,gjk->gij", u[index], u[index])
+    inv = np.where(mask, 1.0 / length[index], 0.0)
+    gram = np.where(both, shared * cos, 0.0)
+    quad = np.where(both, shared**2 * (1 + cos**2) * 0.5 * inv[:, :, None] * inv[:, None, :], 0.0)
+    seats, compact = np.unique(np.r_[seat_a, seat_b], return_inverse=True)
+    m = config.size
+    return Seatings(
+        index,
+        mask,
+        jnp.asarray(gram),
+        jnp.asarray(quad),
+        jnp.asarray(inv),
+        groups,
+        compact[:m],
+        compact[m:],
+        seats,
+        jnp.asarray(length),
+    )
+
+
+#: Up to this many lengths per configuration the factorisation is unrolled (faster than a loop
+#: on CPU, and the programs stay small); above, a scan.
+_UNROLL = 24
+
+
+def _cholesky(a):
+    """Lower Cholesky factors of (..., K, K) symmetric positive definite matrices, in plain JAX
+    ops, column by column. Not ``jnp.linalg.cholesky``: jaxlib's batched LAPACK kernels can
+    deadlock XLA's CPU thread pool inside a vmapped while loop (the validation suite's MLE,
+    jaxlib 0.10); differentiable to any order."""
+    k = a.shape[-1]
+    rows = jnp.arange(k)
+
+    def column(low, j):
+        v = a[..., :, j] - jnp.einsum("...ik,...k->...i", low, low[..., j, :])
+        pivot = jnp.sqrt(jnp.take(v, j, axis=-1))
+        return low.at[..., :, j].set(jnp.where(rows >= j, v / pivot[..., None], 0.0)), None
+
+    low = jnp.zeros_like(a)
+    if k > _UNROLL:
+        return jax.lax.scan(column, low, rows)[0]
+    for j in range(k):
+        low, _ = column(low, j)
+    return low
+
+
+def _forward_solve(low, y):
+    """``low^-1 y`` for lower-triangular (..., K, K) and (..., K), by forward substitution in
+    plain JAX ops (see :func:`_cholesky`)."""
+
+    def row(z, i):
+        dot = jnp.einsum("...k,...k->...", low[..., i, :], z)
+        return z.at[..., i].set((jnp.take(y, i, axis=-1) - dot) / low[..., i, i]), None
+
+    z = jnp.zeros_like(y)
+    if y.shape[-1] > _UNROLL:
+        return jax.lax.scan(row, z, jnp.arange(y.shape[-1]))[0]
+    for i in range(y.shape[-1]):
+        z, _ = row(z, i)
+    return z
+
+
+def _grouped(residual, s: Seatings):
+    """The residuals of every group, (g, K), zero over the padding."""
+    return jnp.where(s.mask, residual[s.index], 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SeatingLengthTerm(LengthTerm):
+    """Artifact lengths with a shared 3-D error per seating and a per-length noise above a
+    floor (see the module docstring); noise levels ``lambda`` (per length) and
+    ``lambda_seating``.
+
+    Parameters
+    ----------
+    floor_mm : float
+        Smallest per-length sd (mm), > 0: what the artifact certificate or the encoder
+        resolution allows.
+    """
+
+    floor_mm: float = DEFAULT_FLOOR_MM
+
+    error_model = "seating"
+    seating = "lambda_seating"
+    normalisations = ("gaussian",)
+    closed_form_profile = False
+    pointwise_dim = "configuration"
+    prior_defaults = MappingProxyType(
+        {
+            "length_noise_mm": 0.1,
+            "length_noise_halfrange_mm": 0.09,
+            "seating_sd_mm": 1.0,
+            "seating_sd_halfrange_mm": 0.9,
+        }
+    )
+
+    def __post_init__(self):
+        f = self.floor_mm
+        if (
+            isinstance(f, bool)
+            or not isinstance(f, int | float)
+            or not (math.isfinite(f) and f > 0)
+        ):
+            raise DataError(
+                f"seating error model: the per-length noise floor (floor_mm) must be a positive "
+                f"number of mm, got {f!r}"
+            )
+        object.__setattr__(self, "floor_mm", float(f))
+
+    # --- the error model ---------------------------------------------------------------------
+
+    def noise_block(self) -> Block:
+        return Block(self.noise, (self.noise, self.seating), "noise", ("log m", "log m"))
+
+    def noise_prior(self, settings):
+        keys = list(self.prior_defaults)
+        lam = lambda_prior(
+            settings[keys[0]], settings[keys[1]], "a length's own noise", (keys[0], keys[1])
+        )
+        seat = lambda_prior(
+            settings[keys[2]],
+            settings[keys[3]],
+            "a seating error per coordinate",
+            (keys[2], keys[3]),
+        )
+        return np.array([lam[0], seat[0]]), np.array([lam[1], seat[1]])
+
+    def prepare(self, data):
+        if data.seatings is None:
+            data = data._replace(seatings=seatings_of(data))
+        return data
+
+    def _variances(self, params, data):
+        """(per-length sd^2, seating sd^2) at ``params``."""
+        lam, lam_s = params[self.noise][0], params[self.noise][1]
+        floor = self.floor_mm * 1e-3
+        return floor**2 + jnp.exp(2.0 * lam), jnp.exp(2.0 * lam_s)
+
+    @staticmethod
+    def _moments(s: Seatings, own, seat):
+        """Every group's residual mean (g, K) and Cholesky factor of its covariance (g, K, K),
+        the identity over the padding."""
+        eye = jnp.eye(s.mask.shape[1])
+        cov = seat * s.gram + seat**2 * s.quad + own * eye
+        cov = jnp.where(s.mask[:, :, None] & s.mask[:, None, :], cov, eye)
+        return -2.0 * seat * s.inv_length, _cholesky(cov)
+
+    @staticmethod
+    def _solve(chol, y):
+        return _forward_solve(chol, y)
+
+    def _group_log_likelihood(self, residual, s: Seatings, own, seat):
+        mean, chol = self._moments(s, own, seat)
+        z = self._solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
+        logdet = 2.0 * jnp.sum(jnp.where(s.mask, jnp.log(jnp.diagonal(chol, 0, 1, 2)), 0.0), 1)
+        return -0.5 * (jnp.sum(z * z, axis=1) + logdet + jnp.sum(s.mask, axis=1) * _LOG_2PI)
+
+    def pointwise_log_likelihood(self, arm, params, data, normalisation):
+        """The log-likelihood of every configuration (its lengths are not independent)."""
+        s = data.seatings
+        assert s is not None, "seating data not prepared (Model.check_data)"
+        own, seat = self._variances(params, data)
+        residual = self.residuals(arm, params, data)[0]
+        return (self._group_log_likelihood(residual, s, own, seat),)
+
+    def log_likelihood(self, arm, params, data, normalisation):
+        return jnp.sum(self.pointwise_log_likelihood(arm, params, data, normalisation)[0])
+
+    def whiten(self, residuals, params, data):
+        """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
+        s = data.seatings
+        _, chol = self._moments(s, *self._variances(params, data))
+        return (self._solve(chol, _grouped(residuals[0], s)).reshape(-1),)
+
+    def whitened_residuals(self, arm, params, data):
+        s = data.seatings
+        _, seat = self._variances(params, data)
+        mean = jnp.zeros(data.num_lengths).at[s.index].add(-2.0 * seat * s.inv_length)
+        residual = self.residuals(arm, params, data)[0]
+        return self.whiten((residual - mean,), params, data)
+
+    def profile_noise(self, arm, params, data, normalisation):
+        """Both noise levels at their joint maximum given the other parameters (BFGS on two
+        variables; ``lambda`` stops 8 below the floor's log, where it no longer matters)."""
+        s = data.seatings
+        residual = self.residuals(arm, params, data)[0]
+        floor = self.floor_mm * 1e-3
+        n = jnp.sum(s.mask)
+
+        def negative(v, _):
+            own, seat = floor**2 + jnp.exp(2.0 * v[0]), jnp.exp(2.0 * v[1])
+            return -jnp.sum(self._group_log_likelihood(residual, s, own, seat)) / n
+
+        start = 0.5 * jnp.log(jnp.mean(residual**2)) + jnp.array([-1.0, -0.5])
+        sol = optx.minimise(
+            negative, optx.BFGS(rtol=1e-10, atol=1e-10), start, max_steps=200, throw=False
+        )
+        lowest = math.log(floor) - 8.0
+        return jnp.stack([jnp.maximum(sol.value[0], lowest), sol.value[1]])
+
+    def describe_noise(self, values):
+        own = math.sqrt(self.floor_mm**2 + math.exp(2.0 * float(values[0])) * 1e6)
+        seat = math.exp(float(values[1])) * 1e3
+        return {
+            "sigma_mm": math.sqrt(2.0 * seat**2 + own**2),
+            "length_noise_mm": own,
+            "seating_sd_mm": seat,
+            "floor_mm": self.floor_mm,
+        }
+
+    def noise_sd(self, params, data):
+        """The marginal sd of every length: ``sqrt(2 sigma_p^2 + 4 sigma_p^4 / L^2 +
+        sigma_l^2)``."""
+        own, seat = self._variances(params, data)
+        length = data.seatings.length
+        return (jnp.sqrt(2.0 * seat + 4.0 * seat**2 / length**2 + own),)
+
+    def noise_covariance(self, params, data):
+        """``Cov Y`` over the lengths (m^2), block-diagonal by configuration."""
+        s = data.seatings
+        own, seat = self._variances(params, data)
+        both = s.mask[:, :, None] & s.mask[:, None, :]
+        block = jnp.where(both, seat * s.gram + seat**2 * s.quad, 0.0)
+        rows = jnp.broadcast_to(s.index[:, :, None], block.shape)
+        cols = jnp.broadcast_to(s.index[:, None, :], block.shape)
+        m = data.num_lengths
+        return jnp.zeros((m, m)).at[rows, cols].add(block) + own * jnp.eye(m)
+
+    def simulate(self, rng_key, arm, params, data):
+        """New lengths from the EXACT (non-linear) seating model, not its linearisation: every
+        seating's error ``e ~ N(0, sigma_p^2 I3)`` moves the probe, so a residual is ``|d| -
+        |d + e_a - e_b|`` (``d`` the hole-to-hole vector, in the artifact's frame, where the
+        isotropic errors have the same law), plus the per-length noise. Validation on such data
+        measures the error of the linearisation the engines fit."""
+        s = data.seatings
+        assert s is not None, "seating data not prepared (Model.check_data)"
+        pred = self.predict(arm, params, data)[0]
+        own, seat = self._variances(params, data)
+        key_seat, key_own = jax.random.split(rng_key)
+        e = jnp.sqrt(seat) * jax.random.normal(key_seat, (s.seats.shape[0], 3))
+        d = s.length[:, None] * data.direction
+        moved = jnp.linalg.norm(d + e[s.seat_a] - e[s.seat_b], axis=-1)
+        noise = jnp.sqrt(own) * jax.random.normal(key_own, pred.shape)
+        return self.with_observed(data, (pred + s.length - moved + noise,))
+
+    def pointwise_ids(self, data):
+        return [f"c{c}" for c in np.asarray(data.seatings.config).tolist()]
+
+    def loo_groups(self, data):
+        return self.pointwise_ids(data)
+
+    def describe(self):
+        return {**super().describe(), "error_model": self.error_model, "floor_mm": self.floor_mm}

@@ -1,0 +1,342 @@
+"""The pipelines end to end, for any dataset and model: the paper's (regression, MLE, prior,
+FSBM, bounds on both splits), and the comparison of FSBM with NUTS on the same likelihood.
+
+``calibrate(dataset)`` is what ``bayesarm calibrate`` runs and what reports are made from. A
+model with several kinds of measurement (lengths and points) has no regression step: their
+residuals have different noise levels, which the MLE weighs (:mod:`bayesarm.inference.regression`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from bayesarm.analysis.prediction import Prediction, predict
+from bayesarm.errors import DataError, check_seed, count, expect, positive
+from bayesarm.inference.fsbm import check_prior, fit_fsbm
+from bayesarm.inference.mle import fit_mle
+from bayesarm.inference.regression import fit_regression
+from bayesarm.measurements.dataset import SPLITS, Dataset
+from bayesarm.model.model import Model, model_for
+from bayesarm.model.posterior import Posterior
+from bayesarm.model.priors import Prior, prior_for, unused_settings
+
+__all__ = ["Calibration", "Comparison", "calibrate", "compare", "nominal_belief"]
+
+
+def nominal_belief(model: Model, data, prior: Prior) -> Posterior:
+    """The nominal arm as well placed as it can be: zero deviations, each placement fitted to its
+    data (Kabsch), noise levels at their prior means. A point estimate (``engine="nominal"``),
+    what calibration improves on."""
+    x = model.initial_point(data, near=prior.mean)
+    noise = model.layout.kind_indices("noise")
+    x[noise] = prior.mean[noise]
+    return Posterior(names=model.names, mean=x, engine="nominal", layout=model.layout)
+
+
+def _predicts(belief: str, model: Model, key: str) -> bool:
+    """The prior predicts no kind that reads a placement: it does not know where the
+    instrument stands (every other belief places it from the data)."""
+    if belief != "prior":
+        return True
+    term = model.term(key)
+    return not term.placement_blocks(model.arm)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Calibration:
+    """Everything one calibration run produced; beliefs are :class:`Posterior` objects.
+
+    ``data`` are the calibration measurements (``{kind: data}``); ``nominal`` the nominal arm as
+    a point estimate (:func:`nominal_belief`); ``regression`` None for a model with several
+    kinds. ``warnings`` are sentences about results that stand but need care (e.g. a free set
+    the data cannot identify).
+    """
+
+    dataset: Dataset
+    model: Model
+    data: dict
+    prior: Prior
+    nominal: Posterior
+    regression: Posterior | None
+    mle: Posterior
+    fsbm: Posterior
+    k: float
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def beliefs(self) -> dict[str, Posterior]:
+        beliefs = {
+            "nominal": self.nominal,
+            "regression": self.regression,
+            "prior": self.prior.to_posterior(),
+            "mle": self.mle,
+            "fsbm": self.fsbm,
+        }
+        return {name: b for name, b in beliefs.items() if b is not None}
+
+    def predict(self, belief: Posterior, name: str | None = None) -> dict:
+        """``{kind: {split: Prediction}}`` of the dataset's measurements under ``belief``
+        (``name``: its role, e.g. "prior", which predicts no placed kind). Both splits are
+        predicted at once (one compiled program), then split."""
+        ds, out = self.dataset, {}
+        for key in self.model.keys:
+            if name is not None and not _predicts(name, self.model, key):
+                continue
+            every = predict(self.model, belief, {key: ds.measurements("all")[key]}, k=self.k)
+            out[key] = {
+                s: every[key].subset(ds.split_index(key, s), ds.measurements(s)[key])
+                for s in SPLITS
+            }
+        return out
+
+    @functools.cached_property
+    def predictions(self) -> dict[str, dict[str, dict[str, Prediction]]]:
+        """``{belief: {kind: {split: Prediction}}}`` for every belief (the prior: the kinds it
+        can predict) and both splits."""
+        return {name: self.predict(b, name) for name, b in self.beliefs.items()}
+
+
+def _few_residuals(model: Model, data) -> list[str]:
+    """A warning per kind whose ``n`` values fit ``p`` parameters that move them with ``p / n``
+    large enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
+    (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by at least as
+    much (measured by `bayesarm validate`: benchmarks/bench_validation.py)."""
+    notes = []
+    for term in model.terms:
+        n, p = term.num_values(data[term.key]), len(model.reads(term))
+        factor = math.sqrt(max(n - p, 0) / n)
+        if factor < 0.95:
+            notes.append(
+                f"{n} {term.quantity} values ({term.key}) for {p} parameters that move them: "
+                f"the MLE noise level FSBM expands at is expected low by "
+                f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
+                "(`bayesarm validate` on the design measures how far); use --expansion marginal "
+                "(noise levels that account for the fitted parameters), check with `bayesarm "
+                "compare` (NUTS), or measure more"
+            )
+    return notes
+
+
+#: Beyond these many prior sds from the prior mean a result is flagged: a deviation's FSBM mean
+#: (the paper's own gamma2 lies 9.7 prior sds out: eq. (31)'s 3.14 mrad is tight), a noise
+#: level's MLE (the paper's lambda: 5.0 sds below the prior's 4 mm; mm declared as m: ~35).
+FAR_DEVIATION_SD, FAR_NOISE_SD = 20.0, 8.0
+
+
+def _far_from_prior(model: Model, prior: Prior, mle: Posterior, fsbm: Posterior) -> list[str]:
+    """Warnings for results that land implausibly far from the prior: wrong units, a wrong free
+    set or a prior that does not describe the arm."""
+    notes = []
+    sd = np.sqrt(np.diag(prior.cov))
+    kin = model.layout.kind_indices("kinematic")
+    z = (np.asarray(fsbm.mean)[kin] - prior.mean[kin]) / sd[kin]
+    far = [(model.names[i], v) for i, v in zip(kin, z, strict=True) if abs(v) > FAR_DEVIATION_SD]
+    if far:
+        listed = ", ".join(f"{n} {v:+.0f}" for n, v in far)
+        notes.append(
+            f"FSBM puts {listed} prior sds from their prior means (beyond "
+            f"{FAR_DEVIATION_SD:g}): check the units of the arm table and the readings, the "
+            "prior sds, and whether the free set can be identified (`bayesarm identify`)"
+        )
+    for term in model.terms:
+        for i in np.arange(model.num_params)[model.layout.slice(term.noise)]:
+            zi = (float(mle.mean[i]) - prior.mean[i]) / sd[i]
+            if abs(zi) > FAR_NOISE_SD:
+                notes.append(
+                    f"the MLE noise level {model.names[i]} is {math.exp(mle.mean[i]) * 1e3:.4g} "
+                    f"mm, {zi:+.0f} prior sds from the prior's {math.exp(prior.mean[i]) * 1e3:.4g}"
+                    f" mm ({term.key}): check the units of the measurements (mm declared as m?), "
+                    "outliers, and the [prior] noise settings"
+                )
+    return notes
+
+
+def calibrate(
+    dataset: Dataset | None = None,
+    *,
+    normalisation: str = "gaussian",
+    k: float = 2.0,
+    prior: Prior | None = None,
+    mle: Posterior | None = None,
+    expansion: str = "mle",
+    **prior_overrides,
+) -> Calibration:
+    """Regression (one kind of measurement), MLE and the FSBM update on the calibration split.
+
+    Parameters
+    ----------
+    dataset : Dataset, optional
+        The bundled paper data by default.
+    normalisation : {"gaussian", "paper"}
+        Likelihood normalisation (see :mod:`bayesarm.model.likelihood`).
+    k : float
+        Half-width of the bounds in sds.
+    prior : Prior, optional
+        Overrides the dataset's prior; otherwise :func:`bayesarm.model.priors.prior_for` with
+        ``prior_overrides`` (``rho``, ``sigma_mm``, ``length_sd_mm``, ...).
+    mle : Posterior, optional
+        A previous MLE of the same model, to skip refitting (the MLE does not depend on the
+        prior).
+    expansion : {"mle", "marginal"}
+        Where FSBM expands the log-likelihood: the MLE (the paper's) or where the noise levels
+        account for the fitted parameters (:func:`bayesarm.fit_fsbm`).
+
+    Raises
+    ------
+    DataError, NumericalError
+        On bad input or a failed fit; nothing is returned half-done.
+    """
+    if dataset is None:
+        from bayesarm.datasets import paper_dataset
+
+        dataset = paper_dataset()
+    expect(dataset, Dataset, "calibrate: dataset", "bayesarm.load_dataset(path)")
+    positive(k, "k (the bounds' number of sds)")
+    model = model_for(dataset, normalisation)
+    data = model.check_data(dataset.measurements("calibration"), f"{dataset.source}: calibration")
+    prior = prior_for(dataset, model, **prior_overrides) if prior is None else prior
+    check_prior(model, prior)
+    regression = None
+    if model.single_noise:
+        regression = fit_regression(model, data, init=mle)
+    if mle is None:
+        mle = fit_mle(model, data, init=regression)
+    elif mle.names != model.names:
+        raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
+    fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
+    notes = dataset.plausibility() + _far_from_prior(model, prior, mle, fsbm)
+    notes += _few_residuals(model, data) if expansion == "mle" else []
+    for i in model.layout.kind_indices("noise"):
+        if fsbm.sd[i] > 0.95 * prior.sd[i]:
+            notes.append(
+                f"the likelihood is flat in {model.names[i]} at FSBM's expansion point (a noise "
+                f"level at its floor or unidentified there): FSBM's {model.names[i]} is about its "
+                "prior, not the posterior's; `bayesarm compare` (NUTS) or fit_laplace_map (the "
+                "posterior mode) give the posterior's"
+            )
+    unused = unused_settings(model, dataset.prior_settings)
+    if unused:
+        notes.append(
+            f"{dataset.source}: [prior] {', '.join(unused)} belong to another error model and "
+            f"are not used under {'/'.join(sorted(set(model.error_models.values())))} errors "
+            "(its own settings, or their defaults, are)"
+        )
+    moving = len(model.layout.kind_indices("kinematic", "placement"))
+    if regression is not None and regression.diagnostics["jacobian_rank"] < moving:
+        rank = regression.diagnostics["jacobian_rank"]
+        notes.append(
+            f"the calibration {model.keys[0]} identify only {rank} of the {moving} free "
+            "parameters (rank of the residual Jacobian): regression and MLE are not unique, and "
+            "FSBM's mean along the unidentified directions rests on the prior and the expansion "
+            "point; `bayesarm identify` shows which parameters to fix"
+        )
+    elif regression is None and mle.cov is None:
+        notes.append(
+            f"the information matrix at the MLE is {mle.diagnostics['information']}: FSBM's "
+            "mean along the unidentified directions rests on the prior; `bayesarm identify` "
+            "shows which parameters to fix"
+        )
+    return Calibration(
+        dataset=dataset,
+        model=model,
+        data=data,
+        prior=prior,
+        nominal=nominal_belief(model, data, prior),
+        regression=regression,
+        mle=mle,
+        fsbm=fsbm,
+        k=float(k),
+        warnings=tuple(notes),
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Comparison:
+    """FSBM (and the prior) against NUTS on the same likelihood, with a NUTS-vs-NUTS noise floor.
+
+    ``metrics`` compares FSBM with ``nuts``; ``floor`` compares ``nuts_repeat`` (another seed)
+    with ``nuts`` in the same way, so every metric has its Monte Carlo noise level beside it;
+    ``prior_metrics`` compares the prior with ``nuts`` (how far the data moved the belief).
+    """
+
+    calibration: Calibration
+    nuts: Posterior
+    nuts_repeat: Posterior
+    diagnostics: dict
+    metrics: dict
+    floor: dict
+    prior_metrics: dict
+    agreement: dict
+
+    @functools.cached_property
+    def predictions(self) -> dict[str, dict[str, dict[str, Prediction]]]:
+        """``{"fsbm"|"nuts": {kind: {split: Prediction}}}``; NUTS's from its posterior
+        predictive."""
+        cal = self.calibration
+        return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict(self.nuts)}
+
+
+def compare(
+    dataset: Dataset | None = None,
+    *,
+    normalisation: str = "gaussian",
+    k: float = 2.0,
+    seed: int = 0,
+    num_chains: int = 4,
+    num_warmup: int = 1000,
+    num_samples: int = 1000,
+    dense_mass: bool = True,
+    num_khat_draws: int = 4000,
+    expansion: str = "mle",
+    **prior_overrides,
+) -> Comparison:
+    """Calibrate (FSBM), then sample the exact posterior twice with NUTS (seeds ``seed`` and
+    ``seed + 1``) and compare. See :mod:`bayesarm.analysis.agreement` for the metrics."""
+    import jax
+
+    from bayesarm.analysis.agreement import agreement, gaussian_metrics, psis_khat
+    from bayesarm.inference.diagnostics import mcmc_diagnostics
+    from bayesarm.inference.nuts import check_nuts_options, fit_nuts, posterior_log_density_fn
+
+    seed = check_seed(seed)
+    check_nuts_options(
+        num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples, dense_mass=dense_mass
+    )
+    count(num_khat_draws, "num_khat_draws", 100)
+    cal = calibrate(
+        dataset, normalisation=normalisation, k=k, expansion=expansion, **prior_overrides
+    )
+    keys = jax.random.split(jax.random.PRNGKey(int(seed)), 4)
+    options = dict(
+        num_chains=num_chains,
+        num_warmup=num_warmup,
+        num_samples=num_samples,
+        dense_mass=dense_mass,
+    )
+    runs = [
+        fit_nuts(key, cal.model, cal.data, cal.prior, fsbm=cal.fsbm, **options) for key in keys[:2]
+    ]
+    log_density = posterior_log_density_fn(cal.model, cal.prior)
+
+    def density(x):
+        return log_density(x, cal.data)
+
+    metrics = gaussian_metrics(cal.fsbm, runs[0])
+    floor = gaussian_metrics(runs[1], runs[0])
+    metrics["psis_khat"] = psis_khat(keys[2], density, cal.fsbm, num_draws=num_khat_draws)
+    floor["psis_khat"] = psis_khat(keys[3], density, cal.fsbm, num_draws=num_khat_draws)
+    prior_metrics = gaussian_metrics(cal.prior.to_posterior(), runs[0])
+    return Comparison(
+        calibration=cal,
+        nuts=runs[0],
+        nuts_repeat=runs[1],
+        diagnostics=mcmc_diagnostics(runs[0]),
+        metrics=metrics,
+        floor=floor,
+        prior_metrics=prior_metrics,
+        agreement=agreement(metrics, floor),
+    )
