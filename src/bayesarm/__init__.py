@@ -49,14 +49,17 @@ from bayesarm.inference.mle import fit_mle  # noqa: E402
 from bayesarm.inference.regression import fit_regression  # noqa: E402
 from bayesarm.measurements.data import LengthData, PointData  # noqa: E402
 from bayesarm.measurements.dataset import SPLITS, Dataset  # noqa: E402
+from bayesarm.model.kind import Kind  # noqa: E402
 from bayesarm.model.layout import Block, Layout  # noqa: E402
-from bayesarm.model.lengths import LengthTerm, length_residuals, predicted_lengths  # noqa: E402
-from bayesarm.model.likelihood import NORMALISATIONS, Term  # noqa: E402
-from bayesarm.model.model import ERROR_MODELS, KINDS, Model, model_for  # noqa: E402
-from bayesarm.model.points import PointTerm, predicted_points  # noqa: E402
+from bayesarm.model.lengths import Lengths, length_residuals, predicted_lengths  # noqa: E402
+from bayesarm.model.likelihood import NORMALISATIONS  # noqa: E402
+from bayesarm.model.model import KINDS, NOISE_MODELS, Model, model_for  # noqa: E402
+from bayesarm.model.noise import Iid, NoiseModel  # noqa: E402
+from bayesarm.model.points import Points, predicted_points  # noqa: E402
 from bayesarm.model.posterior import Posterior  # noqa: E402
 from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
-from bayesarm.model.seating import SeatingLengthTerm  # noqa: E402
+from bayesarm.model.seating import Seating  # noqa: E402
+from bayesarm.model.term import Term  # noqa: E402
 from bayesarm.workflows.calibration import Calibration, Comparison, calibrate, compare  # noqa: E402
 from bayesarm.workflows.sensitivity import sensitivity  # noqa: E402
 
@@ -88,8 +91,8 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0+unknown"
 
 __all__ = [
-    "ERROR_MODELS",
     "KINDS",
+    "NOISE_MODELS",
     "NORMALISATIONS",
     "PAPER_DATASET",
     "SPLITS",
@@ -101,18 +104,21 @@ __all__ = [
     "DataError",
     "Dataset",
     "Identifiability",
+    "Iid",
+    "Kind",
     "Layout",
     "LengthData",
-    "LengthTerm",
+    "Lengths",
     "Model",
     "ModelComparison",
+    "NoiseModel",
     "NumericalError",
     "PointData",
-    "PointTerm",
+    "Points",
     "Posterior",
     "Prediction",
     "Prior",
-    "SeatingLengthTerm",
+    "Seating",
     "SerialArm",
     "Term",
     "UrdfArm",

@@ -1,22 +1,73 @@
-"""The persistent XLA compilation cache: what makes a second run of the same shapes start fast.
+"""What is compiled, in which form, and kept: the one place that decides.
 
-A cold ``bayesarm calibrate`` of the bundled tracker dataset takes ~28 s on two cores, mostly
-tracing and compiling the point model's exact Hessian; with the cache filled by a first run, a
-new process takes ~9 s (measured 2026-12-13).
+Engines describe a program by a *builder*, a module-level function ``build(model, *options) ->
+function``, and ask :func:`model_program` for it compiled; they build no caches of their own.
+Here it is decided, for every program alike,
+
+- the form of the kinematics: a program called a few times per fit (a Hessian, a solver, a
+  prediction) is compiled with the joint loop rolled (:meth:`~bayesarm.model.model.Model.rolled`:
+  several times faster to compile, as fast to run); one evaluated many times (a sampler's
+  gradient, every draw of a posterior) with it unrolled (faster per call);
+- that it is jitted once per builder, model (by value) and options, kept for the process
+  (:func:`functools.lru_cache`), and shared by every equal model;
+- the persistent XLA cache across processes (:func:`enable_compilation_cache`).
+
+What each costs is measured in ``benchmarks/`` (``bench_core.py``), not quoted here.
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable, Hashable
+
 import jax
 
-__all__ = ["enable_compilation_cache"]
+__all__ = ["FEW", "MANY", "enable_compilation_cache", "model_form", "model_program", "program"]
+
+#: A program called a few times per fit: compiled with the joint loop rolled.
+FEW = "few"
+#: A program evaluated many times (a sampler, every draw): compiled with it unrolled.
+MANY = "many"
+_FORMS = (FEW, MANY)
+
+
+@functools.lru_cache(maxsize=256)
+def _jitted(build: Callable, args: tuple, options: tuple, static_argnames: tuple[str, ...]):
+    return jax.jit(build(*args, **dict(options)), static_argnames=static_argnames or None)
+
+
+def program(build: Callable, *args: Hashable, static_argnames=(), **options: Hashable):
+    """``jax.jit(build(*args, **options))``, compiled once per builder and arguments (by
+    value)."""
+    return _jitted(build, args, tuple(sorted(options.items())), tuple(static_argnames))
+
+
+def model_program(
+    build: Callable,
+    model,
+    *args: Hashable,
+    calls: str = FEW,
+    static_argnames=(),
+    **options: Hashable,
+):
+    """``jax.jit(build(model', *args, **options))`` where ``model'`` is ``model`` with its
+    kinematics in the form ``calls`` asks for (:data:`FEW`: rolled, :data:`MANY`: unrolled);
+    compiled once per builder, model (by value) and arguments."""
+    variant = model_form(model, calls)
+    return _jitted(build, (variant, *args), tuple(sorted(options.items())), tuple(static_argnames))
+
+
+def model_form(model, calls: str = FEW):
+    """``model`` in the form :func:`model_program` compiles it for ``calls`` (for a builder
+    that composes other programs rather than being jitted whole)."""
+    assert calls in _FORMS, calls
+    return model.rolled() if calls == FEW else model.unrolled()
 
 
 def enable_compilation_cache() -> None:
-    """Reuse XLA compilations across processes and runs (NUTS compiles for ~8 s on two cores, a
-    point model's Hessian ~20 s): every CLI command and the validation suite's Dask workers call
-    this. The folder is
-    $BAYESARM_CACHE_DIR, else ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
+    """Reuse XLA compilations across processes and runs: every CLI command and the validation
+    suite's Dask workers call this. The folder is $BAYESARM_CACHE_DIR, else
+    ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
     import os
     from pathlib import Path
 

@@ -6,6 +6,12 @@ Two families, so that a caller (and the CLI) can tell them apart:
   where and what was expected.
 - :class:`NumericalError`: the input was accepted but the numbers failed (a solver that did not
   converge, a Hessian that is not negative definite, a NaN). Never passed off as a result.
+
+The one vocabulary of argument checks, each returning the checked value or raising a
+DataError that names what was checked: :func:`number` (a finite real), :func:`positive`,
+:func:`between` (inside an open interval), :func:`count` (an integer, not a boolean, at least
+some value), :func:`expect` (an instance of a type), :func:`as_float64` (a real array),
+:func:`check_seed`, :func:`check_size`; :func:`is_number` and :func:`is_integer` as predicates.
 """
 
 from __future__ import annotations
@@ -19,10 +25,14 @@ __all__ = [
     "DataError",
     "NumericalError",
     "as_float64",
+    "between",
     "check_seed",
     "check_size",
     "count",
     "expect",
+    "is_integer",
+    "is_number",
+    "number",
     "positive",
     "require_x64",
 ]
@@ -79,18 +89,40 @@ def as_float64(value, name: str) -> np.ndarray:
 
 def check_seed(seed) -> int:
     """A random seed as an int in [0, 2^31) (what a JAX PRNG key takes), else a DataError."""
-    if not _is_int(seed) or not 0 <= seed < 2**31:
+    if not is_integer(seed) or not 0 <= seed < 2**31:
         raise DataError(f"seed must be an integer in [0, 2^31), got {seed!r}")
     return int(seed)
 
 
-def _is_int(value) -> bool:
+def is_integer(value) -> bool:
+    """An integer (Python's or NumPy's), not a boolean."""
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def is_number(value) -> bool:
+    """A real number (Python's or NumPy's), not a boolean; finite or not."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+
+
+def number(value, what: str) -> float:
+    """A finite real number (not a boolean), else a DataError naming ``what``."""
+    if not is_number(value):
+        raise DataError(f"{what}: expected a number, got {value!r}")
+    if not np.isfinite(value):
+        raise DataError(f"{what}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def between(value, what: str, low: float, high: float) -> float:
+    """A real number strictly between ``low`` and ``high``, else a DataError naming ``what``."""
+    if not (is_number(value) and low < value < high):
+        raise DataError(f"{what} must lie in ({low:g}, {high:g}), got {value!r}")
+    return float(value)
 
 
 def count(value, what: str, least: int = 0) -> int:
     """An integer (not a boolean) ``>= least``, else a DataError naming ``what``."""
-    if not _is_int(value) or value < least:
+    if not is_integer(value) or value < least:
         raise DataError(f"{what} must be an integer >= {least}, got {value!r}")
     return int(value)
 
@@ -125,10 +157,6 @@ def expect(value, kind, what: str, hint: str = ""):
 
 def positive(value, what: str) -> float:
     """A positive finite real number (not a boolean), else a DataError naming ``what``."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float | np.integer | np.floating)
-        or not (np.isfinite(value) and value > 0)
-    ):
+    if not (is_number(value) and np.isfinite(value) and value > 0):
         raise DataError(f"{what} must be a positive number, got {value!r}")
     return float(value)

@@ -2,7 +2,7 @@
 
 The belief before the new data is Gaussian (the prior, or the posterior of the data already
 taken: sequential design), mean ``x`` and covariance ``C0``. A candidate ``g`` (an artifact
-configuration with all its lengths, or one probe position: :meth:`Term.design_groups`) adds its
+configuration with all its lengths, or one probe position: :meth:`Kind.groups`) adds its
 expected Fisher information at ``x``,
 
     F_g = J_g^T J_g + N_g,
@@ -31,12 +31,12 @@ are not submodular and greedy has no such guarantee (it is a heuristic, checked 
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, NumericalError, count
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
@@ -64,24 +64,26 @@ def _noise_free(model: Model, x, data) -> dict:
     out = {}
     for term in model.terms:
         d = data[term.key]
-        observed = term.observed(d)
+        observed = term.kind.observed(d)
         clean = tuple(o - r for o, r in zip(observed, residuals[term.key], strict=True))
-        out[term.key] = term.with_observed(d, clean)
+        out[term.key] = term.kind.with_observed(d, clean)
     return out
 
 
-@functools.lru_cache(maxsize=16)
+def _whitened_jacobian(model: Model):
+    return jax.jacfwd(lambda x, d: _flat(model.whitened_residuals(x, d), model.keys))
+
+
+def _prediction_jacobian(model: Model):
+    return jax.jacfwd(lambda x, d: _flat(model.predict(x, d), model.keys))
+
+
 def _jacobian_fn(model: Model):
-    model = model.rolled()
-    keys = model.keys
-    return jax.jit(jax.jacfwd(lambda x, d: _flat(model.whitened_residuals(x, d), keys)))
+    return model_program(_whitened_jacobian, model)
 
 
-@functools.lru_cache(maxsize=16)
 def _prediction_jacobian_fn(model: Model):
-    model = model.rolled()
-    keys = model.keys
-    return jax.jit(jax.jacfwd(lambda x, d: _flat(model.predict(x, d), keys)))
+    return model_program(_prediction_jacobian, model)
 
 
 def _members(groups: np.ndarray) -> dict[str, np.ndarray]:
@@ -99,12 +101,12 @@ def _noise_information(model: Model, x, data, groups: np.ndarray) -> dict:
     start = 0
     for term in model.terms:
         d = data[term.key]
-        n = term.num_values(d)
+        n = term.kind.num_values(d)
         members = _members(groups[start : start + n])
         start += n
         idx = np.arange(p)[model.layout.slice(term.noise)]
         block = np.ix_(idx, idx)
-        if term.pointwise_dim is None:
+        if term.independent:
             # Independent values: N = 2 sum_v grad(log sd_v) grad(log sd_v)^T.
             def log_sd(v, d=d, term=term, idx=idx):
                 sd = term.noise_sd(model.split(x.at[idx].set(v)), d)
@@ -138,7 +140,7 @@ def information_factors(model: Model, belief: Posterior, data) -> tuple[list, li
     jac = np.asarray(_jacobian_fn(model)(x, clean))
     groups = np.concatenate(
         [
-            np.tile(np.asarray(t.design_groups(data[t.key]), dtype=str), len(t.components))
+            np.tile(np.asarray(t.kind.groups(data[t.key]), dtype=str), len(t.kind.components))
             for t in model.terms
         ]
     )
@@ -245,7 +247,7 @@ class Pool:
     Attributes
     ----------
     ids : tuple of str
-        Candidate ids (:meth:`Term.design_groups`), in order of first appearance.
+        Candidate ids (:meth:`Kind.groups`), in order of first appearance.
     factors : tuple of (p, r) arrays
         ``L_g`` with ``L_g L_g^T = F_g`` per candidate.
     whitened : tuple of (m_g, p) arrays

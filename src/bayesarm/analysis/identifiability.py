@@ -18,7 +18,6 @@ compiled solver for every free set (:func:`bayesarm.inference.regression.least_s
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from bayesarm.analysis.prediction import predict
+from bayesarm.compilation import model_program
 from bayesarm.errors import NumericalError, expect
 from bayesarm.inference.regression import least_squares_fn
 from bayesarm.measurements.dataset import SPLITS, Dataset
@@ -98,16 +98,18 @@ class Identifiability:
         }
 
 
-@functools.lru_cache(maxsize=16)
-def _jacobian_fn(model: Model):
-    model = model.rolled()  # compiled for a few calls: the joint loop rolled
+def _residual_jacobian(model: Model):
     idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
 
     def jac(x, data):
         out = jax.jacfwd(lambda v: model.residuals(x.at[idx].set(v), data))(x[idx])
         return jnp.concatenate(jax.tree_util.tree_leaves(out), axis=0)
 
-    return jax.jit(jac)
+    return jac
+
+
+def _jacobian_fn(model: Model):
+    return model_program(_residual_jacobian, model)
 
 
 def _model(dataset: Dataset, names) -> Model:
@@ -212,10 +214,13 @@ def preferred_identifiable_set(
     return tuple(n for n in names if n in kept)
 
 
-@functools.lru_cache(maxsize=8)
+def _masked_refit(model: Model):
+    fit = least_squares_fn(model)
+    return lambda data, x0, mask: fit(data, x0, mask)[:2]
+
+
 def _refit_fn(model: Model):
-    fit = least_squares_fn(model.rolled())
-    return jax.jit(lambda data, x0, mask: fit(data, x0, mask)[:2])
+    return model_program(_masked_refit, model)
 
 
 def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
@@ -256,7 +261,7 @@ def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
     candidates = [
         n for n in ident.names if n not in free and ident.rank_of([*free, n]) == len(free) + 1
     ]
-    if not model.single_noise:
+    if not model.closed_form_profile:
         advice["could_free"] = {n: {} for n in candidates}
         return advice
     # One solver over every examined parameter; each free set is a mask.

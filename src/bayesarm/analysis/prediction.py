@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import ndtri
 
+from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, NumericalError, positive, require_x64
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
@@ -193,15 +194,19 @@ def predictive_covariance(model: Model, mean, cov, data) -> dict:
     return out
 
 
-@functools.lru_cache(maxsize=32)
-def _moment_fns(model: Model):
-    model = model.rolled()  # compiled for a few calls: the joint loop rolled
-    gaussian = jax.jit(functools.partial(predictive_moments, model))
+def _gaussian_moments(model: Model):
+    return functools.partial(predictive_moments, model)
 
+
+def _moments_over_draws(model: Model):
     def over_draws(x, data):
         return model.predict(x, data), model.noise_sd(x, data)
 
-    return gaussian, jax.jit(jax.vmap(over_draws, in_axes=(0, None)))
+    return jax.vmap(over_draws, in_axes=(0, None))
+
+
+def _moment_fns(model: Model):
+    return model_program(_gaussian_moments, model), model_program(_moments_over_draws, model)
 
 
 def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
@@ -235,7 +240,7 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
     positive(k, "k (the bounds' number of sds)")
     bare = not isinstance(data, dict)
     if bare:
-        kinds = [t for t in model.terms if isinstance(data, t.data_type)]
+        kinds = [t for t in model.terms if isinstance(data, t.kind.data_type)]
         if len(kinds) != 1:
             raise DataError(f"predict: {type(data).__name__} is not data of the model's kinds")
     else:
@@ -274,20 +279,20 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
         moments = gaussian_fn(jnp.asarray(belief.mean), jnp.asarray(cov), data)
     out = {}
     for term in sub.terms:
-        mean, s1, s2, s3 = (term.flat(v) for v in moments[term.key])
+        mean, s1, s2, s3 = (term.kind.flat(v) for v in moments[term.key])
         pred = Prediction(
             kind=term.key,
             data=data[term.key],
-            measured=term.flat(term.observed(data[term.key])),
+            measured=term.kind.flat(term.kind.observed(data[term.key])),
             mean=mean,
             s1=s1,
             s2=s2,
             s3=s3,
             k=float(k),
             engine=belief.engine,
-            quantity=term.quantity,
-            components=term.components,
-            sort_key=term.sort_key(data[term.key]),
+            quantity=term.kind.quantity,
+            components=term.kind.components,
+            sort_key=term.kind.sort_key(data[term.key]),
         )
         if not (np.all(np.isfinite(pred.sd)) and np.all(np.isfinite(pred.mean))):
             raise NumericalError(f"{belief.engine}: predicted {term.key} or their sds not finite")

@@ -90,10 +90,9 @@ class Arm(SerialArm):
         One of :data:`CONVENTIONS`.
     unroll : bool
         Compile the joint loop unrolled (see :func:`probe_xyz`), the default: the same numbers
-        as the rolled loop (:meth:`rolled`), a gradient 1.4x (1000 positions) to 4x (a vectorised
-        NUTS sampler) faster, slower to compile. The engines' programs that run a few times
-        per fit (least squares, exact Hessians, bounds, validation) compile :meth:`rolled`;
-        NUTS and a user's own sampler get the unrolled default.
+        as the rolled loop (:meth:`rolled`), faster gradients, slower to compile.
+        :mod:`bayesarm.compilation` decides which form each engine's program gets; a user's
+        own sampler gets the unrolled default.
     joint_types : sequence of str
         ``"revolute"`` or ``"prismatic"`` per joint; empty (the default) for all revolute.
     """
@@ -335,14 +334,11 @@ def probe_xyz(
     parameters is a few scalar sines and elementwise products. This is the hot path of every
     likelihood and gradient evaluation (NUTS calls it ~10^5 times).
 
-    The joints are a ``lax.scan``, compiled unrolled with ``unroll=True`` (an Arm's default)
-    or as one link with ``unroll=False`` (:meth:`Arm.rolled`): the tracker model's exact
-    Hessian (6 joints) compiles in 1.7 s rolled instead of 6.6 s unrolled, and a gradient runs
-    3x faster unrolled (benchmarks/bench_core.py), 4.4x inside a vectorised NUTS sampler. From
-    :data:`UNROLL_FROM` probe positions on, the loop is unrolled anyway: the scan's gradient
-    moves every tangent through memory once per joint, and costs 3.6x the unrolled one at 3000
-    positions, 7x at 10^5 (paper arm; at 1000 it is 1.4x), where compiling costs little beside
-    one evaluation.
+    The joints are a ``lax.scan``, compiled unrolled with ``unroll=True`` (an Arm's default:
+    faster gradients) or as one link with ``unroll=False`` (:meth:`Arm.rolled`: faster to
+    compile); docs/speed.md has the measured costs. From :data:`UNROLL_FROM` probe positions
+    on, the loop is unrolled anyway: the scan's gradient moves every tangent through memory
+    once per joint, which costs more than compiling unrolled there.
     """
     batch = cos_eta.shape[:-1]
     unroll = bool(unroll) or math.prod(batch) >= UNROLL_FROM

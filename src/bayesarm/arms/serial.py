@@ -139,8 +139,8 @@ class SerialArm:
         return dataclasses.replace(self, unroll=True)
 
     def rolled(self):
-        """The same arm, its joint loop a ``lax.scan`` (for exact Hessians: compiles ~4x faster
-        on 6 joints)."""
+        """The same arm, its joint loop a ``lax.scan`` compiled as one link (faster to compile:
+        :mod:`bayesarm.compilation` decides where)."""
         return dataclasses.replace(self, unroll=False)
 
     def with_free(self, free: Sequence[str]):

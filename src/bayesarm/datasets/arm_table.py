@@ -12,9 +12,9 @@ import numpy as np
 from bayesarm.arms.dh import CONVENTIONS, FIELDS, Arm
 from bayesarm.arms.serial import JOINT_TYPES, SerialArm
 from bayesarm.arms.urdf import UrdfArm
-from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, number, unit
+from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, unit
 from bayesarm.datasets.urdf import read_urdf_arm
-from bayesarm.errors import DataError, check_size
+from bayesarm.errors import DataError, check_size, number
 from bayesarm.measurements.dataset import Dataset
 
 __all__ = ["ARM_KEYS", "AUTO", "choose_free", "free_setting", "load_arm"]

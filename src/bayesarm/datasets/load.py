@@ -35,7 +35,7 @@ seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrang
 A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
 base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm
 and sigma_points_halfrange_mm (noise of one coordinate): each kind's prior settings are its
-:attr:`bayesarm.model.likelihood.Term.prior_defaults` (see
+:attr:`bayesarm.model.term.Term.prior_defaults` (see
 :func:`bayesarm.model.priors.make_prior`).
 """
 
@@ -60,23 +60,18 @@ from bayesarm.datasets.settings import (
     unit,
 )
 from bayesarm.datasets.text import Table, read_csv, read_text
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, is_integer
 from bayesarm.measurements.data import PointData
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.measurements.plausibility import check_scale
-from bayesarm.model.model import ERROR_MODELS, KINDS
+from bayesarm.model.model import KINDS, settings_of_kind
 from bayesarm.model.priors import KINEMATIC_DEFAULTS, prior_for
 
 __all__ = ["load_dataset", "paper_dataset"]
 
 #: Prior settings each kind of measurement takes under any error model (those of a kind the
 #: dataset lacks are refused).
-_KIND_PRIOR = {
-    key: set(kind.prior_defaults).union(
-        *(set(m[key].prior_defaults) for m in ERROR_MODELS.values() if key in m)
-    )
-    for key, kind in KINDS.items()
-}
+_KIND_PRIOR = {key: settings_of_kind(key) for key in KINDS}
 _SCHEMA = {
     "": {
         "name",
@@ -157,9 +152,7 @@ def _first_repeat(keys: np.ndarray) -> tuple[int, int] | None:
 
 def _int_list(split: dict, key: str, what: str, where: str) -> list[int]:
     values = split.get(key, [])
-    if not isinstance(values, list) or not all(
-        isinstance(v, int) and not isinstance(v, bool) for v in values
-    ):
+    if not isinstance(values, list) or not all(is_integer(v) for v in values):
         raise DataError(f"{where}: [split] {key} must be a list of {what} numbers")
     return values
 
@@ -205,10 +198,7 @@ def _load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     split = spec.get("split", {})
     pairs = split.get("verification_pairs", [])
     if not isinstance(pairs, list) or not all(
-        isinstance(p, list)
-        and len(p) == 2
-        and all(isinstance(h, int) and not isinstance(h, bool) for h in p)
-        for p in pairs
+        isinstance(p, list) and len(p) == 2 and all(is_integer(h) for h in p) for p in pairs
     ):
         raise DataError(f"{where}: [split] verification_pairs must be a list of [hole, hole]")
     return dict(

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from bayesarm.arms.serial import SerialArm
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, number
 from bayesarm.model.model import check_error_model
 
 __all__ = [
@@ -22,14 +22,6 @@ __all__ = [
 #: Unit names and their factors to m and rad.
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
-
-
-def number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise DataError(f"{where}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise DataError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
 
 
 def unit(table: dict, key: str, units: dict, default: str, where: str) -> float:
@@ -81,7 +73,7 @@ def prior_settings(spec: dict, arm: SerialArm, where: str) -> dict:
 
 
 def error_settings(spec: dict, kinds: list[str], where: str) -> dict:
-    """The ``[errors]`` table: ``model`` (a name in ERROR_MODELS) and ``floor_mm`` (> 0)."""
+    """The ``[errors]`` table: ``model`` (a name in NOISE_MODELS) and ``floor_mm`` (> 0)."""
     out = {}
     if "model" in spec:
         out["model"] = check_error_model(spec["model"], kinds, f"{where}: [errors] model")

@@ -19,7 +19,6 @@ parameter blocks when bayesarm wrote it (their layout is kept in the attributes 
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import tempfile
@@ -30,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm import _arviz
+from bayesarm.compilation import MANY, model_program
 from bayesarm.errors import DataError, expect
 from bayesarm.model.layout import Block, Layout
 from bayesarm.model.posterior import Posterior
@@ -65,10 +65,14 @@ _SETTINGS = (
 )
 
 
-@functools.lru_cache(maxsize=16)
+def _pointwise_over_draws(model):
+    return jax.vmap(model.pointwise_log_likelihood, in_axes=(0, None))
+
+
 def pointwise_log_likelihood_fn(model):
-    """``(draws (n, p), data) -> {kind: pointwise log-likelihood of every draw}``, jitted."""
-    return jax.jit(jax.vmap(model.pointwise_log_likelihood, in_axes=(0, None)))
+    """``(draws (n, p), data) -> {kind: pointwise log-likelihood of every draw}``, compiled
+    for many evaluations (every draw)."""
+    return model_program(_pointwise_over_draws, model, calls=MANY)
 
 
 def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None, seed: int = 0):
@@ -95,17 +99,18 @@ def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None
         groups["log_likelihood"], groups["observed_data"] = {}, {}
         ll_dims = {}
         for term in model.terms:
-            values = term.flat(pointwise[term.key])
+            values = term.kind.flat(pointwise[term.key])
             groups["log_likelihood"][term.key] = values.reshape(chains, num, *values.shape[1:])
-            groups["observed_data"][term.key] = term.flat(term.observed(data[term.key]))
-            per_value = [term.dim] + (["coordinate"] if len(term.components) > 1 else [])
+            groups["observed_data"][term.key] = term.kind.flat(term.kind.observed(data[term.key]))
+            per_value = [term.kind.dim] + (["coordinate"] if len(term.kind.components) > 1 else [])
             dims[term.key] = per_value
-            coords[term.dim] = term.ids(data[term.key])
-            if len(term.components) > 1:
-                coords["coordinate"] = list(term.components)
-            if term.pointwise_dim is not None:  # units other than the values (a configuration)
-                ll_dims[term.key] = [term.pointwise_dim]
-                coords[term.pointwise_dim] = term.pointwise_ids(data[term.key])
+            coords[term.kind.dim] = term.kind.ids(data[term.key])
+            if len(term.kind.components) > 1:
+                coords["coordinate"] = list(term.kind.components)
+            units = term.pointwise_units(data[term.key])
+            if units is not None:  # units other than the values (a configuration)
+                ll_dims[term.key] = [units[0]]
+                coords[units[0]] = units[1]
         if ll_dims:
             groups, dims = _split_dims(groups, dims, ll_dims)
     if prior is not None:

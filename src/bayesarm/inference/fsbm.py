@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg
 import numpy as np
 
+from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, NumericalError
 from bayesarm.inference.mle import fit_mle, newton_polish
 from bayesarm.model.model import Model, check_model, compiled
@@ -211,11 +212,14 @@ def marginal_grad_hessian(model: Model, x, data, theta_precision):
     return g.at[noise].add(gc), h.at[noise[:, None], noise[None, :]].add(hc)
 
 
-@functools.lru_cache(maxsize=16)
+def _marginal_grad_hessian(model: Model):
+    return functools.partial(marginal_grad_hessian, model)
+
+
 def marginal_grad_hessian_fn(model: Model):
-    """``(x, data, theta_precision) -> (g, H)`` of :func:`marginal_log_likelihood`, jitted
-    (the joint loop rolled: a few calls per fit)."""
-    return jax.jit(functools.partial(marginal_grad_hessian, model.rolled()))
+    """``(x, data, theta_precision) -> (g, H)`` of :func:`marginal_log_likelihood`, compiled
+    for a few calls per fit."""
+    return model_program(_marginal_grad_hessian, model)
 
 
 def fit_fsbm(

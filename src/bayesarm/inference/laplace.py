@@ -15,13 +15,12 @@ only if that gradient is below ``gtol`` and the curvature is negative definite.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from bayesarm.compilation import model_program
 from bayesarm.errors import NumericalError
 from bayesarm.inference.fsbm import check_gaussian, check_prior, fsbm_update
 from bayesarm.model.model import Model, check_model, compiled
@@ -84,9 +83,8 @@ def map_fn(model: Model, *, gtol: float = 1e-6, max_steps: int = 50, globalise: 
     return fit
 
 
-@functools.lru_cache(maxsize=16)
 def _map_program(model: Model, globalise: bool = False):
-    return jax.jit(map_fn(model.rolled(), globalise=globalise))  # a few steps: compiled rolled
+    return model_program(map_fn, model, globalise=globalise)
 
 
 def fit_laplace_map(model: Model, data, prior: Prior, *, init: Posterior) -> Posterior:

@@ -19,7 +19,6 @@ curvature sd.
 
 from __future__ import annotations
 
-import functools
 import time
 
 import jax
@@ -27,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from bayesarm.compilation import model_program
 from bayesarm.errors import NumericalError
 from bayesarm.inference.regression import least_squares_fn, least_squares_program
 from bayesarm.model.model import Model, check_model, compiled
@@ -63,7 +63,7 @@ def mle_fn(model: Model, *, max_steps: int = 200):
     num_steps)``: traceable, vmappable, not jitted. ``ok`` is the solvers' own success (for
     diagnostics); :func:`newton_polish` finishes and :func:`accept` judges the result."""
     lsq = least_squares_fn(model, max_steps=max_steps)
-    num = 1 if model.single_noise else ROUNDS
+    num = 1 if model.closed_form_profile else ROUNDS
 
     def fit(data, x0):
         def one(carry, _):
@@ -114,9 +114,8 @@ def newton_polish(grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH
     return x, g, h, ok, gmax, steps
 
 
-@functools.lru_cache(maxsize=32)
 def _mle_program(model: Model, max_steps: int):
-    if model.single_noise:  # eq. (B2): the regression's own program, then the profile
+    if model.closed_form_profile:  # eq. (B2): the regression's own program, then the profile
         lsq = least_squares_program(model, max_steps)
         profile = compiled(model).profile_noise
 
@@ -125,7 +124,7 @@ def _mle_program(model: Model, max_steps: int):
             return profile(x, data), ok, steps
 
         return run
-    return jax.jit(mle_fn(model.rolled(), max_steps=max_steps))
+    return model_program(mle_fn, model, max_steps=max_steps)
 
 
 def information_cov(h, scale) -> tuple[np.ndarray | None, str]:

@@ -7,22 +7,20 @@ are the FSBM mean and covariance: an affine change of variables with a constant 
 target is still the exact posterior; but in ``z`` it is close to a standard normal, the mass-matrix
 adaptation (which regularises toward ``1e-3 I`` in NumPyro) starts at the right scale, and every
 chain starts at the mode. Without it (posterior variances from 2e-8 to 1e-3 on the paper data,
-far from the 1e-3 the regularisation pulls toward) NumPyro's default set-up takes 46 leapfrog
-steps per iteration where the whitened sampler takes 6.5 (benchmarks/bench_nuts.py).
+far from the 1e-3 the regularisation pulls toward) NumPyro's default set-up takes several times
+more leapfrog steps per iteration (benchmarks/bench_nuts.py measures both).
 
 NUTS is NumPyro's own kernel through its functional interface (:func:`numpyro.infer.hmc.hmc`
 with ``potential_fn_gen``): warm-up and sampling are one compiled program per arm, likelihood,
 prior and run shape, whose arguments are the data, the whitening and the key; chains are
 vectorised with ``vmap``. A second dataset of the same shape (another seed, another simulation of
-the validation suite) compiles nothing: on the paper data, 2 chains x (500 + 500) take 0.9 s
-after an 8.5 s first call, where :class:`numpyro.infer.MCMC` re-initialises for ~3.8 s on every
-run (benchmarks/bench_nuts.py).
+the validation suite) compiles nothing, where :class:`numpyro.infer.MCMC` re-initialises on
+every run (benchmarks/bench_nuts.py measures both).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from collections.abc import Callable
 
@@ -33,7 +31,8 @@ import numpyro.distributions as dist
 from jax import lax
 from numpyro.infer.hmc import hmc
 
-from bayesarm.errors import DataError, NumericalError, count, require_x64
+from bayesarm.compilation import MANY, model_form, program
+from bayesarm.errors import DataError, NumericalError, between, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
 from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
@@ -42,24 +41,24 @@ from bayesarm.model.priors import Prior
 __all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
 
 
-@functools.lru_cache(maxsize=16)
-def _log_posterior_fn(model: Model) -> Callable:
+@dataclasses.dataclass(frozen=True)
+class _LogPosterior:
     """``(x, (data, prior mean, prior scale_tril)) -> log p(data | x) + log p(x)``: the prior is
-    an argument, so one compiled sampler serves every prior of a model."""
-    log_likelihood = model.log_likelihood
+    an argument, so one compiled sampler serves every prior of a model; equal by value of the
+    model (the sampler's program is compiled once per log density)."""
 
-    def log_density(x, args):
+    model: Model
+
+    def __call__(self, x, args):
         data, mean, scale_tril = args
         prior = dist.MultivariateNormal(mean, scale_tril=scale_tril)
-        return log_likelihood(x, data) + prior.log_prob(x)
-
-    return log_density
+        return self.model.log_likelihood(x, data) + prior.log_prob(x)
 
 
 def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
     """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a model
     (its one log-likelihood) and prior (NumPyro's multivariate normal)."""
-    log_density = _log_posterior_fn(model)
+    log_density = _LogPosterior(model)
     mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
 
     def density(x, data):
@@ -68,8 +67,7 @@ def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
     return density
 
 
-@functools.lru_cache(maxsize=16)
-def _sampler(
+def _chains(
     log_density_fn: Callable,
     num_params: int,
     num_chains: int,
@@ -81,7 +79,7 @@ def _sampler(
 ) -> Callable:
     """``(key, data, shift, chol) -> per-draw states`` (chains first): NUTS in ``x = shift +
     chol z``, started at ``z = 0``, with NumPyro's window adaptation of step size and mass
-    matrix during warm-up; jitted once per arguments of this function."""
+    matrix during warm-up; compiled once per arguments of this function (:func:`_sampler`)."""
 
     def potential_fn_gen(data, shift, chol):
         return lambda z: -log_density_fn(shift + chol @ z, data)
@@ -116,12 +114,15 @@ def _sampler(
         state, _ = lax.scan(step, state, None, length=num_warmup)
         return lax.scan(step, state, None, length=num_samples)[1]
 
-    @jax.jit
     def run(key, data, shift, chol):
         keys = jax.random.split(key, num_chains)
         return jax.vmap(chain, in_axes=(0, None, None, None))(keys, data, shift, chol)
 
     return run
+
+
+def _sampler(log_density_fn: Callable, *options) -> Callable:
+    return program(_chains, log_density_fn, *options)
 
 
 #: The least value of each integer NUTS option.
@@ -138,8 +139,7 @@ def check_nuts_options(**options) -> None:
             if not isinstance(value, bool | np.bool_):
                 raise DataError(f"NUTS: dense_mass must be True or False, got {value!r}")
         elif name == "target_accept_prob":
-            if isinstance(value, bool) or not isinstance(value, float | int) or not 0 < value < 1:
-                raise DataError(f"NUTS: target_accept_prob must lie in (0, 1), got {value!r}")
+            between(value, "NUTS: target_accept_prob", 0.0, 1.0)
         else:
             raise DataError(f"NUTS: unknown option {name!r}")
 
@@ -283,7 +283,7 @@ def fit_nuts(
     ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
     ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is; a poor ``fsbm``
     only makes sampling slower. The sampler runs the model with its kinematics unrolled
-    (:meth:`Model.unrolled`: the same numbers, ~3x faster per gradient, bench_core.py).
+    (:mod:`bayesarm.compilation`: a sampler evaluates it many times).
     """
     check_model(model, "fit_nuts")
     check_key(rng_key, "fit_nuts")
@@ -294,7 +294,7 @@ def fit_nuts(
     args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
     result = sample_nuts(
         rng_key,
-        _log_posterior_fn(model.unrolled()),  # the default; a rolled model is unrolled here
+        _LogPosterior(model_form(model, MANY)),
         args,
         model.names,
         shift=fsbm.mean,

@@ -14,7 +14,6 @@ validation suite run too: one code path. Convergence is checked, never assumed.
 
 from __future__ import annotations
 
-import functools
 import time
 
 import jax
@@ -22,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, NumericalError
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
@@ -78,13 +78,7 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
     return fit
 
 
-@functools.lru_cache(maxsize=32)
-def least_squares_program(model: Model, max_steps: int = 200):
-    """:func:`least_squares_fn`, jitted (cached by value of the model), with the residuals and
-    their Jacobian in the non-noise parameters at the solution: ``(data, x0) -> (x, ok,
-    num_steps, residuals, jacobian)`` (one program for the regression and the MLE; compiled
-    with the joint loop rolled, :meth:`Model.rolled`)."""
-    model = model.rolled()
+def _least_squares_with_jacobian(model: Model, max_steps: int):
     fit = least_squares_fn(model, max_steps=max_steps)
     idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
 
@@ -97,7 +91,14 @@ def least_squares_program(model: Model, max_steps: int = 200):
         leaves = jax.tree_util.tree_leaves
         return x, ok, steps, leaves(residuals(x[idx])), leaves(jax.jacfwd(residuals)(x[idx]))
 
-    return jax.jit(run)
+    return run
+
+
+def least_squares_program(model: Model, max_steps: int = 200):
+    """:func:`least_squares_fn`, compiled for a few calls, with the residuals and their
+    Jacobian in the non-noise parameters at the solution: ``(data, x0) -> (x, ok, num_steps,
+    residuals, jacobian)`` (one program for the regression and the MLE)."""
+    return model_program(_least_squares_with_jacobian, model, max_steps)
 
 
 def _stationary(model: Model, x, data, gtol: float = 1e-6) -> bool:
@@ -142,7 +143,7 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
         If the solver did not converge or produced non-finite values.
     """
     check_model(model, "fit_regression")
-    if not model.single_noise:
+    if not model.closed_form_profile:
         errors = ", ".join(f"{k} ({e} errors)" for k, e in model.error_models.items())
         raise DataError(
             f"regression needs one kind of measurement with independent errors of one noise "

@@ -47,7 +47,7 @@ class LengthData(NamedTuple):
         moves the length along, to first order); any unit vector when not known.
     seatings : Seatings or None
         The per-configuration structure the seating error model uses, attached by it
-        (:meth:`bayesarm.model.seating.SeatingLengthTerm.prepare`); None otherwise.
+        (:meth:`bayesarm.model.seating.Seating.prepare`); None otherwise.
     """
 
     angles_a: jnp.ndarray

@@ -1,9 +1,10 @@
 """Artifact lengths: the paper's measurement (eqs. (5)-(10)).
 
-A measured length is normal with mean ``l_ab(phi)``, the distance between the probe positions at
-the two readings given the deviations ``phi``, and sd ``exp(lambda)``, independently across
-lengths (eqs. (9)-(10), (A1)-(A3)); the log-likelihood is :mod:`bayesarm.model.likelihood`'s.
-Lengths do not see where the arm stands: they read the deviations only.
+A measured length's mean is ``l_ab(phi)``, the distance between the probe positions at the two
+readings given the deviations ``phi``; in the paper its error is normal with sd ``exp(lambda)``,
+independently across lengths (eqs. (9)-(10), (A1)-(A3): the :class:`~bayesarm.model.noise.Iid`
+noise model), or per seating (:class:`~bayesarm.model.seating.Seating`). Lengths do not see
+where the arm stands: they read the deviations only.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ import numpy as np
 from bayesarm.arms.serial import SerialArm, check_deviation
 from bayesarm.errors import DataError, expect
 from bayesarm.measurements.data import LengthData
-from bayesarm.model.likelihood import Term
+from bayesarm.model.kind import Kind
 
-__all__ = ["LengthTerm", "length_residuals", "predicted_lengths"]
+__all__ = ["Lengths", "length_residuals", "predicted_lengths"]
 
 
 def _distances(arm: SerialArm, deviation, data: LengthData):
@@ -30,15 +31,16 @@ def _distances(arm: SerialArm, deviation, data: LengthData):
 
 
 @dataclasses.dataclass(frozen=True)
-class LengthTerm(Term):
+class Lengths(Kind):
     """Lengths between probe positions, compared with the artifact's (m); noise ``lambda``."""
 
     key = "lengths"
     noise = "lambda"
     quantity = "length"
     dim = "length"
+    group_name = "configuration"
     data_type = LengthData
-    prior_defaults = MappingProxyType({"sigma_mm": 4.0, "sigma_halfrange_mm": 1.5})
+    noise_defaults = MappingProxyType({"sigma_mm": 4.0, "sigma_halfrange_mm": 1.5})
 
     def predict_values(self, arm, params, data):
         return (_distances(arm, params["deviation"], data),)
@@ -69,28 +71,28 @@ class LengthTerm(Term):
     def label(self, labels):
         return f"c{labels['configuration']}:{labels['hole_a']}-{labels['hole_b']}"
 
-    def design_groups(self, data):
-        """A configuration is measured whole: one plate pose, every hole in it."""
+    def readings(self, data):
+        return np.r_[np.asarray(data.angles_a), np.asarray(data.angles_b)]
+
+    def groups(self, data):
+        """A configuration is measured whole (one plate pose, every hole in it), and its lengths
+        are left out together (they share its seatings)."""
         return [f"c{c}" for c in np.asarray(data.config).tolist()]
 
-    def loo_groups(self, data):
-        """A configuration's lengths are left out together: they share its seatings."""
-        return self.design_groups(data)
 
-
-_TERM = LengthTerm()
+_KIND = Lengths()
 
 
 def predicted_lengths(deviation, arm: SerialArm, data: LengthData):
     """Distances between the probe positions of each pair, eq. (5)/(9); shape (m,), in m.
 
     Differentiable in ``deviation`` to any order (not in ``data``), through its forward-mode
-    Jacobian (:mod:`bayesarm.model.likelihood`).
+    Jacobian (:mod:`bayesarm.model.kind`).
     """
     if not isinstance(deviation, jax.core.Tracer):
         deviation = check_deviation(arm, deviation, "predicted_lengths")
         expect(data, LengthData, "predicted_lengths: data", "dataset.lengths(split)")
-    return _TERM.predict(arm, {"deviation": jnp.asarray(deviation)}, data)[0]
+    return _KIND.predict(arm, {"deviation": jnp.asarray(deviation)}, data)[0]
 
 
 def length_residuals(deviation, arm: SerialArm, data: LengthData):

@@ -27,31 +27,34 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.arms.serial import SerialArm
+from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, expect, require_x64
+from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block, Layout
-from bayesarm.model.lengths import LengthTerm
-from bayesarm.model.likelihood import NORMALISATIONS, Term, split_key
-from bayesarm.model.points import PointTerm
-from bayesarm.model.seating import SeatingLengthTerm
+from bayesarm.model.lengths import Lengths
+from bayesarm.model.likelihood import NORMALISATIONS, split_key
+from bayesarm.model.noise import Iid, NoiseModel
+from bayesarm.model.points import Points
+from bayesarm.model.seating import Seating
+from bayesarm.model.term import Term
 
 __all__ = [
-    "ERROR_MODELS",
     "KINDS",
+    "NOISE_MODELS",
     "CompiledModel",
     "Model",
     "check_error_model",
     "check_model",
     "model_for",
+    "settings_of_kind",
 ]
 
-#: The measurement kinds, by data key, with their independent ("iid") errors.
-KINDS: dict[str, type[Term]] = {"lengths": LengthTerm, "points": PointTerm}
-#: Error models by name: the term of each kind they change (the others keep iid errors: a
-#: tracker point is a seating of its own, so per-seating errors are iid there).
-ERROR_MODELS: dict[str, dict[str, type[Term]]] = {
-    "iid": {},
-    "seating": {"lengths": SeatingLengthTerm},
-}
+#: The kinds of measurement, by data key.
+KINDS: dict[str, type[Kind]] = {"lengths": Lengths, "points": Points}
+#: The noise models, by the name users give (``[errors] model``, ``--error-model``). A dataset's
+#: error model applies to the kinds it fits; the others keep iid errors (a tracker point is a
+#: seating of its own, so per-seating errors are iid there).
+NOISE_MODELS: dict[str, type[NoiseModel]] = {"iid": Iid, "seating": Seating}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +65,8 @@ class Model:
     ----------
     arm : SerialArm
     terms : tuple of Term
-        The kinds, e.g. ``(LengthTerm(),)`` or ``(LengthTerm(), PointTerm())``; each has its own
-        noise level.
+        The kinds, each with its noise model, e.g. ``(Term(Lengths()),)`` or ``(Term(Lengths()),
+        Term(Points()))`` or ``(Term(Lengths(), Seating()),)``; each has its own noise levels.
     normalisation : {"gaussian", "paper"}
         See :mod:`bayesarm.model.likelihood`.
     """
@@ -90,10 +93,10 @@ class Model:
                 f"{', '.join(NORMALISATIONS)}"
             )
         for t in terms:
-            if self.normalisation not in t.normalisations:
+            if self.normalisation not in t.noise_model.normalisations:
                 raise DataError(
                     f"the {t.error_model} error model of {t.key} has no {self.normalisation!r} "
-                    f"normalisation (it has {', '.join(t.normalisations)})"
+                    f"normalisation (it has {', '.join(t.noise_model.normalisations)})"
                 )
         object.__setattr__(self, "terms", terms)
 
@@ -103,7 +106,7 @@ class Model:
     def layout(self) -> Layout:
         blocks = [Block("deviation", self.arm.free, "kinematic", self.arm.units)]
         for term in self.terms:
-            for b in term.placement_blocks(self.arm):
+            for b in term.kind.placement_blocks(self.arm):
                 if b.name not in {x.name for x in blocks}:
                     blocks.append(b)
             blocks.append(term.noise_block())
@@ -134,14 +137,19 @@ class Model:
     def reads(self, term: Term) -> tuple[str, ...]:
         """Names of the parameters a kind's predictions depend on (deviations, placements)."""
         return tuple(
-            n for name, _ in term.read_sizes(self.arm) for n in self.layout.block(name).names
+            n for name, _ in term.kind.read_sizes(self.arm) for n in self.layout.block(name).names
         )
 
     @property
-    def single_noise(self) -> bool:
-        """One kind with one noise level in closed form: the residuals form one least-squares
-        problem whose solution is the MLE of everything but the noise (eq. (B2))."""
+    def closed_form_profile(self) -> bool:
+        """Whether the MLE of everything but the noise is one least-squares problem (eq. (B2)):
+        one kind, whose noise model profiles its one level in closed form."""
         return len(self.terms) == 1 and self.terms[0].closed_form_profile
+
+    @property
+    def independent_values(self) -> bool:
+        """Whether every measured value's error is independent of every other's."""
+        return all(t.independent for t in self.terms)
 
     @property
     def error_models(self) -> dict[str, str]:
@@ -154,7 +162,7 @@ class Model:
         """``{kind: data}`` for this model: the kinds it needs, checked against the arm. A single
         kind's data may be given bare (e.g. a LengthData for a lengths model)."""
         if not isinstance(data, Mapping):
-            matches = [t for t in self.terms if isinstance(data, t.data_type)]
+            matches = [t for t in self.terms if isinstance(data, t.kind.data_type)]
             if len(self.terms) != 1 or not matches:
                 raise DataError(
                     f"{where}: expected {{kind: data}} for kinds {', '.join(self.keys)}, got "
@@ -169,7 +177,7 @@ class Model:
             raise DataError(f"{where}: the model has no kind(s) {extra} (it has {self.keys})")
         for t in self.terms:
             try:
-                t.check(self.arm, data[t.key])
+                t.kind.check(self.arm, data[t.key])
             except DataError as err:
                 raise DataError(f"{where}: {err}") from None
         return {t.key: t.prepare(data[t.key]) for t in self.terms}
@@ -184,7 +192,7 @@ class Model:
         fitted = self.layout.of_kind("kinematic", "placement")
         p = sum(len(b.names) for b in fitted)
         n = sum(counts.values())
-        what = ", ".join(f"{counts[t.key]} {t.quantity} values" for t in self.terms)
+        what = ", ".join(f"{counts[t.key]} {t.kind.quantity} values" for t in self.terms)
         if n <= p:
             raise DataError(
                 f"{where}: {what} for {p} fitted parameters; a fit needs more than {p} values "
@@ -192,22 +200,22 @@ class Model:
                 "parameters"
             )
         for t in self.terms:
-            own = sum(len(b.names) for b in t.placement_blocks(self.arm))
+            own = sum(len(b.names) for b in t.kind.placement_blocks(self.arm))
             if own and counts[t.key] <= own:
                 raise DataError(
-                    f"{where}: {counts[t.key]} {t.quantity} values cannot fix the {own} "
+                    f"{where}: {counts[t.key]} {t.kind.quantity} values cannot fix the {own} "
                     f"parameters of its placement and leave residuals for its noise level "
                     f"({t.noise}); more than {own} are needed"
                 )
 
     def observed(self, data) -> dict:
-        return {t.key: t.observed(data[t.key]) for t in self.terms}
+        return {t.key: t.kind.observed(data[t.key]) for t in self.terms}
 
     def with_observed(self, data, observed: Mapping) -> dict:
-        return {t.key: t.with_observed(data[t.key], observed[t.key]) for t in self.terms}
+        return {t.key: t.kind.with_observed(data[t.key], observed[t.key]) for t in self.terms}
 
     def num_values(self, data) -> dict[str, int]:
-        return {t.key: t.num_values(data[t.key]) for t in self.terms}
+        return {t.key: t.kind.num_values(data[t.key]) for t in self.terms}
 
     # --- the likelihood and what derives from it (JAX, traceable) ----------------------------
 
@@ -290,7 +298,7 @@ class Model:
         blocks = {b.name: np.zeros(len(b.names)) for b in layout.blocks}
         blocks["deviation"] = dev
         for t in self.terms:
-            blocks.update(t.place(self.arm, data[t.key], dev, near_blocks))
+            blocks.update(t.kind.place(self.arm, data[t.key], dev, near_blocks))
         x = layout.join(blocks)
         return np.array(compiled(self).profile_noise(jnp.asarray(x), data))
 
@@ -321,8 +329,8 @@ class Model:
         return self.with_arm(self.arm.unrolled())
 
     def rolled(self) -> Model:
-        """The same model, its joint loop a ``lax.scan``: what exact Hessians are compiled with
-        (~4x faster to compile on 6 joints, as fast to run; benchmarks/bench_core.py)."""
+        """The same model, its joint loop a ``lax.scan`` (one compiled link): what programs
+        called a few times per fit are compiled with (:mod:`bayesarm.compilation`)."""
         return self.with_arm(self.arm.rolled())
 
     def describe(self) -> dict:
@@ -342,35 +350,58 @@ class CompiledModel(NamedTuple):
     predict: object
 
 
-@functools.lru_cache(maxsize=64)
-def compiled(model: Model) -> CompiledModel:
-    """Jitted log-likelihood, exact (gradient, Hessian), noise profile and predictions, with the
-    joint loop rolled (:meth:`Model.rolled`): what the engines call a few times per fit, where
-    compiling dominates. (Many gradient evaluations, as a sampler makes, want the model's own
-    unrolled ``log_likelihood``.)"""
-    model = model.rolled()
+def _log_likelihood(model: Model):
+    return model.log_likelihood
+
+
+def _grad_hessian(model: Model):
     f = model.log_likelihood
+    return lambda x, d: (jax.grad(f)(x, d), jax.hessian(f)(x, d))
+
+
+def _profile_noise(model: Model):
+    return model.profile_noise
+
+
+def _predict(model: Model):
+    return model.predict
+
+
+def compiled(model: Model) -> CompiledModel:
+    """The log-likelihood, its exact (gradient, Hessian), the noise profile and predictions,
+    compiled (:mod:`bayesarm.compilation`) for a few calls per fit, where compiling dominates."""
     return CompiledModel(
-        log_likelihood=jax.jit(f),
-        grad_hessian=jax.jit(lambda x, d: (jax.grad(f)(x, d), jax.hessian(f)(x, d))),
-        profile_noise=jax.jit(model.profile_noise, static_argnames=("normalisation",)),
-        predict=jax.jit(model.predict),
+        log_likelihood=model_program(_log_likelihood, model),
+        grad_hessian=model_program(_grad_hessian, model),
+        profile_noise=model_program(_profile_noise, model, static_argnames=("normalisation",)),
+        predict=model_program(_predict, model),
     )
 
 
 def check_error_model(name, kinds, where: str = "error model") -> str:
-    """``name`` if it is an error model that applies to some of ``kinds``, else DataError."""
-    if not isinstance(name, str) or name not in ERROR_MODELS:
+    """``name`` if it is a noise model (:data:`NOISE_MODELS`) that fits some of ``kinds`` (data
+    keys), else DataError."""
+    if not isinstance(name, str) or name not in NOISE_MODELS:
         raise DataError(
-            f"{where}: unknown error model {name!r}: expected one of {', '.join(ERROR_MODELS)}"
+            f"{where}: unknown error model {name!r}: expected one of {', '.join(NOISE_MODELS)}"
         )
-    changes = ERROR_MODELS[name]
-    if changes and not set(changes) & set(kinds):
+    noise = NOISE_MODELS[name]()
+    fitted = [k for k in KINDS if noise.fits(KINDS[k]())]
+    if not set(fitted) & set(kinds):
         raise DataError(
-            f"{where}: the {name} error model is one of {', '.join(changes)}; these data have "
+            f"{where}: the {name} error model is one of {', '.join(fitted)}; these data have "
             f"{', '.join(kinds)} only (use iid)"
         )
     return name
+
+
+def settings_of_kind(key: str) -> set[str]:
+    """Every prior setting a kind's term may take, under any noise model that fits it."""
+    kind = KINDS[key]()
+    noises = [cls() for cls in NOISE_MODELS.values()]
+    return set(kind.placement_defaults).union(
+        *(n.prior_defaults(kind) for n in noises if n.fits(kind))
+    )
 
 
 def check_model(model, what: str) -> Model:
@@ -388,11 +419,13 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     settings = dict(dataset.error_settings)
     name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
     terms = []
-    for kind in dataset.kinds:
-        cls = ERROR_MODELS[name].get(kind, KINDS[kind])
+    for key in dataset.kinds:
+        kind = KINDS[key]()
+        cls = NOISE_MODELS[name]
         fields = {f.name for f in dataclasses.fields(cls)}
         try:
-            terms.append(cls(**{k: v for k, v in settings.items() if k in fields}))
+            noise = cls(**{k: v for k, v in settings.items() if k in fields})
         except DataError as err:
             raise DataError(f"{dataset.source}: [errors] {err}") from None
+        terms.append(Term(kind, noise if noise.fits(kind) else Iid()))
     return Model(dataset.arm, tuple(terms), normalisation)

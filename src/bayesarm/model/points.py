@@ -1,12 +1,13 @@
 """Point measurements: probe positions measured by an external instrument (laser tracker, CMM)
 in its own frame, whose placement (the base transform) is estimated with the arm.
 
-Model: a measured point is ``y = R(omega) p(phi, q) + t + e``, ``e ~ N(0, exp(2 lambda_points)
-I3)`` independently per coordinate, where ``p`` is the probe position in the arm's base frame
+Model: a measured point is ``y = R(omega) p(phi, q) + t + e``, with (by default, the
+:class:`~bayesarm.model.noise.Iid` noise model) ``e ~ N(0, exp(2 lambda_points) I3)``
+independently per coordinate, where ``p`` is the probe position in the arm's base frame
 (the same kinematics the lengths use), ``omega`` a rotation vector and ``t`` a translation (m)
 from the base frame to the instrument's: the ``base`` block (kind ``placement``). The
-log-likelihood is :mod:`bayesarm.model.likelihood`'s; with lengths too, a model sums both, each with
-its own noise level, never an unweighted sum of residuals.
+log-likelihood is the noise model's; with lengths too, a model sums both, each with its own noise
+level, never an unweighted sum of residuals.
 """
 
 from __future__ import annotations
@@ -20,14 +21,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from bayesarm.arms.serial import SerialArm, check_deviation
-from bayesarm.errors import DataError, as_float64, expect
+from bayesarm.errors import DataError, as_float64, expect, positive
 from bayesarm.measurements.data import PointData
+from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block
-from bayesarm.model.likelihood import Term
 
 __all__ = [
     "BASE_NAMES",
-    "PointTerm",
+    "Points",
     "kabsch",
     "predicted_points",
     "rotation_matrix",
@@ -93,7 +94,7 @@ def predicted_points(deviation, base, arm: SerialArm, points: PointData):
 
 
 @dataclasses.dataclass(frozen=True)
-class PointTerm(Term):
+class Points(Kind):
     """Probe positions in an instrument's frame (m per coordinate); noise ``lambda_points``,
     placement ``base``."""
 
@@ -102,14 +103,11 @@ class PointTerm(Term):
     quantity = "coordinate"
     dim = "point"
     components = ("x", "y", "z")
+    group_name = "probe position"
     data_type = PointData
-    prior_defaults = MappingProxyType(
-        {
-            "sigma_points_mm": 0.05,
-            "sigma_points_halfrange_mm": 0.025,
-            "base_rotation_sd_rad": math.pi / 2,
-            "base_translation_sd_m": 10.0,
-        }
+    noise_defaults = MappingProxyType({"sigma_points_mm": 0.05, "sigma_points_halfrange_mm": 0.025})
+    placement_defaults = MappingProxyType(
+        {"base_rotation_sd_rad": math.pi / 2, "base_translation_sd_m": 10.0}
     )
 
     def placement_blocks(self, arm):
@@ -149,15 +147,19 @@ class PointTerm(Term):
 
     def placement_prior(self, arm, settings):
         for key in ("base_rotation_sd_rad", "base_translation_sd_m"):
-            value = settings[key]
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise DataError(f"prior {key} must be a positive number, got {value}")
+            positive(settings[key], f"prior {key}")
         mean = np.asarray(settings.get("base_mean", np.zeros(6)), dtype=np.float64)
         sd = np.r_[[settings["base_rotation_sd_rad"]] * 3, [settings["base_translation_sd_m"]] * 3]
         return {"base": (mean, sd)}
 
     def labels(self, data):
         return {"point": data.point}
+
+    def readings(self, data):
+        return np.asarray(data.angles)
+
+    def from_readings(self, readings):
+        return PointData.from_arrays(readings, np.zeros((len(readings), 3)))
 
     def label(self, labels):
         return f"p{labels['point']}"

@@ -18,10 +18,10 @@ import dataclasses
 
 import numpy as np
 
-from bayesarm.errors import DataError, as_float64, expect, positive
+from bayesarm.errors import DataError, as_float64, between, expect, positive
 from bayesarm.model.layout import Layout
 from bayesarm.model.likelihood import lambda_prior
-from bayesarm.model.model import ERROR_MODELS, KINDS, Model, check_model, model_for
+from bayesarm.model.model import Model, check_model, model_for, settings_of_kind
 from bayesarm.model.posterior import Posterior
 
 __all__ = [
@@ -137,8 +137,7 @@ def block_correlation(blocks, rho: float) -> np.ndarray:
             f"block_correlation: blocks must be one label per parameter, got {blocks!r}"
         )
     blocks = np.asarray(blocks)
-    if isinstance(rho, bool) or not (isinstance(rho, int | float) and -1.0 < rho < 1.0):
-        raise DataError(f"prior correlation rho must lie in (-1, 1), got {rho}")
+    between(rho, "prior correlation rho", -1.0, 1.0)
     same = blocks[:, None] == blocks[None, :]
     corr = np.where(same, rho, 0.0)
     np.fill_diagonal(corr, 1.0)
@@ -158,10 +157,7 @@ def unused_settings(model: Model, settings) -> list[str]:
     model does not (e.g. ``sigma_mm`` under the seating model): a dataset declares the prior of
     its usual error model, and these do not apply when it is calibrated under another."""
     own = set(prior_settings_keys(model))
-    other = set()
-    for term in model.terms:
-        kinds = [KINDS[term.key], *(m[term.key] for m in ERROR_MODELS.values() if term.key in m)]
-        other |= {k for cls in kinds for k in cls.prior_defaults}
+    other = set().union(*(settings_of_kind(key) for key in model.keys))
     return sorted(k for k in settings if k in other - own)
 
 
@@ -218,7 +214,7 @@ def make_prior(model: Model, **settings) -> Prior:
     means = {"deviation": np.zeros(arm.num_free)}
     sds = {"deviation": dev_sd}
     for term in model.terms:
-        for block, (mean, sd) in term.placement_prior(arm, values).items():
+        for block, (mean, sd) in term.kind.placement_prior(arm, values).items():
             means[block], sds[block] = mean, sd
         means[term.noise], sds[term.noise] = term.noise_prior(values)
     mean, sd = layout.join(means), layout.join(sds)

@@ -42,17 +42,25 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from bayesarm.errors import DataError
+from bayesarm.errors import positive
 from bayesarm.measurements.data import LengthData
-from bayesarm.model.layout import Block
-from bayesarm.model.lengths import LengthTerm
 from bayesarm.model.likelihood import lambda_prior
+from bayesarm.model.noise import NoiseModel
 
-__all__ = ["DEFAULT_FLOOR_MM", "SeatingLengthTerm", "Seatings", "seatings_of"]
+__all__ = ["DEFAULT_FLOOR_MM", "Seating", "Seatings", "seatings_of"]
 
 #: The per-length noise floor by default (mm): a length known to 1 um at best.
 DEFAULT_FLOOR_MM = 0.001
 _LOG_2PI = math.log(2 * math.pi)
+#: The prior settings (mm) of the two noise levels and their defaults.
+_PRIOR_DEFAULTS = MappingProxyType(
+    {
+        "length_noise_mm": 0.1,
+        "length_noise_halfrange_mm": 0.09,
+        "seating_sd_mm": 1.0,
+        "seating_sd_halfrange_mm": 0.9,
+    }
+)
 
 
 class Seatings(NamedTuple):
@@ -184,10 +192,10 @@ def _grouped(residual, s: Seatings):
 
 
 @dataclasses.dataclass(frozen=True)
-class SeatingLengthTerm(LengthTerm):
+class Seating(NoiseModel):
     """Artifact lengths with a shared 3-D error per seating and a per-length noise above a
     floor (see the module docstring); noise levels ``lambda`` (per length) and
-    ``lambda_seating``.
+    ``lambda_seating``. Fits a kind whose data carry seatings (:class:`LengthData`).
 
     Parameters
     ----------
@@ -198,40 +206,23 @@ class SeatingLengthTerm(LengthTerm):
 
     floor_mm: float = DEFAULT_FLOOR_MM
 
-    error_model = "seating"
-    seating = "lambda_seating"
-    normalisations = ("gaussian",)
-    closed_form_profile = False
-    pointwise_dim = "configuration"
-    prior_defaults = MappingProxyType(
-        {
-            "length_noise_mm": 0.1,
-            "length_noise_halfrange_mm": 0.09,
-            "seating_sd_mm": 1.0,
-            "seating_sd_halfrange_mm": 0.9,
-        }
-    )
+    name = "seating"
 
     def __post_init__(self):
-        f = self.floor_mm
-        if (
-            isinstance(f, bool)
-            or not isinstance(f, int | float)
-            or not (math.isfinite(f) and f > 0)
-        ):
-            raise DataError(
-                f"seating error model: the per-length noise floor (floor_mm) must be a positive "
-                f"number of mm, got {f!r}"
-            )
-        object.__setattr__(self, "floor_mm", float(f))
+        what = "seating error model: the per-length noise floor (floor_mm, mm)"
+        object.__setattr__(self, "floor_mm", positive(self.floor_mm, what))
 
-    # --- the error model ---------------------------------------------------------------------
+    def fits(self, kind):
+        return kind.data_type is LengthData
 
-    def noise_block(self) -> Block:
-        return Block(self.noise, (self.noise, self.seating), "noise", ("log m", "log m"))
+    def parameter_names(self, kind):
+        return (kind.noise, f"{kind.noise}_seating")
 
-    def noise_prior(self, settings):
-        keys = list(self.prior_defaults)
+    def prior_defaults(self, kind):
+        return _PRIOR_DEFAULTS
+
+    def prior(self, kind, settings):
+        keys = list(_PRIOR_DEFAULTS)
         lam = lambda_prior(
             settings[keys[0]], settings[keys[1]], "a length's own noise", (keys[0], keys[1])
         )
@@ -243,16 +234,15 @@ class SeatingLengthTerm(LengthTerm):
         )
         return np.array([lam[0], seat[0]]), np.array([lam[1], seat[1]])
 
-    def prepare(self, data):
+    def prepare(self, kind, data):
         if data.seatings is None:
             data = data._replace(seatings=seatings_of(data))
         return data
 
-    def _variances(self, params, data):
-        """(per-length sd^2, seating sd^2) at ``params``."""
-        lam, lam_s = params[self.noise][0], params[self.noise][1]
+    def _variances(self, noise):
+        """(per-length sd^2, seating sd^2) at the noise block's values."""
         floor = self.floor_mm * 1e-3
-        return floor**2 + jnp.exp(2.0 * lam), jnp.exp(2.0 * lam_s)
+        return floor**2 + jnp.exp(2.0 * noise[0]), jnp.exp(2.0 * noise[1])
 
     @staticmethod
     def _moments(s: Seatings, own, seat):
@@ -264,44 +254,33 @@ class SeatingLengthTerm(LengthTerm):
         return -2.0 * seat * s.inv_length, _cholesky(cov)
 
     @staticmethod
-    def _solve(chol, y):
-        return _forward_solve(chol, y)
-
-    def _group_log_likelihood(self, residual, s: Seatings, own, seat):
-        mean, chol = self._moments(s, own, seat)
-        z = self._solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
+    def _group_log_likelihood(residual, s: Seatings, own, seat):
+        mean, chol = Seating._moments(s, own, seat)
+        z = _forward_solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
         logdet = 2.0 * jnp.sum(jnp.where(s.mask, jnp.log(jnp.diagonal(chol, 0, 1, 2)), 0.0), 1)
         return -0.5 * (jnp.sum(z * z, axis=1) + logdet + jnp.sum(s.mask, axis=1) * _LOG_2PI)
 
-    def pointwise_log_likelihood(self, arm, params, data, normalisation):
+    def pointwise_log_likelihood(self, kind, residuals, noise, data, normalisation):
         """The log-likelihood of every configuration (its lengths are not independent)."""
-        s = data.seatings
-        assert s is not None, "seating data not prepared (Model.check_data)"
-        own, seat = self._variances(params, data)
-        residual = self.residuals(arm, params, data)[0]
-        return (self._group_log_likelihood(residual, s, own, seat),)
+        s = _seatings(data)
+        return (self._group_log_likelihood(residuals[0], s, *self._variances(noise)),)
 
-    def log_likelihood(self, arm, params, data, normalisation):
-        return jnp.sum(self.pointwise_log_likelihood(arm, params, data, normalisation)[0])
+    def mean(self, kind, noise, data):
+        s = _seatings(data)
+        _, seat = self._variances(noise)
+        return (jnp.zeros(data.num_lengths).at[s.index].add(-2.0 * seat * s.inv_length),)
 
-    def whiten(self, residuals, params, data):
+    def whiten(self, kind, residuals, noise, data):
         """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
-        s = data.seatings
-        _, chol = self._moments(s, *self._variances(params, data))
-        return (self._solve(chol, _grouped(residuals[0], s)).reshape(-1),)
+        s = _seatings(data)
+        _, chol = self._moments(s, *self._variances(noise))
+        return (_forward_solve(chol, _grouped(residuals[0], s)).reshape(-1),)
 
-    def whitened_residuals(self, arm, params, data):
-        s = data.seatings
-        _, seat = self._variances(params, data)
-        mean = jnp.zeros(data.num_lengths).at[s.index].add(-2.0 * seat * s.inv_length)
-        residual = self.residuals(arm, params, data)[0]
-        return self.whiten((residual - mean,), params, data)
-
-    def profile_noise(self, arm, params, data, normalisation):
-        """Both noise levels at their joint maximum given the other parameters (BFGS on two
-        variables; ``lambda`` stops 8 below the floor's log, where it no longer matters)."""
-        s = data.seatings
-        residual = self.residuals(arm, params, data)[0]
+    def profile(self, kind, residuals, data, normalisation):
+        """Both noise levels at their joint maximum given the residuals (BFGS on two variables;
+        ``lambda`` stops 8 below the floor's log, where it no longer matters)."""
+        s = _seatings(data)
+        residual = residuals[0]
         floor = self.floor_mm * 1e-3
         n = jnp.sum(s.mask)
 
@@ -316,7 +295,7 @@ class SeatingLengthTerm(LengthTerm):
         lowest = math.log(floor) - 8.0
         return jnp.stack([jnp.maximum(sol.value[0], lowest), sol.value[1]])
 
-    def describe_noise(self, values):
+    def describe_levels(self, values):
         own = math.sqrt(self.floor_mm**2 + math.exp(2.0 * float(values[0])) * 1e6)
         seat = math.exp(float(values[1])) * 1e3
         return {
@@ -326,17 +305,17 @@ class SeatingLengthTerm(LengthTerm):
             "floor_mm": self.floor_mm,
         }
 
-    def noise_sd(self, params, data):
+    def sd(self, kind, noise, data):
         """The marginal sd of every length: ``sqrt(2 sigma_p^2 + 4 sigma_p^4 / L^2 +
         sigma_l^2)``."""
-        own, seat = self._variances(params, data)
-        length = data.seatings.length
+        own, seat = self._variances(noise)
+        length = _seatings(data).length
         return (jnp.sqrt(2.0 * seat + 4.0 * seat**2 / length**2 + own),)
 
-    def noise_covariance(self, params, data):
+    def covariance(self, kind, noise, data):
         """``Cov Y`` over the lengths (m^2), block-diagonal by configuration."""
-        s = data.seatings
-        own, seat = self._variances(params, data)
+        s = _seatings(data)
+        own, seat = self._variances(noise)
         both = s.mask[:, :, None] & s.mask[:, None, :]
         block = jnp.where(both, seat * s.gram + seat**2 * s.quad, 0.0)
         rows = jnp.broadcast_to(s.index[:, :, None], block.shape)
@@ -344,28 +323,27 @@ class SeatingLengthTerm(LengthTerm):
         m = data.num_lengths
         return jnp.zeros((m, m)).at[rows, cols].add(block) + own * jnp.eye(m)
 
-    def simulate(self, rng_key, arm, params, data):
+    def simulate(self, rng_key, kind, predicted, noise, data):
         """New lengths from the EXACT (non-linear) seating model, not its linearisation: every
         seating's error ``e ~ N(0, sigma_p^2 I3)`` moves the probe, so a residual is ``|d| -
         |d + e_a - e_b|`` (``d`` the hole-to-hole vector, in the artifact's frame, where the
         isotropic errors have the same law), plus the per-length noise. Validation on such data
         measures the error of the linearisation the engines fit."""
-        s = data.seatings
-        assert s is not None, "seating data not prepared (Model.check_data)"
-        pred = self.predict(arm, params, data)[0]
-        own, seat = self._variances(params, data)
+        s = _seatings(data)
+        pred = predicted[0]
+        own, seat = self._variances(noise)
         key_seat, key_own = jax.random.split(rng_key)
         e = jnp.sqrt(seat) * jax.random.normal(key_seat, (s.seats.shape[0], 3))
         d = s.length[:, None] * data.direction
         moved = jnp.linalg.norm(d + e[s.seat_a] - e[s.seat_b], axis=-1)
-        noise = jnp.sqrt(own) * jax.random.normal(key_own, pred.shape)
-        return self.with_observed(data, (pred + s.length - moved + noise,))
+        noise_own = jnp.sqrt(own) * jax.random.normal(key_own, pred.shape)
+        return (pred + s.length - moved + noise_own,)
 
-    def pointwise_ids(self, data):
-        return [f"c{c}" for c in np.asarray(data.seatings.config).tolist()]
+    def pointwise_units(self, kind, data):
+        return "configuration", [f"c{c}" for c in np.asarray(_seatings(data).config).tolist()]
 
-    def loo_groups(self, data):
-        return self.pointwise_ids(data)
 
-    def describe(self):
-        return {**super().describe(), "error_model": self.error_model, "floor_mm": self.floor_mm}
+def _seatings(data) -> Seatings:
+    s = data.seatings
+    assert s is not None, "seating data not prepared (Model.check_data)"
+    return s

@@ -56,9 +56,9 @@ def placements(cal: Calibration, belief: Posterior) -> dict:
     """``{block: description}`` of every placement block (e.g. ``base``) under ``belief``."""
     out = {}
     for term in cal.model.terms:
-        for block in term.placement_blocks(cal.model.arm):
+        for block in term.kind.placement_blocks(cal.model.arm):
             b = belief.block(block.name)
-            out[block.name] = term.describe_placement(b.mean, b.sd)
+            out[block.name] = term.kind.describe_placement(b.mean, b.sd)
     return out
 
 
@@ -153,7 +153,7 @@ def calibrated_arm_toml(cal: Calibration) -> str:
     for kind, noise in _noise(cal, fsbm).items():
         term = cal.model.term(kind)
         header += (
-            f"\nThe sd of a {term.quantity} ({kind}, {term.error_model} errors) is "
+            f"\nThe sd of a {term.kind.quantity} ({kind}, {term.error_model} errors) is "
             f"{noise['sigma_mm']:.4f} mm."
         )
     text = arm_to_toml(calibrated, header=header, urdf=URDF_FILE)
@@ -212,7 +212,7 @@ def format_summary(cal: Calibration) -> str:
     for kind in cal.model.keys:
         term = cal.model.term(kind)
         per = " (RMS of 3-D errors; s1, s2, s3 and coverage per coordinate)"
-        lines += [f"{kind}{per if len(term.components) > 1 else ''}:", header]
+        lines += [f"{kind}{per if len(term.kind.components) > 1 else ''}:", header]
         for belief in ("nominal", "regression", "prior", "fsbm"):
             entry = rep.get(belief, {}).get(kind)
             if entry is None:
@@ -227,7 +227,7 @@ def format_summary(cal: Calibration) -> str:
                 )
             lines.append(text)
         noise = rep["mle"]["noise"][kind]
-        lines.append(f"MLE sigma of a {term.quantity} {noise['sigma_mm']:.4g} mm")
+        lines.append(f"MLE sigma of a {term.kind.quantity} {noise['sigma_mm']:.4g} mm")
     for block, desc in placements(cal, cal.fsbm).items():
         values = ", ".join(
             f"{k} " + " ".join(f"{v:.6f}" for v in desc[k])

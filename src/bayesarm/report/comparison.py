@@ -70,7 +70,7 @@ def comparison_figures(comp: Comparison) -> dict[str, object]:
     for kind in cal.model.keys:
         term = cal.model.term(kind)
         cov = {e: {s: p[kind][s].coverage() for s in SPLITS} for e, p in comp.predictions.items()}
-        figures[f"coverage_{kind}.png"] = plot_coverage(cov, level, f"{term.quantity} values")
+        figures[f"coverage_{kind}.png"] = plot_coverage(cov, level, f"{term.kind.quantity} values")
     return figures
 
 

@@ -62,7 +62,7 @@ def design_report(exp: Experiment, *, k: float = 2.0) -> dict:
 
 
 def _unit(exp: Experiment) -> str:
-    return "configurations" if "lengths" in exp.model.keys else "probe positions"
+    return " or ".join(f"{t.kind.group_name}s" for t in exp.model.terms)
 
 
 def render_design(exp: Experiment, *, k: float = 2.0) -> dict[str, bytes]:

@@ -7,7 +7,6 @@ engines run (:func:`bayesarm.inference.mle.mle_fn`, :func:`bayesarm.inference.fs
 
 from __future__ import annotations
 
-import functools
 import time
 
 import jax
@@ -15,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.analysis.prediction import k_for_level, predictive_moments
+from bayesarm.compilation import MANY, model_program
 from bayesarm.inference.fsbm import fsbm_moments, kinematic_prior_precision, marginal_grad_hessian
 from bayesarm.inference.laplace import map_fn
 from bayesarm.inference.mle import mle_fn, newton_polish
@@ -36,38 +36,61 @@ _GTOL = 1e-6
 # compiled once per model and shape, for any problem of that shape.
 
 
-@functools.lru_cache(maxsize=8)
-def _stages(model: Model):
-    """The batched programs, each over ``observed`` values of a ``design``: the MLE's least
-    squares, the exact gradient and Hessian, FSBM's moments, and the posterior mode."""
-    model = model.rolled()  # few evaluations per simulation: compiling dominates
+def _batched_least_squares(model: Model):
+    mle = mle_fn(model)
+
+    def least_squares(design, observed, x0):
+        return mle(model.with_observed(design, observed), x0)
+
+    return jax.vmap(least_squares, in_axes=(None, 0, 0))
+
+
+def _batched_grad_hessian(model: Model):
     loglik = model.log_likelihood
-    mle, mode = mle_fn(model), map_fn(model)
 
     def grad_hessian(design, x, observed):
         d = model.with_observed(design, observed)
         return jax.grad(loglik)(x, d), jax.hessian(loglik)(x, d)
 
+    return jax.vmap(grad_hessian, in_axes=(None, 0, 0))
+
+
+def _batched_marginal(model: Model):
+    def marginal(design, precision, x, observed):
+        return marginal_grad_hessian(model, x, model.with_observed(design, observed), precision)
+
+    return jax.vmap(marginal, in_axes=(None, None, 0, 0))
+
+
+def _batched_moments(model: Model):
     def moments(prior_mean, prior_precision, g, h, x):
         return fsbm_moments(g, h, x, prior_mean, prior_precision)
+
+    return jax.vmap(moments, in_axes=(None, None, 0, 0, 0))
+
+
+def _batched_mode(model: Model):
+    mode = map_fn(model)
 
     def posterior_mode(design, prior_mean, prior_precision, observed, start, whiten):
         data = model.with_observed(design, observed)
         return mode(data, prior_mean, prior_precision, start, whiten)
 
-    def least_squares(design, observed, x0):
-        return mle(model.with_observed(design, observed), x0)
+    return jax.vmap(posterior_mode, in_axes=(None, None, None, 0, 0, 0))
 
-    def marginal(design, precision, x, observed):
-        return marginal_grad_hessian(model, x, model.with_observed(design, observed), precision)
 
-    return {
-        "mle": jax.jit(jax.vmap(least_squares, in_axes=(None, 0, 0))),
-        "grad_hessian": jax.jit(jax.vmap(grad_hessian, in_axes=(None, 0, 0))),
-        "marginal_grad_hessian": jax.jit(jax.vmap(marginal, in_axes=(None, None, 0, 0))),
-        "moments": jax.jit(jax.vmap(moments, in_axes=(None, None, 0, 0, 0))),
-        "mode": jax.jit(jax.vmap(posterior_mode, in_axes=(None, None, None, 0, 0, 0))),
+def _stages(model: Model) -> dict:
+    """The batched programs, each over ``observed`` values of a ``design``: the MLE's least
+    squares, the exact gradient and Hessian, FSBM's moments, and the posterior mode (a few
+    evaluations per simulation: compiling dominates)."""
+    builds = {
+        "mle": _batched_least_squares,
+        "grad_hessian": _batched_grad_hessian,
+        "marginal_grad_hessian": _batched_marginal,
+        "moments": _batched_moments,
+        "mode": _batched_mode,
     }
+    return {name: model_program(build, model) for name, build in builds.items()}
 
 
 def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
@@ -110,10 +133,7 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     return out
 
 
-@functools.lru_cache(maxsize=8)
-def _metrics_fn(model: Model, num_rank_draws: int):
-    """Ranks, interval hits and held-out coverage (per kind) of Gaussian beliefs, jitted:
-    ``(held_out design, key, theta, held_observed, mean, cov)``."""
+def _batched_metrics(model: Model, num_rank_draws: int):
     ks = jnp.asarray([k_for_level(c) for c in LEVELS])
     p = model.num_params
 
@@ -127,21 +147,23 @@ def _metrics_fn(model: Model, num_rank_draws: int):
         moments = predictive_moments(model, mean, cov, held)
         covered = {}
         for kind, (pred, s1, s2, s3) in moments.items():
-            observed = model.term(kind).observed(held[kind])
+            observed = model.term(kind).kind.observed(held[kind])
             err = jnp.concatenate([o - y for o, y in zip(observed, pred, strict=True)])
             total = jnp.sqrt(jnp.concatenate(s1) ** 2 + jnp.concatenate(s2) + jnp.concatenate(s3))
             hits = jnp.abs(err)[None, :] <= ks[:, None] * total[None, :]
             covered[kind] = hits.mean(axis=1)
         return ranks, inside, covered
 
-    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, 0, 0)))
+    return jax.vmap(one, in_axes=(None, 0, 0, 0, 0, 0))
 
 
-@functools.lru_cache(maxsize=8)
-def _log_weights_fn(model: Model, num_draws: int):
-    """Importance log weights ``log p(x | data) - log N(x; mean, cov)`` (up to constants) of
-    ``num_draws`` draws from each Gaussian: PSIS k-hat's input, jitted: ``(design, prior mean,
-    prior precision root, key, observed, mean, cov)``."""
+def _metrics_fn(model: Model, num_rank_draws: int):
+    """Ranks, interval hits and held-out coverage (per kind) of Gaussian beliefs, compiled:
+    ``(held_out design, key, theta, held_observed, mean, cov)``."""
+    return model_program(_batched_metrics, model, num_rank_draws, calls=MANY)
+
+
+def _batched_log_weights(model: Model, num_draws: int):
 
     def one(design, prior_mean, prior_root, key, observed, mean, cov):
         data = model.with_observed(design, observed)
@@ -154,7 +176,14 @@ def _log_weights_fn(model: Model, num_draws: int):
         x = mean + z @ jnp.linalg.cholesky(cov).T
         return jax.vmap(log_posterior)(x) + 0.5 * jnp.sum(z * z, axis=1)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, None, 0, 0, 0, 0)))
+    return jax.vmap(one, in_axes=(None, None, None, 0, 0, 0, 0))
+
+
+def _log_weights_fn(model: Model, num_draws: int):
+    """Importance log weights ``log p(x | data) - log N(x; mean, cov)`` (up to constants) of
+    ``num_draws`` draws from each Gaussian: PSIS k-hat's input, compiled: ``(design, prior
+    mean, prior precision root, key, observed, mean, cov)``."""
+    return model_program(_batched_log_weights, model, num_draws, calls=MANY)
 
 
 def _chunked(fn, shared: tuple, *batched):

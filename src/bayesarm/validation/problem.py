@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.compilation import MANY, model_program
 from bayesarm.errors import DataError, check_seed, require_x64
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model, model_for
@@ -164,11 +165,7 @@ def load_problem(spec: str, error_model: str | None = None) -> Problem:
     return problem_from_dataset(dataset, name)
 
 
-@functools.lru_cache(maxsize=8)
-def _simulate_fn(model: Model):
-    """``(design, held_out, prior mean, prior chol, keys) -> (theta, observed, held)``, jitted:
-    the design and the prior are arguments, so one program serves every problem of a shape."""
-
+def _batched_simulation(model: Model):
     def one(design, held_out, mean, chol, key):
         k_theta, k_design, k_held = jax.random.split(key, 3)
         theta = mean + chol @ jax.random.normal(k_theta, mean.shape)
@@ -176,7 +173,14 @@ def _simulate_fn(model: Model):
         held = model.simulate(k_held, theta, held_out)
         return theta, model.observed(observed), model.observed(held)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, 0)))
+    return jax.vmap(one, in_axes=(None, None, None, None, 0))
+
+
+def _simulate_fn(model: Model):
+    """``(design, held_out, prior mean, prior chol, keys) -> (theta, observed, held)``,
+    compiled: the design and the prior are arguments, so one program serves every problem of
+    a shape."""
+    return model_program(_batched_simulation, model, calls=MANY)
 
 
 def simulate(problem: Problem, seed: int, indices) -> tuple:

@@ -43,7 +43,7 @@ def _predicts(belief: str, model: Model, key: str) -> bool:
     if belief != "prior":
         return True
     term = model.term(key)
-    return not term.placement_blocks(model.arm)
+    return not term.kind.placement_blocks(model.arm)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -107,11 +107,11 @@ def _few_residuals(model: Model, data) -> list[str]:
     much (measured by `bayesarm validate`: benchmarks/bench_validation.py)."""
     notes = []
     for term in model.terms:
-        n, p = term.num_values(data[term.key]), len(model.reads(term))
+        n, p = term.kind.num_values(data[term.key]), len(model.reads(term))
         factor = math.sqrt(max(n - p, 0) / n)
         if factor < 0.95:
             notes.append(
-                f"{n} {term.quantity} values ({term.key}) for {p} parameters that move them: "
+                f"{n} {term.kind.quantity} values ({term.key}) for {p} parameters that move them: "
                 f"the MLE noise level FSBM expands at is expected low by "
                 f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
                 "(`bayesarm validate` on the design measures how far); use --expansion marginal "
@@ -201,7 +201,7 @@ def calibrate(
     prior = prior_for(dataset, model, **prior_overrides) if prior is None else prior
     check_prior(model, prior)
     regression = None
-    if model.single_noise:
+    if model.closed_form_profile:
         regression = fit_regression(model, data, init=mle)
     if mle is None:
         mle = fit_mle(model, data, init=regression)

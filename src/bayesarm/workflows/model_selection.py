@@ -1,6 +1,6 @@
 """Which error model do the data support? PSIS-LOO by configuration and the Laplace evidence.
 
-For every error model (:data:`bayesarm.model.model.ERROR_MODELS`) the dataset is calibrated (MLE,
+For every error model (:data:`bayesarm.model.model.NOISE_MODELS`) the dataset is calibrated (MLE,
 FSBM), its posterior mode found (Laplace) and its exact posterior sampled with NUTS. Then:
 
 - **PSIS-LOO** (ArviZ's ``loo``): the expected log predictive density of each left-out group,
@@ -34,7 +34,7 @@ from bayesarm.inference.draws import pointwise_log_likelihood_fn
 from bayesarm.inference.laplace import fit_laplace_map
 from bayesarm.inference.nuts import fit_nuts
 from bayesarm.measurements.dataset import Dataset
-from bayesarm.model.model import ERROR_MODELS, Model, compiled, model_for
+from bayesarm.model.model import NOISE_MODELS, Model, compiled, model_for
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
 from bayesarm.workflows.calibration import calibrate
@@ -66,7 +66,7 @@ def group_log_likelihood(model: Model, draws: np.ndarray, data) -> tuple[np.ndar
     pointwise = pointwise_log_likelihood_fn(model)(jnp.asarray(draws.reshape(-1, p)), data)
     columns, names = [], []
     for term in model.terms:
-        values = term.flat(pointwise[term.key])
+        values = term.kind.flat(pointwise[term.key])
         values = values.reshape(values.shape[0], values.shape[1], -1).sum(axis=-1)
         labels = np.asarray(term.loo_groups(data[term.key]))
         groups, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
@@ -101,7 +101,7 @@ class ModelComparison:
 
 def compare_models(
     dataset: Dataset,
-    error_models=tuple(ERROR_MODELS),
+    error_models=tuple(NOISE_MODELS),
     *,
     seed: int = 0,
     num_chains: int = 4,

@@ -21,7 +21,6 @@ import numpy as np
 
 from bayesarm.analysis.design import Design, Pool
 from bayesarm.errors import DataError, NumericalError, count
-from bayesarm.measurements.data import PointData
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model, model_for
 from bayesarm.model.posterior import Posterior
@@ -70,28 +69,31 @@ def select(model: Model, pool, selected) -> dict:
     pool = model.check_data(pool)
     out = {}
     for term in model.terms:
-        groups = np.asarray(term.design_groups(pool[term.key]), dtype=str)
+        groups = np.asarray(term.kind.groups(pool[term.key]), dtype=str)
         index = np.flatnonzero(np.isin(groups, list(selected)))
         if len(index):
-            out[term.key] = term.take(pool[term.key], index)
+            out[term.key] = term.kind.take(pool[term.key], index)
     if not out:
         raise DataError(f"design: none of {list(selected)} is in the pool")
     return out
 
 
 def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -> dict:
-    """``num`` probe positions at readings drawn by a scrambled Sobol sequence (scipy's QMC)
+    """``num`` measurements at readings drawn by a scrambled Sobol sequence (scipy's QMC)
     within the joints' limits where the arm's description gives them (a URDF), else within
-    the range of the dataset's own readings, joint by joint; positions unknown (zeros)."""
+    the range of the dataset's own readings, joint by joint; values unknown (zeros). For a
+    model of one kind whose measurement is one reading (:meth:`Kind.from_readings`: probe
+    positions)."""
     from scipy.stats import qmc
 
-    if set(model.keys) != {"points"}:
+    kind = model.terms[0].kind
+    if len(model.terms) != 1 or kind.from_readings(np.zeros((1, model.arm.num_joints))) is None:
         raise DataError(
             "design: sampled candidates are probe positions, for a points-only dataset; for "
             "artifact lengths give --candidates (a dataset folder of planned configurations)"
         )
     count(num, "design: the number of sampled candidates", 1)
-    q = np.asarray(dataset.point_data("all").angles)
+    q = kind.readings(dataset.measurements("all")[kind.key])
     lo, hi = q.min(axis=0), q.max(axis=0)
     limits = dataset.arm.reading_limits()
     if limits is not None:
@@ -100,7 +102,7 @@ def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -
     hi = np.where(hi > lo, hi, lo + 1e-9)
     unit = qmc.Sobol(d=q.shape[1], scramble=True, seed=seed).random(num)
     readings = qmc.scale(unit, lo, hi)
-    return {"points": PointData.from_arrays(readings, np.zeros((num, 3)))}
+    return {kind.key: kind.from_readings(readings)}
 
 
 def plan_experiment(
@@ -156,7 +158,7 @@ def plan_experiment(
     else:
         pool_data = dataset.measurements("calibration")
     region = dataset.measurements("verification")
-    if not any(model.term(k).num_measurements(d) for k, d in region.items()):
+    if not any(model.term(k).kind.num_measurements(d) for k, d in region.items()):
         raise DataError(f"{dataset.source}: no verification measurements to design for ([split])")
     pool = Pool.from_data(model, belief, pool_data, region)
     chosen = pool.design(num_select, criterion)

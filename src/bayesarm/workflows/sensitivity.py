@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from bayesarm.errors import DataError, expect, positive
+from bayesarm.errors import DataError, expect, is_number, positive
 from bayesarm.measurements.dataset import SPLITS, Dataset
 from bayesarm.model.model import model_for
 from bayesarm.workflows.calibration import calibrate
@@ -36,7 +36,7 @@ def _settings(dataset: Dataset, sigma_factors) -> list[tuple[str, float]]:
 def _numbers(values, what: str) -> list[float]:
     if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
         raise DataError(f"sensitivity: {what} must be a sequence of numbers, got {values!r}")
-    if not all(isinstance(v, int | float | np.number) and not isinstance(v, bool) for v in values):
+    if not all(is_number(v) for v in values):
         raise DataError(f"sensitivity: {what} must be numbers, got {list(values)!r}")
     return [float(v) for v in values]
 

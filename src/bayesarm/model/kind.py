@@ -1,0 +1,209 @@
+"""A kind of measurement: what it predicts from which parameter blocks, its data, its labels.
+
+A kind knows nothing of its errors: a noise model (:mod:`bayesarm.model.noise`) says how the
+observed values scatter about the predicted ones, and a :class:`~bayesarm.model.term.Term`
+composes the two. Kinds are the artifact lengths of the paper (:mod:`bayesarm.model.lengths`)
+and points measured by an external instrument (:mod:`bayesarm.model.points`).
+
+Predictions are differentiated by their forward-mode Jacobian (:func:`_predicted`, one pass with
+as many tangents as parameters): reverse mode then only transposes it instead of running
+backwards through the kinematics, and second derivatives (the FSBM Hessian) differentiate through
+the Jacobian exactly. Values are tuples of arrays, one per component (a length; x, y, z of a
+point).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.custom_derivatives import SymbolicZero
+
+from bayesarm.arms.serial import SerialArm
+from bayesarm.model.layout import Block
+
+__all__ = ["Kind"]
+
+
+def _split_theta(static, theta) -> dict:
+    kind, arm = static
+    out, start = {}, 0
+    for name, size in kind.read_sizes(arm):
+        out[name] = theta[start : start + size]
+        start += size
+    return out
+
+
+def _predicted_values(static, theta, data):
+    kind, arm = static
+    return tuple(kind.predict_values(arm, _split_theta(static, theta), data))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _predicted(static, theta, data):
+    """A kind's predicted values, differentiable in ``theta`` (the blocks it reads, ravelled)
+    through their forward-mode Jacobian; not differentiable in ``data``."""
+    return _predicted_values(static, theta, data)
+
+
+def _predicted_jvp(static, primals, tangents):
+    theta, data = primals
+    t_theta, t_data = tangents
+    if any(not isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(t_data)):
+        raise NotImplementedError("predictions are differentiable in the parameters only")
+    values = _predicted_values(static, theta, data)
+    if isinstance(t_theta, SymbolicZero):
+        return values, tuple(jnp.zeros_like(v) for v in values)
+    jac = jax.jacfwd(_predicted_values, argnums=1)(static, theta, data)
+    return values, tuple(j @ t_theta for j in jac)
+
+
+_predicted.defjvp(_predicted_jvp, symbolic_zeros=True)
+
+
+class Kind:
+    """What one kind of measurement predicts, and its data and labels. A subclass is a frozen
+    dataclass (equal and hashable by value: compiled functions are cached by it), sets the class
+    attributes and defines :meth:`predict_values`, :meth:`observed`, :meth:`with_observed`,
+    :meth:`num_measurements` and :meth:`check`; placements (:meth:`placement_blocks`,
+    :meth:`place`, :meth:`placement_prior`) where its instrument has a frame of its own.
+    Parameters are passed as ``{block name: array}``.
+    """
+
+    #: Key of the kind in a model's data and in reports ("lengths", "points").
+    key: ClassVar[str]
+    #: Name of its noise block (and of the block's first parameter, the log sd of one value).
+    noise: ClassVar[str]
+    #: What one value is, for labels ("length", "coordinate").
+    quantity: ClassVar[str]
+    #: Components of one measurement: ("",) for a scalar, ("x", "y", "z") for a point.
+    components: ClassVar[tuple[str, ...]] = ("",)
+    #: Name of the measurements' dimension in InferenceData files ("length", "point").
+    dim: ClassVar[str]
+    #: What a group of measurements taken together is, in words (a design's candidate).
+    group_name: ClassVar[str]
+    #: The data type (a pytree of arrays).
+    data_type: ClassVar[type]
+    #: Prior settings of independent errors of one sd, and their defaults: the central sd and
+    #: its half-range (mm).
+    noise_defaults: ClassVar[Mapping[str, float]]
+    #: Prior settings of the placement blocks and their defaults.
+    placement_defaults: ClassVar[Mapping[str, float]] = {}
+
+    # --- what a kind defines -----------------------------------------------------------------
+
+    def placement_blocks(self, arm: SerialArm) -> tuple[Block, ...]:
+        """Blocks besides the deviations that its predictions read (e.g. a base transform)."""
+        return ()
+
+    def predict_values(self, arm: SerialArm, params: dict, data) -> tuple:
+        """Predicted values, one array (num_measurements,) per component (JAX)."""
+        raise NotImplementedError
+
+    def observed(self, data) -> tuple:
+        """Observed values, as :meth:`predict_values` (arrays per component)."""
+        raise NotImplementedError
+
+    def with_observed(self, data, values: tuple):
+        """The same design with other observed values (simulation)."""
+        raise NotImplementedError
+
+    def num_measurements(self, data) -> int:
+        raise NotImplementedError
+
+    def check(self, arm: SerialArm, data) -> None:
+        """Raise DataError if ``data`` cannot be this kind's data for ``arm``."""
+        raise NotImplementedError
+
+    def place(self, arm: SerialArm, data, deviation, near: dict) -> dict:
+        """Initial values of the placement blocks for the arm with ``deviation`` (NumPy), the
+        representation nearest ``near`` (prior means) where there are several."""
+        return {}
+
+    def placement_prior(self, arm: SerialArm, settings: dict) -> dict:
+        """``{block: (mean, sd)}`` of the placement blocks from the prior settings."""
+        return {}
+
+    def sort_key(self, data) -> np.ndarray | None:
+        """A value to order measurements by in figures (e.g. the artifact length), or None."""
+        return None
+
+    def labels(self, data) -> dict:
+        """Identifying labels of each measurement, for reports."""
+        return {}
+
+    def label(self, labels: dict) -> str:
+        """One measurement's name from its :meth:`labels` (a row of them)."""
+        return ",".join(f"{k}={v}" for k, v in labels.items())
+
+    def groups(self, data) -> list[str]:
+        """The group every measurement belongs to: what is measured together (a design's
+        candidate, :mod:`bayesarm.analysis.design`) and left out together in PSIS-LOO
+        (:mod:`bayesarm.workflows.model_selection`); here each measurement alone."""
+        return self.ids(data)
+
+    def readings(self, data) -> np.ndarray:
+        """Every joint reading the measurements were taken at, ``(num, joints)``."""
+        raise NotImplementedError
+
+    def from_readings(self, readings):
+        """Data of this kind at new joint readings (``(n, joints)``, values unknown), for a
+        design's sampled candidates; None where one reading is not one measurement."""
+        return None
+
+    # --- written once ------------------------------------------------------------------------
+
+    def ids(self, data) -> list[str]:
+        """A unique name of every measurement (repeats numbered ``#2``, ``#3``, ...), for the
+        coordinates of InferenceData files."""
+        labels = {k: np.asarray(v).tolist() for k, v in self.labels(data).items()}
+        n = self.num_measurements(data)
+        names = [self.label({k: v[i] for k, v in labels.items()}) or str(i) for i in range(n)]
+        seen: dict[str, int] = {}
+        out = []
+        for name in names:
+            seen[name] = seen.get(name, 0) + 1
+            out.append(name if seen[name] == 1 else f"{name}#{seen[name]}")
+        return out
+
+    def read_sizes(self, arm: SerialArm) -> tuple[tuple[str, int], ...]:
+        """(block name, size) of every block the predictions read, in order."""
+        blocks = self.placement_blocks(arm)
+        return (("deviation", arm.num_free), *((b.name, len(b.names)) for b in blocks))
+
+    def num_values(self, data) -> int:
+        return self.num_measurements(data) * len(self.components)
+
+    def predict(self, arm: SerialArm, params: dict, data) -> tuple:
+        """Predicted values (differentiable in ``params``, by the forward-mode Jacobian)."""
+        theta = jnp.concatenate([jnp.atleast_1d(params[name]) for name, _ in self.read_sizes(arm)])
+        return _predicted((self, arm), theta, data)
+
+    def residuals(self, arm: SerialArm, params: dict, data) -> tuple:
+        """Observed minus predicted values, per component."""
+        pred = self.predict(arm, params, data)
+        return tuple(o - p for o, p in zip(self.observed(data), pred, strict=True))
+
+    def take(self, data, index):
+        """The measurements at ``index`` (integers) as data of this kind: every per-measurement
+        array indexed, what a noise model attached reset (it prepares it again)."""
+        n = self.num_measurements(data)
+        index = np.asarray(index, dtype=int)
+        fields = {}
+        for name, value in data._asdict().items():
+            if hasattr(value, "shape") and value.shape[:1] == (n,):
+                fields[name] = value[index]
+            elif hasattr(value, "shape"):
+                fields[name] = value
+            else:
+                fields[name] = data._field_defaults.get(name, value)
+        return type(data)(**fields)
+
+    def flat(self, values: tuple) -> np.ndarray:
+        """Per-component arrays as one NumPy array: (n,) for a scalar kind, (n, c) otherwise."""
+        arrays = [np.asarray(v) for v in values]
+        return arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)

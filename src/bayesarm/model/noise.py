@@ -1,0 +1,186 @@
+"""Noise models: how a kind's observed values scatter about its predicted ones.
+
+A noise model owns the parameters of its errors (a block named after the kind's noise level:
+``lambda``, ``lambda_points``) and everything that follows from them: the log-density of the
+residuals and its pointwise units, the whitening that makes them standard normal, the mean and
+covariance of the errors, their profile maximum, simulation, and the priors of its levels. It
+composes with any kind it :meth:`~NoiseModel.fits` (a :class:`~bayesarm.model.term.Term`);
+engines see neither, only the model (:class:`~bayesarm.model.model.Model`).
+
+:class:`Iid` is independent normal errors of one sd per value, ``exp(lambda)``: the paper's
+model, for every kind. :class:`~bayesarm.model.seating.Seating` (artifact lengths) is another.
+Adding one is a subclass and an entry in :data:`bayesarm.model.model.NOISE_MODELS`
+(``docs/models.md`` shows how, with the seating model as the example).
+
+Methods take the kind, the residuals ``observed - predicted`` (a tuple of arrays, one per
+component), the noise block's values ``noise`` (a (k,) array, log m) and the kind's data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.model.kind import Kind
+from bayesarm.model.layout import Block
+from bayesarm.model.likelihood import (
+    NORMALISATIONS,
+    gaussian_log_likelihood,
+    gaussian_pointwise_log_likelihood,
+    lambda_prior,
+    profile_lambda,
+    split_key,
+)
+
+__all__ = ["Iid", "NoiseModel"]
+
+
+class NoiseModel:
+    """The errors of one kind's values. A subclass is a frozen dataclass (its fields are the
+    model's options, e.g. a floor), equal and hashable by value, and sets :attr:`name`."""
+
+    #: The name users give ("iid", "seating": ``[errors] model``, ``--error-model``).
+    name: ClassVar[str]
+    #: Likelihood normalisations it has (:mod:`bayesarm.model.likelihood`).
+    normalisations: ClassVar[tuple[str, ...]] = ("gaussian",)
+    #: Whether :meth:`profile` is in closed form with one level: the residuals then form one
+    #: least-squares problem whose solution is the MLE of everything else (eq. (B2)).
+    closed_form_profile: ClassVar[bool] = False
+    #: Whether every value's error is independent of the others' (the pointwise units of the
+    #: log-likelihood are then the values).
+    independent: ClassVar[bool] = False
+
+    def fits(self, kind: Kind) -> bool:
+        """Whether this noise model applies to ``kind``'s measurements."""
+        return True
+
+    def parameter_names(self, kind: Kind) -> tuple[str, ...]:
+        """Names of the noise block's parameters (log m); the first is ``kind.noise``."""
+        return (kind.noise,)
+
+    def block(self, kind: Kind) -> Block:
+        names = self.parameter_names(kind)
+        return Block(kind.noise, names, "noise", ("log m",) * len(names))
+
+    def prior_defaults(self, kind: Kind) -> Mapping[str, float]:
+        """Its prior settings and their defaults (mm), central values before half-ranges."""
+        raise NotImplementedError
+
+    def prior(self, kind: Kind, settings: Mapping) -> tuple[np.ndarray, np.ndarray]:
+        """Means and sds of the noise block's parameters from the prior settings."""
+        raise NotImplementedError
+
+    def prepare(self, kind: Kind, data):
+        """``data`` with what the model precomputes from the design attached (NumPy)."""
+        return data
+
+    def mean(self, kind: Kind, noise, data) -> tuple | None:
+        """The errors' mean per component, or None where it is zero."""
+        return None
+
+    def log_likelihood(self, kind: Kind, residuals: tuple, noise, data, normalisation: str):
+        return sum(
+            jnp.sum(v)
+            for v in self.pointwise_log_likelihood(kind, residuals, noise, data, normalisation)
+        )
+
+    def pointwise_log_likelihood(
+        self, kind: Kind, residuals: tuple, noise, data, normalisation: str
+    ) -> tuple:
+        """The log-likelihood of every independent unit (:meth:`pointwise_units`): what sums to
+        :meth:`log_likelihood`, and what PSIS-LOO needs per observation."""
+        raise NotImplementedError
+
+    def whiten(self, kind: Kind, residuals: tuple, noise, data) -> tuple:
+        """The residuals (or any vector of their shape, the mean not taken off) mapped linearly
+        so that, at ``noise``, residuals less :meth:`mean` are independent standard normal."""
+        raise NotImplementedError
+
+    def profile(self, kind: Kind, residuals: tuple, data, normalisation: str):
+        """The noise block maximising the likelihood of ``residuals``, (k,)."""
+        raise NotImplementedError
+
+    def sd(self, kind: Kind, noise, data) -> tuple:
+        """The marginal sd of every value's noise, per component (m)."""
+        raise NotImplementedError
+
+    def covariance(self, kind: Kind, noise, data):
+        """Covariance of the noise of the values (m^2), components stacked (every x, then y,
+        ...): what :func:`bayesarm.analysis.prediction.predictive_covariance` adds to the
+        arm's part."""
+        raise NotImplementedError
+
+    def simulate(self, rng_key, kind: Kind, predicted: tuple, noise, data) -> tuple:
+        """Observed values drawn about ``predicted`` (per component)."""
+        raise NotImplementedError
+
+    def pointwise_units(self, kind: Kind, data) -> tuple[str, list[str]] | None:
+        """``(dimension, names)`` of the units of :meth:`pointwise_log_likelihood` in
+        InferenceData files, or None where they are the values (the kind's own dimension)."""
+        return None
+
+    def describe_levels(self, values) -> dict[str, float]:
+        """The noise levels at ``values`` (the block's, log m) in mm, for reports:
+        ``sigma_mm``, the sd of one value, then the model's own levels."""
+        raise NotImplementedError
+
+    def options(self) -> dict:
+        """Its options (the dataclass fields), for reports and results."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Iid(NoiseModel):
+    """Independent normal errors of one sd ``exp(lambda)`` per value (eqs. (9)-(10), (A1)-(A3)),
+    for any kind; with either likelihood normalisation."""
+
+    name = "iid"
+    normalisations = NORMALISATIONS
+    closed_form_profile = True
+    independent = True
+
+    def prior_defaults(self, kind):
+        return kind.noise_defaults
+
+    def prior(self, kind, settings):
+        sigma, half = list(kind.noise_defaults)
+        mean, sd = lambda_prior(
+            settings[sigma], settings[half], f"a {kind.quantity}", (sigma, half)
+        )
+        return np.array([mean]), np.array([sd])
+
+    def log_likelihood(self, kind, residuals, noise, data, normalisation):
+        return gaussian_log_likelihood(residuals, noise[0], normalisation)
+
+    def pointwise_log_likelihood(self, kind, residuals, noise, data, normalisation):
+        return gaussian_pointwise_log_likelihood(residuals, noise[0], normalisation)
+
+    def whiten(self, kind, residuals, noise, data):
+        scale = jnp.exp(-noise[0])
+        return tuple(r * scale for r in residuals)
+
+    def profile(self, kind, residuals, data, normalisation):
+        return jnp.reshape(profile_lambda(residuals, normalisation), (1,))
+
+    def sd(self, kind, noise, data):
+        n = kind.num_measurements(data)
+        return tuple(jnp.full((n,), jnp.exp(noise[0])) for _ in kind.components)
+
+    def covariance(self, kind, noise, data):
+        return jnp.diag(jnp.concatenate(self.sd(kind, noise, data)) ** 2)
+
+    def simulate(self, rng_key, kind, predicted, noise, data):
+        keys = split_key(rng_key, len(predicted))
+        sd = jnp.exp(noise[0])
+        return tuple(
+            p + sd * jax.random.normal(k, p.shape) for p, k in zip(predicted, keys, strict=True)
+        )
+
+    def describe_levels(self, values):
+        return {"sigma_mm": math.exp(float(values[0])) * 1e3}
