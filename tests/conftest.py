@@ -38,3 +38,14 @@ def cal_paper(paper):
 def cal_gaussian(paper):
     """The calibration with the correct Gaussian likelihood (the default)."""
     return bayesarm.calibrate(paper)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """``@pytest.mark.slow_for(*cases)``: the test's cases (a parameter's or a parametrised
+    fixture's value) that cost minutes run in the slow tier; its other cases in the default."""
+    for item in items:
+        marker = item.get_closest_marker("slow_for")
+        callspec = getattr(item, "callspec", None)
+        if marker and callspec and set(map(str, callspec.params.values())) & set(marker.args):
+            item.add_marker(pytest.mark.slow)

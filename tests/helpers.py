@@ -10,7 +10,7 @@ import numpy as np
 import pytransform3d.rotations as pr
 import pytransform3d.transformations as pt
 
-from bayesarm import Arm, LengthTerm, Model, PointTerm
+from bayesarm import Arm, Lengths, Model, Points, Term
 from bayesarm.datasets import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.simulate import six_dof_arm
 
@@ -79,12 +79,12 @@ def six_joint_arm(free=None, convention="generalized-dh") -> Arm:
 
 def length_model(arm: Arm, normalisation: str = "gaussian") -> Model:
     """The model of length measurements on ``arm``."""
-    return Model(arm, (LengthTerm(),), normalisation)
+    return Model(arm, (Term(Lengths()),), normalisation)
 
 
 def point_model(arm: Arm, with_lengths: bool = False) -> Model:
     """The model of point measurements (and lengths) on ``arm``."""
-    return Model(arm, (LengthTerm(), PointTerm()) if with_lengths else (PointTerm(),))
+    return Model(arm, (Term(Lengths()), Term(Points())) if with_lengths else (Term(Points()),))
 
 
 def simulate_lengths(arm: Arm, true_params, *, num_lengths=400, seed=0, spread=1.0):

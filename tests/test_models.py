@@ -18,11 +18,12 @@ from scipy.spatial.transform import Rotation
 import bayesarm
 from bayesarm import (
     DataError,
-    LengthTerm,
+    Lengths,
     Model,
     PointData,
-    PointTerm,
-    SeatingLengthTerm,
+    Points,
+    Seating,
+    Term,
     _arviz,
     fit_fsbm,
     fit_laplace_map,
@@ -67,11 +68,11 @@ class Case:
         paper = bayesarm.paper_dataset()
         self.kind = kind
         terms = {
-            "lengths": (LengthTerm(),),
-            "points": (PointTerm(),),
-            "mixed": (LengthTerm(), PointTerm()),
-            "seating": (SeatingLengthTerm(),),
-            "seating-mixed": (SeatingLengthTerm(), PointTerm()),
+            "lengths": (Term(Lengths()),),
+            "points": (Term(Points()),),
+            "mixed": (Term(Lengths()), Term(Points())),
+            "seating": (Term(Lengths(), Seating()),),
+            "seating-mixed": (Term(Lengths(), Seating()), Term(Points())),
         }
         self.model = Model(paper.arm, terms[kind])
         keys = self.model.keys
@@ -163,7 +164,7 @@ def test_log_likelihood_is_the_normal_density_of_the_residuals(case):
             resid = np.asarray(data.xyz) - (p @ rot.T + params["base"][3:])
             sd = np.exp(params["lambda_points"][0])
         if term.error_model == "seating":
-            own = np.hypot(term.floor_mm * 1e-3, np.exp(params["lambda"][0]))
+            own = np.hypot(term.noise_model.floor_mm * 1e-3, np.exp(params["lambda"][0]))
             moments = _seating_moments(data, own, np.exp(params["lambda"][1]))
             for rows, mean, cov in moments.values():
                 expected += scipy.stats.multivariate_normal(mean, cov).logpdf(resid[rows])
@@ -202,7 +203,7 @@ def test_initial_point_places_the_instrument_and_profiles_the_noise(case):
 
 
 def test_regression_or_a_clear_refusal(case):
-    if not case.model.single_noise:
+    if not case.model.closed_form_profile:
         with pytest.raises(DataError, match="regression needs one kind of measurement"):
             fit_regression(case.model, case.data)
         return
@@ -231,6 +232,7 @@ def test_fsbm_recovers_the_truth(case, fitted):
     assert np.max(np.abs(z)) < 4.5, dict(zip(fsbm.names, z.round(2), strict=True))
 
 
+@pytest.mark.slow_for("points", "mixed", "seating", "seating-mixed")
 def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
     """fsbm-marginal: the noise levels rise by about 1/2 ln(n / (n - p)) over the MLE's (REML's
     correction; exactly so for a flat prior), the kinematic parameters barely move."""
@@ -246,9 +248,9 @@ def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
     x_star = np.asarray(marg.diagnostics["expansion_point"])
     kin = case.model.layout.kind_indices("kinematic", "placement")
     assert np.max(np.abs((marg.mean[kin] - fsbm.mean[kin]) / fsbm.sd[kin])) < 0.2
-    if case.model.single_noise:
+    if case.model.closed_form_profile:
         (term,) = case.model.terms
-        n, p = term.num_values(case.data[term.key]), len(case.model.reads(term))
+        n, p = term.kind.num_values(case.data[term.key]), len(case.model.reads(term))
         lift = x_star[case.model.names.index(term.noise)] - mle.value(term.noise)
         assert lift == pytest.approx(0.5 * np.log(n / (n - p)), rel=0.3)
     # Its derivatives: the log-likelihood's in theta, the correction's added in the noise block
@@ -267,6 +269,7 @@ def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
         assert float(g[i]) == pytest.approx((up - down) / 2e-5, rel=1e-5, abs=1e-4)
 
 
+@pytest.mark.slow_for("mixed")
 def test_laplace_is_the_posterior_mode(case, fitted):
     _, fsbm = fitted
     lap = fit_laplace_map(case.model, case.data, case.prior, init=fsbm)
@@ -284,6 +287,7 @@ def nuts_run(case, fitted):
     )
 
 
+@pytest.mark.slow_for("mixed")
 def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     _, fsbm = fitted
     run = nuts_run
@@ -301,6 +305,7 @@ def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     assert np.isfinite(khat) and khat < 1.0
 
 
+@pytest.mark.slow_for("mixed")
 def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, nuts_run, tmp_path):
     """posterior.nc: an InferenceData file ArviZ reads, read back by load_draws as it was."""
     path = tmp_path / "posterior.nc"
@@ -320,14 +325,15 @@ def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, n
     observed = _arviz.group(idata, "observed_data")
     total = 0.0
     for term in case.model.terms:
-        units = term.pointwise_dim or term.dim
-        name = term.key if term.pointwise_dim is None else f"{term.key}_{units}"
+        own = term.pointwise_units(case.data[term.key])
+        units, ids = own or (term.kind.dim, term.kind.ids(case.data[term.key]))
+        name = term.key if own is None else f"{term.key}_{units}"
         values = pointwise[name].isel(chain=1, draw=7)
         assert values.dims[0] == units
-        assert values.shape[0] == len(term.pointwise_ids(case.data[term.key]))
+        assert values.shape[0] == len(ids)
         assert len(set(values[units].values.tolist())) == values.shape[0]  # unique ids
         total += float(values.sum())
-        flat = term.flat(term.observed(case.data[term.key]))
+        flat = term.kind.flat(term.kind.observed(case.data[term.key]))
         np.testing.assert_array_equal(observed[term.key].values, flat)
     x = jnp.asarray(nuts_run.draws[1, 7])
     assert total == pytest.approx(
@@ -346,7 +352,7 @@ def test_predictions_of_held_out_measurements_hold(case, fitted):
     assert set(preds) == set(case.model.keys)
     for key, pred in preds.items():
         term = case.model.term(key)
-        assert pred.mean.shape[1:] == (() if len(term.components) == 1 else (3,))
+        assert pred.mean.shape[1:] == (() if len(term.kind.components) == 1 else (3,))
         assert pred.coverage() > 0.85, key  # +-2 sd: 95.4 % expected
     # Draws from the Gaussian give the same moments within Monte Carlo error.
     rng = np.random.default_rng(4)
@@ -365,6 +371,7 @@ def _head(data, n):
     return jax.tree_util.tree_map(lambda a: a[:n], data)
 
 
+@pytest.mark.slow_for("points", "mixed")
 def test_predictive_covariance_of_new_measurements(case, fitted):
     """The full first-order covariance: its diagonal is eq. (27)'s sd^2, and its parameter part
     is the covariance of the predictions over draws from the Gaussian (Monte Carlo)."""
@@ -398,6 +405,7 @@ def test_every_parameter_is_identifiable(case):
     assert np.linalg.matrix_rank(jac) == jac.shape[1]
 
 
+@pytest.mark.slow_for("points", "mixed", "seating", "seating-mixed")
 def test_validation_runs_on_every_model(case):
     # A placement's prior about the design's placement (as problem_from_dataset makes it).
     placed = {"base_mean": BASE, "base_rotation_sd_rad": 0.05, "base_translation_sd_m": 0.05}
@@ -425,7 +433,7 @@ def test_too_few_measurements_are_refused_before_any_fit(case):
     from every fit from data alone, not a failure inside the optimiser."""
     few = {k: _head(d, 2) for k, d in case.data.items()}
     for fit in (fit_mle, fit_regression):
-        if fit is fit_regression and not case.model.single_noise:
+        if fit is fit_regression and not case.model.closed_form_profile:
             continue
         with pytest.raises(DataError, match=r"fitted parameters|its placement"):
             fit(case.model, few)

@@ -1,7 +1,7 @@
 """Every notebook in notebooks/ runs top to bottom (they call the library; outputs not kept):
 small in the default tier (its ``parameters`` cell overridden), as committed in the slow tier.
-Notebook 03 (validation) runs in the slow tier only: even small, it compiles the validation
-programs of three models and starts a Dask cluster (~100 s on two cores)."""
+Notebooks 02 (NUTS), 03 (validation: a Dask cluster and three models' programs) and 05 (NUTS
+under two error models) run in the slow tier only: even small, each compiles for minutes."""
 
 import json
 from pathlib import Path
@@ -59,7 +59,7 @@ def _run(path: Path, tmp_path: Path, small: bool) -> None:
 
 
 #: Notebooks run small in the slow tier only (see the module docstring).
-SLOW = {"03_posterior_validation"}
+SLOW = {"02_fsbm_vs_nuts", "03_posterior_validation", "05_error_models"}
 
 
 @pytest.mark.parametrize(

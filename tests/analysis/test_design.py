@@ -45,6 +45,7 @@ def _score_outer_product(model, x, data, num, seed):
 
 
 @pytest.mark.parametrize("error_model", ["iid", "seating"])
+@pytest.mark.slow_for("seating")
 def test_information_is_the_score_covariance(paper, error_model):
     """F_g = J^T J + N_g is the Fisher information E[s s^T] of a configuration's lengths."""
     ds = paper.with_error_model(error_model)
@@ -167,7 +168,7 @@ def test_design_refuses_an_empty_region(tmp_path, capsys):
     model = model_for(bayesarm.load_dataset("six-dof-tracker"))
     belief = prior_for(bayesarm.load_dataset("six-dof-tracker"), model).to_posterior()
     data = model.check_data(bayesarm.load_dataset("six-dof-tracker").measurements("calibration"))
-    empty = {"points": model.term("points").take(data["points"], [])}
+    empty = {"points": model.term("points").kind.take(data["points"], [])}
     with pytest.raises(DataError):
         Pool.from_data(model, belief, data, empty)
 

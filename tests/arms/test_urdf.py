@@ -16,7 +16,7 @@ from bayesarm import DataError
 from bayesarm.datasets import BUNDLED
 from bayesarm.datasets.urdf import calibrated_urdf, read_urdf_arm
 
-URDF = Path(__file__).parent / "data" / "urdf"
+URDF = Path(__file__).parents[1] / "data" / "urdf"
 UR5E = BUNDLED["ur5e-tracker"] / "ur5e.urdf"
 #: (file, base_link, tip_link, movable joints, of which prismatic)
 ARMS = {

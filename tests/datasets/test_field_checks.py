@@ -1,5 +1,5 @@
-"""Issue 15: fields of the wrong type or range named with file and key (class 1, 5), implausible
-sizes refused or warned (class 4), and the CSV reader's behaviour at scale (class 9)."""
+"""Dataset fields of the wrong type or range named with file and key, implausible sizes refused
+or warned, the public API's refusal of wrong arguments, and the CSV reader's behaviour at scale."""
 
 import shutil
 

@@ -111,6 +111,7 @@ def test_tracker_outputs_and_the_exported_arm_reload(tracker_run, tmp_path):
     assert rms * 1e3 == pytest.approx(rep["fsbm"]["points"]["rms_mm"]["verification"], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_mixed_dataset_is_reproducible_and_calibrates_with_both_noise_levels(tmp_path):
     # Lengths to ~2 um (encoder noise only) and tracker points to 20 um: two noise levels an
     # order apart, each estimated (the MLE needs its Newton finish at this precision).

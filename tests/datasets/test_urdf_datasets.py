@@ -33,7 +33,7 @@ from bayesarm.datasets.urdf import read_urdf_arm
 from helpers import assert_regenerated
 
 UR5E = BUNDLED["ur5e-tracker"]
-PR2 = Path(__file__).parent / "data" / "urdf" / "pr2_right_arm.urdf"
+PR2 = Path(__file__).parents[1] / "data" / "urdf" / "pr2_right_arm.urdf"
 NOISE_M = 20e-6
 
 
@@ -281,6 +281,7 @@ def test_nuts_runs_on_a_urdf_arm_and_its_draws_file_reads_back(tmp_path):
     np.testing.assert_array_equal(back.draws, nuts.draws)
 
 
+@pytest.mark.slow
 def test_prismatic_dh_arm_from_a_dataset_file(tmp_path):
     """A DH table with a prismatic joint ([arm] joint_types): a SCARA-like R-R-P-R arm measured
     by the tracker, its d3 the slide; readings of the slide in mm."""

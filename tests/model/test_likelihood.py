@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from bayesarm import DataError, LengthTerm, Model, NumericalError, predicted_lengths
+from bayesarm import DataError, Lengths, Model, NumericalError, Term, predicted_lengths
 from bayesarm.model.lengths import _distances
 from bayesarm.model.likelihood import gaussian_log_likelihood, gaussian_pointwise_log_likelihood
 
@@ -40,28 +40,29 @@ def test_paper_normalisation_differs_by_half_m_lambda():
 def test_model_validation(paper):
     data = paper.lengths("calibration")
     with pytest.raises(DataError, match="unknown likelihood normalisation 'gauss'"):
-        Model(paper.arm, (LengthTerm(),), "gauss")
+        Model(paper.arm, (Term(Lengths()),), "gauss")
     with pytest.raises(DataError, match="readings have 3 joints, the arm 6"):
         length_model(six_joint_arm()).check_data(data)
     with pytest.raises(DataError, match="no lengths measurements given"):
-        Model(paper.arm, (LengthTerm(),)).check_data({})
+        Model(paper.arm, (Term(Lengths()),)).check_data({})
     with pytest.raises(DataError, match="listed twice"):
-        Model(paper.arm, (LengthTerm(), LengthTerm()))
+        Model(paper.arm, (Term(Lengths()), Term(Lengths())))
 
 
 def test_float32_jax_is_refused(paper):
     jax.config.update("jax_enable_x64", False)
     try:
         with pytest.raises(NumericalError, match="float32"):
-            Model(paper.arm, (LengthTerm(),))
+            Model(paper.arm, (Term(Lengths()),))
     finally:
         jax.config.update("jax_enable_x64", True)
     assert jnp.zeros(1).dtype == jnp.float64
 
 
 def test_fast_derivatives_equal_plain_autodiff_and_finite_differences(paper):
-    """The forward-Jacobian JVP of every prediction changes speed, not values."""
-    arm, data = paper.arm, paper.lengths("calibration")
+    """The forward-Jacobian JVP of every prediction changes speed, not values (per length: 30
+    lengths and the rolled joint loop show it, at a fraction of the compilation)."""
+    arm, data = paper.arm.rolled(), Lengths().take(paper.lengths("calibration"), range(30))
     x = jnp.asarray(np.append(np.random.default_rng(4).normal(scale=2e-3, size=8), -6.3))
 
     def plain(p):

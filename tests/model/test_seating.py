@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import bayesarm
-from bayesarm import DataError, Model, SeatingLengthTerm, fit_mle, make_prior
+from bayesarm import DataError, Lengths, Model, Seating, Term, fit_mle, make_prior
 from bayesarm.cli import main
 from bayesarm.cli.parser import ERROR_MODELS as CLI_ERROR_MODELS
-from bayesarm.model.model import ERROR_MODELS, compiled, model_for
+from bayesarm.model.model import NOISE_MODELS, compiled, model_for
 from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report
 from bayesarm.workflows.model_selection import group_log_likelihood
@@ -72,10 +72,9 @@ def test_uneven_configurations_are_padded():
     s = seatings_of(data)
     assert s.index.shape == (2, 3) and s.mask.sum() == 4
     np.testing.assert_array_equal(np.asarray(s.gram)[1], np.diag([2.0, 0.0, 0.0]))
-    term = SeatingLengthTerm()
     residual = jnp.asarray(rng.normal(size=4) * 1e-3)
     own, seat = 1e-8, 1e-6
-    got = term._group_log_likelihood(residual, s, own, seat)
+    got = Seating._group_log_likelihood(residual, s, own, seat)
     # Configuration 2 alone: one length of variance 2 seat + 4 seat^2 / L^2 + own.
     var = 2 * seat + 4 * seat**2 / np.linalg.norm(d[3]) ** 2 + own
     mean = -2 * seat / np.linalg.norm(d[3])
@@ -85,7 +84,7 @@ def test_uneven_configurations_are_padded():
 
 def test_likelihood_stays_defined_as_the_per_length_noise_vanishes(paper):
     """The floor keeps Sigma_c positive definite where G_c is singular."""
-    model = Model(paper.arm, (SeatingLengthTerm(floor_mm=0.002),))
+    model = Model(paper.arm, (Term(Lengths(), Seating(floor_mm=0.002)),))
     data = model.check_data(paper.measurements())
     x = np.zeros(model.num_params)
     for lam in (-8.0, -20.0, -60.0):
@@ -93,14 +92,14 @@ def test_likelihood_stays_defined_as_the_per_length_noise_vanishes(paper):
         value = float(compiled(model).log_likelihood(jnp.asarray(x), data))
         assert np.isfinite(value)
     with pytest.raises(DataError, match="floor_mm"):
-        SeatingLengthTerm(floor_mm=0.0)
+        Seating(floor_mm=0.0)
 
 
 def test_exact_simulation_has_the_modelled_moments(paper):
     """Simulated from the exact (non-linear) model, one configuration's residuals have the
     modelled mean and covariance to within Monte Carlo error (at 1 mm seating errors the
     second-order part, ~10 um, is what the per-length noise of 20 um is compared with)."""
-    model = Model(paper.arm, (SeatingLengthTerm(),))
+    model = Model(paper.arm, (Term(Lengths(), Seating()),))
     data = model.check_data(paper.measurements())
     x = np.zeros(model.num_params)
     x[-2:] = np.log(20e-6), np.log(1e-3)
@@ -164,6 +163,7 @@ def test_cli_calibrate_with_the_seating_model(tmp_path, capsys):
     assert "not used" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_compare_models(tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["compare-models", "--chains", "2", "--warmup", "150", "--draws", "150"]
@@ -240,7 +240,7 @@ def test_seating_prior_settings_are_checked(paper):
 
 
 def test_error_model_names_agree():
-    assert tuple(ERROR_MODELS) == CLI_ERROR_MODELS
+    assert tuple(NOISE_MODELS) == CLI_ERROR_MODELS
 
 
 def test_seating_mle_recovers_simulated_noise_levels(paper):
