@@ -144,16 +144,12 @@ def seatings_of(data: LengthData) -> Seatings:
     )
 
 
-#: Up to this many lengths per configuration the factorisation is unrolled (faster than a loop
-#: on CPU, and the programs stay small); above, a scan.
-_UNROLL = 24
-
-
 def _cholesky(a):
     """Lower Cholesky factors of (..., K, K) symmetric positive definite matrices, in plain JAX
     ops, column by column. Not ``jnp.linalg.cholesky``: jaxlib's batched LAPACK kernels can
     deadlock XLA's CPU thread pool inside a vmapped while loop (the validation suite's MLE,
-    jaxlib 0.10); differentiable to any order."""
+    jaxlib 0.10); differentiable to any order. The columns are a ``lax.scan``: smaller programs
+    than an unrolled loop, which on CPU compiles slower and runs no faster."""
     k = a.shape[-1]
     rows = jnp.arange(k)
 
@@ -162,12 +158,7 @@ def _cholesky(a):
         pivot = jnp.sqrt(jnp.take(v, j, axis=-1))
         return low.at[..., :, j].set(jnp.where(rows >= j, v / pivot[..., None], 0.0)), None
 
-    low = jnp.zeros_like(a)
-    if k > _UNROLL:
-        return jax.lax.scan(column, low, rows)[0]
-    for j in range(k):
-        low, _ = column(low, j)
-    return low
+    return jax.lax.scan(column, jnp.zeros_like(a), rows)[0]
 
 
 def _forward_solve(low, y):
@@ -178,12 +169,7 @@ def _forward_solve(low, y):
         dot = jnp.einsum("...k,...k->...", low[..., i, :], z)
         return z.at[..., i].set((jnp.take(y, i, axis=-1) - dot) / low[..., i, i]), None
 
-    z = jnp.zeros_like(y)
-    if y.shape[-1] > _UNROLL:
-        return jax.lax.scan(row, z, jnp.arange(y.shape[-1]))[0]
-    for i in range(y.shape[-1]):
-        z, _ = row(z, i)
-    return z
+    return jax.lax.scan(row, jnp.zeros_like(y), jnp.arange(y.shape[-1]))[0]
 
 
 def _grouped(residual, s: Seatings):
