@@ -33,8 +33,9 @@ import scipy.stats
 from bayesarm import fit_fsbm, fit_mle, predict
 from bayesarm.datasets import paper_dataset
 from bayesarm.errors import NumericalError
-from bayesarm.model.model import compiled, model_for
+from bayesarm.model.model import compiled
 from bayesarm.model.priors import prior_for
+from bayesarm.model.registry import model_for
 from bayesarm.validation.summary import clopper_pearson
 from common import write_result
 

@@ -53,11 +53,12 @@ from bayesarm.model.kind import Kind  # noqa: E402
 from bayesarm.model.layout import Block, Layout  # noqa: E402
 from bayesarm.model.lengths import Lengths, length_residuals, predicted_lengths  # noqa: E402
 from bayesarm.model.likelihood import NORMALISATIONS  # noqa: E402
-from bayesarm.model.model import KINDS, NOISE_MODELS, Model, model_for  # noqa: E402
+from bayesarm.model.model import Model  # noqa: E402
 from bayesarm.model.noise import Iid, NoiseModel  # noqa: E402
 from bayesarm.model.points import Points, predicted_points  # noqa: E402
 from bayesarm.model.posterior import Posterior  # noqa: E402
 from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
+from bayesarm.model.registry import KINDS, NOISE_MODELS, model_for  # noqa: E402
 from bayesarm.model.seating import Seating  # noqa: E402
 from bayesarm.model.term import Term  # noqa: E402
 from bayesarm.workflows.calibration import Calibration, Comparison, calibrate, compare  # noqa: E402

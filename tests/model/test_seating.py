@@ -12,7 +12,8 @@ import bayesarm
 from bayesarm import DataError, Lengths, Model, Seating, Term, fit_mle, make_prior
 from bayesarm.cli import main
 from bayesarm.cli.parser import ERROR_MODELS as CLI_ERROR_MODELS
-from bayesarm.model.model import NOISE_MODELS, compiled, model_for
+from bayesarm.model.model import compiled
+from bayesarm.model.registry import NOISE_MODELS, model_for
 from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report
 from bayesarm.workflows.model_selection import group_log_likelihood

@@ -29,8 +29,9 @@ from bayesarm.compilation import model_program
 from bayesarm.errors import NumericalError, expect
 from bayesarm.inference.regression import least_squares_fn
 from bayesarm.measurements.dataset import SPLITS, Dataset
-from bayesarm.model.model import Model, compiled, model_for
+from bayesarm.model.model import Model, compiled
 from bayesarm.model.posterior import Posterior
+from bayesarm.model.registry import model_for
 
 __all__ = [
     "Identifiability",

@@ -64,8 +64,8 @@ from bayesarm.errors import DataError, is_integer
 from bayesarm.measurements.data import PointData
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.measurements.plausibility import check_scale
-from bayesarm.model.model import KINDS, settings_of_kind
 from bayesarm.model.priors import KINEMATIC_DEFAULTS, prior_for
+from bayesarm.model.registry import KINDS, settings_of_kind
 
 __all__ = ["load_dataset", "paper_dataset"]
 

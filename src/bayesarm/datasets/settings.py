@@ -7,7 +7,7 @@ import math
 
 from bayesarm.arms.serial import SerialArm
 from bayesarm.errors import DataError, number
-from bayesarm.model.model import check_error_model
+from bayesarm.model.registry import check_error_model
 
 __all__ = [
     "ANGLE_UNITS",

@@ -89,7 +89,7 @@ class Dataset:
         Keyword arguments of :func:`bayesarm.model.priors.make_prior` declared with the data.
     error_settings : dict
         The error model (``model``: "iid" by default, or "seating") and its options
-        (``floor_mm``), as ``[errors]`` in dataset.toml; :func:`bayesarm.model.model.model_for`
+        (``floor_mm``), as ``[errors]`` in dataset.toml; :func:`bayesarm.model.registry.model_for`
         reads
         them.
     name, source : str

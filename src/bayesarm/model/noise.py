@@ -9,7 +9,7 @@ engines see neither, only the model (:class:`~bayesarm.model.model.Model`).
 
 :class:`Iid` is independent normal errors of one sd per value, ``exp(lambda)``: the paper's
 model, for every kind. :class:`~bayesarm.model.seating.Seating` (artifact lengths) is another.
-Adding one is a subclass and an entry in :data:`bayesarm.model.model.NOISE_MODELS`
+Adding one is a subclass and an entry in :data:`bayesarm.model.registry.NOISE_MODELS`
 (``docs/models.md`` shows how, with the seating model as the example).
 
 Methods take the kind, the residuals ``observed - predicted`` (a tuple of arrays, one per

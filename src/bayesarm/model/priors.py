@@ -21,8 +21,9 @@ import numpy as np
 from bayesarm.errors import DataError, as_float64, between, expect, positive
 from bayesarm.model.layout import Layout
 from bayesarm.model.likelihood import lambda_prior
-from bayesarm.model.model import Model, check_model, model_for, settings_of_kind
+from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
+from bayesarm.model.registry import model_for, settings_of_kind
 
 __all__ = [
     "KINEMATIC_DEFAULTS",
@@ -233,7 +234,7 @@ def make_prior(model: Model, **settings) -> Prior:
 
 def prior_for(dataset, model: Model | None = None, **overrides) -> Prior:
     """The prior declared with the dataset (its ``[prior]`` settings), with keyword overrides
-    (None = keep), over ``model`` (the dataset's, :func:`bayesarm.model.model.model_for`, by
+    (None = keep), over ``model`` (the dataset's, :func:`bayesarm.model.registry.model_for`, by
     default)."""
     from bayesarm.measurements.dataset import Dataset
 

@@ -22,8 +22,9 @@ import numpy as np
 from bayesarm.compilation import MANY, model_program
 from bayesarm.errors import DataError, check_seed, require_x64
 from bayesarm.measurements.dataset import Dataset
-from bayesarm.model.model import Model, model_for
+from bayesarm.model.model import Model
 from bayesarm.model.priors import Prior, prior_for
+from bayesarm.model.registry import model_for
 
 __all__ = [
     "PLACEMENT_SD",

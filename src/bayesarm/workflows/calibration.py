@@ -20,9 +20,10 @@ from bayesarm.inference.fsbm import check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
 from bayesarm.measurements.dataset import SPLITS, Dataset
-from bayesarm.model.model import Model, model_for
+from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for, unused_settings
+from bayesarm.model.registry import model_for
 
 __all__ = ["Calibration", "Comparison", "calibrate", "compare", "nominal_belief"]
 

@@ -1,6 +1,6 @@
 """Which error model do the data support? PSIS-LOO by configuration and the Laplace evidence.
 
-For every error model (:data:`bayesarm.model.model.NOISE_MODELS`) the dataset is calibrated (MLE,
+For every error model (:data:`bayesarm.model.registry.NOISE_MODELS`) the dataset is calibrated (MLE,
 FSBM), its posterior mode found (Laplace) and its exact posterior sampled with NUTS. Then:
 
 - **PSIS-LOO** (ArviZ's ``loo``): the expected log predictive density of each left-out group,
@@ -34,9 +34,10 @@ from bayesarm.inference.draws import pointwise_log_likelihood_fn
 from bayesarm.inference.laplace import fit_laplace_map
 from bayesarm.inference.nuts import fit_nuts
 from bayesarm.measurements.dataset import Dataset
-from bayesarm.model.model import NOISE_MODELS, Model, compiled, model_for
+from bayesarm.model.model import Model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
+from bayesarm.model.registry import NOISE_MODELS, model_for
 from bayesarm.workflows.calibration import calibrate
 
 __all__ = ["ModelComparison", "compare_models", "group_log_likelihood", "laplace_evidence"]

@@ -22,9 +22,10 @@ import numpy as np
 from bayesarm.analysis.design import Design, Pool
 from bayesarm.errors import DataError, NumericalError, count
 from bayesarm.measurements.dataset import Dataset
-from bayesarm.model.model import Model, model_for
+from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for
+from bayesarm.model.registry import model_for
 
 __all__ = ["STARTS", "Experiment", "check_design", "plan_experiment", "select"]
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from bayesarm.errors import DataError, expect, is_number, positive
 from bayesarm.measurements.dataset import SPLITS, Dataset
-from bayesarm.model.model import model_for
+from bayesarm.model.registry import model_for
 from bayesarm.workflows.calibration import calibrate
 
 __all__ = ["sensitivity"]

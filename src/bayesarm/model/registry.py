@@ -1,0 +1,75 @@
+"""The kinds of measurement and the noise models by name, and the model of a dataset.
+
+A new kind or noise model is registered here (one entry each); :func:`model_for` applies a
+dataset's error model (``[errors] model``) to the kinds it fits, the others keep iid errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from bayesarm.errors import DataError, expect
+from bayesarm.model.kind import Kind
+from bayesarm.model.lengths import Lengths
+from bayesarm.model.model import Model
+from bayesarm.model.noise import Iid, NoiseModel
+from bayesarm.model.points import Points
+from bayesarm.model.seating import Seating
+from bayesarm.model.term import Term
+
+__all__ = ["KINDS", "NOISE_MODELS", "check_error_model", "model_for", "settings_of_kind"]
+
+#: The kinds of measurement, by data key.
+KINDS: dict[str, type[Kind]] = {"lengths": Lengths, "points": Points}
+#: The noise models, by the name users give (``[errors] model``, ``--error-model``). A dataset's
+#: error model applies to the kinds it fits; the others keep iid errors (a tracker point is a
+#: seating of its own, so per-seating errors are iid there).
+NOISE_MODELS: dict[str, type[NoiseModel]] = {"iid": Iid, "seating": Seating}
+
+
+def check_error_model(name, kinds, where: str = "error model") -> str:
+    """``name`` if it is a noise model (:data:`NOISE_MODELS`) that fits some of ``kinds`` (data
+    keys), else DataError."""
+    if not isinstance(name, str) or name not in NOISE_MODELS:
+        raise DataError(
+            f"{where}: unknown error model {name!r}: expected one of {', '.join(NOISE_MODELS)}"
+        )
+    noise = NOISE_MODELS[name]()
+    fitted = [k for k in KINDS if noise.fits(KINDS[k]())]
+    if not set(fitted) & set(kinds):
+        raise DataError(
+            f"{where}: the {name} error model is one of {', '.join(fitted)}; these data have "
+            f"{', '.join(kinds)} only (use iid)"
+        )
+    return name
+
+
+def settings_of_kind(key: str) -> set[str]:
+    """Every prior setting a kind's term may take, under any noise model that fits it."""
+    kind = KINDS[key]()
+    noises = [cls() for cls in NOISE_MODELS.values()]
+    return set(kind.placement_defaults).union(
+        *(n.prior_defaults(kind) for n in noises if n.fits(kind))
+    )
+
+
+def model_for(dataset, normalisation: str = "gaussian") -> Model:
+    """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm, under
+    its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
+    options, e.g. ``floor_mm``)."""
+    from bayesarm.measurements.dataset import Dataset
+
+    expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
+    settings = dict(dataset.error_settings)
+    name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
+    terms = []
+    for key in dataset.kinds:
+        kind = KINDS[key]()
+        cls = NOISE_MODELS[name]
+        fields = {f.name for f in dataclasses.fields(cls)}
+        try:
+            noise = cls(**{k: v for k, v in settings.items() if k in fields})
+        except DataError as err:
+            raise DataError(f"{dataset.source}: [errors] {err}") from None
+        terms.append(Term(kind, noise if noise.fits(kind) else Iid()))
+    return Model(dataset.arm, tuple(terms), normalisation)
