@@ -11,9 +11,8 @@ import pytest
 import bayesarm
 from bayesarm import DataError, Lengths, Model, Seating, Term, fit_mle, make_prior
 from bayesarm.cli import main
-from bayesarm.cli.parser import ERROR_MODELS as CLI_ERROR_MODELS
 from bayesarm.model.model import compiled
-from bayesarm.model.registry import NOISE_MODELS, model_for
+from bayesarm.model.registry import model_for
 from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report
 from bayesarm.workflows.model_selection import group_log_likelihood
@@ -238,10 +237,6 @@ def test_seating_prior_settings_are_checked(paper):
         make_prior(model, length_noise_mm=0.05, length_noise_halfrange_mm=0.05)
     with pytest.raises(DataError, match="seating_sd_mm"):
         make_prior(model, seating_sd_mm=-1.0)
-
-
-def test_error_model_names_agree():
-    assert tuple(NOISE_MODELS) == CLI_ERROR_MODELS
 
 
 def test_seating_mle_recovers_simulated_noise_levels(paper):

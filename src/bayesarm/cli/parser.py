@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from bayesarm.model.registry import NOISE_MODELS
+
 __all__ = ["build_parser"]
 
 
@@ -34,8 +36,8 @@ def _integer(lo: int, hi: int | None, expected: str):
 
 _positive_int = _integer(1, None, "a positive integer")
 _non_negative_int = _integer(0, None, "a non-negative integer")
-#: bayesarm.model.model.ERROR_MODELS's names (a test checks), without importing JAX to parse.
-ERROR_MODELS = ("iid", "seating")
+#: The noise models' names (bayesarm.model.registry: importing bayesarm.cli imports the package).
+ERROR_MODELS = tuple(NOISE_MODELS)
 #: What a JAX PRNG key takes (bayesarm.errors.check_seed).
 _seed = _integer(0, 2**31, "an integer in [0, 2^31)")
 
