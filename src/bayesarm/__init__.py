@@ -1,20 +1,23 @@
 """bayesarm: Bayesian kinematic calibration of serial robot arms and coordinate-measuring arms.
 
-The layers, one folder each; a module imports only from the layers above its own (workflows
-also load ``datasets/``, reports draw with ``plots/``)::
+The layers, first to last; a module imports only from its own layer and the ones before it
+(tests/test_layers.py checks)::
 
+    errors, files, compilation, _arviz   error types and argument checks, atomic results, what is
+                                         compiled and cached, the one module that knows ArviZ
     arms/          what an engine asks of an arm; DH tables, URDF chains
     measurements/  data types, a dataset and its split, plausibility checks
     model/         parameter layout, the log-likelihood, kinds of measurement composed with
-                   noise models, the Model every engine takes, priors, the Posterior
+                   noise models, the Model every engine takes, the registries, priors, Posterior
     inference/     engines (regression, MLE, FSBM, Laplace, NUTS), draws, MCMC diagnostics
     analysis/      predictions and bounds, agreement with the exact posterior,
                    identifiability, Bayesian design
+    datasets/      the dataset format, the bundled datasets, templates, simulation
     workflows/     calibrate, compare, model selection, sensitivity, the next experiment
-    datasets/, validation/, report/, plots/, cli/   files, SBC on Dask, outputs, the CLI
+    validation/    simulation-based calibration, NUTS simulations on Dask
+    plots/, report/, cli/   figures, reports, the command line
 
-with ``errors`` (the error types and argument checks), ``files`` (atomic results) and
-``compilation`` (what is compiled and cached) beside them. Everything public is re-exported here.
+Everything public is re-exported here.
 
 Importing bayesarm switches JAX to float64 (calibration lives at the micrometre level); every
 entry point refuses to run if x64 is switched off afterwards.
