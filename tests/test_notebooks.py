@@ -1,7 +1,8 @@
 """Every notebook in notebooks/ runs top to bottom (they call the library; outputs not kept):
 small in the default tier (its ``parameters`` cell overridden), as committed in the slow tier.
 Notebooks 02 (NUTS), 03 (validation: a Dask cluster and three models' programs) and 05 (NUTS
-under two error models) run in the slow tier only: even small, each compiles for minutes."""
+under two error models) run at full size only, in the slow tier: even small, each compiles for
+minutes (a small run beside the full one would check nothing more)."""
 
 import json
 from pathlib import Path
@@ -58,15 +59,13 @@ def _run(path: Path, tmp_path: Path, small: bool) -> None:
     assert not errors
 
 
-#: Notebooks run small in the slow tier only (see the module docstring).
+#: Notebooks too costly to run even small in the default tier: the slow tier runs them at full
+#: size only (see the module docstring).
 SLOW = {"02_fsbm_vs_nuts", "03_posterior_validation", "05_error_models"}
+SMALL_RUNS = [p for p in NOTEBOOKS if p.stem not in SLOW]
 
 
-@pytest.mark.parametrize(
-    "path",
-    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p for p in NOTEBOOKS],
-    ids=[p.stem for p in NOTEBOOKS],
-)
+@pytest.mark.parametrize("path", SMALL_RUNS, ids=[p.stem for p in SMALL_RUNS])
 def test_notebook_runs_small(path, tmp_path):
     _run(path, tmp_path, small=True)
 
