@@ -23,6 +23,16 @@ if os.environ["BAYESARM_CACHE_DIR"]:
 import bayesarm
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _memory_maps_released():
+    """A worker runs hundreds of tests in one process; after each module it releases compiled
+    programs if it holds more than a third of its memory maps (the slow tier once ran out: LLVM
+    "Cannot allocate memory" with RAM free). The library does the same, at half, before it
+    builds a program."""
+    yield
+    bayesarm.compilation.keep_under_map_limit(fraction=1 / 3)
+
+
 @pytest.fixture(scope="session")
 def paper():
     return bayesarm.paper_dataset()

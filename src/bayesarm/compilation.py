@@ -10,7 +10,13 @@ Here it is decided, for every program alike,
   gradient, every draw of a posterior) with it unrolled (faster per call);
 - that it is jitted once per builder, model (by value) and options, kept for the process
   (:func:`functools.lru_cache`), and shared by every equal model;
-- the persistent XLA cache across processes (:func:`enable_compilation_cache`).
+- the persistent XLA cache across processes (:func:`enable_compilation_cache`);
+- that a long process does not run out of memory maps: every compiled CPU program holds some
+  (about a thousand per calibrated dataset), Linux allows a process 65530 by default, and past
+  it LLVM fails with "Cannot allocate memory" whatever RAM is free. Before a new program is
+  built, :func:`keep_under_map_limit` drops JAX's compiled executables when the process holds
+  more than half its limit; they are compiled again (or loaded from the persistent cache) when
+  next called.
 
 What each costs is measured in ``benchmarks/`` (``bench_core.py``), not quoted here.
 """
@@ -18,11 +24,22 @@ What each costs is measured in ``benchmarks/`` (``bench_core.py``), not quoted h
 from __future__ import annotations
 
 import functools
+import logging
 from collections.abc import Callable, Hashable
 
 import jax
 
-__all__ = ["FEW", "MANY", "enable_compilation_cache", "model_form", "model_program", "program"]
+__all__ = [
+    "FEW",
+    "MANY",
+    "enable_compilation_cache",
+    "keep_under_map_limit",
+    "model_form",
+    "model_program",
+    "program",
+]
+
+_log = logging.getLogger(__name__)
 
 #: A program called a few times per fit: compiled with the joint loop rolled.
 FEW = "few"
@@ -33,6 +50,7 @@ _FORMS = (FEW, MANY)
 
 @functools.lru_cache(maxsize=256)
 def _jitted(build: Callable, args: tuple, options: tuple, static_argnames: tuple[str, ...]):
+    keep_under_map_limit()
     return jax.jit(build(*args, **dict(options)), static_argnames=static_argnames or None)
 
 
@@ -78,3 +96,28 @@ def enable_compilation_cache() -> None:
     if folder:
         jax.config.update("jax_compilation_cache_dir", folder)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def _memory_maps() -> tuple[int, int] | None:
+    """(memory maps this process holds, the most it may hold), or None where /proc cannot tell."""
+    try:
+        with open("/proc/self/maps", "rb") as maps:
+            held = sum(1 for _ in maps)
+        with open("/proc/sys/vm/max_map_count") as limit:
+            return held, int(limit.read())
+    except (OSError, ValueError):
+        return None
+
+
+def keep_under_map_limit(fraction: float = 0.5) -> bool:
+    """Drop JAX's compiled executables (:func:`jax.clear_caches`) if this process holds more
+    than ``fraction`` of the memory maps it may hold; True if it did. Cheap (one read of
+    /proc/self/maps, ~1 ms); a no-op where /proc is absent."""
+    maps = _memory_maps()
+    if maps is None or maps[0] <= fraction * maps[1]:
+        return False
+    jax.clear_caches()
+    _log.info(
+        "%d of %d memory maps held: compiled programs released to stay under the limit", *maps
+    )
+    return True
