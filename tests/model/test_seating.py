@@ -11,10 +11,12 @@ import pytest
 import bayesarm
 from bayesarm import DataError, Lengths, Model, Seating, Term, fit_mle, make_prior
 from bayesarm.cli import main
+from bayesarm.inference.diagnostics import mcmc_diagnostics
 from bayesarm.model.model import compiled
 from bayesarm.model.registry import model_for
 from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report
+from bayesarm.validation import Problem, validate
 from bayesarm.workflows.model_selection import group_log_likelihood
 
 from helpers import copy_paper_dataset
@@ -251,3 +253,198 @@ def test_seating_mle_recovers_simulated_noise_levels(paper):
     own, seat = np.exp(mle.mean[-2:])
     assert seat == pytest.approx(1e-3, rel=0.1)
     assert 20e-6 < own < 60e-6
+
+
+#: A campaign with quantised encoders: seatings off by 20 um per coordinate, no per-length
+#: noise above the 1 um floor (its true level 1 nm), and a prior that knows the regime.
+FLOOR_PRIOR = dict(
+    length_noise_mm=1e-5,
+    length_noise_halfrange_mm=0.9e-5,
+    seating_sd_mm=0.02,
+    seating_sd_halfrange_mm=0.015,
+)
+
+
+@pytest.fixture(scope="module")
+def at_the_floor(paper):
+    """Simulated lengths of the paper's design (calibration and verification splits) from the
+    exact seating model with the per-length noise under the fitted model's floor (1 um; the
+    data's is 1 nm: simulated with a floor of 1 pm); the fitted model, prior, truth."""
+    model = model_for(paper.with_error_model("seating"))
+    simulating = Model(model.arm, (Term(Lengths(), Seating(floor_mm=1e-9)),))
+    prior = make_prior(model, **FLOOR_PRIOR)
+    rng = np.random.default_rng(4)
+    truth = np.asarray(prior.mean) + rng.standard_normal(model.num_params) * prior.sd
+    truth[-2:] = np.log(1e-9), np.log(20e-6)
+
+    def simulate(split, seed):
+        design = model.check_data(paper.measurements(split))
+        return simulating.simulate(jax.random.PRNGKey(seed), jnp.asarray(truth), design)
+
+    # five independent verification campaigns (new seatings) at the verification design
+    splits = {"calibration": simulate("calibration", 0)}
+    splits["verification"] = [simulate("verification", seed) for seed in range(1, 6)]
+    return model, prior, truth, splits
+
+
+def test_per_length_noise_at_its_floor_is_a_boundary_maximum(at_the_floor):
+    """The likelihood is largest with the per-length level at its lower bound (flat below the
+    floor): the MLE stops there and is accepted (the KKT test), FSBM expands that level at its
+    conditional posterior mode, not at the bound (where it would return the prior), and the
+    kinematic parameters and held-out lengths come out as honest as the model allows."""
+    model, prior, truth, splits = at_the_floor
+    mle = fit_mle(model, splits["calibration"])
+    assert mle.diagnostics["at_lower_bound"] == ["lambda"]
+    assert mle.mean[-2] == pytest.approx(model.lower_bounds[-2])
+    assert mle.cov is None and "lower bound" in mle.diagnostics["information"]
+    fsbm = bayesarm.fit_fsbm(model, splits["calibration"], prior, mle=mle)
+    assert fsbm.diagnostics["expanded_at_conditional_mode"] == ["lambda", "lambda_seating"]
+    lam = model.names.index("lambda")
+    # This prior (10 nm) lies under the floor, where the likelihood is flat: the posterior of
+    # the level is its prior, and FSBM's is too.
+    assert fsbm.mean[lam] == pytest.approx(prior.mean[lam], abs=0.05 * prior.sd[lam])
+    assert fsbm.sd[lam] == pytest.approx(prior.sd[lam], rel=0.02)
+    # The default prior (0.1 mm +- 0.09 mm) lies far above it: the level is held where the
+    # likelihood starts to fall (about the floor), with an sd the data set, not the prior's
+    # 0.1 mm (FSBM at the bound would return that prior).
+    wide = make_prior(model, seating_sd_mm=0.02, seating_sd_halfrange_mm=0.015)
+    pinned = bayesarm.fit_fsbm(model, splits["calibration"], wide, mle=mle)
+    assert model.lower_bounds[lam] < pinned.mean[lam] < np.log(2e-6)
+    assert pinned.sd[lam] < 0.5 * wide.sd[lam]
+    z = (fsbm.mean - truth) / fsbm.sd
+    kin = model.layout.kind_indices("kinematic")
+    assert np.all(np.abs(z[kin]) < 4) and np.sqrt(np.mean(z[kin] ** 2)) < 2
+    assert abs(z[-1]) < 4  # the seating level
+    covered = []
+    for held in splits["verification"]:
+        pred = bayesarm.predict(model, fsbm, held)["lengths"]
+        covered.append(np.mean(np.abs(pred.error) <= 2 * pred.sd))
+    # 5 x 220 lengths, correlated within a seating: 95 % within about 1.5 % (measured over
+    # calibrations: 93.3-97.2 %)
+    assert 0.92 <= np.mean(covered) <= 0.98, covered
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["six-dof", "six-dof-mixed"])
+def test_bundled_length_datasets_calibrate_under_the_seating_model(name, tmp_path, capsys):
+    """Their readings carry encoder noise only: a seating error (each seating's probe position
+    off by the encoder noise at that pose) and no per-length noise above the floor, which used
+    to end in "maximum-likelihood fit did not converge" (exit 3). The report says which level is
+    at its floor and where FSBM expands it; no far-from-prior warning about an MLE that is only
+    an upper limit."""
+    out = tmp_path / "out"
+    assert main(["calibrate", name, "--error-model", "seating", "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    notes = " ".join(report["warnings"])
+    assert "lambda at its lower bound" in notes and "posterior mode" in notes, notes
+    assert "MLE noise level lambda " not in notes
+
+
+@pytest.mark.slow
+def test_sbc_with_the_per_length_noise_about_its_floor(paper):
+    """Simulation-based calibration where the per-length level lies under the floor (its prior
+    10 nm against a 1 um floor), so that about half the simulations put its MLE at the lower
+    bound. Both FSBM expansions hold the level at its conditional mode: its ranks are uniform.
+    The marginal expansion is calibrated in every parameter and in held-out lengths; FSBM at
+    the MLE is too, but for the seating level, which it puts low by the MLE's bias of a
+    variance component (p / 2n in log sd: measured +0.37 +- 0.10 sd over 100 simulations, the
+    same the iid model's noise level has with few residuals per parameter)."""
+    model = model_for(paper.with_error_model("seating"))
+    prior = make_prior(model, **FLOOR_PRIOR)
+    problem = Problem(
+        "seating-floor",
+        model,
+        paper.measurements("calibration"),
+        paper.measurements("verification"),
+        prior,
+    )
+    run = validate(
+        problem, engines=("fsbm", "fsbm-marginal"), num_simulations=100, num_khat_simulations=0
+    )
+    for engine in ("fsbm", "fsbm-marginal"):
+        s = run.summary["engines"][engine]
+        assert s["num_failed"] == 0, s["problems"]
+        assert 0.2 < s["mle_at_lower_bound"]["lambda"] < 0.8, s["mle_at_lower_bound"]
+        assert s["rank_ecdf_ok"]["lambda"], s["truth_z"]["lambda"]
+        c = s["coverage"]["lengths"]["0.95"]
+        assert c["lo"] <= 0.95 <= c["hi"], c
+    assert run.calibrated["fsbm-marginal"], run.summary["engines"]["fsbm-marginal"]["problems"]
+    fsbm = run.summary["engines"]["fsbm"]
+    assert [p for p in fsbm["problems"] if "lambda_seating" not in p] == []
+    assert fsbm["truth_z"]["lambda_seating"]["mean"] > 0  # low, never high
+
+
+@pytest.mark.slow
+def test_exact_posterior_agrees_with_fsbm_at_the_floor(at_the_floor):
+    """The default (wide) per-length prior on data under the floor: FSBM expanded at the
+    conditional mode against the exact posterior (NUTS) and the Laplace approximation at the
+    mode: the kinematic means within 0.3 NUTS sds, sds within 25 %, and the per-length level
+    held near the floor by both."""
+    model, _, _, splits = at_the_floor
+    prior = make_prior(model, seating_sd_mm=0.02, seating_sd_halfrange_mm=0.015)
+    data = splits["calibration"]
+    fsbm = bayesarm.fit_fsbm(model, data, prior)
+    laplace = bayesarm.fit_laplace_map(model, data, prior, init=fsbm)
+    nuts = bayesarm.fit_nuts(
+        jax.random.PRNGKey(0),
+        model,
+        data,
+        prior,
+        fsbm=fsbm,
+        num_chains=2,
+        num_warmup=400,
+        num_samples=400,
+    )
+    diag = mcmc_diagnostics(nuts)
+    assert diag["divergences"] == 0 and diag["rhat_max"] < 1.05, diag["problems"]
+    kin = model.layout.kind_indices("kinematic")
+    for belief in (fsbm, laplace):
+        z = (belief.mean[kin] - nuts.mean[kin]) / nuts.sd[kin]
+        assert np.max(np.abs(z)) < 0.3, (belief.engine, z)
+        np.testing.assert_allclose(belief.sd[kin] / nuts.sd[kin], 1.0, atol=0.25)
+    lam = model.names.index("lambda")
+    for belief in (fsbm, laplace, nuts):
+        assert belief.mean[lam] < np.log(2e-6), belief.engine
+
+
+@pytest.mark.slow
+def test_a_ur5_like_campaign_with_quantised_encoders(tmp_path):
+    """The held-back campaign of the error-model issue, rebuilt: a UR5-like arm, 40 plate
+    placements of 5 holes, 20 um seatings, 20-bit encoders (quantised readings, no other
+    noise), simulated by the dataset writer (not by the model). The seating model runs (it
+    used to stop at "did not converge"), holds the per-length level at its floor, and its
+    parameter intervals are honest where the iid model's are too narrow."""
+    from bayesarm.datasets.simulate import six_dof_arm, write_simulated_dataset
+
+    arm = six_dof_arm()
+    iid_model = model_for(bayesarm.load_dataset("six-dof"))
+    prior = make_prior(iid_model.with_arm(arm), length_sd_mm=1.0, angle_sd_rad=0.002)
+    truth = np.random.default_rng(8).multivariate_normal(prior.mean, prior.cov)[:-1]
+    folder = write_simulated_dataset(
+        tmp_path / "ur5",
+        arm,
+        truth,
+        num_configs=40,
+        reading_noise_rad=0.0,
+        seating_sd_mm=0.02,
+        quantum_rad=2 * np.pi / 2**20,
+        prior_toml="length_sd_mm = 1.0\nangle_sd_rad = 0.002\nseating_sd_mm = 0.02\n"
+        "seating_sd_halfrange_mm = 0.015\nsigma_mm = 0.03\nsigma_halfrange_mm = 0.02",
+        seed=2,
+    )
+    dataset = bayesarm.load_dataset(folder)
+    z_rms = {}
+    for name in ("iid", "seating"):
+        cal = bayesarm.calibrate(dataset.with_error_model(name))
+        post = cal.fsbm
+        z = (post.deviation - truth) / post.block("deviation").sd
+        z_rms[name] = float(np.sqrt(np.mean(z**2)))
+        if name == "seating":
+            assert cal.mle.diagnostics["at_lower_bound"] == ["lambda"]
+            seat = np.exp(
+                post.mean[model_for(dataset.with_error_model(name)).names.index("lambda_seating")]
+            )
+            assert seat == pytest.approx(20e-6, rel=0.2)
+    # 9 deviations: z RMS of an honest belief is 1 within about +-0.35 (chi with 9 dof)
+    assert z_rms["seating"] < 1.5, z_rms
+    assert z_rms["iid"] > z_rms["seating"], z_rms

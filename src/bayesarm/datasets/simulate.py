@@ -77,6 +77,8 @@ def write_simulated_dataset(
     num_configs: int = 25,
     num_holes: int = 5,
     reading_noise_rad: float = 2e-6,
+    seating_sd_mm: float = 0.0,
+    quantum_rad: float | None = None,
     seed: int = 0,
     prior_toml: str = "",
     name: str = "simulated",
@@ -86,7 +88,10 @@ def write_simulated_dataset(
     dataset format (readings in degrees, mm for prismatic joints; holes in mm): a plate of
     holes placed in random reachable poses (``ranges``: (num_joints, 2) readings to draw the
     first from, default +-pi), the readings that put the probe in each hole (inverse kinematics
-    by least squares on the TRUE arm), plus encoder noise. Verification hole: the last one."""
+    by least squares on the TRUE arm), plus encoder noise. ``seating_sd_mm``: each seating's
+    probe centre off the hole by a 3-D normal error of that sd per coordinate (a ball seated in
+    a cone); ``quantum_rad``: readings rounded to that encoder resolution (before the noise is
+    written: quantised encoders, no per-length noise). Verification hole: the last one."""
     rng = np.random.default_rng(seed)
     true_deviation = np.asarray(true_deviation)
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
@@ -104,6 +109,8 @@ def write_simulated_dataset(
         config = []
         for h, hole in enumerate(holes):
             target = centre + rot @ hole
+            if seating_sd_mm:  # (drawn only then: the bundled campaigns' streams stay as they are)
+                target = target + seating_sd_mm * 1e-3 * rng.standard_normal(3)
             sol = scipy.optimize.least_squares(
                 lambda q, t=target: np.asarray(pos_fn(q)) - t,
                 q0,
@@ -115,6 +122,8 @@ def write_simulated_dataset(
             if np.max(np.abs(sol.fun)) > 1e-10:
                 break
             q = sol.x + reading_noise_rad * rng.standard_normal(arm.num_joints)
+            if quantum_rad is not None:
+                q = np.round(q / quantum_rad) * quantum_rad
             config.append((c + 1, h + 1, *_reading_cells(arm, q)))
         if len(config) == num_holes:
             rows.extend(config)

@@ -48,7 +48,9 @@ from bayesarm.model.priors import Prior
 
 __all__ = [
     "EXPANSIONS",
+    "boundary_mode",
     "fit_fsbm",
+    "floored_levels",
     "fsbm_moments",
     "fsbm_update",
     "kinematic_prior_precision",
@@ -142,6 +144,67 @@ def fsbm_update(
     )
 
 
+def boundary_mode(
+    grad_hessian, x, data, active, prior: Prior, lower, *, gtol: float = 1e-6, max_steps: int = 60
+):
+    """The expansion point for parameters whose likelihood is flat below a floor (``active``,
+    (p,) or (n, p) bool: :func:`floored_levels`): those move to the mode of the log posterior
+    along them, the others held at ``x``; ``(x*, ok)``, NumPy, one estimate or a batch. There
+    the likelihood has the curvature the flat boundary lacks, so eqs. (19)-(20) see how fast it
+    falls above the floor; at the bound FSBM would return the prior for such a level, whatever
+    the data say against it.
+
+    Newton steps on the active block, capped at one prior sd, projected onto the bounds,
+    falling back to the prior's scaled gradient where the block's curvature is not negative,
+    halved where the directional derivative changes sign and grows (a step past a steep edge).
+    Converged where every active gradient of the log posterior is below ``gtol`` times its
+    curvature (or points out at the bound)."""
+    x = np.array(x, dtype=np.float64)
+    active = np.asarray(active, bool)
+    lower = np.broadcast_to(np.asarray(lower, dtype=np.float64), x.shape)
+    mean, precision = np.asarray(prior.mean), np.asarray(prior.precision)
+    prior_sd = 1.0 / np.sqrt(np.diag(precision))
+    eye = np.eye(x.shape[-1])
+
+    def gradients(point):
+        g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(point), data))
+        gp = g - (point - mean) @ precision
+        return np.where(active, gp, 0.0), h - precision
+
+    def converged(point, gp, hp):
+        curv = np.maximum(-np.diagonal(hp, axis1=-2, axis2=-1), 1e-300)
+        scaled = np.abs(gp) / np.sqrt(curv)
+        out = (point <= lower + 1e-9) & (gp <= 0.0)
+        return np.all(np.where(active & ~out, scaled <= gtol, True), axis=-1)
+
+    gp, hp = gradients(x)
+    ok = converged(x, gp, hp)
+    for _ in range(max_steps):
+        if np.all(ok):
+            break
+        held = ~(active[..., :, None] & active[..., None, :])
+        block = np.where(held, 0.0, hp) - eye * ~active[..., None, :]
+        with np.errstate(all="ignore"):
+            step = -np.linalg.solve(block, gp[..., None])[..., 0]
+        ascent = np.sum(step * gp, axis=-1) > 0
+        fallback = gp / np.diag(precision)
+        step = np.where((ascent & np.all(np.isfinite(step), axis=-1))[..., None], step, fallback)
+        size = np.max(np.abs(step) / prior_sd, axis=-1, keepdims=True)
+        step = np.where(ok[..., None], 0.0, step / np.maximum(size, 1.0))
+        for _halving in range(30):
+            trial = np.maximum(x + step, lower)
+            gp2, hp2 = gradients(trial)
+            past = (np.sum(step * gp2, axis=-1) < 0) & (
+                np.linalg.norm(gp2 * prior_sd, axis=-1) > np.linalg.norm(gp * prior_sd, axis=-1)
+            )
+            if not np.any(past):
+                break
+            step = np.where(past[..., None], 0.5 * step, step)
+        x, gp, hp = trial, gp2, hp2
+        ok = converged(x, gp, hp)
+    return x, ok
+
+
 def check_prior(model: Model, prior: Prior) -> None:
     """Raise DataError unless ``prior`` is over ``model``'s parameters, in its order."""
     if not isinstance(prior, Prior):
@@ -222,6 +285,33 @@ def marginal_grad_hessian_fn(model: Model):
     return model_program(_marginal_grad_hessian, model)
 
 
+def floored_levels(model: Model) -> np.ndarray:
+    """(p,) bool: the noise levels with a floor (a finite :attr:`Model.lower_bounds`), whose
+    likelihood is not locally quadratic: it falls above the floor and is flat below. Expanded
+    at the MLE, FSBM extrapolates that fall into the plateau (a level at the edge comes out too
+    high, one at the bound comes back as its prior, wherever the likelihood falls), so FSBM
+    expands them at their conditional posterior mode (:func:`boundary_mode`)."""
+    noise = np.zeros(model.num_params, bool)
+    noise[model.layout.kind_indices("noise")] = True
+    return noise & np.isfinite(model.lower_bounds)
+
+
+def _expansion_point(model: Model, grad_hessian, x, data, prior: Prior):
+    """``x`` with the floored noise levels (:func:`floored_levels`) at their conditional
+    posterior mode (:func:`boundary_mode`), and the diagnostics that say so."""
+    active = floored_levels(model)
+    if not active.any():
+        return np.asarray(x, dtype=np.float64), {}
+    x_star, ok = boundary_mode(grad_hessian, x, data, active, prior, model.lower_bounds)
+    names = [n for n, a in zip(model.names, active, strict=True) if a]
+    if not bool(ok):
+        raise NumericalError(
+            f"FSBM: the posterior mode of {', '.join(names)} (noise levels with a floor) given "
+            "the other parameters was not found"
+        )
+    return x_star, {"expanded_at_conditional_mode": names}
+
+
 def fit_fsbm(
     model: Model,
     data,
@@ -261,26 +351,36 @@ def fit_fsbm(
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     if expansion == "mle":
-        grad_hessian = compiled(model).grad_hessian
-        return fsbm_update(
-            lambda x: grad_hessian(jnp.asarray(x), data),
-            prior,
-            mle.mean,
-            normalisation=model.normalisation,
-        )
-    fn, p = marginal_grad_hessian_fn(model), jnp.asarray(kinematic_prior_precision(model, prior))
+        compiled_gh = compiled(model).grad_hessian
 
-    def grad_hessian(x, d=data):
-        return fn(jnp.asarray(x), d, p)
+        def grad_hessian(x, d=data):
+            return compiled_gh(jnp.asarray(x), d)
 
-    x, _, _, ok, gmax, steps = newton_polish(grad_hessian, mle.mean, data, gtol=gtol, max_steps=20)
-    if not bool(ok):
-        raise NumericalError(
-            f"FSBM (marginal expansion): the adjusted log-likelihood's maximum was not found "
-            f"(scaled gradient {float(gmax):.2e} after {steps} Newton steps from the MLE)"
+        x, steps = mle.mean, None
+    else:
+        fn = marginal_grad_hessian_fn(model)
+        p = jnp.asarray(kinematic_prior_precision(model, prior))
+
+        def grad_hessian(x, d=data):
+            return fn(jnp.asarray(x), d, p)
+
+        x, _, _, ok, gmax, steps, _ = newton_polish(
+            grad_hessian, mle.mean, data, gtol=gtol, max_steps=20, lower=model.lower_bounds
         )
+        if not bool(ok):
+            raise NumericalError(
+                f"FSBM (marginal expansion): the adjusted log-likelihood's maximum was not "
+                f"found (scaled gradient {float(gmax):.2e} after {steps} Newton steps from the "
+                "MLE)"
+            )
+    x, note = _expansion_point(model, grad_hessian, x, data, prior)
     post = fsbm_update(
-        grad_hessian, prior, x, engine=EXPANSIONS[expansion], normalisation=model.normalisation
+        grad_hessian,
+        prior,
+        x,
+        engine=EXPANSIONS[expansion],
+        normalisation=model.normalisation,
     )
-    diagnostics = {**post.diagnostics, "newton_steps_from_mle": int(steps)}
-    return dataclasses.replace(post, diagnostics=diagnostics)
+    if steps is not None:
+        note["newton_steps_from_mle"] = int(steps)
+    return dataclasses.replace(post, diagnostics={**post.diagnostics, **note})

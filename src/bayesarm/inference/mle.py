@@ -15,11 +15,21 @@ Both paths run the same two functions: for one dataset (:func:`fit_mle`) and for
 (the validation suite: ``vmap``, and a batched gradient/Hessian). :func:`accept` is the one
 acceptance test: finite values and a gradient below ``gtol`` in units of each parameter's
 curvature sd.
+
+**Noise levels at their floor.** A variance component under a floor (the seating model's
+per-length noise on quantised encoders, its seating error on an artifact held without play) has
+no interior maximum: the likelihood rises to a plateau as the level falls and stays there. Each
+noise model states where its levels become inert (:attr:`Model.lower_bounds`); the noise profile
+and the Newton steps stop there, and the acceptance test is the boundary's (Karush-Kuhn-Tucker):
+a level at its bound whose gradient points out of the feasible set is a maximum in that
+direction and its gradient is not tested (:func:`at_bound`). Without this the test could never
+be met: the scaled gradient of a flat direction stays ~1e-5 however long the solver runs.
 """
 
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,7 +42,16 @@ from bayesarm.inference.regression import least_squares_fn, least_squares_progra
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 
-__all__ = ["accept", "curvature_scale", "fit_mle", "information_cov", "mle_fn", "newton_polish"]
+__all__ = [
+    "Polished",
+    "accept",
+    "at_bound",
+    "curvature_scale",
+    "fit_mle",
+    "information_cov",
+    "mle_fn",
+    "newton_polish",
+]
 
 #: Rounds of (least squares, noise profile) for models with several kinds.
 ROUNDS = 3
@@ -48,14 +67,28 @@ def curvature_scale(h):
     return xp.where(curv > 0, 1.0 / xp.sqrt(xp.where(curv > 0, curv, 1.0)), 1.0)
 
 
-def accept(g, h, gtol: float):
+def accept(g, h, gtol: float, active=None):
     """``(ok, gmax)``: every value finite and the largest gradient entry times its curvature
-    sd below ``gtol`` (the estimate is within ~gtol sd of the maximum); per batch row."""
+    sd below ``gtol`` (the estimate is within ~gtol sd of the maximum); per batch row.
+    ``active`` (same shape as ``g``): parameters held at a lower bound whose gradient points out
+    of the feasible set (:func:`at_bound`), whose gradient is not tested (the KKT condition)."""
     xp = jnp if isinstance(h, jax.Array) else np
-    gmax = xp.max(xp.abs(g * curvature_scale(h)), axis=-1)
+    scaled = xp.abs(g * curvature_scale(h))
+    if active is not None:
+        scaled = xp.where(active, 0.0, scaled)
+    gmax = xp.max(scaled, axis=-1)
     finite = xp.all(xp.isfinite(g), axis=-1) & xp.all(xp.isfinite(h), axis=(-2, -1))
     gmax = xp.where(finite, gmax, xp.inf)
     return finite & (gmax <= gtol), gmax
+
+
+def at_bound(x, g, h, lower, gtol: float):
+    """Which parameters sit at their lower bound (:attr:`Model.lower_bounds`) with a gradient
+    that does not point into the feasible set (within ``gtol`` curvature sds): a boundary
+    maximum in those directions. NumPy, one estimate or a batch."""
+    lower = np.broadcast_to(np.asarray(lower, dtype=np.float64), np.shape(x))
+    on = np.isfinite(lower) & (np.asarray(x) <= lower + 1e-9)
+    return on & (np.asarray(g) * curvature_scale(np.asarray(h)) <= gtol)
 
 
 def mle_fn(model: Model, *, max_steps: int = 200):
@@ -88,21 +121,45 @@ def _solve(h, g) -> np.ndarray:
             return np.stack([_solve(hi, gi) for hi, gi in zip(h, g, strict=True)])
 
 
-def newton_polish(grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH_STEPS):
+class Polished(NamedTuple):
+    """What :func:`newton_polish` returns (NumPy; one estimate or a batch): the estimate, the
+    gradient and Hessian there, whether it is accepted, its scaled gradient, the Newton steps
+    taken, and which parameters it holds at their lower bound (:func:`at_bound`)."""
+
+    x: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    ok: np.ndarray
+    gmax: np.ndarray
+    steps: int
+    active: np.ndarray
+
+
+def newton_polish(
+    grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH_STEPS, lower=None
+) -> Polished:
     """Exact Newton steps from ``x`` (one estimate (p,), or a batch (n, p) with a batched
     ``grad_hessian``), each kept only if it lowers the scaled gradient, until :func:`accept`
-    holds: ``(x, g, h, ok, gmax, steps)``, NumPy."""
-    x = np.array(x, dtype=np.float64)
+    holds. With ``lower`` (p,) bounds (:attr:`Model.lower_bounds`) the steps are projected
+    onto them and a parameter at its bound whose gradient points out is held there (the
+    likelihood's maximum in that direction is the bound)."""
+    lower = np.full(np.shape(x)[-1], -np.inf) if lower is None else np.asarray(lower)
+    x = np.maximum(np.array(x, dtype=np.float64), lower)
     g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(x), data))
-    ok, gmax = accept(g, h, gtol)
+    active = at_bound(x, g, h, lower, gtol)
+    ok, gmax = accept(g, h, gtol, active)
     steps = 0
     for _ in range(max_steps):
         if np.all(ok):
             break
-        step = -_solve(h, g)
-        trial = np.where(np.isfinite(step), x + step, x)
+        # the Newton system of the free parameters; the held ones do not move
+        held = active[..., :, None] | active[..., None, :]
+        h_free = np.where(held, 0.0, h) - np.eye(h.shape[-1]) * active[..., None, :]
+        step = -_solve(h_free, np.where(active, 0.0, g))
+        trial = np.maximum(np.where(np.isfinite(step), x + step, x), lower)
         g2, h2 = (np.asarray(v) for v in grad_hessian(jnp.asarray(trial), data))
-        ok2, gmax2 = accept(g2, h2, gtol)
+        active2 = at_bound(trial, g2, h2, lower, gtol)
+        ok2, gmax2 = accept(g2, h2, gtol, active2)
         better = (gmax2 < gmax) & ~ok
         if not np.any(better):
             break
@@ -110,8 +167,9 @@ def newton_polish(grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH
         x = np.where(better[..., None], trial, x)
         g = np.where(better[..., None], g2, g)
         h = np.where(better[..., None, None], h2, h)
+        active = np.where(better[..., None], active2, active)
         ok, gmax = np.where(better, ok2, ok), np.where(better, gmax2, gmax)
-    return x, g, h, ok, gmax, steps
+    return Polished(x, g, h, ok, gmax, steps, active)
 
 
 def _mle_program(model: Model, max_steps: int):
@@ -127,17 +185,25 @@ def _mle_program(model: Model, max_steps: int):
     return model_program(mle_fn, model, max_steps=max_steps)
 
 
-def information_cov(h, scale) -> tuple[np.ndarray | None, str]:
-    """``(-H)^-1`` and "positive definite", or None and why not (some parameter unidentified)."""
+def information_cov(h, scale, active=None) -> tuple[np.ndarray | None, str]:
+    """``(-H)^-1`` and "positive definite", or None and why not (some parameter unidentified,
+    or held at its lower bound: ``active``, where the maximum has no curvature)."""
     info = -np.asarray(h)
-    eig = np.linalg.eigvalsh(info * np.outer(scale, scale))
-    if eig[0] > 1e-10 * eig[-1]:
-        cov = np.linalg.inv(info)
-        return 0.5 * (cov + cov.T), "positive definite"
-    return None, (
-        f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
-        "parameters are not identifiable from these data"
-    )
+    free = np.ones(info.shape[0], bool) if active is None else ~np.asarray(active)
+    sub = (info * np.outer(scale, scale))[np.ix_(free, free)]
+    eig = np.linalg.eigvalsh(sub)
+    if eig[0] <= 1e-10 * eig[-1]:
+        return None, (
+            f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
+            "parameters are not identifiable from these data"
+        )
+    if not free.all():
+        return None, (
+            "positive definite in the parameters not at a lower bound (those are at a boundary "
+            "maximum, where the likelihood has no curvature)"
+        )
+    cov = np.linalg.inv(info)
+    return 0.5 * (cov + cov.T), "positive definite"
 
 
 def fit_mle(
@@ -163,7 +229,9 @@ def fit_mle(
     Posterior
         ``engine="mle"``; ``cov`` is the inverse observed information ``(-H)^-1`` when ``-H`` is
         positive definite (every parameter identifiable), else None with the reason in
-        ``diagnostics["information"]``.
+        ``diagnostics["information"]``. A noise level whose likelihood is largest at its lower
+        bound (:attr:`Model.lower_bounds`: at or below its floor) stays there, is named in
+        ``diagnostics["at_lower_bound"]``, and its gradient is not tested.
 
     Raises
     ------
@@ -176,7 +244,9 @@ def fit_mle(
     x0 = model.starting_point(data, init)
     start = time.perf_counter()
     x, ok, steps = _mle_program(model, int(max_steps))(data, jnp.asarray(x0))
-    x, _, h, good, gmax, polish = newton_polish(compiled(model).grad_hessian, x, data, gtol=gtol)
+    x, _, h, good, gmax, polish, active = newton_polish(
+        compiled(model).grad_hessian, x, data, gtol=gtol, lower=model.lower_bounds
+    )
     seconds = time.perf_counter() - start
     # The gradient test decides: near the maximum, float64 rounding can keep the least-squares
     # solver from meeting its own tolerance (it then runs out of steps at the maximum).
@@ -187,7 +257,7 @@ def fit_mle(
             f"{'converged' if ok else 'did not converge'}; scaled gradient {gtext} against a "
             f"tolerance of {gtol:g}; {int(steps)} solver steps, {polish} Newton steps)"
         )
-    cov, information = information_cov(h, curvature_scale(h))
+    cov, information = information_cov(h, curvature_scale(h), active)
     return Posterior(
         names=model.names,
         mean=x,
@@ -201,6 +271,7 @@ def fit_mle(
             "iterations": int(steps),
             "least_squares_converged": bool(ok),
             "newton_polish_steps": int(polish),
+            "at_lower_bound": [n for n, a in zip(model.names, active, strict=True) if a],
             "information": information,
             "seconds": seconds,
         },

@@ -107,6 +107,16 @@ class Model:
     def keys(self) -> tuple[str, ...]:
         return tuple(t.key for t in self.terms)
 
+    @functools.cached_property
+    def lower_bounds(self) -> np.ndarray:
+        """(p,) the value of every parameter below which the likelihood no longer changes with
+        it (a noise level under its floor: :meth:`NoiseModel.lower_bounds`), ``-inf`` for the
+        others: where a fit stops and a boundary maximum is recognised."""
+        bounds = np.full(self.num_params, -np.inf)
+        for term in self.terms:
+            bounds[self.layout.slice(term.noise)] = term.lower_bounds()
+        return bounds
+
     def term(self, key: str) -> Term:
         for t in self.terms:
             if t.key == key:
@@ -251,7 +261,8 @@ class Model:
         norm = normalisation or self.normalisation
         params = self.split(x)
         for t in self.terms:
-            params[t.noise] = t.profile_noise(self.arm, params, data[t.key], norm)
+            level = t.profile_noise(self.arm, params, data[t.key], norm)
+            params[t.noise] = jnp.maximum(level, jnp.asarray(t.lower_bounds()))
         return self.layout.join(params, jnp)
 
     def simulate(self, rng_key, x, data) -> dict:

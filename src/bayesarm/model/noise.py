@@ -68,6 +68,14 @@ class NoiseModel:
         names = self.parameter_names(kind)
         return Block(kind.noise, names, "noise", ("log m",) * len(names))
 
+    def lower_bounds(self, kind: Kind) -> tuple[float, ...]:
+        """Per parameter of the noise block, the value below which it no longer changes the
+        likelihood (a variance component under a floor), or ``-inf``. The likelihood is flat
+        below such a bound, so a maximum there is a boundary maximum: the MLE stops at the bound
+        (:func:`bayesarm.inference.mle.newton_polish`) and FSBM expands that level at its
+        conditional posterior mode instead (:func:`bayesarm.inference.fsbm.fit_fsbm`)."""
+        return (-math.inf,) * len(self.parameter_names(kind))
+
     def prior_defaults(self, kind: Kind) -> Mapping[str, float]:
         """Its prior settings and their defaults (mm), central values before half-ranges."""
         raise NotImplementedError

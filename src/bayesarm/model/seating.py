@@ -204,6 +204,13 @@ class Seating(NoiseModel):
     def parameter_names(self, kind):
         return (kind.noise, f"{kind.noise}_seating")
 
+    def lower_bounds(self, kind):
+        """Both levels are inert 8 below the floor's log (a variance 1e-7 of the floor's, itself
+        a lower bound of every length's variance): good instruments put the per-length noise
+        there (quantised encoders), and an artifact held without play the seating error."""
+        inert = math.log(self.floor_mm * 1e-3) - 8.0
+        return (inert, inert)
+
     def prior_defaults(self, kind):
         return _PRIOR_DEFAULTS
 
@@ -264,7 +271,7 @@ class Seating(NoiseModel):
 
     def profile(self, kind, residuals, data, normalisation):
         """Both noise levels at their joint maximum given the residuals (BFGS on two variables;
-        ``lambda`` stops 8 below the floor's log, where it no longer matters)."""
+        the model then stops each at its :meth:`lower_bounds`, where it no longer matters)."""
         s = _seatings(data)
         residual = residuals[0]
         floor = self.floor_mm * 1e-3
@@ -278,8 +285,7 @@ class Seating(NoiseModel):
         sol = optx.minimise(
             negative, optx.BFGS(rtol=1e-10, atol=1e-10), start, max_steps=200, throw=False
         )
-        lowest = math.log(floor) - 8.0
-        return jnp.stack([jnp.maximum(sol.value[0], lowest), sol.value[1]])
+        return sol.value
 
     def describe_levels(self, values):
         own = math.sqrt(self.floor_mm**2 + math.exp(2.0 * float(values[0])) * 1e6)

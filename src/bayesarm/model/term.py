@@ -76,6 +76,9 @@ class Term:
     def noise_block(self) -> Block:
         return self.noise_model.block(self.kind)
 
+    def lower_bounds(self) -> tuple[float, ...]:
+        return self.noise_model.lower_bounds(self.kind)
+
     def prepare(self, data):
         """``data`` with what the noise model precomputes from the design attached (NumPy)."""
         return self.noise_model.prepare(self.kind, data)

@@ -15,7 +15,13 @@ import numpy as np
 
 from bayesarm.analysis.prediction import k_for_level, predictive_moments
 from bayesarm.compilation import MANY, model_program
-from bayesarm.inference.fsbm import fsbm_moments, kinematic_prior_precision, marginal_grad_hessian
+from bayesarm.inference.fsbm import (
+    boundary_mode,
+    floored_levels,
+    fsbm_moments,
+    kinematic_prior_precision,
+    marginal_grad_hessian,
+)
 from bayesarm.inference.laplace import map_fn
 from bayesarm.inference.mle import mle_fn, newton_polish
 from bayesarm.model.model import Model
@@ -105,10 +111,19 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     def grad_hessian(x, obs):
         return _chunked(stage["grad_hessian"], (design,), np.asarray(x), obs)
 
+    lower = model.lower_bounds
     x, _, _ = _chunked(stage["mle"], (design,), observed, x0)
-    x, g, h, ok_mle, _, _ = newton_polish(grad_hessian, x, observed, gtol=_GTOL)
+    mle, g, h, ok_mle, _, _, active = newton_polish(
+        grad_hessian, x, observed, gtol=_GTOL, lower=lower
+    )
+    x = mle
+    floored = np.broadcast_to(floored_levels(model), x.shape)
+    if floored.any():  # as fit_fsbm: levels with a floor at their conditional mode
+        x, ok_mode = boundary_mode(grad_hessian, mle, observed, floored, problem.prior, lower)
+        g, h = grad_hessian(x, observed)
+        ok_mle = ok_mle & ok_mode
     mean, cov, pd = _chunked(stage["moments"], prior, g, h, x)
-    out = {"fsbm": (mean, cov, ok_mle & pd)}
+    out = {"fsbm": (mean, cov, ok_mle & pd), "at_lower_bound": active}
     if "fsbm-marginal" in engines:
         precision = jnp.asarray(kinematic_prior_precision(model, problem.prior))
 
@@ -117,7 +132,13 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
                 stage["marginal_grad_hessian"], (design, precision), np.asarray(xs), obs
             )
 
-        xm, gm, hm, ok_m, _, _ = newton_polish(marginal, x, observed, gtol=_GTOL, max_steps=20)
+        xm, gm, hm, ok_m, _, _, _ = newton_polish(  # from the MLE, as fit_fsbm
+            marginal, mle, observed, gtol=_GTOL, max_steps=20, lower=lower
+        )
+        if floored.any():
+            xm, ok_mode = boundary_mode(marginal, xm, observed, floored, problem.prior, lower)
+            gm, hm = marginal(xm, observed)
+            ok_m = ok_m & ok_mode
         mean_m, cov_m, pd_m = _chunked(stage["moments"], prior, gm, hm, xm)
         out["fsbm-marginal"] = (mean_m, cov_m, ok_mle & ok_m & pd_m)
     if "laplace-map" in engines:
@@ -279,6 +300,7 @@ def run_gaussian(problem, model, seed, indices, sims, num_rank_draws, khat, engi
             "inside": inside,
             **{f"coverage_{kind}": c for kind, c in covered.items()},
             "khat": khats,
+            "at_lower_bound": fits["at_lower_bound"],
             "seconds": seconds_fit + time.perf_counter() - t0,
             "seconds_shared_fit": seconds_fit,
         }

@@ -111,6 +111,12 @@ def summarise(rec: dict, names, kinds, num_rank_draws: int, reference=None) -> d
         if bad:
             vals = ", ".join(f"{100 * coverage[kind][k]['value']:.1f} % at {k}" for k in bad)
             out["problems"].append(f"{kind}: coverage differs from nominal ({vals})")
+    if "at_lower_bound" in rec and np.any(rec["at_lower_bound"][ok]):
+        # how often the MLE held a noise level at its floor (a boundary maximum)
+        share = rec["at_lower_bound"][ok].mean(axis=0)
+        out["mle_at_lower_bound"] = {
+            name: float(v) for name, v in zip(names, share, strict=True) if v > 0
+        }
     if "khat" in rec and np.any(np.isfinite(rec["khat"][ok])):
         k = rec["khat"][ok]
         k = k[~np.isnan(k)]

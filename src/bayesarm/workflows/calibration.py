@@ -145,6 +145,8 @@ def _far_from_prior(model: Model, prior: Prior, mle: Posterior, fsbm: Posterior)
         )
     for term in model.terms:
         for i in np.arange(model.num_params)[model.layout.slice(term.noise)]:
+            if model.names[i] in mle.diagnostics.get("at_lower_bound", []):
+                continue  # not an estimate but an upper limit: calibrate says so
             zi = (float(mle.mean[i]) - prior.mean[i]) / sd[i]
             if abs(zi) > FAR_NOISE_SD:
                 notes.append(
@@ -211,7 +213,28 @@ def calibrate(
     fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
     notes = dataset.plausibility() + _far_from_prior(model, prior, mle, fsbm)
     notes += _few_residuals(model, data) if expansion == "mle" else []
+    bounded = mle.diagnostics.get("at_lower_bound", [])
+    moved = fsbm.diagnostics.get("expanded_at_conditional_mode", [])
+    if moved:
+        levels = ", ".join(
+            f"{n} = {fsbm.mean[model.names.index(n)]:.3g} "
+            f"({math.exp(fsbm.mean[model.names.index(n)]) * 1e3:.3g} mm)"
+            for n in moved
+        )
+        where = [
+            f"{n} at its lower bound (at or below its floor: the data cannot tell it from zero)"
+            if n in bounded
+            else f"{n} (flat about the MLE)"
+            for n in moved
+        ]
+        notes.append(
+            f"the likelihood is largest, and flat, with {'; '.join(where)}; FSBM expands it at "
+            f"its posterior mode given the other parameters ({levels}), where the likelihood "
+            "starts to fall, not where it is flat (that would return its prior)"
+        )
     for i in model.layout.kind_indices("noise"):
+        if model.names[i] in moved:
+            continue
         if fsbm.sd[i] > 0.95 * prior.sd[i]:
             notes.append(
                 f"the likelihood is flat in {model.names[i]} at FSBM's expansion point (a noise "
@@ -235,7 +258,7 @@ def calibrate(
             "FSBM's mean along the unidentified directions rests on the prior and the expansion "
             "point; `bayesarm identify` shows which parameters to fix"
         )
-    elif regression is None and mle.cov is None:
+    elif regression is None and mle.cov is None and not bounded:
         notes.append(
             f"the information matrix at the MLE is {mle.diagnostics['information']}: FSBM's "
             "mean along the unidentified directions rests on the prior; `bayesarm identify` "
