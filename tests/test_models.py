@@ -282,8 +282,12 @@ def test_laplace_is_the_posterior_mode(case, fitted):
 
 @pytest.fixture(scope="module")
 def nuts_run(case, fitted):
+    # seating-mixed (slow tier): 2 x 150 draws gave R-hat 1.068 in the slow run of 2026-12-17,
+    # once FSBM (which NUTS starts at and whitens by) moved its floored noise levels to their
+    # conditional mode; twice the draws there
+    options = NUTS_SHORT if case.kind != "seating-mixed" else {**NUTS_SHORT, "num_samples": 300}
     return fit_nuts(
-        jax.random.PRNGKey(1), case.model, case.data, case.prior, fsbm=fitted[1], **NUTS_SHORT
+        jax.random.PRNGKey(1), case.model, case.data, case.prior, fsbm=fitted[1], **options
     )
 
 
