@@ -34,7 +34,8 @@ import time
 from pathlib import Path
 
 from bayesarm import PointData
-from bayesarm.datasets.simulate import TRACKER_BASE, TRACKER_TRUE_DEVIATION, simulate_points
+from bayesarm.datasets.recipes import TRACKER_BASE, TRACKER_TRUE_DEVIATION
+from bayesarm.datasets.simulate import simulate_points
 from bayesarm.files import write_results
 from bayesarm.report import format_validation, render_validation
 from bayesarm.validation import Problem, load_problem, validate

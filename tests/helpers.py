@@ -12,7 +12,7 @@ import pytransform3d.transformations as pt
 
 from bayesarm import Arm, Lengths, Model, Points, Term
 from bayesarm.datasets import BUNDLED, PAPER_DATASET
-from bayesarm.datasets.simulate import six_dof_arm
+from bayesarm.datasets.recipes import six_dof_arm
 
 #: The short NUTS run every quick test uses (one compiled sampler per model, shared by the tests,
 #: the notebooks' small runs and the CLI's subprocesses through the compilation cache).

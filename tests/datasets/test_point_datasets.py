@@ -15,14 +15,14 @@ from bayesarm import DataError, PointData, calibrate, fit_fsbm, fit_mle, load_da
 from bayesarm.analysis.identifiability import free_set_advice, identifiability
 from bayesarm.cli import main
 from bayesarm.datasets import BUNDLED
-from bayesarm.datasets.simulate import (
+from bayesarm.datasets.recipes import (
     TRACKER_BASE,
     TRACKER_TRUE_DEVIATION,
-    simulate_points,
     six_dof_arm,
     write_six_dof_mixed,
     write_six_dof_tracker,
 )
+from bayesarm.datasets.simulate import simulate_points
 from bayesarm.model.points import BASE_NAMES, predicted_points
 from bayesarm.validation import load_problem
 from bayesarm.workflows.sensitivity import sensitivity

@@ -19,14 +19,16 @@ from bayesarm.arms.urdf import UrdfArm
 from bayesarm.cli import main
 from bayesarm.cli.parser import BUNDLED_NAMES
 from bayesarm.datasets import BUNDLED
-from bayesarm.datasets.simulate import (
+from bayesarm.datasets.recipes import (
     TRACKER_BASE,
-    simulate_points,
     ur5e_arm,
     ur5e_true_deviation,
+    write_ur5e_tracker,
+)
+from bayesarm.datasets.simulate import (
+    simulate_points,
     write_simulated_dataset,
     write_simulated_points,
-    write_ur5e_tracker,
 )
 from bayesarm.datasets.urdf import read_urdf_arm
 

@@ -414,7 +414,8 @@ def test_a_ur5_like_campaign_with_quantised_encoders(tmp_path):
     noise), simulated by the dataset writer (not by the model). The seating model runs (it
     used to stop at "did not converge"), holds the per-length level at its floor, and its
     parameter intervals are honest where the iid model's are too narrow."""
-    from bayesarm.datasets.simulate import six_dof_arm, write_simulated_dataset
+    from bayesarm.datasets.recipes import six_dof_arm
+    from bayesarm.datasets.simulate import write_simulated_dataset
 
     arm = six_dof_arm()
     iid_model = model_for(bayesarm.load_dataset("six-dof"))

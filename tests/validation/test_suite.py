@@ -16,7 +16,7 @@ import scipy.stats
 import bayesarm
 from bayesarm import DataError
 from bayesarm.datasets import BUNDLED
-from bayesarm.datasets.simulate import write_six_dof_design
+from bayesarm.datasets.recipes import write_six_dof_design
 from bayesarm.inference.laplace import fit_laplace_map
 from bayesarm.model.model import compiled
 from bayesarm.report import render_validation

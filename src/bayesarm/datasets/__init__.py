@@ -1,7 +1,8 @@
 """Datasets on disk: a folder with ``dataset.toml`` (arm, prior, units, split) and CSV files
 (:mod:`~bayesarm.datasets.load`), the bundled ones (:mod:`~bayesarm.datasets.bundled`), templates
 to edit (:mod:`~bayesarm.datasets.template`) and simulated campaigns
-(:mod:`~bayesarm.datasets.simulate`)."""
+(:mod:`~bayesarm.datasets.simulate`; the bundled ones' recipes in
+:mod:`~bayesarm.datasets.recipes`)."""
 
 from bayesarm.datasets.bundled import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.load import load_dataset, paper_dataset

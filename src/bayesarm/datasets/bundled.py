@@ -17,7 +17,7 @@ PAPER_DATASET = _paper_path()
 #: The bundled datasets by name: the paper's, the simulated six-joint design of the validation
 #: suite, the same arm measured by a (simulated) laser tracker, points only, and by both an
 #: artifact and the tracker, and a UR5e described by its URDF, measured by the tracker
-#: (:mod:`bayesarm.datasets.simulate`).
+#: (:mod:`bayesarm.datasets.recipes`).
 BUNDLED = {
     "paper": PAPER_DATASET,
     "six-dof": PAPER_DATASET.parent / "six_dof",

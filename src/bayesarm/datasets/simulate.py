@@ -1,4 +1,4 @@
-"""Simulated artifact campaigns written in the dataset format, and the bundled six-joint design.
+"""Simulated campaigns written in the dataset format: artifact lengths and instrument points.
 
 :func:`write_simulated_dataset` places a plate of holes in random reachable poses of an arm,
 solves the inverse kinematics of the TRUE arm (nominal table plus given deviations) for every
@@ -10,11 +10,8 @@ positions of the true arm at random readings, moved into the instrument's frame 
 transform, plus instrument noise, written as ``[points]`` + ``points.csv`` (alone, or added to a
 length campaign for a mixed dataset).
 
-``python -m bayesarm.datasets.simulate`` regenerates the bundled ``six_dof`` design (a UR5-like
-arm in generalized DH with a 50 mm probe, 30 plate poses x 5 holes), the ``six_dof_tracker``
-dataset (the same arm, 9 deviations, 60 tracker points of which 20 for verification) and the
-``six_dof_mixed`` one (the same arm and truth, 20 plate poses and 30 tracker points); the tests
-check that it reproduces the shipped files.
+The bundled simulated datasets are written by these from the recipes in
+:mod:`bayesarm.datasets.recipes`.
 """
 
 from __future__ import annotations
@@ -31,42 +28,7 @@ from bayesarm.arms.dh import Arm
 from bayesarm.arms.urdf import UrdfArm
 from bayesarm.datasets.template import arm_to_toml
 
-__all__ = [
-    "SIX_DOF_FREE",
-    "simulate_points",
-    "six_dof_arm",
-    "write_simulated_dataset",
-    "write_simulated_points",
-]
-
-#: UR5-like nominal table (alpha, a, d, gamma, beta; rad, m).
-SIX_DOF_NOMINAL = np.array(
-    [
-        [np.pi / 2, 0.0, 0.089, 0.0, 0.0],
-        [0.0, -0.425, 0.0, 0.0, 0.0],
-        [0.0, -0.392, 0.0, 0.0, 0.0],
-        [np.pi / 2, 0.0, 0.109, 0.0, 0.0],
-        [-np.pi / 2, 0.0, 0.095, 0.0, 0.0],
-        [0.0, 0.0, 0.082, 0.0, 0.0],
-    ]
-)
-SIX_DOF_FREE = ("a2", "a3", "d4", "d5", "alpha2", "alpha3", "gamma2", "gamma3", "gamma4")
-SIX_DOF_PRIOR = "sigma_mm = 0.5\nsigma_halfrange_mm = 0.2\n"
-
-
-def six_dof_arm(free=None, convention: str = "generalized-dh") -> Arm:
-    """The UR5-like arm with a probe 50 mm along the last z axis, nine deviations free."""
-    nominal = SIX_DOF_NOMINAL
-    if convention == "modified-dh":
-        # The same kind of arm in Craig's form: row i holds alpha_{i-1}, a_{i-1}.
-        nominal = np.c_[np.r_[0.0, nominal[:-1, 0]], np.r_[0.0, nominal[:-1, 1]], nominal[:, 2:]]
-    return Arm(
-        nominal=nominal,
-        free=tuple(free or SIX_DOF_FREE),
-        tool=np.array([0.0, 0.0, 0.05]),
-        name="six-dof",
-        convention=convention,
-    )
+__all__ = ["simulate_points", "write_simulated_dataset", "write_simulated_points"]
 
 
 def write_simulated_dataset(
@@ -270,135 +232,3 @@ def write_simulated_points(
         )
     )
     return folder
-
-
-#: The bundled tracker dataset's simulated truth (m, rad): deviations of SIX_DOF_FREE and the
-#: instrument placement (rotation vector, translation).
-TRACKER_TRUE_DEVIATION = np.array(
-    [0.8e-3, -0.6e-3, 0.5e-3, -0.4e-3, 1.5e-3, -1.0e-3, 2.0e-3, -1.5e-3, 1.0e-3]
-)
-TRACKER_BASE = np.r_[
-    Rotation.from_euler("xyz", [5.0, -10.0, 120.0], degrees=True).as_rotvec(), 2.1, -0.8, 0.35
-]
-
-
-def write_six_dof_tracker(folder: Path) -> Path:
-    """The bundled points-only dataset: the six-dof arm measured by a laser tracker placed 2.3 m
-    away, turned 120 deg (20 um per coordinate), true deviations ``TRACKER_TRUE_DEVIATION``."""
-    arm = six_dof_arm()
-    truth = ", ".join(
-        f"{n} {v:+.4g}" for n, v in zip(arm.free, TRACKER_TRUE_DEVIATION, strict=True)
-    )
-    return write_simulated_points(
-        folder,
-        arm,
-        TRACKER_TRUE_DEVIATION,
-        TRACKER_BASE,
-        num_points=60,
-        num_verification=20,
-        noise_m=20e-6,
-        seed=1,
-        prior_toml="sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
-        name="six-dof-tracker",
-        description=f"Simulated by bayesarm.datasets.simulate: true deviations (m, rad) {truth}",
-    )
-
-
-def write_six_dof_mixed(folder: Path) -> Path:
-    """The bundled mixed dataset: the tracker dataset's arm and truth, seen both by an artifact
-    (20 plate poses x 5 holes, encoder noise only: lengths to ~2 um) and by the tracker (30
-    points at 20 um, 10 held out): two kinds of measurement, two noise levels."""
-    arm = six_dof_arm()
-    write_simulated_dataset(
-        folder,
-        arm,
-        TRACKER_TRUE_DEVIATION,
-        num_configs=20,
-        num_holes=5,
-        seed=3,
-        prior_toml="sigma_mm = 0.002\nsigma_halfrange_mm = 0.001\n"
-        "sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
-        name="six-dof-mixed",
-    )
-    return write_simulated_points(
-        folder,
-        arm,
-        TRACKER_TRUE_DEVIATION,
-        TRACKER_BASE,
-        num_points=30,
-        num_verification=10,
-        noise_m=20e-6,
-        seed=4,
-        add=True,
-    )
-
-
-def ur5e_arm():
-    """The bundled UR5e URDF (ROS-Industrial's kinematics), world to tool0, a probe 100 mm out
-    of the flange and off the last axis (a tracker target on an arm), every deviation free."""
-    from bayesarm.datasets.bundled import BUNDLED
-    from bayesarm.datasets.urdf import read_urdf_arm
-
-    arm = read_urdf_arm(
-        BUNDLED["ur5e-tracker"] / "ur5e.urdf", "world", "tool0", free=("tool.x",), tool=UR5E_TOOL
-    )
-    return arm.with_free(arm.parameter_names())
-
-
-UR5E_TOOL = np.array([0.04, 0.03, 0.1])
-
-
-def ur5e_true_deviation(arm) -> np.ndarray:
-    """Every deviation of the UR5e drawn once (seed 7): 0.3 mm per translation and tool
-    coordinate, 0.5 mrad per rotation and offset."""
-    scale = np.where(arm.is_length(), 0.3e-3, 0.5e-3)
-    return scale * np.random.default_rng(7).standard_normal(arm.num_free)
-
-
-def write_ur5e_tracker(folder: Path) -> Path:
-    """The bundled URDF dataset: the UR5e measured by a laser tracker (80 points at 20 um per
-    coordinate, 25 held out), its truth every URDF deviation (:func:`ur5e_true_deviation`),
-    readings by joint name, ``free = "auto"``."""
-    arm = ur5e_arm()
-    return write_simulated_points(
-        folder,
-        arm,
-        ur5e_true_deviation(arm),
-        TRACKER_BASE,
-        num_points=80,
-        num_verification=25,
-        noise_m=20e-6,
-        seed=5,
-        prior_toml="xyz_sd_mm = 0.5\nrpy_sd_mrad = 1.0\noffset_sd_mrad = 1.0\ntool_sd_mm = 0.5\n"
-        "sigma_points_mm = 0.02\nsigma_points_halfrange_mm = 0.01\n",
-        name="ur5e-tracker",
-        description="Simulated by bayesarm.datasets.simulate: every URDF deviation of the UR5e "
-        "drawn at 0.3 mm / 0.5 mrad (ur5e_true_deviation)",
-        auto_free=True,
-    )
-
-
-def write_six_dof_design(folder: Path) -> Path:
-    """The bundled six-joint validation design (nominal arm, seed 0)."""
-    arm = six_dof_arm()
-    return write_simulated_dataset(
-        folder,
-        arm,
-        np.zeros(arm.num_free),
-        num_configs=30,
-        num_holes=5,
-        seed=0,
-        prior_toml=SIX_DOF_PRIOR,
-        name="six-dof",
-    )
-
-
-if __name__ == "__main__":
-    here = Path(__file__).parent
-    for out in (
-        write_six_dof_design(here / "six_dof"),
-        write_six_dof_tracker(here / "six_dof_tracker"),
-        write_six_dof_mixed(here / "six_dof_mixed"),
-        write_ur5e_tracker(here / "ur5e_tracker"),
-    ):
-        print(f"wrote {out}")
