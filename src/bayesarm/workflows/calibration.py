@@ -215,22 +215,17 @@ def calibrate(
     notes += _few_residuals(model, data) if expansion == "mle" else []
     bounded = mle.diagnostics.get("at_lower_bound", [])
     moved = fsbm.diagnostics.get("expanded_at_conditional_mode", [])
-    if moved:
+    if bounded:
         levels = ", ".join(
             f"{n} = {fsbm.mean[model.names.index(n)]:.3g} "
             f"({math.exp(fsbm.mean[model.names.index(n)]) * 1e3:.3g} mm)"
-            for n in moved
+            for n in bounded
         )
-        where = [
-            f"{n} at its lower bound (at or below its floor: the data cannot tell it from zero)"
-            if n in bounded
-            else f"{n} (flat about the MLE)"
-            for n in moved
-        ]
         notes.append(
-            f"the likelihood is largest, and flat, with {'; '.join(where)}; FSBM expands it at "
-            f"its posterior mode given the other parameters ({levels}), where the likelihood "
-            "starts to fall, not where it is flat (that would return its prior)"
+            f"the likelihood is largest, and flat, with {', '.join(bounded)} at its lower bound "
+            "(at or below its floor: the data cannot tell it from zero); FSBM expands it at its "
+            f"posterior mode given the other parameters ({levels}), where the likelihood starts "
+            "to fall, not at the bound (that would return its prior)"
         )
     for i in model.layout.kind_indices("noise"):
         if model.names[i] in moved:
