@@ -269,7 +269,7 @@ def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
         assert float(g[i]) == pytest.approx((up - down) / 2e-5, rel=1e-5, abs=1e-4)
 
 
-@pytest.mark.slow_for("mixed")
+@pytest.mark.slow_for("points", "mixed", "seating")
 def test_laplace_is_the_posterior_mode(case, fitted):
     _, fsbm = fitted
     lap = fit_laplace_map(case.model, case.data, case.prior, init=fsbm)
@@ -291,7 +291,7 @@ def nuts_run(case, fitted):
     )
 
 
-@pytest.mark.slow_for("mixed")
+@pytest.mark.slow_for("points", "mixed", "seating")
 def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     _, fsbm = fitted
     run = nuts_run
@@ -309,7 +309,7 @@ def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     assert np.isfinite(khat) and khat < 1.0
 
 
-@pytest.mark.slow_for("mixed")
+@pytest.mark.slow_for("points", "mixed", "seating")
 def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, nuts_run, tmp_path):
     """posterior.nc: an InferenceData file ArviZ reads, read back by load_draws as it was."""
     path = tmp_path / "posterior.nc"

@@ -90,6 +90,7 @@ def test_points_alone_recover_arm_and_base(truth, points_only):
     assert rms == pytest.approx(NOISE_M, rel=0.15)
 
 
+@pytest.mark.slow  # 36 s; mixed models on the paper arm run in tests/test_models.py
 def test_mixed_lengths_and_points_add_information(truth, points_only):
     arm, deviation = truth
     true_lengths = np.r_[deviation, np.log(2e-4)]

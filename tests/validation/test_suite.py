@@ -303,7 +303,10 @@ def test_nuts_on_a_dask_local_cluster_resumes_after_a_kill(paper_problem, tmp_pa
         )
 
 
+@pytest.mark.slow  # a minute on 2 cores (a subprocess compiling the vectorised engines)
 def test_cli_validate_writes_the_report(tmp_path):
+    """The report and figures; validate() itself runs in the default tier
+    (tests/test_models.py::test_validation_runs_on_every_model)."""
     out = tmp_path / "v"
     done = subprocess.run(
         _cli("validate", "--num-simulations", "40", "--engines", "fsbm", "--out", str(out)),
@@ -320,8 +323,11 @@ def test_cli_validate_writes_the_report(tmp_path):
     for name in ("rank_ecdf_fsbm.png", "coverage.png", "khat.png"):
         assert (out / name).stat().st_size > 1000
     assert "fsbm:" in done.stdout
+
+
+def test_cli_validate_refuses_a_missing_arm_in_one_line(tmp_path):
     bad = subprocess.run(
-        _cli("validate", "--arm", str(tmp_path / "none"), "--out", str(out)),
+        _cli("validate", "--arm", str(tmp_path / "none"), "--out", str(tmp_path / "v")),
         capture_output=True,
         text=True,
     )
