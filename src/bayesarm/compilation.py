@@ -85,7 +85,9 @@ def model_form(model, calls: str = FEW):
 def enable_compilation_cache() -> None:
     """Reuse XLA compilations across processes and runs: every CLI command and the validation
     suite's Dask workers call this. The folder is $BAYESARM_CACHE_DIR, else
-    ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off."""
+    ~/.cache/bayesarm/jax; BAYESARM_CACHE_DIR="" switches it off. Every program is kept, however
+    fast it compiled: a command compiles dozens under JAX's default threshold (1 s), and loading
+    them is cheaper than compiling them again (benchmarks/bench_first_run.py)."""
     import os
     from pathlib import Path
 
@@ -95,7 +97,7 @@ def enable_compilation_cache() -> None:
         folder = str(base / "bayesarm" / "jax")
     if folder:
         jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def _memory_maps() -> tuple[int, int] | None:
