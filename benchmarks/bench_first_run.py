@@ -1,5 +1,6 @@
-"""Where the first run of ``bayesarm calibrate`` goes (issue 26, item 1), for every bundled
-dataset, cold (no persistent compilation cache) and cached (a cache filled by one earlier run).
+"""Where the first run of ``bayesarm calibrate`` (or ``compare``) goes (issue 26, item 1), for
+every bundled dataset, cold (no persistent compilation cache) and cached (a cache filled by one
+earlier run).
 
 Each run is a fresh process that times ``import bayesarm``, then runs the command through
 :func:`bayesarm.cli.main` with JAX's monitoring events recorded: tracing (jaxpr), lowering
@@ -12,6 +13,8 @@ process; every total is also given as a ratio to it (the machines are shared and
 Prints a table, and writes benchmarks/results/bench_first_run.json with the date and machine.
 
 Run: python benchmarks/bench_first_run.py [--datasets paper,six-dof-tracker] [--repeats N]
+[--commands calibrate,compare] (``compare``: its default NUTS run, 4 chains x (1000 warmup +
+1000 draws))
 """
 
 from __future__ import annotations
@@ -107,25 +110,31 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--datasets", default=",".join(BUNDLED))
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument(
+        "--commands", default="calibrate", help="comma-separated: calibrate, compare (NUTS)"
+    )
     args = parser.parse_args()
     rows = {}
     baseline = statistics.median(_import_seconds() for _ in range(max(3, args.repeats)))
-    for name in args.datasets.split(","):
-        with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cache:
-            argv = ["calibrate", name, "--out", out]
-            cold = [_breakdown(_run(argv, "")) for _ in range(args.repeats)]
-            _run(argv, cache)  # fills the cache
-            cached = [_breakdown(_run(argv, cache)) for _ in range(args.repeats)]
-        rows[name] = {"cold": _median(cold), "cached": _median(cached)}
-        for state, r in rows[name].items():
-            r["ratio_to_import"] = r["total_s"] / baseline
-            print(
-                f"{name:16s} {state:6s} total {r['total_s']:6.1f} s ({r['ratio_to_import']:4.1f}x "
-                f"import)  import {r['import_s']:4.1f}  trace {r['trace_s']:4.1f}  lower "
-                f"{r['lower_s']:4.1f}  compile {r['compile_s']:5.1f} ({r['num_programs']} "
-                f"programs; cache loads {r['cache_retrieval_s']:4.1f})  rest {r['rest_s']:4.1f}",
-                flush=True,
-            )
+    for command in args.commands.split(","):
+        for name in args.datasets.split(","):
+            with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as cache:
+                argv = [command, name, "--out", out]
+                cold = [_breakdown(_run(argv, "")) for _ in range(args.repeats)]
+                _run(argv, cache)  # fills the cache
+                cached = [_breakdown(_run(argv, cache)) for _ in range(args.repeats)]
+            key = name if command == "calibrate" else f"{command} {name}"
+            rows[key] = {"cold": _median(cold), "cached": _median(cached)}
+            for state, r in rows[key].items():
+                r["ratio_to_import"] = r["total_s"] / baseline
+                print(
+                    f"{key:20s} {state:6s} total {r['total_s']:6.1f} s "
+                    f"({r['ratio_to_import']:4.1f}x import)  import {r['import_s']:4.1f}  trace "
+                    f"{r['trace_s']:4.1f}  lower {r['lower_s']:4.1f}  compile "
+                    f"{r['compile_s']:5.1f} ({r['num_programs']} programs; cache loads "
+                    f"{r['cache_retrieval_s']:4.1f})  rest {r['rest_s']:4.1f}",
+                    flush=True,
+                )
     print(f"baseline: import bayesarm in a fresh process {baseline:.2f} s")
     out = write_result(
         "bench_first_run",
