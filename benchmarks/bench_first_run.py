@@ -10,7 +10,8 @@ keyed by the lowered program), and the rest (NumPy, solvers' host loops, figures
 the report). Beside them, in the same run, the baseline: ``import bayesarm`` alone in a fresh
 process; every total is also given as a ratio to it (the machines are shared and noisy).
 
-Prints a table, and writes benchmarks/results/bench_first_run.json with the date and machine.
+Prints a table, and writes benchmarks/results/bench_first_run.json (bench_first_run_compare.json
+with ``--commands compare``) with the date and machine.
 
 Run: python benchmarks/bench_first_run.py [--datasets paper,six-dof-tracker] [--repeats N]
 [--commands calibrate,compare] (``compare``: its default NUTS run, 4 chains x (1000 warmup +
@@ -76,6 +77,8 @@ def _import_seconds() -> float:
     code = "import time; t = time.perf_counter(); import bayesarm; print(time.perf_counter() - t)"
     env = {**os.environ, "BAYESARM_CACHE_DIR": ""}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        raise SystemExit(f"import bayesarm failed:\n{done.stderr[-2000:]}")
     return float(done.stdout.strip())
 
 
@@ -136,8 +139,10 @@ def main() -> None:
                     flush=True,
                 )
     print(f"baseline: import bayesarm in a fresh process {baseline:.2f} s")
+    commands = args.commands.split(",")
+    name = "bench_first_run" + "".join(f"_{c}" for c in commands if c != "calibrate")
     out = write_result(
-        "bench_first_run",
+        name,
         {"import_bayesarm_s": baseline, "repeats": args.repeats, "datasets": rows},
     )
     print(f"wrote {out}")

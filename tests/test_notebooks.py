@@ -1,6 +1,6 @@
 """Every notebook in notebooks/ runs top to bottom (they call the library; outputs not kept),
 as committed, in the slow tier. The default tier checks that each is committed clean and
-declares the ``parameters`` a user's quick run overrides (:data:`SMALL`), and runs none: 01
+declares the ``parameters`` a user's quick run overrides (:data:`PARAMETERS`), and runs none: 01
 and 04 have no parameters, so their small run was the slow tier's run again (105 s of the
 default tier on the 2-core machine, 2026-12-17), and 06 small (57 s) checked nothing its full
 run does not."""
@@ -12,18 +12,18 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
-#: The parameters each notebook declares in its ``parameters`` cell, with a small run's values
-#: (papermill-style: a user shrinks a run by overriding them).
-SMALL = {
-    "02_fsbm_vs_nuts": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
-    "05_error_models": {"NUM_CHAINS": 2, "NUM_WARMUP": 150, "NUM_SAMPLES": 150},
-    "06_design": {"NUM_RANDOM": 50, "CHECK_SIMULATIONS": 4, "CHECK_DESIGNS": 2},
-    "03_posterior_validation": {
-        "NUM_SIMULATIONS": 24,
-        "NUM_NUTS_SIMULATIONS": 2,
-        "NUTS_WARMUP": 150,
-        "NUTS_DRAWS": 150,
-    },
+#: The parameters each notebook declares in its ``parameters`` cell (a user shrinks a run by
+#: overriding them, papermill-style).
+PARAMETERS = {
+    "02_fsbm_vs_nuts": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES"),
+    "05_error_models": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES"),
+    "06_design": ("NUM_RANDOM", "CHECK_SIMULATIONS", "CHECK_DESIGNS"),
+    "03_posterior_validation": (
+        "NUM_SIMULATIONS",
+        "NUM_NUTS_SIMULATIONS",
+        "NUTS_WARMUP",
+        "NUTS_DRAWS",
+    ),
 }
 
 
@@ -38,7 +38,7 @@ def test_notebooks_exist_and_declare_their_parameters():
             f"{path.name} is committed with outputs; clear them"
         )
         tagged = [c for c in book.cells if "parameters" in c.metadata.get("tags", [])]
-        names = set(SMALL.get(path.stem, {}))
+        names = set(PARAMETERS.get(path.stem, ()))
         assert len(tagged) == (1 if names else 0), path.name
         for name in names:
             assert f"{name} = " in tagged[0].source or f"{name}," in tagged[0].source, name
