@@ -12,7 +12,7 @@ import bayesarm
 from bayesarm import DataError, Lengths, Model, Seating, Term, fit_mle, make_prior
 from bayesarm.cli import main
 from bayesarm.inference.diagnostics import mcmc_diagnostics
-from bayesarm.model.model import compiled
+from bayesarm.model.model import chain_rule_grad_hessian, compiled
 from bayesarm.model.registry import model_for
 from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report
@@ -253,6 +253,47 @@ def test_seating_mle_recovers_simulated_noise_levels(paper):
     own, seat = np.exp(mle.mean[-2:])
     assert seat == pytest.approx(1e-3, rel=0.1)
     assert 20e-6 < own < 60e-6
+
+
+def test_closed_form_derivatives_of_the_noise_levels(paper):
+    """The seating profile's closed-form gradient and Hessian in the two levels equal automatic
+    differentiation through the Cholesky factors, about the MLE and far from it (a level in
+    the flat tail under the floor)."""
+    model = model_for(paper.with_error_model("seating"))
+    data = model.check_data(paper.measurements())["lengths"]
+    noise_model = model.terms[0].noise_model
+    residual = model.terms[0].residuals(model.arm, model.split(jnp.zeros(model.num_params)), data)
+    seatings = data.seatings
+
+    def f(v):
+        return jnp.sum(
+            noise_model._group_log_likelihood(residual[0], seatings, *noise_model._variances(v))
+        )
+
+    closed = jax.jit(lambda v: noise_model._level_derivatives(residual[0], seatings, v))
+    autodiff = jax.jit(lambda v: (f(v), jax.grad(f)(v), jax.hessian(f)(v)))
+    for v in ([-8.0, -6.5], [-20.0, -6.0], [-6.0, -9.0]):
+        (value, g, h), (value2, g2, h2) = closed(jnp.asarray(v)), autodiff(jnp.asarray(v))
+        assert float(value) == pytest.approx(float(value2), rel=1e-13)
+        np.testing.assert_allclose(g, g2, rtol=1e-9, atol=1e-9 * np.abs(g).max())
+        np.testing.assert_allclose(h, h2, rtol=1e-9, atol=1e-9 * np.abs(h).max())
+
+
+@pytest.mark.parametrize("error_model", ["seating", "iid"])
+def test_model_hessian_is_the_exact_hessian(paper, error_model):
+    """The chain rule through the residuals (what Model.grad_hessian takes where errors are
+    correlated; any model) equals jax.hessian of the log-likelihood."""
+    model = model_for(paper.with_error_model(error_model)).rolled()
+    data = model.check_data(paper.measurements())
+    x = jnp.asarray(np.random.default_rng(3).normal(scale=1e-4, size=model.num_params))
+    x = x.at[model.layout.kind_indices("noise")].set(
+        np.log([30e-6, 1e-3][: 2 - (error_model == "iid")])
+    )
+    g, h = jax.jit(lambda x, d: chain_rule_grad_hessian(model, x, d))(x, data)
+    f = model.log_likelihood
+    g2, h2 = jax.jit(lambda x, d: (jax.grad(f)(x, d), jax.hessian(f)(x, d)))(x, data)
+    np.testing.assert_allclose(g, g2, rtol=1e-9, atol=1e-9 * np.abs(g).max())
+    np.testing.assert_allclose(h, h2, rtol=1e-9, atol=1e-9 * np.abs(h).max())
 
 
 #: A campaign with quantised encoders: seatings off by 20 um per coordinate, no per-length

@@ -269,7 +269,7 @@ def kinematic_prior_precision(model: Model, prior: Prior) -> np.ndarray:
 def marginal_grad_hessian(model: Model, x, data, theta_precision):
     """Gradient and Hessian of :func:`marginal_log_likelihood` in JAX (traceable, vmappable):
     the log-likelihood's plus the correction's in the noise block."""
-    g, h = jax.grad(model.log_likelihood)(x, data), jax.hessian(model.log_likelihood)(x, data)
+    g, h = model.grad_hessian(x, data)
     _, gc, hc = _correction_fn(model)(x, data, theta_precision)
     noise = jnp.asarray(model.layout.kind_indices("noise"))
     return g.at[noise].add(gc), h.at[noise[:, None], noise[None, :]].add(hc)
@@ -298,7 +298,8 @@ def floored_levels(model: Model) -> np.ndarray:
 
 def _expansion_point(model: Model, grad_hessian, x, data, prior: Prior):
     """``x`` with the floored noise levels (:func:`floored_levels`) at their conditional
-    posterior mode (:func:`boundary_mode`), and the diagnostics that say so."""
+    posterior mode (:func:`boundary_mode`), and the diagnostics that say so. ``grad_hessian``
+    need be right in the noise block only (:meth:`Model.noise_grad_hessian`)."""
     active = floored_levels(model)
     if not active.any():
         return np.asarray(x, dtype=np.float64), {}
@@ -356,6 +357,11 @@ def fit_fsbm(
         def grad_hessian(x, d=data):
             return compiled_gh(jnp.asarray(x), d)
 
+        noise_gh = compiled(model).noise_grad_hessian
+
+        def mode_grad_hessian(x, d=data):  # the boundary mode moves noise levels only
+            return noise_gh(jnp.asarray(x), d)
+
         x, steps = mle.mean, None
     else:
         fn = marginal_grad_hessian_fn(model)
@@ -364,6 +370,7 @@ def fit_fsbm(
         def grad_hessian(x, d=data):
             return fn(jnp.asarray(x), d, p)
 
+        mode_grad_hessian = grad_hessian
         x, _, _, ok, gmax, steps, _ = newton_polish(
             grad_hessian, mle.mean, data, gtol=gtol, max_steps=20, lower=model.lower_bounds
         )
@@ -373,7 +380,7 @@ def fit_fsbm(
                 f"found (scaled gradient {float(gmax):.2e} after {steps} Newton steps from the "
                 "MLE)"
             )
-    x, note = _expansion_point(model, grad_hessian, x, data, prior)
+    x, note = _expansion_point(model, mode_grad_hessian, x, data, prior)
     post = fsbm_update(
         grad_hessian,
         prior,

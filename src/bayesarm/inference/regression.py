@@ -53,12 +53,14 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
     solver = optx.LevenbergMarquardt(rtol=1e-11, atol=1e-11)
 
     def residuals(u, args):
-        data, x0, scale = args
-        return model.whitened_residuals(x0.at[idx].add(scale * u), data)
+        data, x0, scale, whitening = args
+        return model.whitened_residuals(x0.at[idx].add(scale * u), data, whitening)
 
     def fit(data, x0, mask=None):
         zeros = jnp.zeros(idx.shape[0])
-        jac = jax.jacfwd(residuals)(zeros, (data, x0, jnp.ones_like(zeros)))
+        # the noise is held: its factors once, not at every step (Model.whitening)
+        whitening = model.whitening(x0, data)
+        jac = jax.jacfwd(residuals)(zeros, (data, x0, jnp.ones_like(zeros), whitening))
         norms = _column_norms(jac, idx.shape[0])
         scale = jnp.where(norms > 0, 1.0 / jnp.where(norms > 0, norms, 1.0), 1.0)
         if mask is not None:
@@ -67,7 +69,7 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
             residuals,
             solver,
             zeros,
-            args=(data, x0, scale),
+            args=(data, x0, scale, whitening),
             max_steps=max_steps,
             throw=False,
         )

@@ -37,8 +37,9 @@ from bayesarm.model.likelihood import (
     profile_lambda,
     split_key,
 )
+from bayesarm.model.linalg import solve_pd
 
-__all__ = ["Iid", "NoiseModel"]
+__all__ = ["Iid", "NoiseModel", "maximise_levels"]
 
 
 class NoiseModel:
@@ -109,6 +110,26 @@ class NoiseModel:
         """The residuals (or any vector of their shape, the mean not taken off) mapped linearly
         so that, at ``noise``, residuals less :meth:`mean` are independent standard normal."""
         raise NotImplementedError
+
+    def level_derivatives(self, kind: Kind, residuals: tuple, noise, data, normalisation: str):
+        """The log-likelihood of ``residuals`` and its gradient and Hessian in the noise block
+        (the other parameters held): by automatic differentiation unless a model has them in
+        closed form (what its profile and the boundary modes iterate on)."""
+
+        def f(v):
+            return self.log_likelihood(kind, residuals, v, data, normalisation)
+
+        return f(noise), jax.grad(f)(noise), jax.hessian(f)(noise)
+
+    def whitener(self, kind: Kind, noise, data):
+        """What :meth:`whiten` needs at ``noise``, computed once (a pytree) for many
+        whitenings at fixed noise levels (a least-squares solve): by default the noise block
+        itself; a model with correlated errors returns its factors."""
+        return noise
+
+    def whiten_with(self, kind: Kind, whitener, residuals: tuple, data) -> tuple:
+        """:meth:`whiten` by a :meth:`whitener` computed before."""
+        return self.whiten(kind, residuals, whitener, data)
 
     def profile(self, kind: Kind, residuals: tuple, data, normalisation: str):
         """The noise block maximising the likelihood of ``residuals``, (k,)."""
@@ -192,3 +213,88 @@ class Iid(NoiseModel):
 
     def describe_levels(self, values):
         return {"sigma_mm": math.exp(float(values[0])) * 1e3}
+
+
+#: The fractions of a Newton step :func:`maximise_levels` tries: 1 ... 1/32.
+_FRACTIONS = 0.5 ** np.arange(6.0)
+
+
+def maximise_levels(f, start, lower, *, derivatives=None, max_steps: int = 50, gtol: float = 1e-7):
+    """The maximum of ``f`` over a noise block (a few log sds ``v``, each above its lower
+    bound): the profile of noise models without a closed form. Traceable and vmappable.
+
+    Damped Newton steps (Levenberg-Marquardt; a gradient step scaled by the curvature where the
+    damped system is not positive definite) in two coordinates at once, from one gradient and
+    Hessian: the log sds ``v`` and the variances above their bounds ``u = exp(2 v) -
+    exp(2 lower) >= 0``. Near an interior maximum the likelihood is close to quadratic in
+    ``v``; on a level's flat tail under a floor it changes as ``exp(2 v)``, where a Newton step
+    in ``v`` has a constant length (half a unit) but ``u`` has a finite slope and reaches its
+    bound ``u = 0`` at once. The best of both steps' fractions 1, 1/2, ... 1/32 (projected onto
+    the bounds) is kept if ``f`` does not fall (to rounding); the damping shrinks after a kept
+    step and grows after a refused one. It stops when every free level's gradient times its
+    curvature sd is below ``gtol`` (the MLE's Newton polish finishes the whole vector). A
+    level at its bound whose gradient points down is held there (the Karush-Kuhn-Tucker
+    condition, as :func:`bayesarm.inference.mle.newton_polish`): an unconstrained quasi-Newton
+    method (BFGS) walks on down the flat tail to its step limit. optimistix has no bounded
+    minimiser. Measured on 3 x 64 simulations of the paper's and the six-dof designs under the
+    seating model: 6-16 steps, BFGS up to its 200.
+
+    ``derivatives``: ``v -> (f, gradient, Hessian)`` where the noise model has them in closed
+    form (by default automatic differentiation of ``f``).
+    """
+    lower = jnp.asarray(lower, dtype=jnp.float64)
+    base = jnp.exp(2.0 * lower)  # 0 for an unbounded level
+    eye = jnp.eye(start.shape[0])
+
+    def grad_hessian(v):
+        if derivatives is None:
+            return jax.grad(f)(v), jax.hessian(f)(v)
+        return derivatives(v)[1:]
+
+    def measure(v, g, h):
+        active = (v <= lower) & (g <= 0.0)
+        curv = -jnp.diagonal(h)
+        scale = jnp.where(curv > 0, 1.0 / jnp.sqrt(jnp.where(curv > 0, curv, 1.0)), 1.0)
+        gmax = jnp.max(jnp.where(active, 0.0, jnp.abs(g) * scale))
+        return active, jnp.where(jnp.isfinite(gmax), gmax, jnp.inf)
+
+    def newton_step(g, h, active, damping):
+        held = active[:, None] | active[None, :]
+        size = jnp.abs(jnp.diagonal(h)) + 1e-300
+        system = jnp.where(held, 0.0, -h) + eye * active * size + damping * jnp.diag(size)
+        free_g = jnp.where(active, 0.0, g)
+        step = solve_pd(system, free_g)
+        step = jnp.where(jnp.all(jnp.isfinite(step)), step, free_g / ((1.0 + damping) * size))
+        return jnp.where(jnp.isfinite(step), step, 0.0)
+
+    def cond(state):
+        _, _, _, _, damping, steps, gmax = state
+        return (gmax > gtol) & (steps < max_steps) & (damping < 1e12)
+
+    def body(state):
+        v, fv, g, h, damping, steps, _ = state
+        active, _ = measure(v, g, h)
+        # the same derivatives in u (chain rule): dv/du = 1 / 2(u + base) = exp(-2 v) / 2
+        u = jnp.maximum(jnp.exp(2.0 * v) - base, 0.0)
+        dv = 0.5 * jnp.exp(-2.0 * v)
+        g_u = g * dv
+        h_u = h * jnp.outer(dv, dv) - jnp.diag(g * 2.0 * dv**2)
+        step_v = newton_step(g, h, active, damping)
+        step_u = newton_step(g_u, h_u, active, damping)
+        u_trials = jnp.maximum(u + _FRACTIONS[:, None] * step_u, 0.0)
+        trials = jnp.concatenate([v + _FRACTIONS[:, None] * step_v, 0.5 * jnp.log(u_trials + base)])
+        trials = jnp.maximum(trials, lower)
+        values = jax.vmap(f)(trials)
+        values = jnp.where(jnp.isfinite(values), values, -jnp.inf)
+        best = jnp.argmax(values)
+        better = values[best] >= fv - 1e-12 * jnp.abs(fv)
+        v = jnp.where(better, trials[best], v)
+        fv = jnp.where(better, values[best], fv)
+        g, h = grad_hessian(v)
+        damping = jnp.where(better, jnp.maximum(damping * 0.25, 1e-8), damping * 10.0)
+        return v, fv, g, h, damping, steps + 1, measure(v, g, h)[1]
+
+    v = jnp.maximum(start, lower)
+    g, h = grad_hessian(v)
+    state = (v, f(v), g, h, jnp.asarray(1e-3), jnp.asarray(0), measure(v, g, h)[1])
+    return jax.lax.while_loop(cond, body, state)[0]

@@ -22,7 +22,10 @@ combinations of in-plane seating errors), so the per-length noise ``sigma_l`` an
 second-order part carry the rest: ``sigma_l = sqrt(floor^2 + exp(2 lambda))`` with a floor the
 user states (the artifact certificate, the encoder resolution), and the likelihood stays
 defined as ``lambda`` falls. Every configuration's covariance is factored (Cholesky) at every
-evaluation: ``K^3 / 3`` flops for ``K`` lengths in a configuration.
+evaluation of the noise levels: ``K^3 / 3`` flops for ``K`` lengths in a configuration; where
+the levels are held (a least-squares solve) the factors are computed once
+(:meth:`Seating.whitener`), and the profile's derivatives in the levels are in closed form
+(:meth:`Seating.level_derivatives`), not differentiated through the factorisation.
 
 Parameters: ``lambda`` (log of the per-length part of ``sigma_l`` above the floor) and
 ``lambda_seating`` (log ``sigma_p``, per coordinate); both with lognormal priors from a central
@@ -40,12 +43,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from bayesarm.errors import positive
 from bayesarm.measurements.data import LengthData
 from bayesarm.model.likelihood import lambda_prior
-from bayesarm.model.noise import NoiseModel
+from bayesarm.model.linalg import cholesky, forward_solve, lower_inverse
+from bayesarm.model.noise import NoiseModel, maximise_levels
 
 __all__ = ["DEFAULT_FLOOR_MM", "Seating", "Seatings", "seatings_of"]
 
@@ -144,34 +147,6 @@ def seatings_of(data: LengthData) -> Seatings:
     )
 
 
-def _cholesky(a):
-    """Lower Cholesky factors of (..., K, K) symmetric positive definite matrices, in plain JAX
-    ops, column by column. Not ``jnp.linalg.cholesky``: jaxlib's batched LAPACK kernels can
-    deadlock XLA's CPU thread pool inside a vmapped while loop (the validation suite's MLE,
-    jaxlib 0.10); differentiable to any order. The columns are a ``lax.scan``: smaller programs
-    than an unrolled loop, which on CPU compiles slower and runs no faster."""
-    k = a.shape[-1]
-    rows = jnp.arange(k)
-
-    def column(low, j):
-        v = a[..., :, j] - jnp.einsum("...ik,...k->...i", low, low[..., j, :])
-        pivot = jnp.sqrt(jnp.take(v, j, axis=-1))
-        return low.at[..., :, j].set(jnp.where(rows >= j, v / pivot[..., None], 0.0)), None
-
-    return jax.lax.scan(column, jnp.zeros_like(a), rows)[0]
-
-
-def _forward_solve(low, y):
-    """``low^-1 y`` for lower-triangular (..., K, K) and (..., K), by forward substitution in
-    plain JAX ops (see :func:`_cholesky`)."""
-
-    def row(z, i):
-        dot = jnp.einsum("...k,...k->...", low[..., i, :], z)
-        return z.at[..., i].set((jnp.take(y, i, axis=-1) - dot) / low[..., i, i]), None
-
-    return jax.lax.scan(row, jnp.zeros_like(y), jnp.arange(y.shape[-1]))[0]
-
-
 def _grouped(residual, s: Seatings):
     """The residuals of every group, (g, K), zero over the padding."""
     return jnp.where(s.mask, residual[s.index], 0.0)
@@ -244,14 +219,72 @@ class Seating(NoiseModel):
         eye = jnp.eye(s.mask.shape[1])
         cov = seat * s.gram + seat**2 * s.quad + own * eye
         cov = jnp.where(s.mask[:, :, None] & s.mask[:, None, :], cov, eye)
-        return -2.0 * seat * s.inv_length, _cholesky(cov)
+        return -2.0 * seat * s.inv_length, cholesky(cov)
 
     @staticmethod
     def _group_log_likelihood(residual, s: Seatings, own, seat):
         mean, chol = Seating._moments(s, own, seat)
-        z = _forward_solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
+        z = forward_solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
         logdet = 2.0 * jnp.sum(jnp.where(s.mask, jnp.log(jnp.diagonal(chol, 0, 1, 2)), 0.0), 1)
         return -0.5 * (jnp.sum(z * z, axis=1) + logdet + jnp.sum(s.mask, axis=1) * _LOG_2PI)
+
+    def _level_derivatives(self, residual, s: Seatings, v):
+        """The log-likelihood of ``residual`` and its exact gradient and Hessian in the two
+        levels ``v`` (log m), in closed form from each configuration's inverse covariance
+        ``P`` (one Cholesky factor, no derivative through it): with ``theta = (sigma_l^2,
+        sigma_p^2)``, ``e = Y - E Y`` and ``alpha = P e``,
+
+            dl/dtheta_k = -e_k . alpha + alpha^T S_k alpha / 2 - tr(P S_k) / 2
+            d2l/dtheta_k dtheta_j = -e_k . alpha_j + alpha_j^T S_k alpha
+                + alpha^T S_kj alpha / 2 + tr(P S_j P S_k) / 2 - tr(P S_kj) / 2,
+
+        ``alpha_j = P (e_j - S_j alpha)``, ``S_k = dCov/dtheta_k`` (``I``, ``G + 2 sigma_p^2
+        H``), ``S_ss = 2 H``, ``e_s = 2 / L``; then the chain rule to the log sds. Automatic
+        differentiation through the Cholesky factorisation costs ~25x the log-likelihood;
+        this costs a few times it."""
+        own, seat = self._variances(v)
+        mask = s.mask.astype(residual.dtype)
+        mean, chol = self._moments(s, own, seat)
+        inv = lower_inverse(chol)
+        prec = jnp.einsum("gki,gkj->gij", inv, inv)
+        e = jnp.where(s.mask, _grouped(residual, s) - mean, 0.0)
+        alpha = jnp.einsum("gij,gj->gi", prec, e)
+        k = s.mask.shape[1]
+        s_own = mask[:, :, None] * jnp.eye(k)
+        s_seat = s.gram + 2.0 * seat * s.quad
+        cov_d = (s_own, s_seat)
+        e_d = (jnp.zeros_like(e), 2.0 * s.inv_length)  # d e / d theta (e = Y + 2 s / L)
+        alpha_d = tuple(
+            jnp.einsum("gij,gj->gi", prec, ed - jnp.einsum("gij,gj->gi", sd, alpha))
+            for sd, ed in zip(cov_d, e_d, strict=True)
+        )
+        ps = tuple(jnp.einsum("gij,gjk->gik", prec, sd) for sd in cov_d)
+        quad = tuple(jnp.einsum("gi,gij,gj->", alpha, sd, alpha) for sd in cov_d)
+        grad = jnp.stack(
+            [
+                -jnp.vdot(e_d[i], alpha) + 0.5 * quad[i] - 0.5 * jnp.trace(ps[i], 0, 1, 2).sum()
+                for i in range(2)
+            ]
+        )
+
+        def second(i, j):
+            out = -jnp.vdot(e_d[i], alpha_d[j])
+            out += jnp.einsum("gi,gij,gj->", alpha_d[j], cov_d[i], alpha)
+            out += 0.5 * jnp.einsum("gij,gji->", ps[j], ps[i])
+            if i == 1 and j == 1:  # S_ss = 2 H
+                out += jnp.einsum("gi,gij,gj->", alpha, s.quad, alpha)
+                out -= jnp.einsum("gij,gji->", prec, s.quad)
+            return out
+
+        hess = jnp.array([[second(0, 0), second(0, 1)], [second(1, 0), second(1, 1)]])
+        hess = 0.5 * (hess + hess.T)
+        # to the log sds: sigma_l^2 = floor^2 + exp(2 v0), sigma_p^2 = exp(2 v1)
+        d1 = 2.0 * jnp.exp(2.0 * v)
+        value = jnp.sum(self._group_log_likelihood(residual, s, own, seat))
+        return value, grad * d1, hess * jnp.outer(d1, d1) + jnp.diag(grad * 2.0 * d1)
+
+    def level_derivatives(self, kind, residuals, noise, data, normalisation):
+        return self._level_derivatives(residuals[0], _seatings(data), noise)
 
     def pointwise_log_likelihood(self, kind, residuals, noise, data, normalisation):
         """The log-likelihood of every configuration (its lengths are not independent)."""
@@ -267,25 +300,34 @@ class Seating(NoiseModel):
         """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
         s = _seatings(data)
         _, chol = self._moments(s, *self._variances(noise))
-        return (_forward_solve(chol, _grouped(residuals[0], s)).reshape(-1),)
+        return (forward_solve(chol, _grouped(residuals[0], s)).reshape(-1),)
+
+    def whitener(self, kind, noise, data):
+        """``L_c^-1`` of every configuration (g, K, K), the identity over the padding."""
+        _, chol = self._moments(_seatings(data), *self._variances(noise))
+        return lower_inverse(chol)
+
+    def whiten_with(self, kind, whitener, residuals, data):
+        grouped = _grouped(residuals[0], _seatings(data))
+        return (jnp.einsum("gij,gj->gi", whitener, grouped).reshape(-1),)
 
     def profile(self, kind, residuals, data, normalisation):
-        """Both noise levels at their joint maximum given the residuals (BFGS on two variables;
-        the model then stops each at its :meth:`lower_bounds`, where it no longer matters)."""
+        """Both noise levels at their joint maximum given the residuals, each stopped at its
+        :meth:`lower_bounds` (:func:`~bayesarm.model.noise.maximise_levels`: in good
+        instruments' data one or both likelihoods are flat below them)."""
         s = _seatings(data)
         residual = residuals[0]
-        floor = self.floor_mm * 1e-3
-        n = jnp.sum(s.mask)
 
-        def negative(v, _):
-            own, seat = floor**2 + jnp.exp(2.0 * v[0]), jnp.exp(2.0 * v[1])
-            return -jnp.sum(self._group_log_likelihood(residual, s, own, seat)) / n
+        def log_likelihood(v):
+            return jnp.sum(self._group_log_likelihood(residual, s, *self._variances(v)))
+
+        def derivatives(v):
+            return self._level_derivatives(residual, s, v)
 
         start = 0.5 * jnp.log(jnp.mean(residual**2)) + jnp.array([-1.0, -0.5])
-        sol = optx.minimise(
-            negative, optx.BFGS(rtol=1e-10, atol=1e-10), start, max_steps=200, throw=False
+        return maximise_levels(
+            log_likelihood, start, self.lower_bounds(kind), derivatives=derivatives
         )
-        return sol.value
 
     def describe_levels(self, values):
         own = math.sqrt(self.floor_mm**2 + math.exp(2.0 * float(values[0])) * 1e6)

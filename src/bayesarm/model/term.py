@@ -118,15 +118,25 @@ class Term:
         residuals less the errors' mean are independent standard normal."""
         return self.noise_model.whiten(self.kind, residuals, params[self.noise], data)
 
-    def whitened_residuals(self, arm: SerialArm, params: dict, data) -> tuple:
+    def whitening(self, params: dict, data):
+        """``(mean, whitener)`` of the errors at ``params``' noise levels: what
+        :meth:`whitened_residuals` needs, computed once for many evaluations at fixed noise."""
+        noise = params[self.noise]
+        return (
+            self.noise_model.mean(self.kind, noise, data),
+            self.noise_model.whitener(self.kind, noise, data),
+        )
+
+    def whitened_residuals(self, arm: SerialArm, params: dict, data, whitening=None) -> tuple:
         """Residuals less the errors' mean, whitened: their sum of squares is ``-2 x`` the
         log-likelihood's data part with the noise levels held, so least squares on them is
-        the MLE given the noise."""
+        the MLE given the noise. ``whitening``: a :meth:`whitening` computed before (its noise
+        levels then replace ``params``')."""
+        mean, whitener = self.whitening(params, data) if whitening is None else whitening
         residuals = self.residuals(arm, params, data)
-        mean = self.noise_model.mean(self.kind, params[self.noise], data)
         if mean is not None:
             residuals = tuple(r - m for r, m in zip(residuals, mean, strict=True))
-        return self.whiten(residuals, params, data)
+        return self.noise_model.whiten_with(self.kind, whitener, residuals, data)
 
     def profile_noise(self, arm: SerialArm, params: dict, data, normalisation: str):
         """The noise block maximising the likelihood given the other parameters, (k,)."""

@@ -52,11 +52,15 @@ def _batched_least_squares(model: Model):
 
 
 def _batched_grad_hessian(model: Model):
-    loglik = model.log_likelihood
-
     def grad_hessian(design, x, observed):
-        d = model.with_observed(design, observed)
-        return jax.grad(loglik)(x, d), jax.hessian(loglik)(x, d)
+        return model.grad_hessian(x, model.with_observed(design, observed))
+
+    return jax.vmap(grad_hessian, in_axes=(None, 0, 0))
+
+
+def _batched_noise_grad_hessian(model: Model):
+    def grad_hessian(design, x, observed):
+        return model.noise_grad_hessian(x, model.with_observed(design, observed))
 
     return jax.vmap(grad_hessian, in_axes=(None, 0, 0))
 
@@ -92,6 +96,7 @@ def _stages(model: Model) -> dict:
     builds = {
         "mle": _batched_least_squares,
         "grad_hessian": _batched_grad_hessian,
+        "noise_grad_hessian": _batched_noise_grad_hessian,
         "marginal_grad_hessian": _batched_marginal,
         "moments": _batched_moments,
         "mode": _batched_mode,
@@ -111,6 +116,9 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     def grad_hessian(x, obs):
         return _chunked(stage["grad_hessian"], (design,), np.asarray(x), obs)
 
+    def noise_grad_hessian(x, obs):  # what the boundary mode needs: noise levels only
+        return _chunked(stage["noise_grad_hessian"], (design,), np.asarray(x), obs)
+
     lower = model.lower_bounds
     x, _, _ = _chunked(stage["mle"], (design,), observed, x0)
     mle, g, h, ok_mle, _, _, active = newton_polish(
@@ -119,7 +127,7 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     x = mle
     floored = np.broadcast_to(floored_levels(model), x.shape)
     if floored.any():  # as fit_fsbm: levels with a floor at their conditional mode
-        x, ok_mode = boundary_mode(grad_hessian, mle, observed, floored, problem.prior, lower)
+        x, ok_mode = boundary_mode(noise_grad_hessian, mle, observed, floored, problem.prior, lower)
         g, h = grad_hessian(x, observed)
         ok_mle = ok_mle & ok_mode
     mean, cov, pd = _chunked(stage["moments"], prior, g, h, x)
