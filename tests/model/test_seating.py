@@ -12,7 +12,8 @@ import bayesarm
 from bayesarm import DataError, Lengths, Model, Seating, Term, fit_mle, make_prior
 from bayesarm.cli import main
 from bayesarm.inference.diagnostics import mcmc_diagnostics
-from bayesarm.model.model import chain_rule_grad_hessian, compiled
+from bayesarm.model.derivatives import chain_rule_grad_hessian
+from bayesarm.model.model import compiled
 from bayesarm.model.registry import model_for
 from bayesarm.model.seating import seatings_of
 from bayesarm.report import calibration_report

@@ -22,13 +22,13 @@ import functools
 from collections.abc import Mapping
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.arms.serial import SerialArm
 from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, expect, require_x64
+from bayesarm.model import derivatives
 from bayesarm.model.layout import Block, Layout
 from bayesarm.model.likelihood import NORMALISATIONS, split_key
 from bayesarm.model.term import Term
@@ -210,10 +210,7 @@ class Model:
     def log_likelihood(self, x, data):
         """The log-likelihood of every kind's data at ``x``: the sum of the kinds' terms."""
         assert x.shape == (self.num_params,), (x.shape, self.num_params)
-        params = self.split(x)
-        return sum(
-            t.log_likelihood(self.arm, params, data[t.key], self.normalisation) for t in self.terms
-        )
+        return self.noise_log_likelihood(self.residuals(x, data), x, data)
 
     def noise_log_likelihood(self, residuals: Mapping, x, data):
         """The log-likelihood as a function of every kind's ``residuals`` (per component) at
@@ -228,39 +225,14 @@ class Model:
 
     def noise_grad_hessian(self, x, data):
         """The gradient and Hessian of :meth:`log_likelihood` in the noise levels only, the
-        other parameters held at ``x`` (zero elsewhere; (p,), (p, p)): each kind's
-        :meth:`NoiseModel.level_derivatives`, a few noise-level tangents or a closed form, no
-        derivative of the kinematics. What the boundary modes iterate on."""
-        params = self.split(x)
-        g, h = jnp.zeros_like(x), jnp.zeros((x.shape[0],) * 2, x.dtype)
-        for t in self.terms:
-            residuals = t.residuals(self.arm, params, data[t.key])
-            _, gt, ht = t.noise_model.level_derivatives(
-                t.kind, residuals, params[t.noise], data[t.key], self.normalisation
-            )
-            idx = np.arange(self.num_params)[self.layout.slice(t.noise)]
-            g, h = g.at[idx].set(gt), h.at[np.ix_(idx, idx)].set(ht)
-        return g, h
+        other parameters held (zero elsewhere): :func:`bayesarm.model.derivatives.
+        noise_grad_hessian`."""
+        return derivatives.noise_grad_hessian(self, x, data)
 
     def grad_hessian(self, x, data):
-        """The exact gradient and Hessian of :meth:`log_likelihood` at ``x``, by the chain rule
-        through the residuals ``r(theta)`` (theta: every parameter but the noise levels ``v``)
-        and the noise model's log-likelihood ``l(r, v)`` (:meth:`noise_log_likelihood`)::
-
-            g_theta = J^T dl/dr,     H_theta_theta = J^T (d2l/dr2) J + d2/dtheta2 [c . r(theta)]
-
-        with ``J = dr/dtheta`` (one forward-mode Jacobian) and ``c = dl/dr`` held: second
-        derivatives of the kinematics are taken of one scalar only, and the noise model is
-        differentiated with as many tangents as there are parameters (or noise levels), never
-        through the kinematics. Equal to ``jax.hessian`` of :meth:`log_likelihood` (to
-        rounding; tested). Where every kind's errors are independent the noise model is cheap
-        and ``jax.hessian`` itself compiles faster (measured: 8-15 % less compile time, the
-        same run time), so it is used there; under the seating model this runs in half the
-        time (measured: 64 simulations of the paper's design, 0.87 s against 1.54 s)."""
-        if all(t.independent for t in self.terms):
-            f = self.log_likelihood
-            return jax.grad(f)(x, data), jax.hessian(f)(x, data)
-        return chain_rule_grad_hessian(self, x, data)
+        """The exact gradient and Hessian of :meth:`log_likelihood` at ``x``
+        (:func:`bayesarm.model.derivatives.grad_hessian`)."""
+        return derivatives.grad_hessian(self, x, data)
 
     def pointwise_log_likelihood(self, x, data) -> dict:
         """``{kind: per-component log-likelihood of every value}``: what sums to
@@ -386,53 +358,6 @@ class Model:
             "normalisation": self.normalisation,
             "blocks": {b.name: list(b.names) for b in self.layout.blocks},
         }
-
-
-def chain_rule_grad_hessian(model: Model, x, data):
-    """:meth:`Model.grad_hessian` by the chain rule through the residuals (see there), for
-    any model."""
-    noise = np.asarray(model.layout.kind_indices("noise"))
-    other = np.setdiff1d(np.arange(model.num_params), noise)
-    leaves = jax.tree_util.tree_leaves
-
-    def residuals(theta):
-        return model.residuals(x.at[other].set(theta), data)
-
-    def lik(res, v):
-        return model.noise_log_likelihood(res, x.at[noise].set(v), data)
-
-    theta, v = x[other], x[noise]
-    r, jac = residuals(theta), jax.jacfwd(residuals)(theta)
-    grad_r = jax.grad(lik, 0)
-
-    def contract(a, b):  # sum over values of a^T b, a (n, p) and b (n, q) leaf by leaf
-        return sum(ai.T @ bi for ai, bi in zip(leaves(a), leaves(b), strict=True))
-
-    c = grad_r(r, v)
-    hvp = jax.vmap(lambda t: jax.jvp(lambda rr: grad_r(rr, v), (r,), (t,))[1], -1, -1)
-    c_held = jax.lax.stop_gradient(c)
-    curvature = jax.hessian(
-        lambda th: sum(
-            jnp.vdot(a, b) for a, b in zip(leaves(c_held), leaves(residuals(th)), strict=True)
-        )
-    )(theta)
-    h_tt = contract(jac, hvp(jac)) + curvature
-    h_tv = contract(jac, jax.jacfwd(lambda vv: grad_r(r, vv))(v))
-    h_vv = jax.hessian(lik, 1)(r, v)
-    g_t = sum(j.T @ ci for j, ci in zip(leaves(jac), leaves(c), strict=True))
-    g = jnp.zeros_like(x).at[other].set(g_t).at[noise].set(jax.grad(lik, 1)(r, v))
-    h = (
-        jnp.zeros((x.shape[0],) * 2, x.dtype)
-        .at[np.ix_(other, other)]
-        .set(0.5 * (h_tt + h_tt.T))
-        .at[np.ix_(other, noise)]
-        .set(h_tv)
-        .at[np.ix_(noise, other)]
-        .set(h_tv.T)
-        .at[np.ix_(noise, noise)]
-        .set(h_vv)
-    )
-    return g, h
 
 
 class CompiledModel(NamedTuple):

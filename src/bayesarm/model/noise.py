@@ -236,8 +236,7 @@ def maximise_levels(f, start, lower, *, derivatives=None, max_steps: int = 50, g
     level at its bound whose gradient points down is held there (the Karush-Kuhn-Tucker
     condition, as :func:`bayesarm.inference.mle.newton_polish`): an unconstrained quasi-Newton
     method (BFGS) walks on down the flat tail to its step limit. optimistix has no bounded
-    minimiser. Measured on 3 x 64 simulations of the paper's and the six-dof designs under the
-    seating model: 6-16 steps, BFGS up to its 200.
+    minimiser.
 
     ``derivatives``: ``v -> (f, gradient, Hessian)`` where the noise model has them in closed
     form (by default automatic differentiation of ``f``).

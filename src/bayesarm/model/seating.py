@@ -239,9 +239,9 @@ class Seating(NoiseModel):
                 + alpha^T S_kj alpha / 2 + tr(P S_j P S_k) / 2 - tr(P S_kj) / 2,
 
         ``alpha_j = P (e_j - S_j alpha)``, ``S_k = dCov/dtheta_k`` (``I``, ``G + 2 sigma_p^2
-        H``), ``S_ss = 2 H``, ``e_s = 2 / L``; then the chain rule to the log sds. Automatic
-        differentiation through the Cholesky factorisation costs ~25x the log-likelihood;
-        this costs a few times it."""
+        H``), ``S_ss = 2 H``, ``e_s = 2 / L``; then the chain rule to the log sds. Second-order
+        automatic differentiation through the column-by-column Cholesky factorisation costs
+        far more than these few matrix products (the profile's Newton steps run on them)."""
         own, seat = self._variances(v)
         mask = s.mask.astype(residual.dtype)
         mean, chol = self._moments(s, own, seat)
@@ -280,7 +280,8 @@ class Seating(NoiseModel):
         hess = 0.5 * (hess + hess.T)
         # to the log sds: sigma_l^2 = floor^2 + exp(2 v0), sigma_p^2 = exp(2 v1)
         d1 = 2.0 * jnp.exp(2.0 * v)
-        value = jnp.sum(self._group_log_likelihood(residual, s, own, seat))
+        logdet = 2.0 * jnp.sum(jnp.where(s.mask, jnp.log(jnp.diagonal(chol, 0, 1, 2)), 0.0))
+        value = -0.5 * (jnp.vdot(e, alpha) + logdet + jnp.sum(s.mask) * _LOG_2PI)
         return value, grad * d1, hess * jnp.outer(d1, d1) + jnp.diag(grad * 2.0 * d1)
 
     def level_derivatives(self, kind, residuals, noise, data, normalisation):
@@ -298,9 +299,7 @@ class Seating(NoiseModel):
 
     def whiten(self, kind, residuals, noise, data):
         """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
-        s = _seatings(data)
-        _, chol = self._moments(s, *self._variances(noise))
-        return (forward_solve(chol, _grouped(residuals[0], s)).reshape(-1),)
+        return self.whiten_with(kind, self.whitener(kind, noise, data), residuals, data)
 
     def whitener(self, kind, noise, data):
         """``L_c^-1`` of every configuration (g, K, K), the identity over the padding."""

@@ -103,11 +103,6 @@ class Term:
     def noise_prior(self, settings: Mapping):
         return self.noise_model.prior(self.kind, settings)
 
-    def log_likelihood(self, arm: SerialArm, params: dict, data, normalisation: str):
-        return self.noise_model.log_likelihood(
-            self.kind, self.residuals(arm, params, data), params[self.noise], data, normalisation
-        )
-
     def pointwise_log_likelihood(self, arm: SerialArm, params: dict, data, normalisation: str):
         return self.noise_model.pointwise_log_likelihood(
             self.kind, self.residuals(arm, params, data), params[self.noise], data, normalisation
