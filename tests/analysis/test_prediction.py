@@ -158,3 +158,92 @@ def test_bad_arguments(cal_gaussian, paper):
 def test_calibrate_rejects_a_prior_for_other_parameters(paper):
     with pytest.raises(DataError, match="the prior is over"):
         calibrate(paper, prior=make_prior(length_model(six_joint_arm())))
+
+
+def _scale_problem(paper):
+    """The paper design under the seating-scale model at a point (0.1 mm seatings, 2 mm/m
+    scale errors, 20 um per length), with its calibration and verification lengths."""
+    ds = paper.with_error_model("seating-scale")
+    model = model_for(ds)
+    x = np.zeros(model.num_params)
+    x[-3:] = np.log(20e-6), np.log(0.1e-3), np.log(2e-3)
+    return ds, model, x
+
+
+def test_conditional_prediction_is_the_gaussian_conditional(paper):
+    """Given the calibration lengths, a verification length's prediction at a point is the
+    normal conditional law of its error given theirs (computed here densely from the joint
+    noise covariance): mean and sd to 1e-9."""
+    ds, model, x = _scale_problem(paper)
+    cal, ver = ds.lengths("calibration"), ds.lengths("verification")
+    point = Posterior(names=model.names, mean=x, engine="point", layout=model.layout)
+    got = predict(model, point, ver, given=cal)
+    assert got.given == cal.num_lengths
+    every = ds.lengths("all")
+    joint = model.check_data(every)
+    cov = np.asarray(model.noise_covariance(x, joint)["lengths"])
+    resid = np.asarray(model.residuals(x, joint)["lengths"][0])
+    term = model.terms[0]
+    mean = np.asarray(term.noise_model.mean(term.kind, x[-3:], joint["lengths"])[0])
+    g = ds.split_index("lengths", "calibration")
+    n = ds.split_index("lengths", "verification")
+    gain = np.linalg.solve(cov[np.ix_(g, g)], cov[np.ix_(g, n)]).T
+    pred = np.asarray(model.predict(x, joint)["lengths"][0])[n]
+    expected = pred + mean[n] + gain @ (resid[g] - mean[g])
+    var = np.diag(cov)[n] - np.sum(gain * cov[np.ix_(n, g)], axis=1)
+    np.testing.assert_allclose(got.mean, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.s1, np.sqrt(var), rtol=1e-9)
+    assert np.all(got.s2 == 0) and np.all(got.s3 == 0)
+    marginal = predict(model, point, ver)
+    assert marginal.given == 0 and np.all(got.s1 < marginal.s1)
+
+
+def test_conditional_bounds_are_calibrated_on_simulated_data(paper):
+    """Lengths simulated from the exact seating-scale model: the verification lengths' errors
+    given the calibration lengths, in units of the conditional sd, are standard normal (RMS 1
+    within its sampling error over 8 x 220 values) and their +-2 sd bounds cover ~95 %; the
+    conditional sds are less than half the marginal ones here (the scale error is learnt)."""
+    import jax
+
+    ds, model, x = _scale_problem(paper)
+    point = Posterior(names=model.names, mean=x, engine="point", layout=model.layout)
+    every = model.check_data(ds.lengths("all"))
+    g = ds.split_index("lengths", "calibration")
+    n = ds.split_index("lengths", "verification")
+    kind = model.terms[0].kind
+    z, ratio = [], []
+    for seed in range(8):
+        sim = model.simulate(jax.random.PRNGKey(seed), x, every)["lengths"]
+        sim = sim._replace(seatings=None)
+        cond = predict(model, point, kind.take(sim, n), given=kind.take(sim, g))
+        marg = predict(model, point, kind.take(sim, n))
+        z.append(cond.error / cond.sd)
+        ratio.append(np.mean(cond.sd) / np.mean(marg.sd))
+    z = np.concatenate(z)
+    assert np.sqrt(np.mean(z**2)) == pytest.approx(1.0, abs=4 / np.sqrt(2 * z.size))
+    assert np.mean(np.abs(z) <= 2) == pytest.approx(0.954, abs=0.025)
+    assert max(ratio) < 0.5
+
+
+def test_conditional_prediction_over_draws_matches_the_gaussian(paper):
+    """A belief given by draws from a Gaussian predicts, given the calibration lengths, what
+    the Gaussian predicts to first order (means within Monte Carlo error of s3, sds within a
+    few percent); independent errors: the conditional prediction is the marginal one."""
+    ds, model, x = _scale_problem(paper)
+    rng = np.random.default_rng(0)
+    sd = np.r_[np.full(model.num_params - 3, 1e-5), 0.05, 0.05, 0.05]
+    cov = np.diag(sd**2)
+    draws = rng.multivariate_normal(x, cov, size=(2, 500))
+    gauss = Posterior(names=model.names, mean=x, cov=cov, engine="g", layout=model.layout)
+    sampled = Posterior(names=model.names, mean=x, draws=draws, engine="d", layout=model.layout)
+    cal, ver = ds.lengths("calibration"), ds.lengths("verification")
+    a = predict(model, gauss, ver, given=cal)
+    b = predict(model, sampled, ver, given=cal)
+    assert np.all(np.abs(a.mean - b.mean) < 5 * np.sqrt(a.s3) / np.sqrt(1000) + 1e-9)
+    np.testing.assert_allclose(b.sd, a.sd, rtol=0.05)
+    iid = model_for(paper)
+    prior = make_prior(iid)
+    belief = Posterior(names=iid.names, mean=prior.mean, cov=prior.cov, engine="p")
+    c = predict(iid, belief, ver, given=cal)
+    assert c.given == 0
+    np.testing.assert_array_equal(c.sd, predict(iid, belief, ver).sd)

@@ -77,7 +77,7 @@ def test_uneven_configurations_are_padded():
     np.testing.assert_array_equal(np.asarray(s.gram)[1], np.diag([2.0, 0.0, 0.0]))
     residual = jnp.asarray(rng.normal(size=4) * 1e-3)
     own, seat = 1e-8, 1e-6
-    got = Seating._group_log_likelihood(residual, s, own, seat)
+    got = Seating._group_log_likelihood(residual, s, (own, seat))
     # Configuration 2 alone: one length of variance 2 seat + 4 seat^2 / L^2 + own.
     var = 2 * seat + 4 * seat**2 / np.linalg.norm(d[3]) ** 2 + own
     mean = -2 * seat / np.linalg.norm(d[3])
@@ -155,15 +155,28 @@ def test_group_log_likelihood_sums_to_the_log_likelihood(paper, seating_cal, cal
         assert ll[0, 1].sum() == pytest.approx(total, rel=1e-12)
 
 
-def test_cli_calibrate_with_the_seating_model(tmp_path, capsys):
+def test_cli_calibrate_the_paper_with_a_scale_error(tmp_path, capsys):
+    """The paper's data under seating errors and a scale error per configuration: the scale
+    sd about 3 mm/m; the verification lengths' +-2 sd bounds cover 92-98 % (marginal, for a
+    new placement: 92.3 %), and more tightly given the calibration lengths of the same
+    placements (96.4 %, RMS error 1.17 mm against 2.02 mm marginally); printed and in
+    report.json."""
     out = tmp_path / "out"
-    assert main(["calibrate", "--error-model", "seating", "--out", str(out)]) == 0
+    assert main(["calibrate", "--error-model", "seating-scale", "--out", str(out)]) == 0
+    printed = capsys.readouterr()
     rep = json.loads((out / "report.json").read_text())
-    assert rep["param_names"][-2:] == ["lambda", "lambda_seating"]
-    assert rep["model"]["blocks"]["lambda"] == ["lambda", "lambda_seating"]
-    assert rep["fsbm"]["noise"]["lengths"]["error_model"] == "seating"
+    names = ["lambda", "lambda_seating", "lambda_scale"]
+    assert rep["param_names"][-3:] == names and rep["model"]["blocks"]["lambda"] == names
+    noise = rep["fsbm"]["noise"]["lengths"]
+    assert noise["error_model"] == "seating-scale" and 2.5 < noise["scale_mm_per_m"] < 3.8
     assert "regression" not in rep or rep["regression"] is None
-    assert "not used" in capsys.readouterr().err
+    assert "not used" in printed.err
+    lengths = rep["fsbm"]["lengths"]
+    given = lengths["verification_given_calibration"]
+    assert 0.92 <= lengths["coverage"]["verification"] <= 0.98
+    assert 0.92 <= given["coverage"] <= 0.98 and given["given"] == 440
+    assert given["rms_mm"] < 0.7 * lengths["rms_mm"]["verification"]
+    assert "given cal." in printed.out
 
 
 @pytest.mark.slow
@@ -172,14 +185,19 @@ def test_cli_compare_models(tmp_path, capsys):
     argv = ["compare-models", "--chains", "2", "--warmup", "150", "--draws", "150"]
     assert main([*argv, "--out", str(out)]) == 0
     rep = json.loads((out / "models.json").read_text())
-    assert set(rep["models"]) == {"iid", "seating"} and rep["best"] == "seating"
+    assert set(rep["models"]) == {"iid", "seating", "seating-scale"}
+    assert rep["best"] == "seating-scale"  # by 18.5 +- 7.1 nats over seating at 4 x 1000
     assert len(rep["groups"]) == 44
-    diff = next(d for d in rep["differences"] if d["model"] == "seating")
-    assert diff["elpd_diff"] > 5 * diff["se"] and diff["log_evidence_diff"] > 300
+    for model in ("seating", "seating-scale"):
+        diff = next(d for d in rep["differences"] if (d["model"], d["against"]) == (model, "iid"))
+        assert diff["elpd_diff"] > 5 * diff["se"] and diff["log_evidence_diff"] > 300
     for entry in rep["models"].values():
         assert len(entry["pointwise"]["pareto_k"]) == 44
+    scale = rep["models"]["seating-scale"]["fsbm_bounds_given_calibration"]["lengths"]
+    assert 0.92 <= scale["coverage"] <= 0.98
+    assert rep["models"]["iid"]["fsbm_bounds_given_calibration"] == {}
     assert (out / "elpd_by_group.png").read_bytes()[:4] == b"\x89PNG"
-    assert "seating predicts left-out groups best" in capsys.readouterr().out
+    assert "seating-scale predicts left-out groups best" in capsys.readouterr().out
 
 
 def _one_line_error(argv, capsys):
@@ -256,11 +274,12 @@ def test_seating_mle_recovers_simulated_noise_levels(paper):
     assert 20e-6 < own < 60e-6
 
 
-def test_closed_form_derivatives_of_the_noise_levels(paper):
-    """The seating profile's closed-form gradient and Hessian in the two levels equal automatic
+@pytest.mark.parametrize("error_model", ["seating", "seating-scale"])
+def test_closed_form_derivatives_of_the_noise_levels(paper, error_model):
+    """The seating profile's closed-form gradient and Hessian in the levels equal automatic
     differentiation through the Cholesky factors, about the MLE and far from it (a level in
     the flat tail under the floor)."""
-    model = model_for(paper.with_error_model("seating"))
+    model = model_for(paper.with_error_model(error_model))
     data = model.check_data(paper.measurements())["lengths"]
     noise_model = model.terms[0].noise_model
     residual = model.terms[0].residuals(model.arm, model.split(jnp.zeros(model.num_params)), data)
@@ -268,19 +287,21 @@ def test_closed_form_derivatives_of_the_noise_levels(paper):
 
     def f(v):
         return jnp.sum(
-            noise_model._group_log_likelihood(residual[0], seatings, *noise_model._variances(v))
+            noise_model._group_log_likelihood(residual[0], seatings, noise_model._variances(v))
         )
 
     closed = jax.jit(lambda v: noise_model._level_derivatives(residual[0], seatings, v))
     autodiff = jax.jit(lambda v: (f(v), jax.grad(f)(v), jax.hessian(f)(v)))
-    for v in ([-8.0, -6.5], [-20.0, -6.0], [-6.0, -9.0]):
-        (value, g, h), (value2, g2, h2) = closed(jnp.asarray(v)), autodiff(jnp.asarray(v))
+    scale = [[-5.8], [-9.0], [-20.0]] if noise_model.scale else [[], [], []]
+    for v, w in zip(([-8.0, -6.5], [-20.0, -6.0], [-6.0, -9.0]), scale, strict=True):
+        v = jnp.asarray(v + w)
+        (value, g, h), (value2, g2, h2) = closed(v), autodiff(v)
         assert float(value) == pytest.approx(float(value2), rel=1e-13)
         np.testing.assert_allclose(g, g2, rtol=1e-9, atol=1e-9 * np.abs(g).max())
         np.testing.assert_allclose(h, h2, rtol=1e-9, atol=1e-9 * np.abs(h).max())
 
 
-@pytest.mark.parametrize("error_model", ["seating", "iid"])
+@pytest.mark.parametrize("error_model", ["seating", "seating-scale", "iid"])
 def test_model_hessian_is_the_exact_hessian(paper, error_model):
     """The chain rule through the residuals (what Model.grad_hessian takes where errors are
     correlated; any model) equals jax.hessian of the log-likelihood."""
@@ -288,7 +309,7 @@ def test_model_hessian_is_the_exact_hessian(paper, error_model):
     data = model.check_data(paper.measurements())
     x = jnp.asarray(np.random.default_rng(3).normal(scale=1e-4, size=model.num_params))
     x = x.at[model.layout.kind_indices("noise")].set(
-        np.log([30e-6, 1e-3][: 2 - (error_model == "iid")])
+        np.log([30e-6, 1e-3, 3e-3][: model.layout.kind_indices("noise").size])
     )
     g, h = jax.jit(lambda x, d: chain_rule_grad_hessian(model, x, d))(x, data)
     f = model.log_likelihood
@@ -477,17 +498,56 @@ def test_a_ur5_like_campaign_with_quantised_encoders(tmp_path):
     )
     dataset = bayesarm.load_dataset(folder)
     z_rms = {}
-    for name in ("iid", "seating"):
+    for name in ("iid", "seating", "seating-scale"):
         cal = bayesarm.calibrate(dataset.with_error_model(name))
         post = cal.fsbm
         z = (post.deviation - truth) / post.block("deviation").sd
         z_rms[name] = float(np.sqrt(np.mean(z**2)))
-        if name == "seating":
-            assert cal.mle.diagnostics["at_lower_bound"] == ["lambda"]
+        if name == "seating-scale":  # no scale error in these data: at its bound too
+            assert set(cal.mle.diagnostics["at_lower_bound"]) >= {"lambda", "lambda_scale"}
+        if name.startswith("seating"):
+            assert "lambda" in cal.mle.diagnostics["at_lower_bound"]
             seat = np.exp(
                 post.mean[model_for(dataset.with_error_model(name)).names.index("lambda_seating")]
             )
             assert seat == pytest.approx(20e-6, rel=0.2)
     # 9 deviations: z RMS of an honest belief is 1 within about +-0.35 (chi with 9 dof)
-    assert z_rms["seating"] < 1.5, z_rms
+    assert z_rms["seating"] < 1.5 and z_rms["seating-scale"] < 1.5, z_rms
     assert z_rms["iid"] > z_rms["seating"], z_rms
+
+
+def test_exact_simulation_of_the_scale_error(paper):
+    """Simulated with a configuration's scale error (1 mm/m) besides 0.2 mm seatings, one
+    configuration's residuals have the modelled covariance ``... + sigma_s^2 L L^T``: the
+    sample correlations match, and the sum of a configuration's residuals (where the scale
+    error adds up) has the modelled variance."""
+    model = model_for(paper.with_error_model("seating-scale"))
+    assert model.names[-3:] == ("lambda", "lambda_seating", "lambda_scale")
+    data = model.check_data(paper.measurements())
+    x = np.zeros(model.num_params)
+    x[-3:] = np.log(20e-6), np.log(0.2e-3), np.log(1e-3)
+    x = jnp.asarray(x)
+    keys = jax.random.split(jax.random.PRNGKey(1), 4000)
+    sims = jax.vmap(lambda k: model.simulate(k, x, data)["lengths"].length)(keys)
+    resid = np.asarray(sims - model.predict(x, data)["lengths"][0])[:, :10]
+    cov = np.asarray(model.noise_covariance(x, data)["lengths"])[:10, :10]
+    length = np.asarray(data["lengths"].length[:10])
+    scale_part = 1e-6 * np.outer(length, length)
+    assert np.abs(scale_part).max() > 0.5 * np.abs(cov - scale_part).max()  # it matters here
+    sd = np.sqrt(np.diag(cov))
+    np.testing.assert_allclose(
+        np.cov(resid.T) / np.outer(sd, sd), cov / np.outer(sd, sd), atol=0.07
+    )
+    total = resid.sum(axis=1)
+    assert np.var(total) == pytest.approx(cov.sum(), rel=6 / np.sqrt(2 * 4000))
+    # Another configuration's residuals: independent of these.
+    other = np.asarray(sims - model.predict(x, data)["lengths"][0])[:, 10:20].sum(axis=1)
+    assert abs(np.corrcoef(total, other)[0, 1]) < 4 / np.sqrt(4000)
+
+
+def test_scale_model_refuses_bad_prior_settings(paper):
+    """The scale level's prior is checked like the others (a one-line error naming the key)."""
+    ds = paper.with_error_model("seating-scale")
+    model = model_for(ds)
+    with pytest.raises(DataError, match="scale_halfrange_mm_per_m"):
+        make_prior(model, scale_mm_per_m=1.0, scale_halfrange_mm_per_m=1.5)

@@ -16,6 +16,21 @@ the draws: ``E y = mean y(x_s)``, ``s1 = mean sigma(x_s)``, ``s2 = var sigma(x_s
 y(x_s)`` (law of total variance). A point estimate has ``s2 = s3 = 0``. Bounds are
 ``E y +- k sd(y)``; the paper uses ``k = 2`` and calls it 95 %.
 
+**Conditional predictions** (``predict(..., given=calibration data)``). Where the error model
+correlates errors (a seating shared by several lengths, a configuration's scale error), a new
+value measured in a calibrated configuration shares errors with calibration values whose
+residuals are known. Its prediction is then the conditional law given them, at every parameter
+value ``x``: with ``r_g(x)`` the given values' residuals, ``m`` the errors' mean and ``N`` their
+covariance over the given (``g``) and new (``n``) values together,
+
+    y_n | x, y_g ~ N(y_n(x) + m_n + A (r_g(x) - m_g),  N_nn - A N_gn),   A = N_ng N_gg^-1,
+
+and the moments above are taken of that conditional mean and sd (``s1`` the conditional noise
+sd, ``s3`` the spread of the conditional mean). The marginal prediction is the right one for a
+new placement of the artifact, the conditional one for the same placement. Independent errors
+make both the same. Only the given values connected to a new one through ``N`` (the same
+configuration, for seatings) enter; ``N`` is dense over them (``O(n^3)`` per evaluation).
+
 :func:`predictive_moments` (JAX, vmappable) is what :func:`predict` and the validation suite
 both compute; :func:`predictive_covariance` gives the full covariance of new measurements.
 """
@@ -27,7 +42,10 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.linalg as jsl
 import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
 from scipy.special import ndtri
 
 from bayesarm.compilation import model_program
@@ -77,6 +95,9 @@ class Prediction:
     components : tuple of str
     sort_key : array or None
         What figures order the measurements by (the artifact length).
+    given : int
+        How many given measurements (calibration data sharing errors with these) the
+        predictions are conditional on; 0 for the marginal predictions.
     """
 
     kind: str
@@ -91,6 +112,7 @@ class Prediction:
     quantity: str = "value"
     components: tuple[str, ...] = ("",)
     sort_key: np.ndarray | None = None
+    given: int = 0
 
     @property
     def sd(self) -> np.ndarray:
@@ -194,6 +216,83 @@ def predictive_covariance(model: Model, mean, cov, data) -> dict:
     return out
 
 
+def _conditional_values(model: Model, num_given: int):
+    """``f(x, joint) -> {kind: (mean, sd)}``: the new values' conditional mean and noise sd
+    given the first ``num_given`` measurements of ``joint`` (the given ones, then the new
+    ones; one kind), each a tuple per component (see the module docstring)."""
+    (term,) = model.terms
+    key = term.key
+
+    def conditional(x, joint):
+        data = joint[key]
+        n = term.kind.num_measurements(data)
+        pred = jnp.concatenate(model.predict(x, joint)[key])
+        resid = jnp.concatenate(model.residuals(x, joint)[key])
+        mean = term.noise_model.mean(term.kind, model.split(x)[term.noise], data)
+        mean = jnp.zeros_like(resid) if mean is None else jnp.concatenate(mean)
+        cov = model.noise_covariance(x, joint)[key]
+        c = len(term.kind.components)
+        g = np.concatenate([np.arange(num_given) + i * n for i in range(c)])
+        new = np.concatenate([np.arange(num_given, n) + i * n for i in range(c)])
+        factor = jsl.cho_factor(cov[np.ix_(g, g)], lower=True)
+        cross = cov[np.ix_(new, g)]
+        gain = jsl.cho_solve(factor, cross.T).T
+        value = pred[new] + mean[new] + gain @ (resid[g] - mean[g])
+        var = jnp.diagonal(cov)[new] - jnp.sum(gain * cross, axis=1)
+        split = np.cumsum([n - num_given] * (c - 1))
+        return {key: (tuple(jnp.split(value, split)), tuple(jnp.split(jnp.sqrt(var), split)))}
+
+    return conditional
+
+
+def _conditional_gaussian(model: Model, num_given: int):
+    values = _conditional_values(model, num_given)
+
+    def moments(mean, cov, joint):
+        (out,) = values(mean, joint).values()
+        jac = jax.jacfwd(values)(mean, joint)
+        (jac,) = jac.values()
+
+        def var(j):
+            return jnp.einsum("ni,ij,nj->n", j, cov, j)
+
+        return out[0], out[1], tuple(var(j) for j in jac[1]), tuple(var(j) for j in jac[0])
+
+    return moments
+
+
+def _conditional_draws(model: Model, num_given: int):
+    values = _conditional_values(model, num_given)
+
+    def over_draws(draws, joint):
+        out = jax.lax.map(lambda x: values(x, joint), draws, batch_size=64)
+        (out,) = out.values()
+        return out
+
+    return over_draws
+
+
+def _connected_given(model: Model, belief: Posterior, term, given, new) -> np.ndarray:
+    """The given measurements whose errors are connected to a new one's through the noise
+    covariance at the belief's mean (the others are independent of the new values and of the
+    connected ones: leaving them out changes no conditional law)."""
+    kind = term.kind
+    joint = model.check_data({term.key: kind.concatenate([given, new])}, "predict")
+    cov = np.asarray(
+        model_program(_noise_covariance, model)(jnp.asarray(belief.mean), joint)[term.key]
+    )
+    num_given, n = kind.num_measurements(given), kind.num_measurements(joint[term.key])
+    labels = scipy.sparse.csgraph.connected_components(
+        scipy.sparse.csr_matrix(cov != 0.0), directed=False
+    )[1].reshape(-1, n)
+    reached = np.isin(labels[:, :num_given], labels[:, num_given:]).any(axis=0)
+    return np.flatnonzero(reached)
+
+
+def _noise_covariance(model: Model):
+    return model.noise_covariance
+
+
 def _gaussian_moments(model: Model):
     return functools.partial(predictive_moments, model)
 
@@ -209,7 +308,7 @@ def _moment_fns(model: Model):
     return model_program(_gaussian_moments, model), model_program(_moments_over_draws, model)
 
 
-def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
+def predict(model: Model, belief: Posterior, data, *, k: float = 2.0, given=None):
     """Predicted measurements with sd components and +-k sd bounds, eqs. (21)-(27).
 
     Parameters
@@ -225,6 +324,12 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
         :meth:`bayesarm.LengthData.from_pairs`).
     k : float
         Half-width of the bounds in sds (2 in the paper; :func:`k_for_level` for a level).
+    given : {kind: data}, or one kind's data, optional
+        Measurements already made (the calibration data) whose errors the new ones may share,
+        numbered alike (configurations, seatings): the new values are predicted from their
+        conditional law given those residuals (the module docstring), for measurements in a
+        calibrated placement. None (default): the marginal prediction, for a new placement.
+        Kinds with independent errors are predicted marginally either way.
 
     Returns
     -------
@@ -257,6 +362,11 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
             f"{', '.join(sub.keys)} needs {missing} too"
         )
     belief = belief.marginal(sub.names)
+    if given is not None:
+        given = given if isinstance(given, dict) else {kinds[0].key: given}
+        conditional = _predict_conditional(sub, belief, data, given, k)
+    else:
+        conditional = {}
     gaussian_fn, draws_fn = _moment_fns(sub)
     if belief.draws is not None:
         flat = belief.draws.reshape(-1, sub.num_params)
@@ -279,6 +389,9 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
         moments = gaussian_fn(jnp.asarray(belief.mean), jnp.asarray(cov), data)
     out = {}
     for term in sub.terms:
+        if term.key in conditional:
+            out[term.key] = conditional[term.key]
+            continue
         mean, s1, s2, s3 = (term.kind.flat(v) for v in moments[term.key])
         pred = Prediction(
             kind=term.key,
@@ -294,7 +407,65 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0):
             components=term.kind.components,
             sort_key=term.kind.sort_key(data[term.key]),
         )
-        if not (np.all(np.isfinite(pred.sd)) and np.all(np.isfinite(pred.mean))):
-            raise NumericalError(f"{belief.engine}: predicted {term.key} or their sds not finite")
+        _check_finite(pred)
         out[term.key] = pred
     return out[kinds[0].key] if bare else out
+
+
+def _check_finite(pred: Prediction) -> None:
+    if not (np.all(np.isfinite(pred.sd)) and np.all(np.isfinite(pred.mean))):
+        raise NumericalError(f"{pred.engine}: predicted {pred.kind} or their sds not finite")
+
+
+def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dict, k: float):
+    """``{kind: Prediction}`` conditional on ``given`` for every kind of ``data`` whose errors
+    are correlated and that ``given`` has measurements of, connected to the new ones."""
+    unknown = sorted(set(given) - set(model.keys))
+    if unknown:
+        raise DataError(f"predict: given has kinds {unknown} the model has not ({model.keys})")
+    out = {}
+    for term in model.terms:
+        if term.noise_model.independent or term.key not in given:
+            continue
+        kind, new = term.kind, data[term.key]
+        sub = Model(model.arm, (term,), model.normalisation)
+        sub_belief = belief.marginal(sub.names)
+        old = sub.check_data({term.key: given[term.key]}, "predict: given")[term.key]
+        connected = _connected_given(sub, sub_belief, term, old, new)
+        if connected.size == 0:
+            continue
+        joint_raw = kind.concatenate([kind.take(old, connected), new])
+        joint = sub.check_data({term.key: joint_raw}, "predict")
+        num = int(connected.size)
+        if sub_belief.draws is not None:
+            flat = jnp.asarray(sub_belief.draws.reshape(-1, sub.num_params))
+            mean_s, sd_s = model_program(_conditional_draws, sub, num, calls="many")(flat, joint)
+            moments = (
+                tuple(np.mean(v, axis=0) for v in mean_s),
+                tuple(np.mean(v, axis=0) for v in sd_s),
+                tuple(np.var(v, axis=0, ddof=1) for v in sd_s),
+                tuple(np.var(v, axis=0, ddof=1) for v in mean_s),
+            )
+        else:
+            cov = np.zeros((sub.num_params,) * 2) if sub_belief.cov is None else sub_belief.cov
+            fn = model_program(_conditional_gaussian, sub, num)
+            moments = fn(jnp.asarray(sub_belief.mean), jnp.asarray(cov), joint)
+        mean, s1, s2, s3 = (kind.flat(v) for v in moments)
+        pred = Prediction(
+            kind=term.key,
+            data=new,
+            measured=kind.flat(kind.observed(new)),
+            mean=mean,
+            s1=s1,
+            s2=s2,
+            s3=s3,
+            k=float(k),
+            engine=belief.engine,
+            quantity=kind.quantity,
+            components=kind.components,
+            sort_key=kind.sort_key(new),
+            given=num,
+        )
+        _check_finite(pred)
+        out[term.key] = pred
+    return out

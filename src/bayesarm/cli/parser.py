@@ -47,8 +47,9 @@ def _add_error_model(cmd: argparse.ArgumentParser) -> None:
         "--error-model",
         choices=tuple(ERROR_MODELS),
         default=None,
-        help="how lengths err: iid (independently, the paper's) or seating (a shared 3-D error "
-        "per seating of the probe plus a per-length noise); default: the dataset's [errors] "
+        help="how lengths err: iid (independently, the paper's), seating (a shared 3-D error "
+        "per seating of the probe plus a per-length noise) or seating-scale (seating, and a "
+        "scale error shared by a configuration's lengths); default: the dataset's [errors] "
         "model, else iid",
     )
 

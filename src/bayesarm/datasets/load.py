@@ -25,12 +25,15 @@ package reads its own format. Every error names the file, row and column and wha
                instrument. The reading columns may be named by joint (a URDF's movable joints)
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
                verification_points = [...]
-    [errors]   model = "iid"|"seating" (how lengths err: independently, or with a shared error per
-               seating of the probe, :mod:`bayesarm.model.seating`), floor_mm = smallest sd of a
-               length (seating model; default 0.001)
+    [errors]   model = "iid"|"seating"|"seating-scale" (how lengths err: independently, with a
+               shared error per seating of the probe, :mod:`bayesarm.model.seating`, or with
+               seatings and a scale error per configuration), floor_mm = smallest sd of a length
+               (seating models; default 0.001)
 
 Under the seating error model ``[prior]`` takes length_noise_mm, length_noise_halfrange_mm,
-seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrange_mm.
+seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrange_mm; under
+seating-scale also scale_mm_per_m and scale_halfrange_mm_per_m (a placement's scale error, mm
+per m of length).
 
 A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
 base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm

@@ -203,6 +203,22 @@ class Kind:
                 fields[name] = data._field_defaults.get(name, value)
         return type(data)(**fields)
 
+    def concatenate(self, parts):
+        """The measurements of ``parts`` (data of this kind) one after another: every
+        per-measurement array joined, what a noise model attached reset (it prepares it again).
+        Labels are kept as they are: measurements that share a seating or a configuration
+        number share it in the whole."""
+        sizes = [self.num_measurements(p) for p in parts]
+        fields = {}
+        for name, value in parts[0]._asdict().items():
+            if hasattr(value, "shape") and value.shape[:1] == (sizes[0],):
+                values = [getattr(p, name) for p in parts]
+                join = np.concatenate if isinstance(value, np.ndarray) else jnp.concatenate
+                fields[name] = join(values)
+            else:
+                fields[name] = parts[0]._field_defaults.get(name, value)
+        return type(parts[0])(**fields)
+
     def flat(self, values: tuple) -> np.ndarray:
         """Per-component arrays as one NumPy array: (n,) for a scalar kind, (n, c) otherwise."""
         arrays = [np.asarray(v) for v in values]

@@ -14,7 +14,7 @@ from bayesarm.model.lengths import Lengths
 from bayesarm.model.model import Model
 from bayesarm.model.noise import Iid, NoiseModel
 from bayesarm.model.points import Points
-from bayesarm.model.seating import Seating
+from bayesarm.model.seating import Seating, SeatingScale
 from bayesarm.model.term import Term
 
 __all__ = ["KINDS", "NOISE_MODELS", "check_error_model", "model_for", "settings_of_kind"]
@@ -24,7 +24,11 @@ KINDS: dict[str, type[Kind]] = {"lengths": Lengths, "points": Points}
 #: The noise models, by the name users give (``[errors] model``, ``--error-model``). A dataset's
 #: error model applies to the kinds it fits; the others keep iid errors (a tracker point is a
 #: seating of its own, so per-seating errors are iid there).
-NOISE_MODELS: dict[str, type[NoiseModel]] = {"iid": Iid, "seating": Seating}
+NOISE_MODELS: dict[str, type[NoiseModel]] = {
+    "iid": Iid,
+    "seating": Seating,
+    "seating-scale": SeatingScale,
+}
 
 
 def check_error_model(name, kinds, where: str = "error model") -> str:

@@ -25,6 +25,7 @@ __all__ = [
     "calibrated_arm_toml",
     "calibration_figures",
     "calibration_report",
+    "conditional_entry",
     "format_summary",
     "prediction_entry",
     "render_calibration",
@@ -41,6 +42,17 @@ def prediction_entry(preds: dict) -> dict:
     }
 
 
+def conditional_entry(pred) -> dict:
+    """RMS error, sd components and coverage (mm) of verification values predicted given the
+    calibration values (:meth:`Calibration.predict_given`), and how many they are given."""
+    return {
+        "rms_mm": pred.rms_error() * 1e3,
+        "sigma_mm": pred.summary_mm(),
+        "coverage": pred.coverage(),
+        "given": pred.given,
+    }
+
+
 def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
     entry = {
         "mean": belief.as_dict(belief.mean),
@@ -49,6 +61,8 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
     }
     for kind, preds in cal.predictions.get(name, {}).items():
         entry[kind] = prediction_entry(preds)
+    for kind, pred in cal.conditional_predictions.get(name, {}).items():
+        entry[kind]["verification_given_calibration"] = conditional_entry(pred)
     return entry
 
 
@@ -226,6 +240,13 @@ def format_summary(cal: Calibration) -> str:
                     f"{100 * cov['calibration']:11.1f}{100 * cov['verification']:11.1f}"
                 )
             lines.append(text)
+            given = entry.get("verification_given_calibration")
+            if given is not None:
+                sig = given["sigma_mm"]
+                lines.append(
+                    f"{'  given cal.':14s}{'':9s}{given['rms_mm']:9.3f}{sig['s1']:8.3f}"
+                    f"{sig['s2']:9.3f}{sig['s3']:7.3f}{'':11s}{100 * given['coverage']:11.1f}"
+                )
         noise = rep["mle"]["noise"][kind]
         lines.append(f"MLE sigma of a {term.kind.quantity} {noise['sigma_mm']:.4g} mm")
     for block, desc in placements(cal, cal.fsbm).items():

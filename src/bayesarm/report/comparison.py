@@ -6,7 +6,7 @@ import math
 
 from bayesarm.measurements.dataset import SPLITS
 from bayesarm.plots import plot_coverage, plot_marginals, plot_pairs, plot_trace_rank
-from bayesarm.report.calibration import prediction_entry
+from bayesarm.report.calibration import conditional_entry, prediction_entry
 from bayesarm.report.render import finite, render_files
 from bayesarm.workflows.calibration import Comparison
 
@@ -23,7 +23,7 @@ def comparison_report(comp: Comparison) -> dict:
         k: nuts.diagnostics[k]
         for k in ("num_chains", "num_warmup", "num_samples", "dense_mass", "max_tree_depth")
     }
-    preds = comp.predictions
+    preds, given = comp.predictions, comp.conditional_predictions
     return finite(
         {
             "param_names": names,
@@ -44,6 +44,11 @@ def comparison_report(comp: Comparison) -> dict:
             "prior_vs_nuts": comp.prior_metrics,
             "agreement": comp.agreement,
             **{kind: _by_engine(preds, kind) for kind in cal.model.keys},
+            "verification_given_calibration": {
+                kind: {e: conditional_entry(p[kind]) for e, p in given.items()}
+                for kind in cal.model.keys
+                if all(kind in p for p in given.values())
+            },
         }
     )
 
@@ -113,6 +118,13 @@ def format_comparison(comp: Comparison) -> str:
             f"{cov['nuts']['calibration']:.1f} / {cov['nuts']['verification']:.1f} % "
             "(calibration / verification)"
         )
+        given = comp.conditional_predictions
+        if all(kind in p for p in given.values()):
+            cov = {e: 100 * p[kind].coverage() for e, p in given.items()}
+            lines.append(
+                f"  verification given the calibration values (the same placements): FSBM "
+                f"{cov['fsbm']:.1f} %, NUTS {cov['nuts']:.1f} %"
+            )
     lines.extend(f"- {s}" for s in comp.agreement["statements"])
     return "\n".join(lines)
 

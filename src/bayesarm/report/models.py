@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bayesarm.report.calibration import prediction_entry
+from bayesarm.report.calibration import conditional_entry, prediction_entry
 from bayesarm.report.render import finite, render_files
 from bayesarm.workflows.model_selection import ModelComparison
 
@@ -36,6 +36,10 @@ def _entry(entry: dict) -> dict:
         },
         "fsbm_bounds": {
             kind: prediction_entry(pred) for kind, pred in cal.predictions["fsbm"].items()
+        },
+        "fsbm_bounds_given_calibration": {
+            kind: conditional_entry(pred)
+            for kind, pred in cal.conditional_predictions["fsbm"].items()
         },
         "pointwise": {
             "elpd_loo": loo["elpd_i"].tolist(),
@@ -85,17 +89,33 @@ def render_model_comparison(result: ModelComparison) -> dict[str, bytes]:
     )
 
 
+def _verification_coverage(cal) -> str:
+    """FSBM's verification coverage per kind (%), marginal / given the calibration values
+    where they differ, e.g. ``lengths 92.3/96.4``."""
+    given = cal.conditional_predictions["fsbm"]
+    parts = []
+    for kind, preds in cal.predictions["fsbm"].items():
+        text = f"{kind} {100 * preds['verification'].coverage():.1f}"
+        if kind in given:
+            text += f"/{100 * given[kind].coverage():.1f}"
+        parts.append(text)
+    return ", ".join(parts)
+
+
 def format_model_comparison(result: ModelComparison) -> str:
-    """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence, per model."""
+    """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence, FSBM's
+    verification coverage, per model."""
+    k = next(iter(result.entries.values()))["calibration"].k
     lines = [
         f"{'error model':14s}{'elpd_loo':>12s}{'se':>8s}{'p_loo':>8s}{'max k':>8s}"
-        f"{'log evidence':>15s}"
+        f"{'log evidence':>15s}   FSBM verification coverage at +-{k:g} sd, % (given cal.)"
     ]
     for name, e in result.entries.items():
         loo = e["loo"]
         lines.append(
             f"{name:14s}{loo['elpd']:12.1f}{loo['se']:8.1f}{loo['p']:8.1f}"
-            f"{np.max(loo['pareto_k']):8.2f}{e['log_evidence']:15.1f}"
+            f"{np.max(loo['pareto_k']):8.2f}{e['log_evidence']:15.1f}   "
+            f"{_verification_coverage(e['calibration'])}"
         )
     lines.append(result.verdict)
     return "\n".join(lines)

@@ -100,6 +100,31 @@ class Calibration:
         can predict) and both splits."""
         return {name: self.predict(b, name) for name, b in self.beliefs.items()}
 
+    def predict_given(self, belief: Posterior) -> dict[str, Prediction]:
+        """``{kind: Prediction}`` of the verification measurements conditional on the
+        calibration ones (:func:`~bayesarm.analysis.prediction.predict` with ``given``): for
+        verification values measured in calibrated placements, whose errors they share (a
+        seating, a configuration's scale error). Only the kinds whose errors are correlated
+        and whose verification values share some with calibration values."""
+        out = {}
+        for term in self.model.terms:
+            if term.noise_model.independent:
+                continue
+            new = self.dataset.measurements("verification")[term.key]
+            if term.kind.num_measurements(new) == 0:
+                continue
+            pred = predict(
+                self.model, belief, {term.key: new}, k=self.k, given={term.key: self.data[term.key]}
+            )[term.key]
+            if pred.given:
+                out[term.key] = pred
+        return out
+
+    @functools.cached_property
+    def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
+        """``{"fsbm": {kind: Prediction}}``: :meth:`predict_given` of the FSBM posterior."""
+        return {"fsbm": self.predict_given(self.fsbm)}
+
 
 def _few_residuals(model: Model, data) -> list[str]:
     """A warning per kind whose ``n`` values fit ``p`` parameters that move them with ``p / n``
@@ -297,6 +322,16 @@ class Comparison:
         predictive."""
         cal = self.calibration
         return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict(self.nuts)}
+
+    @functools.cached_property
+    def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
+        """``{"fsbm"|"nuts": {kind: Prediction}}`` of the verification values given the
+        calibration ones (:meth:`Calibration.predict_given`)."""
+        cal = self.calibration
+        return {
+            "fsbm": cal.conditional_predictions["fsbm"],
+            "nuts": cal.predict_given(self.nuts),
+        }
 
 
 def compare(
