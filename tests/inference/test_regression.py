@@ -46,3 +46,30 @@ def test_mle_kinematics_equal_regression_and_lambda_is_profile(
 def test_mle_reports_non_convergence(paper):
     with pytest.raises(NumericalError, match="maximum-likelihood fit did not converge"):
         fit_mle(model_for(paper), paper.measurements(), gtol=1e-30)
+
+
+def test_newton_polish_recovers_where_the_newton_step_overshoots():
+    """``l(x) = -sqrt(1 + x^2)`` is concave but flattens far out: from x = 2 the Newton step
+    lands at -8, further from the maximum; the polish then takes shorter ascent steps and
+    converges (it used to stop there, unaccepted: what failed 6 of 100 marginal expansions of
+    simulated seating-scale data, where two noise levels trade off). A batch polishes each
+    row on its own."""
+    import jax.numpy as jnp
+
+    from bayesarm.inference.mle import _ascent_step, newton_polish
+
+    def grad_hessian(x, data):
+        r = jnp.sqrt(1.0 + x**2)
+        return -x / r, (-1.0 / r**3)[..., None] * jnp.eye(1)
+
+    one = newton_polish(grad_hessian, np.array([2.0]), None, gtol=1e-9)
+    assert one.ok and abs(one.x[0]) < 1e-6
+    batch = newton_polish(grad_hessian, np.array([[2.0], [0.1], [-3.0]]), None, gtol=1e-9)
+    assert batch.ok.all() and np.abs(batch.x).max() < 1e-6
+    # the modified step: Newton's where H is negative definite, uphill where it is not
+    h = np.array([[-2.0, 0.0], [0.0, 0.5]])
+    g = np.array([1.0, 1.0])
+    np.testing.assert_allclose(_ascent_step(-np.eye(2) * 4.0, g), g / 4.0)
+    step = _ascent_step(h, g)
+    np.testing.assert_allclose(step, [0.5, 2.0])
+    assert step @ g > 0

@@ -121,6 +121,22 @@ def _solve(h, g) -> np.ndarray:
             return np.stack([_solve(hi, gi) for hi, gi in zip(h, g, strict=True)])
 
 
+#: Fractions of the eigen-modified ascent step tried where a Newton step does not improve.
+_FRACTIONS = (1.0, 0.5, 0.25, 0.125)
+
+
+def _ascent_step(h, g) -> np.ndarray:
+    """A step up ``g`` along the eigenvectors of ``h``, each component divided by its
+    eigenvalue's magnitude (floored at 1e-8 of the largest): the Newton step where ``h`` is
+    negative definite, and where it is not (a near-flat or non-concave region, e.g. a noise
+    level traded against another) a step that does not head for a saddle."""
+    with np.errstate(all="ignore"):
+        w, v = np.linalg.eigh(h)
+        floor = 1e-8 * np.max(np.abs(w), axis=-1, keepdims=True)
+        scale = 1.0 / np.maximum(np.abs(w), floor)
+        return np.einsum("...ij,...j->...i", v, scale * np.einsum("...ji,...j->...i", v, g))
+
+
 class Polished(NamedTuple):
     """What :func:`newton_polish` returns (NumPy; one estimate or a batch): the estimate, the
     gradient and Hessian there, whether it is accepted, its scaled gradient, the Newton steps
@@ -140,7 +156,8 @@ def newton_polish(
 ) -> Polished:
     """Exact Newton steps from ``x`` (one estimate (p,), or a batch (n, p) with a batched
     ``grad_hessian``), each kept only if it lowers the scaled gradient, until :func:`accept`
-    holds. With ``lower`` (p,) bounds (:attr:`Model.lower_bounds`) the steps are projected
+    holds; where a Newton step does not, the eigen-modified ascent step (:func:`_ascent_step`)
+    at full length, then halved up to three times. With ``lower`` (p,) bounds (:attr:`Model.lower_bounds`) the steps are projected
     onto them and a parameter at its bound whose gradient points out is held there (the
     likelihood's maximum in that direction is the bound)."""
     lower = np.full(np.shape(x)[-1], -np.inf) if lower is None else np.asarray(lower)
@@ -161,6 +178,23 @@ def newton_polish(
         active2 = at_bound(trial, g2, h2, lower, gtol)
         ok2, gmax2 = accept(g2, h2, gtol, active2)
         better = (gmax2 < gmax) & ~ok
+        retry = ~ok & ~better
+        if np.any(retry):  # where the Newton step does not improve: shorter ascent steps
+            ascent = _ascent_step(h_free, np.where(active, 0.0, g))
+            for fraction in _FRACTIONS:
+                t = np.maximum(np.where(np.isfinite(ascent), x + fraction * ascent, x), lower)
+                g3, h3 = (np.asarray(v) for v in grad_hessian(jnp.asarray(t), data))
+                active3 = at_bound(t, g3, h3, lower, gtol)
+                ok3, gmax3 = accept(g3, h3, gtol, active3)
+                take = retry & (gmax3 < gmax)
+                trial = np.where(take[..., None], t, trial)
+                g2 = np.where(take[..., None], g3, g2)
+                h2 = np.where(take[..., None, None], h3, h2)
+                active2 = np.where(take[..., None], active3, active2)
+                ok2, gmax2 = np.where(take, ok3, ok2), np.where(take, gmax3, gmax2)
+                better, retry = better | take, retry & ~take
+                if not np.any(retry):
+                    break
         if not np.any(better):
             break
         steps += 1
