@@ -388,18 +388,24 @@ def test_per_length_noise_at_its_floor_is_a_boundary_maximum(at_the_floor):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("error_model", ["seating", "seating-scale"])
 @pytest.mark.parametrize("name", ["six-dof", "six-dof-mixed"])
-def test_bundled_length_datasets_calibrate_under_the_seating_model(name, tmp_path, capsys):
+def test_bundled_length_datasets_calibrate_under_the_seating_model(
+    name, error_model, tmp_path, capsys
+):
     """Their readings carry encoder noise only: a seating error (each seating's probe position
     off by the encoder noise at that pose) and no per-length noise above the floor, which used
     to end in "maximum-likelihood fit did not converge" (exit 3). The report says which level is
     at its floor and where FSBM expands it; no far-from-prior warning about an MLE that is only
     an upper limit."""
     out = tmp_path / "out"
-    assert main(["calibrate", name, "--error-model", "seating", "--out", str(out)]) == 0
+    assert main(["calibrate", name, "--error-model", error_model, "--out", str(out)]) == 0
     report = json.loads((out / "report.json").read_text())
     notes = " ".join(report["warnings"])
-    assert "lambda at its lower bound" in notes and "posterior mode" in notes, notes
+    bounded = "lambda, lambda_scale" if error_model == "seating-scale" else "lambda"
+    assert f"{bounded} at its lower bound" in notes and "posterior mode" in notes, notes
+    if error_model == "seating-scale":  # no scale error in these simulated campaigns
+        assert "mm/m)" in notes
     assert "MLE noise level lambda " not in notes
 
 

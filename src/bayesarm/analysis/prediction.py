@@ -28,8 +28,9 @@ covariance over the given (``g``) and new (``n``) values together,
 and the moments above are taken of that conditional mean and sd (``s1`` the conditional noise
 sd, ``s3`` the spread of the conditional mean). The marginal prediction is the right one for a
 new placement of the artifact, the conditional one for the same placement. Independent errors
-make both the same. Only the given values connected to a new one through ``N`` (the same
-configuration, for seatings) enter; ``N`` is dense over them (``O(n^3)`` per evaluation).
+make both the same. ``N``'s pattern at the belief's mean splits the values into independent
+groups (configurations, for seatings): each new value is conditioned on its own group's given
+values, one small factorisation per group.
 
 :func:`predictive_moments` (JAX, vmappable) is what :func:`predict` and the validation suite
 both compute; :func:`predictive_covariance` gives the full covariance of new measurements.
@@ -39,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -216,42 +218,90 @@ def predictive_covariance(model: Model, mean, cov, data) -> dict:
     return out
 
 
-def _conditional_values(model: Model, num_given: int):
-    """``f(x, joint) -> {kind: (mean, sd)}``: the new values' conditional mean and noise sd
-    given the first ``num_given`` measurements of ``joint`` (the given ones, then the new
-    ones; one kind), each a tuple per component (see the module docstring)."""
+class _Blocks(NamedTuple):
+    """Independent groups of a joint (given, then new) set of values, each padded: positions in
+    the stacked joint vector of its given values ``(c, G)`` and new values ``(c, M)``, their
+    masks, and where every new value (in order) lies in the flattened ``(c * M)`` groups."""
+
+    given: np.ndarray
+    given_mask: np.ndarray
+    new: np.ndarray
+    new_mask: np.ndarray
+    placed: np.ndarray
+
+
+def _blocks(cov: np.ndarray, num_given: int, n: int, c: int) -> _Blocks:
+    """The connected components of the joint covariance's pattern (``n`` measurements of ``c``
+    components, the first ``num_given`` given) that hold a new value, as :class:`_Blocks`:
+    values in different components are independent, so each new value's conditional law is
+    its own component's."""
+    labels = scipy.sparse.csgraph.connected_components(
+        scipy.sparse.csr_matrix(cov != 0.0), directed=False
+    )[1]
+    position = np.arange(n * c)
+    is_new = (position % n) >= num_given
+    new_positions = position[is_new]
+    slot_of = np.full(n * c, -1)  # a new value's place among the new values
+    slot_of[new_positions] = np.arange(new_positions.size)
+    comps = np.unique(labels[is_new])
+    members = [position[labels == k] for k in comps]
+    given = [m[~is_new[m]] for m in members]
+    new = [m[is_new[m]] for m in members]
+
+    def pad(rows):
+        width = max(1, max(len(r) for r in rows))
+        out = np.zeros((len(rows), width), dtype=int)
+        mask = np.zeros((len(rows), width), dtype=bool)
+        for i, r in enumerate(rows):
+            out[i, : len(r)], mask[i, : len(r)] = r, True
+        return out, mask
+
+    (g, gm), (m, mm) = pad(given), pad(new)
+    placed = np.empty(new_positions.size, dtype=int)
+    placed[slot_of[m[mm]]] = np.flatnonzero(mm.reshape(-1))
+    return _Blocks(g, gm, m, mm, placed)
+
+
+def _conditional_values(model: Model):
+    """``f(x, joint, blocks) -> {kind: (mean, sd)}``: the new values' conditional mean and noise
+    sd given the given ones (:class:`_Blocks` of ``joint``, one kind), each a tuple per
+    component (see the module docstring); one small factorisation per independent group."""
     (term,) = model.terms
     key = term.key
+    c = len(term.kind.components)
 
-    def conditional(x, joint):
+    def conditional(x, joint, blocks: _Blocks):
         data = joint[key]
-        n = term.kind.num_measurements(data)
         pred = jnp.concatenate(model.predict(x, joint)[key])
         resid = jnp.concatenate(model.residuals(x, joint)[key])
         mean = term.noise_model.mean(term.kind, model.split(x)[term.noise], data)
         mean = jnp.zeros_like(resid) if mean is None else jnp.concatenate(mean)
         cov = model.noise_covariance(x, joint)[key]
-        c = len(term.kind.components)
-        g = np.concatenate([np.arange(num_given) + i * n for i in range(c)])
-        new = np.concatenate([np.arange(num_given, n) + i * n for i in range(c)])
-        factor = jsl.cho_factor(cov[np.ix_(g, g)], lower=True)
-        cross = cov[np.ix_(new, g)]
-        gain = jsl.cho_solve(factor, cross.T).T
-        value = pred[new] + mean[new] + gain @ (resid[g] - mean[g])
-        var = jnp.diagonal(cov)[new] - jnp.sum(gain * cross, axis=1)
-        split = np.cumsum([n - num_given] * (c - 1))
+        g, gm, m, mm = blocks.given, blocks.given_mask, blocks.new, blocks.new_mask
+        eye = jnp.eye(g.shape[1])
+        both = gm[:, :, None] & gm[:, None, :]
+        cov_gg = jnp.where(both, cov[g[:, :, None], g[:, None, :]], eye)
+        cross = jnp.where(mm[:, :, None] & gm[:, None, :], cov[m[:, :, None], g[:, None, :]], 0.0)
+        factor = jnp.linalg.cholesky(cov_gg)
+        solve = jax.vmap(lambda f, b: jsl.cho_solve((f, True), b))
+        gain = jnp.swapaxes(solve(factor, jnp.swapaxes(cross, 1, 2)), 1, 2)
+        innovation = jnp.where(gm, resid[g] - mean[g], 0.0)
+        value = pred[m] + mean[m] + jnp.einsum("bij,bj->bi", gain, innovation)
+        var = jnp.diagonal(cov)[m] - jnp.sum(gain * cross, axis=2)
+        size = blocks.placed.shape[0]
+        value, var = value.reshape(-1)[blocks.placed], var.reshape(-1)[blocks.placed]
+        split = np.cumsum([size // c] * (c - 1))
         return {key: (tuple(jnp.split(value, split)), tuple(jnp.split(jnp.sqrt(var), split)))}
 
     return conditional
 
 
-def _conditional_gaussian(model: Model, num_given: int):
-    values = _conditional_values(model, num_given)
+def _conditional_gaussian(model: Model):
+    values = _conditional_values(model)
 
-    def moments(mean, cov, joint):
-        (out,) = values(mean, joint).values()
-        jac = jax.jacfwd(values)(mean, joint)
-        (jac,) = jac.values()
+    def moments(mean, cov, joint, blocks):
+        (out,) = values(mean, joint, blocks).values()
+        (jac,) = jax.jacfwd(values)(mean, joint, blocks).values()
 
         def var(j):
             return jnp.einsum("ni,ij,nj->n", j, cov, j)
@@ -261,32 +311,14 @@ def _conditional_gaussian(model: Model, num_given: int):
     return moments
 
 
-def _conditional_draws(model: Model, num_given: int):
-    values = _conditional_values(model, num_given)
+def _conditional_draws(model: Model):
+    values = _conditional_values(model)
 
-    def over_draws(draws, joint):
-        out = jax.lax.map(lambda x: values(x, joint), draws, batch_size=64)
-        (out,) = out.values()
+    def over_draws(draws, joint, blocks):
+        (out,) = jax.lax.map(lambda x: values(x, joint, blocks), draws, batch_size=64).values()
         return out
 
     return over_draws
-
-
-def _connected_given(model: Model, belief: Posterior, term, given, new) -> np.ndarray:
-    """The given measurements whose errors are connected to a new one's through the noise
-    covariance at the belief's mean (the others are independent of the new values and of the
-    connected ones: leaving them out changes no conditional law)."""
-    kind = term.kind
-    joint = model.check_data({term.key: kind.concatenate([given, new])}, "predict")
-    cov = np.asarray(
-        model_program(_noise_covariance, model)(jnp.asarray(belief.mean), joint)[term.key]
-    )
-    num_given, n = kind.num_measurements(given), kind.num_measurements(joint[term.key])
-    labels = scipy.sparse.csgraph.connected_components(
-        scipy.sparse.csr_matrix(cov != 0.0), directed=False
-    )[1].reshape(-1, n)
-    reached = np.isin(labels[:, :num_given], labels[:, num_given:]).any(axis=0)
-    return np.flatnonzero(reached)
 
 
 def _noise_covariance(model: Model):
@@ -431,15 +463,18 @@ def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dic
         sub = Model(model.arm, (term,), model.normalisation)
         sub_belief = belief.marginal(sub.names)
         old = sub.check_data({term.key: given[term.key]}, "predict: given")[term.key]
-        connected = _connected_given(sub, sub_belief, term, old, new)
-        if connected.size == 0:
+        joint = sub.check_data({term.key: kind.concatenate([old, new])}, "predict")
+        cov = model_program(_noise_covariance, sub)(jnp.asarray(sub_belief.mean), joint)
+        num, n = kind.num_measurements(old), kind.num_measurements(joint[term.key])
+        blocks = _blocks(np.asarray(cov[term.key]), num, n, len(kind.components))
+        num = int(np.sum(blocks.given_mask)) // len(kind.components)
+        if num == 0:
             continue
-        joint_raw = kind.concatenate([kind.take(old, connected), new])
-        joint = sub.check_data({term.key: joint_raw}, "predict")
-        num = int(connected.size)
+        blocks = _Blocks(*(jnp.asarray(b) for b in blocks))
         if sub_belief.draws is not None:
             flat = jnp.asarray(sub_belief.draws.reshape(-1, sub.num_params))
-            mean_s, sd_s = model_program(_conditional_draws, sub, num, calls="many")(flat, joint)
+            fn = model_program(_conditional_draws, sub, calls="many")
+            mean_s, sd_s = fn(flat, joint, blocks)
             moments = (
                 tuple(np.mean(v, axis=0) for v in mean_s),
                 tuple(np.mean(v, axis=0) for v in sd_s),
@@ -448,8 +483,8 @@ def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dic
             )
         else:
             cov = np.zeros((sub.num_params,) * 2) if sub_belief.cov is None else sub_belief.cov
-            fn = model_program(_conditional_gaussian, sub, num)
-            moments = fn(jnp.asarray(sub_belief.mean), jnp.asarray(cov), joint)
+            fn = model_program(_conditional_gaussian, sub)
+            moments = fn(jnp.asarray(sub_belief.mean), jnp.asarray(cov), joint, blocks)
         mean, s1, s2, s3 = (kind.flat(v) for v in moments)
         pred = Prediction(
             kind=term.key,

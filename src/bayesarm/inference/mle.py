@@ -157,9 +157,10 @@ def newton_polish(
     """Exact Newton steps from ``x`` (one estimate (p,), or a batch (n, p) with a batched
     ``grad_hessian``), each kept only if it lowers the scaled gradient, until :func:`accept`
     holds; where a Newton step does not, the eigen-modified ascent step (:func:`_ascent_step`)
-    at full length, then halved up to three times. With ``lower`` (p,) bounds (:attr:`Model.lower_bounds`) the steps are projected
-    onto them and a parameter at its bound whose gradient points out is held there (the
-    likelihood's maximum in that direction is the bound)."""
+    at full length, then halved up to three times. With ``lower`` (p,) bounds
+    (:attr:`Model.lower_bounds`) the steps are projected onto them and a parameter at its bound
+    whose gradient points out is held there (the likelihood's maximum in that direction is the
+    bound)."""
     lower = np.full(np.shape(x)[-1], -np.inf) if lower is None else np.asarray(lower)
     x = np.maximum(np.array(x, dtype=np.float64), lower)
     g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(x), data))

@@ -21,13 +21,13 @@ __all__ = ["KINDS", "Block", "Layout"]
 #: instrument's frame sits (a nuisance known only from the data, e.g. a tracker's base
 #: transform). ``noise``: a log sd (log m).
 KINDS = ("kinematic", "placement", "noise")
-_UNITS = ("m", "rad", "log m")
+_UNITS = ("m", "rad", "log m", "log")
 
 
 @dataclasses.dataclass(frozen=True)
 class Block:
-    """A named group of parameters of one kind, each with its unit (``"m"``, ``"rad"`` or
-    ``"log m"``)."""
+    """A named group of parameters of one kind, each with its unit (``"m"``, ``"rad"``, ``"log
+    m"`` or ``"log"``: the log of a fraction, e.g. of a length)."""
 
     name: str
     names: tuple[str, ...]

@@ -67,7 +67,12 @@ class NoiseModel:
 
     def block(self, kind: Kind) -> Block:
         names = self.parameter_names(kind)
-        return Block(kind.noise, names, "noise", ("log m",) * len(names))
+        return Block(kind.noise, names, "noise", self.units(kind))
+
+    def units(self, kind: Kind) -> tuple[str, ...]:
+        """The unit of every level: ``"log m"`` (the log of an sd in m), or ``"log"`` for a
+        level that is a fraction (of a length)."""
+        return ("log m",) * len(self.parameter_names(kind))
 
     def lower_bounds(self, kind: Kind) -> tuple[float, ...]:
         """Per parameter of the noise block, the value below which it no longer changes the

@@ -198,6 +198,9 @@ class Seating(NoiseModel):
         names = (kind.noise, f"{kind.noise}_seating")
         return (*names, f"{kind.noise}_scale") if self.scale else names
 
+    def units(self, kind):
+        return ("log m", "log m", "log") if self.scale else ("log m", "log m")
+
     def lower_bounds(self, kind):
         """Every level is inert 8 below the floor's log (a variance 1e-7 of the floor's, itself
         a lower bound of every length's variance): good instruments put the per-length noise

@@ -243,7 +243,8 @@ def calibrate(
     if bounded:
         levels = ", ".join(
             f"{n} = {fsbm.mean[model.names.index(n)]:.3g} "
-            f"({math.exp(fsbm.mean[model.names.index(n)]) * 1e3:.3g} mm)"
+            f"({math.exp(fsbm.mean[model.names.index(n)]) * 1e3:.3g} "
+            f"{'mm' if model.layout.units[model.names.index(n)] == 'log m' else 'mm/m'})"
             for n in bounded
         )
         notes.append(
