@@ -301,10 +301,11 @@ def test_closed_form_derivatives_of_the_noise_levels(paper, error_model):
         np.testing.assert_allclose(h, h2, rtol=1e-9, atol=1e-9 * np.abs(h).max())
 
 
-@pytest.mark.parametrize("error_model", ["seating", "seating-scale", "iid"])
+@pytest.mark.parametrize("error_model", ["seating-scale", "iid"])
 def test_model_hessian_is_the_exact_hessian(paper, error_model):
     """The chain rule through the residuals (what Model.grad_hessian takes where errors are
-    correlated; any model) equals jax.hessian of the log-likelihood."""
+    correlated; any model) equals jax.hessian of the log-likelihood (seating-scale: every part
+    of the seating model's covariance and its scale)."""
     model = model_for(paper.with_error_model(error_model)).rolled()
     data = model.check_data(paper.measurements())
     x = jnp.asarray(np.random.default_rng(3).normal(scale=1e-4, size=model.num_params))
@@ -509,8 +510,10 @@ def test_a_ur5_like_campaign_with_quantised_encoders(tmp_path):
         post = cal.fsbm
         z = (post.deviation - truth) / post.block("deviation").sd
         z_rms[name] = float(np.sqrt(np.mean(z**2)))
-        if name == "seating-scale":  # no scale error in these data: at its bound too
-            assert set(cal.mle.diagnostics["at_lower_bound"]) >= {"lambda", "lambda_scale"}
+        if name == "seating-scale":  # no scale error simulated: on the 0.19 m lengths it
+            # errs less than the seatings (measured: 0.05 mm/m, 10 um, an interior maximum)
+            scale = np.exp(post.value("lambda_scale"))
+            assert scale * 0.19 < 2 * 20e-6
         if name.startswith("seating"):
             assert "lambda" in cal.mle.diagnostics["at_lower_bound"]
             seat = np.exp(
@@ -557,3 +560,19 @@ def test_scale_model_refuses_bad_prior_settings(paper):
     model = model_for(ds)
     with pytest.raises(DataError, match="scale_halfrange_mm_per_m"):
         make_prior(model, scale_mm_per_m=1.0, scale_halfrange_mm_per_m=1.5)
+
+
+def test_bad_scale_prior_in_a_dataset_is_one_line(tmp_path, capsys):
+    """``[prior] scale_mm_per_m`` under seating-scale: checked when the prior is made, one line
+    naming the key, exit 2, nothing written."""
+    folder = copy_paper_dataset(tmp_path / "ds")
+    toml = (folder / "dataset.toml").read_text()
+    toml = toml.replace(
+        "rho = 0.0", "rho = 0.0\nscale_mm_per_m = 0.5\nscale_halfrange_mm_per_m = 0.6"
+    )
+    (folder / "dataset.toml").write_text(toml)
+    out = tmp_path / "out"
+    argv = ["calibrate", str(folder), "--error-model", "seating-scale", "--out", str(out)]
+    err = _one_line_error(argv, capsys)
+    assert "scale_mm_per_m" in err and "scale_halfrange_mm_per_m" in err, err
+    assert not out.exists()

@@ -403,19 +403,7 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0, given=None
     if belief.draws is not None:
         flat = belief.draws.reshape(-1, sub.num_params)
         values, noise = draws_fn(jnp.asarray(flat), data)
-        moments = {
-            key: tuple(
-                (
-                    np.mean(v, axis=0),
-                    np.mean(s, axis=0),
-                    np.var(s, axis=0, ddof=1),
-                    np.var(v, axis=0, ddof=1),
-                )
-                for v, s in zip(values[key], noise[key], strict=True)
-            )
-            for key in values
-        }
-        moments = {key: tuple(zip(*m, strict=True)) for key, m in moments.items()}
+        moments = {key: _draw_moments(values[key], noise[key]) for key in values}
     else:
         cov = np.zeros((sub.num_params,) * 2) if belief.cov is None else belief.cov
         moments = gaussian_fn(jnp.asarray(belief.mean), jnp.asarray(cov), data)
@@ -424,29 +412,47 @@ def predict(model: Model, belief: Posterior, data, *, k: float = 2.0, given=None
         if term.key in conditional:
             out[term.key] = conditional[term.key]
             continue
-        mean, s1, s2, s3 = (term.kind.flat(v) for v in moments[term.key])
-        pred = Prediction(
-            kind=term.key,
-            data=data[term.key],
-            measured=term.kind.flat(term.kind.observed(data[term.key])),
-            mean=mean,
-            s1=s1,
-            s2=s2,
-            s3=s3,
-            k=float(k),
-            engine=belief.engine,
-            quantity=term.kind.quantity,
-            components=term.kind.components,
-            sort_key=term.kind.sort_key(data[term.key]),
-        )
-        _check_finite(pred)
-        out[term.key] = pred
+        out[term.key] = _prediction(term, data[term.key], moments[term.key], k, belief.engine)
     return out[kinds[0].key] if bare else out
 
 
-def _check_finite(pred: Prediction) -> None:
+def _draw_moments(values: tuple, noise: tuple) -> tuple:
+    """``(E y, s1, s2, s3)``, each a tuple per component, over draws of the values and of
+    their noise sds (per component, (draws, n)): the law of total variance."""
+    per = [
+        (
+            np.mean(v, axis=0),
+            np.mean(s, axis=0),
+            np.var(s, axis=0, ddof=1),
+            np.var(v, axis=0, ddof=1),
+        )
+        for v, s in zip(values, noise, strict=True)
+    ]
+    return tuple(zip(*per, strict=True))
+
+
+def _prediction(term, data, moments, k: float, engine: str, given: int = 0) -> Prediction:
+    """The :class:`Prediction` of one kind's ``data`` from its moments, checked finite."""
+    kind = term.kind
+    mean, s1, s2, s3 = (kind.flat(v) for v in moments)
+    pred = Prediction(
+        kind=term.key,
+        data=data,
+        measured=kind.flat(kind.observed(data)),
+        mean=mean,
+        s1=s1,
+        s2=s2,
+        s3=s3,
+        k=float(k),
+        engine=engine,
+        quantity=kind.quantity,
+        components=kind.components,
+        sort_key=kind.sort_key(data),
+        given=given,
+    )
     if not (np.all(np.isfinite(pred.sd)) and np.all(np.isfinite(pred.mean))):
-        raise NumericalError(f"{pred.engine}: predicted {pred.kind} or their sds not finite")
+        raise NumericalError(f"{engine}: predicted {term.key} or their sds not finite")
+    return pred
 
 
 def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dict, k: float):
@@ -474,33 +480,10 @@ def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dic
         if sub_belief.draws is not None:
             flat = jnp.asarray(sub_belief.draws.reshape(-1, sub.num_params))
             fn = model_program(_conditional_draws, sub, calls="many")
-            mean_s, sd_s = fn(flat, joint, blocks)
-            moments = (
-                tuple(np.mean(v, axis=0) for v in mean_s),
-                tuple(np.mean(v, axis=0) for v in sd_s),
-                tuple(np.var(v, axis=0, ddof=1) for v in sd_s),
-                tuple(np.var(v, axis=0, ddof=1) for v in mean_s),
-            )
+            moments = _draw_moments(*fn(flat, joint, blocks))
         else:
             cov = np.zeros((sub.num_params,) * 2) if sub_belief.cov is None else sub_belief.cov
             fn = model_program(_conditional_gaussian, sub)
             moments = fn(jnp.asarray(sub_belief.mean), jnp.asarray(cov), joint, blocks)
-        mean, s1, s2, s3 = (kind.flat(v) for v in moments)
-        pred = Prediction(
-            kind=term.key,
-            data=new,
-            measured=kind.flat(kind.observed(new)),
-            mean=mean,
-            s1=s1,
-            s2=s2,
-            s3=s3,
-            k=float(k),
-            engine=belief.engine,
-            quantity=kind.quantity,
-            components=kind.components,
-            sort_key=kind.sort_key(new),
-            given=num,
-        )
-        _check_finite(pred)
-        out[term.key] = pred
+        out[term.key] = _prediction(term, new, moments, k, belief.engine, given=num)
     return out
