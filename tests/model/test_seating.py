@@ -193,8 +193,13 @@ def test_cli_compare_models(tmp_path, capsys):
         assert diff["elpd_diff"] > 5 * diff["se"] and diff["log_evidence_diff"] > 300
     for entry in rep["models"].values():
         assert len(entry["pointwise"]["pareto_k"]) == 44
-    scale = rep["models"]["seating-scale"]["fsbm_bounds_given_calibration"]["lengths"]
-    assert 0.92 <= scale["coverage"] <= 0.98
+    scale = rep["models"]["seating-scale"]
+    for engine in ("fsbm", "nuts"):
+        assert 0.92 <= scale[f"{engine}_bounds_given_calibration"]["lengths"]["coverage"] <= 0.98
+        assert set(scale[f"{engine}_bounds"]["lengths"]["coverage"]) == {
+            "calibration",
+            "verification",
+        }
     assert rep["models"]["iid"]["fsbm_bounds_given_calibration"] == {}
     assert (out / "elpd_by_group.png").read_bytes()[:4] == b"\x89PNG"
     assert "seating-scale predicts left-out groups best" in capsys.readouterr().out

@@ -41,6 +41,10 @@ def _entry(entry: dict) -> dict:
             kind: conditional_entry(pred)
             for kind, pred in cal.conditional_predictions["fsbm"].items()
         },
+        "nuts_bounds": {kind: prediction_entry(p) for kind, p in entry["nuts_predictions"].items()},
+        "nuts_bounds_given_calibration": {
+            kind: conditional_entry(pred) for kind, pred in entry["nuts_given"].items()
+        },
         "pointwise": {
             "elpd_loo": loo["elpd_i"].tolist(),
             "pareto_k": loo["pareto_k"].tolist(),
@@ -89,12 +93,11 @@ def render_model_comparison(result: ModelComparison) -> dict[str, bytes]:
     )
 
 
-def _verification_coverage(cal) -> str:
-    """FSBM's verification coverage per kind (%), marginal / given the calibration values
-    where they differ, e.g. ``lengths 92.3/96.4``."""
-    given = cal.conditional_predictions["fsbm"]
+def _verification_coverage(predictions: dict, given: dict) -> str:
+    """Verification coverage per kind (%), marginal / given the calibration values where they
+    differ, e.g. ``lengths 92.3/96.4``."""
     parts = []
-    for kind, preds in cal.predictions["fsbm"].items():
+    for kind, preds in predictions.items():
         text = f"{kind} {100 * preds['verification'].coverage():.1f}"
         if kind in given:
             text += f"/{100 * given[kind].coverage():.1f}"
@@ -103,19 +106,20 @@ def _verification_coverage(cal) -> str:
 
 
 def format_model_comparison(result: ModelComparison) -> str:
-    """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence, FSBM's
+    """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence, FSBM's and NUTS's
     verification coverage, per model."""
     k = next(iter(result.entries.values()))["calibration"].k
     lines = [
         f"{'error model':14s}{'elpd_loo':>12s}{'se':>8s}{'p_loo':>8s}{'max k':>8s}"
-        f"{'log evidence':>15s}   FSBM verification coverage at +-{k:g} sd, % (given cal.)"
+        f"{'log evidence':>15s}   verification coverage at +-{k:g} sd, % (/given cal.): FSBM; NUTS"
     ]
     for name, e in result.entries.items():
-        loo = e["loo"]
+        loo, cal = e["loo"], e["calibration"]
+        fsbm = _verification_coverage(cal.predictions["fsbm"], cal.conditional_predictions["fsbm"])
         lines.append(
             f"{name:14s}{loo['elpd']:12.1f}{loo['se']:8.1f}{loo['p']:8.1f}"
             f"{np.max(loo['pareto_k']):8.2f}{e['log_evidence']:15.1f}   "
-            f"{_verification_coverage(e['calibration'])}"
+            f"{fsbm}; {_verification_coverage(e['nuts_predictions'], e['nuts_given'])}"
         )
     lines.append(result.verdict)
     return "\n".join(lines)

@@ -88,7 +88,9 @@ class ModelComparison:
     ``entries[name]``: ``calibration`` (:class:`~bayesarm.workflows.calibration.Calibration`),
     ``laplace``,
     ``nuts`` (Posteriors), ``diagnostics`` (of NUTS), ``loo`` (elpd, se, p, k-hat per group),
-    ``log_evidence``. ``differences[(a, b)]``: elpd of ``a`` minus ``b`` with its se.
+    ``log_evidence``, ``nuts_predictions`` (``{kind: {split: Prediction}}``) and ``nuts_given``
+    (``{kind: Prediction}``: the verification values given the calibration ones, where errors
+    are correlated). ``differences[(a, b)]``: elpd of ``a`` minus ``b`` with its se.
     """
 
     dataset: Dataset
@@ -167,6 +169,9 @@ def compare_models(
             "diagnostics": diagnostics,
             "loo": loo,
             "log_evidence": laplace_evidence(cal.model, cal.data, cal.prior, laplace),
+            # the exact posterior's bounds, marginal and given the calibration values
+            "nuts_predictions": cal.predict(nuts),
+            "nuts_given": cal.predict_given(nuts),
         }
     differences = {}
     for a in names:
