@@ -15,7 +15,7 @@ from bayesarm.inference.diagnostics import mcmc_diagnostics
 from bayesarm.model.derivatives import chain_rule_grad_hessian
 from bayesarm.model.model import compiled
 from bayesarm.model.registry import model_for
-from bayesarm.model.seating import seatings_of
+from bayesarm.model.seatings import seatings_of
 from bayesarm.report import calibration_report
 from bayesarm.validation import Problem, validate
 from bayesarm.workflows.model_selection import group_log_likelihood

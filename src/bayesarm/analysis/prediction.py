@@ -16,21 +16,10 @@ the draws: ``E y = mean y(x_s)``, ``s1 = mean sigma(x_s)``, ``s2 = var sigma(x_s
 y(x_s)`` (law of total variance). A point estimate has ``s2 = s3 = 0``. Bounds are
 ``E y +- k sd(y)``; the paper uses ``k = 2`` and calls it 95 %.
 
-**Conditional predictions** (``predict(..., given=calibration data)``). Where the error model
-correlates errors (a seating shared by several lengths, a configuration's scale error), a new
-value measured in a calibrated configuration shares errors with calibration values whose
-residuals are known. Its prediction is then the conditional law given them, at every parameter
-value ``x``: with ``r_g(x)`` the given values' residuals, ``m`` the errors' mean and ``N`` their
-covariance over the given (``g``) and new (``n``) values together,
-
-    y_n | x, y_g ~ N(y_n(x) + m_n + A (r_g(x) - m_g),  N_nn - A N_gn),   A = N_ng N_gg^-1,
-
-and the moments above are taken of that conditional mean and sd (``s1`` the conditional noise
-sd, ``s3`` the spread of the conditional mean). The marginal prediction is the right one for a
-new placement of the artifact, the conditional one for the same placement. Independent errors
-make both the same. ``N``'s pattern at the belief's mean splits the values into independent
-groups (configurations, for seatings): each new value is conditioned on its own group's given
-values, one small factorisation per group.
+**Conditional predictions** (``predict(..., given=calibration data)``): where the error model
+correlates errors, a new value measured in a calibrated placement predicted from the law of its
+errors given the calibration residuals it shares errors with
+(:mod:`bayesarm.analysis.conditional`), with the same moments.
 
 :func:`predictive_moments` (JAX, vmappable) is what :func:`predict` and the validation suite
 both compute; :func:`predictive_covariance` gives the full covariance of new measurements.
@@ -40,16 +29,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 from scipy.special import ndtri
 
+from bayesarm.analysis.conditional import conditional_draws, conditional_gaussian, joint_blocks
 from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, NumericalError, positive, require_x64
 from bayesarm.model.model import Model
@@ -218,113 +204,6 @@ def predictive_covariance(model: Model, mean, cov, data) -> dict:
     return out
 
 
-class _Blocks(NamedTuple):
-    """Independent groups of a joint (given, then new) set of values, each padded: positions in
-    the stacked joint vector of its given values ``(c, G)`` and new values ``(c, M)``, their
-    masks, and where every new value (in order) lies in the flattened ``(c * M)`` groups."""
-
-    given: np.ndarray
-    given_mask: np.ndarray
-    new: np.ndarray
-    new_mask: np.ndarray
-    placed: np.ndarray
-
-
-def _blocks(cov: np.ndarray, num_given: int, n: int, c: int) -> _Blocks:
-    """The connected components of the joint covariance's pattern (``n`` measurements of ``c``
-    components, the first ``num_given`` given) that hold a new value, as :class:`_Blocks`:
-    values in different components are independent, so each new value's conditional law is
-    its own component's."""
-    labels = scipy.sparse.csgraph.connected_components(
-        scipy.sparse.csr_matrix(cov != 0.0), directed=False
-    )[1]
-    position = np.arange(n * c)
-    is_new = (position % n) >= num_given
-    new_positions = position[is_new]
-    slot_of = np.full(n * c, -1)  # a new value's place among the new values
-    slot_of[new_positions] = np.arange(new_positions.size)
-    comps = np.unique(labels[is_new])
-    members = [position[labels == k] for k in comps]
-    given = [m[~is_new[m]] for m in members]
-    new = [m[is_new[m]] for m in members]
-
-    def pad(rows):
-        width = max(1, max(len(r) for r in rows))
-        out = np.zeros((len(rows), width), dtype=int)
-        mask = np.zeros((len(rows), width), dtype=bool)
-        for i, r in enumerate(rows):
-            out[i, : len(r)], mask[i, : len(r)] = r, True
-        return out, mask
-
-    (g, gm), (m, mm) = pad(given), pad(new)
-    placed = np.empty(new_positions.size, dtype=int)
-    placed[slot_of[m[mm]]] = np.flatnonzero(mm.reshape(-1))
-    return _Blocks(g, gm, m, mm, placed)
-
-
-def _conditional_values(model: Model):
-    """``f(x, joint, blocks) -> {kind: (mean, sd)}``: the new values' conditional mean and noise
-    sd given the given ones (:class:`_Blocks` of ``joint``, one kind), each a tuple per
-    component (see the module docstring); one small factorisation per independent group."""
-    (term,) = model.terms
-    key = term.key
-    c = len(term.kind.components)
-
-    def conditional(x, joint, blocks: _Blocks):
-        data = joint[key]
-        pred = jnp.concatenate(model.predict(x, joint)[key])
-        resid = jnp.concatenate(model.residuals(x, joint)[key])
-        mean = term.noise_model.mean(term.kind, model.split(x)[term.noise], data)
-        mean = jnp.zeros_like(resid) if mean is None else jnp.concatenate(mean)
-        cov = model.noise_covariance(x, joint)[key]
-        g, gm, m, mm = blocks.given, blocks.given_mask, blocks.new, blocks.new_mask
-        eye = jnp.eye(g.shape[1])
-        both = gm[:, :, None] & gm[:, None, :]
-        cov_gg = jnp.where(both, cov[g[:, :, None], g[:, None, :]], eye)
-        cross = jnp.where(mm[:, :, None] & gm[:, None, :], cov[m[:, :, None], g[:, None, :]], 0.0)
-        factor = jnp.linalg.cholesky(cov_gg)
-        solve = jax.vmap(lambda f, b: jsl.cho_solve((f, True), b))
-        gain = jnp.swapaxes(solve(factor, jnp.swapaxes(cross, 1, 2)), 1, 2)
-        innovation = jnp.where(gm, resid[g] - mean[g], 0.0)
-        value = pred[m] + mean[m] + jnp.einsum("bij,bj->bi", gain, innovation)
-        var = jnp.diagonal(cov)[m] - jnp.sum(gain * cross, axis=2)
-        size = blocks.placed.shape[0]
-        value, var = value.reshape(-1)[blocks.placed], var.reshape(-1)[blocks.placed]
-        split = np.cumsum([size // c] * (c - 1))
-        return {key: (tuple(jnp.split(value, split)), tuple(jnp.split(jnp.sqrt(var), split)))}
-
-    return conditional
-
-
-def _conditional_gaussian(model: Model):
-    values = _conditional_values(model)
-
-    def moments(mean, cov, joint, blocks):
-        (out,) = values(mean, joint, blocks).values()
-        (jac,) = jax.jacfwd(values)(mean, joint, blocks).values()
-
-        def var(j):
-            return jnp.einsum("ni,ij,nj->n", j, cov, j)
-
-        return out[0], out[1], tuple(var(j) for j in jac[1]), tuple(var(j) for j in jac[0])
-
-    return moments
-
-
-def _conditional_draws(model: Model):
-    values = _conditional_values(model)
-
-    def over_draws(draws, joint, blocks):
-        (out,) = jax.lax.map(lambda x: values(x, joint, blocks), draws, batch_size=64).values()
-        return out
-
-    return over_draws
-
-
-def _noise_covariance(model: Model):
-    return model.noise_covariance
-
-
 def _gaussian_moments(model: Model):
     return functools.partial(predictive_moments, model)
 
@@ -465,25 +344,21 @@ def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dic
     for term in model.terms:
         if term.noise_model.independent or term.key not in given:
             continue
-        kind, new = term.kind, data[term.key]
+        new = data[term.key]
         sub = Model(model.arm, (term,), model.normalisation)
         sub_belief = belief.marginal(sub.names)
         old = sub.check_data({term.key: given[term.key]}, "predict: given")[term.key]
-        joint = sub.check_data({term.key: kind.concatenate([old, new])}, "predict")
-        cov = model_program(_noise_covariance, sub)(jnp.asarray(sub_belief.mean), joint)
-        num, n = kind.num_measurements(old), kind.num_measurements(joint[term.key])
-        blocks = _blocks(np.asarray(cov[term.key]), num, n, len(kind.components))
-        num = int(np.sum(blocks.given_mask)) // len(kind.components)
-        if num == 0:
+        found = joint_blocks(sub, sub_belief.mean, old, new)
+        if found is None:
             continue
-        blocks = _Blocks(*(jnp.asarray(b) for b in blocks))
+        joint, blocks, num = found
         if sub_belief.draws is not None:
             flat = jnp.asarray(sub_belief.draws.reshape(-1, sub.num_params))
-            fn = model_program(_conditional_draws, sub, calls="many")
+            fn = model_program(conditional_draws, sub, calls="many")
             moments = _draw_moments(*fn(flat, joint, blocks))
         else:
             cov = np.zeros((sub.num_params,) * 2) if sub_belief.cov is None else sub_belief.cov
-            fn = model_program(_conditional_gaussian, sub)
+            fn = model_program(conditional_gaussian, sub)
             moments = fn(jnp.asarray(sub_belief.mean), jnp.asarray(cov), joint, blocks)
         out[term.key] = _prediction(term, new, moments, k, belief.engine, given=num)
     return out

@@ -191,33 +191,37 @@ class Kind:
     def take(self, data, index):
         """The measurements at ``index`` (integers) as data of this kind: every per-measurement
         array indexed, what a noise model attached reset (it prepares it again)."""
-        n = self.num_measurements(data)
         index = np.asarray(index, dtype=int)
-        fields = {}
-        for name, value in data._asdict().items():
-            if hasattr(value, "shape") and value.shape[:1] == (n,):
-                fields[name] = value[index]
-            elif hasattr(value, "shape"):
-                fields[name] = value
-            else:
-                fields[name] = data._field_defaults.get(name, value)
-        return type(data)(**fields)
+        return self._per_measurement([data], lambda values: values[0][index])
 
     def concatenate(self, parts):
         """The measurements of ``parts`` (data of this kind) one after another: every
         per-measurement array joined, what a noise model attached reset (it prepares it again).
         Labels are kept as they are: measurements that share a seating or a configuration
         number share it in the whole."""
-        sizes = [self.num_measurements(p) for p in parts]
+
+        def join(values):
+            return (np.concatenate if isinstance(values[0], np.ndarray) else jnp.concatenate)(
+                values
+            )
+
+        return self._per_measurement(parts, join)
+
+    def _per_measurement(self, parts, combine):
+        """Data of this kind whose per-measurement arrays are ``combine`` of the parts' (a list
+        of one field's arrays), other arrays those of the first part, every other field (what a
+        noise model attached) at its default."""
+        first = parts[0]
+        n = self.num_measurements(first)
         fields = {}
-        for name, value in parts[0]._asdict().items():
-            if hasattr(value, "shape") and value.shape[:1] == (sizes[0],):
-                values = [getattr(p, name) for p in parts]
-                join = np.concatenate if isinstance(value, np.ndarray) else jnp.concatenate
-                fields[name] = join(values)
+        for name, value in first._asdict().items():
+            if hasattr(value, "shape") and value.shape[:1] == (n,):
+                fields[name] = combine([getattr(p, name) for p in parts])
+            elif hasattr(value, "shape"):
+                fields[name] = value
             else:
-                fields[name] = parts[0]._field_defaults.get(name, value)
-        return type(parts[0])(**fields)
+                fields[name] = first._field_defaults.get(name, value)
+        return type(first)(**fields)
 
     def flat(self, values: tuple) -> np.ndarray:
         """Per-component arrays as one NumPy array: (n,) for a scalar kind, (n, c) otherwise."""

@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from types import MappingProxyType
-from typing import ClassVar, NamedTuple
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -49,8 +49,9 @@ from bayesarm.measurements.data import LengthData
 from bayesarm.model.likelihood import lambda_prior
 from bayesarm.model.linalg import cholesky, forward_solve, lower_inverse
 from bayesarm.model.noise import NoiseModel, maximise_levels
+from bayesarm.model.seatings import Seatings, grouped, seatings_of
 
-__all__ = ["DEFAULT_FLOOR_MM", "Seating", "SeatingScale", "Seatings", "seatings_of"]
+__all__ = ["DEFAULT_FLOOR_MM", "Seating", "SeatingScale"]
 
 #: The per-length noise floor by default (mm): a length known to 1 um at best.
 DEFAULT_FLOOR_MM = 0.001
@@ -69,103 +70,6 @@ _PRIOR_DEFAULTS = MappingProxyType(
 _SCALE_PRIOR_DEFAULTS = MappingProxyType({"scale_mm_per_m": 1.0, "scale_halfrange_mm_per_m": 0.99})
 #: Lengths above this (m) are not expected: where the scale level stops mattering.
 _LONGEST_M = 10.0
-
-
-class Seatings(NamedTuple):
-    """The seating structure of a set of lengths, grouped by configuration (``g``), each group's
-    lengths padded to ``K`` (a pytree of arrays).
-
-    Attributes
-    ----------
-    index : (g, K) int
-        Positions of a group's lengths in the data (valid ones first; padding repeats 0).
-    mask : (g, K) bool
-        Which entries are lengths.
-    gram : (g, K, K) float64
-        ``G_c`` (zero over the padding).
-    quad : (g, K, K) float64
-        ``H_c`` (m^-2; zero over the padding).
-    inv_length : (g, K) float64
-        ``1 / L`` of every length (m^-1; zero over the padding).
-    outer : (g, K, K) float64
-        ``L_i L_j`` (m^2; zero over the padding): the covariance of a scale error shared by a
-        configuration's lengths, per unit variance.
-    config : (g,) int
-        Configuration number of every group.
-    group : (num_lengths,) int
-        Every length's group.
-    seat_a, seat_b : (num_lengths,) int
-        Every length's seatings numbered 0 .. s-1.
-    seats : (s,) int
-        The seatings' own numbers (``LengthData.seat_a``/``seat_b``); its size is static.
-    length : (num_lengths,) float64
-        The certified (artifact) lengths, m: what the moments are of, kept when simulated or
-        other observed values replace ``LengthData.length``.
-    """
-
-    index: np.ndarray
-    mask: np.ndarray
-    gram: jnp.ndarray
-    quad: jnp.ndarray
-    inv_length: jnp.ndarray
-    outer: jnp.ndarray
-    config: np.ndarray
-    group: np.ndarray
-    seat_a: np.ndarray
-    seat_b: np.ndarray
-    seats: np.ndarray
-    length: jnp.ndarray
-
-
-def seatings_of(data: LengthData) -> Seatings:
-    """The :class:`Seatings` of ``data`` (NumPy, once per dataset and split), from its labels,
-    seatings, hole directions and certified lengths."""
-    config = np.asarray(data.config)
-    seat_a, seat_b = np.asarray(data.seat_a), np.asarray(data.seat_b)
-    u, length = np.asarray(data.direction), np.asarray(data.length)
-    groups, inverse, counts = np.unique(config, return_inverse=True, return_counts=True)
-    num, size = groups.size, int(counts.max())
-    index = np.zeros((num, size), dtype=int)
-    mask = np.zeros((num, size), dtype=bool)
-    order = np.argsort(inverse, kind="stable")
-    slot = np.arange(config.size) - np.repeat(np.cumsum(counts) - counts, counts)
-    index[inverse[order], slot] = order
-    mask[inverse[order], slot] = True
-    a, b = seat_a[index], seat_b[index]
-    shared = (
-        (a[:, :, None] == a[:, None, :]).astype(float)
-        - (a[:, :, None] == b[:, None, :])
-        - (b[:, :, None] == a[:, None, :])
-        + (b[:, :, None] == b[:, None, :])
-    )
-    both = mask[:, :, None] & mask[:, None, :]
-    cos = np.einsum("gik,gjk->gij", u[index], u[index])
-    inv = np.where(mask, 1.0 / length[index], 0.0)
-    gram = np.where(both, shared * cos, 0.0)
-    quad = np.where(both, shared**2 * (1 + cos**2) * 0.5 * inv[:, :, None] * inv[:, None, :], 0.0)
-    grouped_length = np.where(mask, length[index], 0.0)
-    outer = grouped_length[:, :, None] * grouped_length[:, None, :]
-    seats, compact = np.unique(np.r_[seat_a, seat_b], return_inverse=True)
-    m = config.size
-    return Seatings(
-        index,
-        mask,
-        jnp.asarray(gram),
-        jnp.asarray(quad),
-        jnp.asarray(inv),
-        jnp.asarray(outer),
-        groups,
-        inverse,
-        compact[:m],
-        compact[m:],
-        seats,
-        jnp.asarray(length),
-    )
-
-
-def _grouped(residual, s: Seatings):
-    """The residuals of every group, (g, K), zero over the padding."""
-    return jnp.where(s.mask, residual[s.index], 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +127,7 @@ class Seating(NoiseModel):
         )
         levels = [
             lambda_prior(settings[k1], settings[k2], what, (k1, k2))
-            for k1, k2, what in zip(keys[0::2], keys[1::2], whats, strict=False)
+            for k1, k2, what in zip(keys[0::2], keys[1::2], whats[: len(keys) // 2], strict=True)
         ]
         return np.array([m for m, _ in levels]), np.array([sd for _, sd in levels])
 
@@ -262,7 +166,7 @@ class Seating(NoiseModel):
     @staticmethod
     def _group_log_likelihood(residual, s: Seatings, variances):
         mean, chol = Seating._moments(s, variances)
-        z = forward_solve(chol, jnp.where(s.mask, _grouped(residual, s) - mean, 0.0))
+        z = forward_solve(chol, jnp.where(s.mask, grouped(residual, s) - mean, 0.0))
         logdet = 2.0 * jnp.sum(jnp.where(s.mask, jnp.log(jnp.diagonal(chol, 0, 1, 2)), 0.0), 1)
         return -0.5 * (jnp.sum(z * z, axis=1) + logdet + jnp.sum(s.mask, axis=1) * _LOG_2PI)
 
@@ -285,7 +189,7 @@ class Seating(NoiseModel):
         mean, chol = self._moments(s, variances)
         inv = lower_inverse(chol)
         prec = jnp.einsum("gki,gkj->gij", inv, inv)
-        e = jnp.where(s.mask, _grouped(residual, s) - mean, 0.0)
+        e = jnp.where(s.mask, grouped(residual, s) - mean, 0.0)
         alpha = jnp.einsum("gij,gj->gi", prec, e)
         cov_d = self._covariance_parts(s, variances)
         levels = len(cov_d)
@@ -344,8 +248,8 @@ class Seating(NoiseModel):
         return lower_inverse(chol)
 
     def whiten_with(self, kind, whitener, residuals, data):
-        grouped = _grouped(residuals[0], _seatings(data))
-        return (jnp.einsum("gij,gj->gi", whitener, grouped).reshape(-1),)
+        values = grouped(residuals[0], _seatings(data))
+        return (jnp.einsum("gij,gj->gi", whitener, values).reshape(-1),)
 
     def profile(self, kind, residuals, data, normalisation):
         """Every noise level at their joint maximum given the residuals, each stopped at its

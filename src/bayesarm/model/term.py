@@ -117,10 +117,11 @@ class Term:
         """``(mean, whitener)`` of the errors at ``params``' noise levels: what
         :meth:`whitened_residuals` needs, computed once for many evaluations at fixed noise."""
         noise = params[self.noise]
-        return (
-            self.noise_model.mean(self.kind, noise, data),
-            self.noise_model.whitener(self.kind, noise, data),
-        )
+        return self.noise_mean(params, data), self.noise_model.whitener(self.kind, noise, data)
+
+    def noise_mean(self, params: dict, data) -> tuple | None:
+        """The errors' mean per component, or None where it is zero."""
+        return self.noise_model.mean(self.kind, params[self.noise], data)
 
     def whitened_residuals(self, arm: SerialArm, params: dict, data, whitening=None) -> tuple:
         """Residuals less the errors' mean, whitened: their sum of squares is ``-2 x`` the

@@ -241,11 +241,11 @@ def calibrate(
     bounded = mle.diagnostics.get("at_lower_bound", [])
     moved = fsbm.diagnostics.get("expanded_at_conditional_mode", [])
     if bounded:
-        levels = ", ".join(
-            f"{n} = {fsbm.mean[model.names.index(n)]:.3g} "
-            f"({math.exp(fsbm.mean[model.names.index(n)]) * 1e3:.3g} "
-            f"{'mm' if model.layout.units[model.names.index(n)] == 'log m' else 'mm/m'})"
-            for n in bounded
+        at = {n: model.names.index(n) for n in bounded}
+        levels = ", ".join(  # an sd (log m) in mm, a fraction of a length (log) in mm/m
+            f"{n} = {fsbm.mean[i]:.3g} ({math.exp(fsbm.mean[i]) * 1e3:.3g} "
+            f"{'mm' if model.layout.units[i] == 'log m' else 'mm/m'})"
+            for n, i in at.items()
         )
         notes.append(
             f"the likelihood is largest, and flat, with {', '.join(bounded)} at its lower bound "
