@@ -27,12 +27,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
 from bayesarm.compilation import model_program
+from bayesarm.model.linalg import cholesky, lower_inverse
 from bayesarm.model.model import Model
 
 __all__ = ["Blocks", "conditional_draws", "conditional_gaussian", "joint_blocks"]
@@ -102,9 +102,9 @@ def _conditional_values(model: Model):
         both = gm[:, :, None] & gm[:, None, :]
         cov_gg = jnp.where(both, cov[g[:, :, None], g[:, None, :]], eye)
         cross = jnp.where(mm[:, :, None] & gm[:, None, :], cov[m[:, :, None], g[:, None, :]], 0.0)
-        factor = jnp.linalg.cholesky(cov_gg)
-        solve = jax.vmap(lambda f, b: jsl.cho_solve((f, True), b))
-        gain = jnp.swapaxes(solve(factor, jnp.swapaxes(cross, 1, 2)), 1, 2)
+        # plain-JAX factors: LAPACK inside the batched loop over draws can deadlock on CPU
+        inv = lower_inverse(cholesky(cov_gg))
+        gain = jnp.einsum("bmg,bkg,bkh->bmh", cross, inv, inv)  # cross (L L^T)^-1
         innovation = jnp.where(gm, resid[g] - mean[g], 0.0)
         value = pred[m] + mean[m] + jnp.einsum("bij,bj->bi", gain, innovation)
         var = jnp.diagonal(cov)[m] - jnp.sum(gain * cross, axis=2)
