@@ -64,7 +64,8 @@ from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_p
 from bayesarm.model.registry import KINDS, NOISE_MODELS, model_for  # noqa: E402
 from bayesarm.model.seating import Seating  # noqa: E402
 from bayesarm.model.term import Term  # noqa: E402
-from bayesarm.workflows.calibration import Calibration, Comparison, calibrate, compare  # noqa: E402
+from bayesarm.workflows.calibration import Calibration, calibrate  # noqa: E402
+from bayesarm.workflows.comparison import Comparison, compare  # noqa: E402
 from bayesarm.workflows.sensitivity import sensitivity  # noqa: E402
 
 # NUTS and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
@@ -78,6 +79,7 @@ _LAZY = {
     "psis_khat": "bayesarm.analysis.agreement",
     "compare_models": "bayesarm.workflows.model_selection",
     "ModelComparison": "bayesarm.workflows.model_selection",
+    "recommend": "bayesarm.workflows.recommendation",
 }
 
 
@@ -158,6 +160,7 @@ __all__ = [
     "probe_positions",
     "psis_khat",
     "read_urdf_arm",
+    "recommend",
     "sample_nuts",
     "sensitivity",
     "to_inference_data",

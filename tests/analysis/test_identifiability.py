@@ -100,3 +100,10 @@ def test_identify_cli(tmp_path, capsys):
         "gamma3",
     ]
     assert 'free = "auto" (preference order) chooses: alpha1, a1' in out
+
+
+def test_identify_a_subset_of_parameters(tmp_path, capsys):
+    # The free set is judged beside the subset (it used to fail: tuple.index(x): x not in tuple).
+    assert main(["identify", "--params", "a2,a3", "--out", str(tmp_path / "out")]) == 0
+    rep = json.loads((tmp_path / "out" / "identify.json").read_text())
+    assert rep["names"][:2] == ["a2", "a3"] and rep["free_set"]["free_rank"] == 8

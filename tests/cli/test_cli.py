@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import bayesarm.workflows.calibration
+import bayesarm.workflows.comparison
 from bayesarm import NumericalError
 from bayesarm.cli import main
 
@@ -41,6 +42,10 @@ def test_calibrate_bundled_data_writes_report_and_figures(tmp_path):
     assert round(rep["nominal"]["lengths"]["rms_mm"]["calibration"], 3) == 8.472
     assert round(rep["regression"]["lengths"]["rms_mm"]["verification"], 3) == 1.805
     assert rep["regression"]["converged"] is True
+    # The check against the exact posterior accepts FSBM here: no NUTS run, FSBM recommended.
+    assert rep["recommended"] == "fsbm" and "nuts" not in rep
+    assert 0.0 <= rep["recommendation"]["checks"]["psis_khat"] <= 0.7
+    assert "recommended: fsbm (PSIS k-hat" in proc.stdout
     assert set(rep["regression"]["deviation"]) == set(PARAMS[:-1])
     assert set(rep["mle"]) >= {"deviation", "noise"}
     assert rep["mle"]["noise"]["lengths"]["parameter"] == "lambda"
@@ -115,12 +120,13 @@ def test_k_and_level_are_exclusive(tmp_path, capsys):
     assert "not allowed with argument" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # ~33 s; compare() itself runs in tests/test_models.py's slow cases too
 def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monkeypatch):
     """A deliberately short NUTS run: compare.json has its keys, and the run is flagged (ESS)."""
     monkeypatch.setenv("BAYESARM_CACHE_DIR", "")
-    seen, real = {}, bayesarm.workflows.calibration.compare
+    seen, real = {}, bayesarm.workflows.comparison.compare
     monkeypatch.setattr(
-        bayesarm.workflows.calibration,
+        bayesarm.workflows.comparison,
         "compare",
         lambda *a, **kw: seen.setdefault("comp", real(*a, **kw)),
     )
@@ -158,7 +164,7 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     np.testing.assert_array_equal(draws.draws, seen["comp"].nuts.draws)
     assert draws.layout == seen["comp"].calibration.model.layout
     # --strict turns the warning into exit status 3 (the same comparison, not sampled again).
-    monkeypatch.setattr(bayesarm.workflows.calibration, "compare", lambda *a, **kw: seen["comp"])
+    monkeypatch.setattr(bayesarm.workflows.comparison, "compare", lambda *a, **kw: seen["comp"])
     assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 3
 
 
@@ -173,6 +179,7 @@ def test_unidentifiable_free_set_is_warned(tmp_path, capsys):
     assert rep["regression"]["jacobian_rank"] == 8 and len(rep["warnings"]) == 1
 
 
+@pytest.mark.slow
 def test_calibrated_arm_reloads_and_predicts_as_the_posterior_mean(tmp_path, cal_gaussian):
     out = tmp_path / "out"
     assert main(["calibrate", "--out", str(out)]) == 0
@@ -229,7 +236,9 @@ def test_results_far_from_the_prior_are_warned(tmp_path, capsys):
     )
     toml = toml.replace("sigma_halfrange_mm = 1.5", "sigma_halfrange_mm = 0.02", 1)
     (folder / "dataset.toml").write_text(toml)
-    assert main(["calibrate", str(folder), "--out", str(tmp_path / "out")]) == 0
+    # --exact never: the check alone (a result this far out is no Gaussian: NUTS would run).
+    out = tmp_path / "out"
+    assert main(["calibrate", str(folder), "--exact", "never", "--out", str(out)]) == 0
     err = capsys.readouterr().err
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
     far = [w for w in rep["warnings"] if w.startswith("FSBM puts a2 +")]

@@ -14,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bayesarm import DataError, calibrate, load_dataset, make_prior, model_for
-from bayesarm.analysis.identifiability import identifiability
+from bayesarm.analysis.identifiability import identifiability, prior_preference
 from bayesarm.arms.urdf import UrdfArm
 from bayesarm.cli import main
 from bayesarm.cli.parser import BUNDLED_NAMES
@@ -31,6 +31,8 @@ from bayesarm.datasets.simulate import (
     write_simulated_points,
 )
 from bayesarm.datasets.urdf import read_urdf_arm
+from bayesarm.report.calibration import calibrated_arm_toml, calibration_report
+from bayesarm.workflows.recommendation import KHAT_LIMIT, recommend
 
 from helpers import assert_regenerated
 
@@ -62,6 +64,87 @@ def test_auto_free_is_a_maximal_identifiable_set_in_preference_order():
     assert "wrist_2_joint.offset" in arm.free and "wrist_2_joint.yaw" not in arm.free
     # The first joint's deviations are the instrument placement's.
     assert not any(n.startswith("shoulder_pan_joint.") for n in arm.free)
+
+
+def test_prior_sds_within_a_decade_keep_the_arms_preference_order():
+    ds = load_dataset(UR5E)  # xyz and tool 0.5 mm, rpy and offsets 1 mrad (0.32 per 3.14 mrad)
+    full = ds.with_arm(ds.arm.with_free(ds.arm.parameter_names()))
+    assert prior_preference(full) == ds.arm.preference()
+
+
+#: An unknown marker: declared at the flange, truly (60, -40, 150) mm out (in tool0), with a
+#: prior that says so (200 mm) and joint origins known to 2 mm (issue 25's real-data case).
+UNKNOWN_TOOL_M = np.array([0.06, -0.04, 0.15])
+UNKNOWN_TOOL_PRIOR = (
+    "xyz_sd_mm = 2\nrpy_sd_mrad = 2\noffset_sd_mrad = 2\ntool_sd_mm = 200\n"
+    "sigma_points_mm = 0.2\nsigma_points_halfrange_mm = 0.15\n"
+)
+
+
+def _unknown_tool(tmp_path, noise_m=0.2e-3, num_points=60):
+    arm = read_urdf_arm(UR5E / "ur5e.urdf", "world", "tool0", free=("tool.x",), tool=np.zeros(3))
+    arm = arm.with_free(arm.parameter_names())
+    truth = 1e-3 * np.random.default_rng(11).standard_normal(arm.num_free)
+    tool = [arm.free.index(f"tool.{c}") for c in "xyz"]
+    truth[tool] = UNKNOWN_TOOL_M
+    write_simulated_points(
+        tmp_path, arm, truth, TRACKER_BASE, num_points=num_points, num_verification=20,
+        noise_m=noise_m,
+        seed=3, prior_toml=UNKNOWN_TOOL_PRIOR, name="unknown-tool", auto_free=True,
+    )  # fmt: skip
+    return arm, truth, tool
+
+
+def test_an_unknown_tool_point_is_freed_and_registered_as_the_tool_point(tmp_path):
+    arm, truth, tool = _unknown_tool(tmp_path, noise_m=0.0)
+    ds = load_dataset(tmp_path)
+    # The tool point's 200 mm prior puts it first among the parameters that move the points
+    # alike: before, a wrist origin with a 2 mm prior stood in for tool.z (+75 prior sds).
+    assert {"tool.x", "tool.y", "tool.z"} <= set(ds.arm.free)
+    # The registration (base and tool point, the rest held) recovers them exactly where the
+    # rest is exact (noise-free points, readings with 2 urad encoder noise).
+    model = model_for(ds.with_arm(arm))
+    data = model.check_data(ds.measurements("calibration"))
+    held = truth.copy()
+    held[tool] = 0.0
+    x = model.initial_point(data, deviation=held)
+    np.testing.assert_allclose(x[tool], UNKNOWN_TOOL_M, atol=2e-6)
+    np.testing.assert_allclose(x[model.layout.slice("base")], TRACKER_BASE, atol=2e-5)
+
+
+@pytest.mark.slow
+def test_an_unknown_tool_point_calibrates_without_a_stand_in(tmp_path):
+    _unknown_tool(tmp_path)
+    cal = calibrate(load_dataset(tmp_path))
+    assert not [w for w in cal.warnings if "prior sds from their prior means" in w]
+    at = [cal.model.names.index(f"tool.{c}") for c in "xyz"]
+    # Off its truth by what the joint origins held at nominal (1 mm each, along the same lines)
+    # add to it: a few mm, not the 150 mm a stand-in left out.
+    np.testing.assert_allclose(cal.fsbm.mean[at], UNKNOWN_TOOL_M, atol=5e-3)
+    ver = cal.predictions["fsbm"]["points"]["verification"]
+    assert ver.rms_error() < 2.0 * np.sqrt(3) * 0.2e-3  # 3-D RMS (m) against sqrt(3) x 0.2 mm
+
+
+@pytest.mark.slow
+def test_too_few_points_for_fsbm_escalate_to_the_exact_posterior(tmp_path):
+    # 15 calibration points (45 coordinates) for ~27 parameters: FSBM's noise level is ~4 of
+    # its sds low, PSIS rejects its Gaussian, and NUTS's bounds are the honest ones.
+    _unknown_tool(tmp_path, num_points=35)
+    cal = calibrate(load_dataset(tmp_path))
+    checked = recommend(cal, exact="never")
+    assert checked.recommendation["recommended"] is None and checked.nuts is None
+    assert checked.recommendation["checks"]["psis_khat"] > KHAT_LIMIT
+    assert any("no belief passes its diagnostics" in w for w in checked.warnings)
+    rec = recommend(cal)
+    assert rec.recommendation["recommended"] == "nuts" and rec.recommended is rec.nuts
+    assert rec.recommendation["checks"]["nuts"]["trustworthy"]
+    report = calibration_report(rec)
+    assert report["recommended"] == "nuts"
+    fsbm, nuts = report["fsbm"]["points"], report["nuts"]["points"]
+    assert set(nuts) >= {"rms_mm", "coverage", "sigma_mm"}
+    assert nuts["coverage"]["verification"] > fsbm["coverage"]["verification"]
+    assert nuts["coverage"]["verification"] >= 0.85
+    assert "NUTS posterior mean" in calibrated_arm_toml(rec)
 
 
 @pytest.fixture(scope="module")

@@ -81,17 +81,25 @@ def gaussian_metrics(gaussian: Posterior, reference: Posterior) -> dict:
 
 
 def psis_khat(
-    rng_key, log_density_fn: Callable, gaussian: Posterior, *, num_draws: int = 4000
+    rng_key,
+    log_density_fn: Callable,
+    gaussian: Posterior,
+    *,
+    num_draws: int = 4000,
+    over_draws: bool = False,
 ) -> float:
     """Pareto k-hat of ``exp(log_density) / N(gaussian)`` for draws from the Gaussian.
 
-    ``log_density_fn(x)`` is the unnormalised log posterior (normalisation does not affect k-hat).
+    ``log_density_fn(x)`` is the unnormalised log posterior (normalisation does not affect
+    k-hat); with ``over_draws``, ``log_density_fn(xs)`` takes every draw at once (a compiled
+    program: :func:`bayesarm.inference.nuts.posterior_log_densities_fn`), else it is vectorised
+    and compiled here.
     """
     mean, cov = moments(gaussian)
     chol = np.linalg.cholesky(cov)
     z = np.asarray(jax.random.normal(rng_key, (num_draws, len(mean))))
-    x = mean + z @ chol.T
-    log_p = np.asarray(jax.jit(jax.vmap(log_density_fn))(jnp.asarray(x)))
+    x = jnp.asarray(mean + z @ chol.T)
+    log_p = np.asarray(log_density_fn(x) if over_draws else jax.jit(jax.vmap(log_density_fn))(x))
     # log N(x; mean, cov) = -|z|^2 / 2 + const for x = mean + L z: exact however ill-conditioned
     # the covariance is (its eigenvalues span 1e-14 .. 1e-2 with um noise and rad angles).
     return khat_from_log_weights(log_p + 0.5 * np.sum(z * z, axis=1))

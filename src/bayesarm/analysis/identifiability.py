@@ -39,6 +39,7 @@ __all__ = [
     "free_set_advice",
     "identifiability",
     "preferred_identifiable_set",
+    "prior_preference",
 ]
 
 
@@ -188,15 +189,41 @@ def identifiability(
     )
 
 
+def prior_preference(
+    dataset: Dataset, *, length_sd_mm: float = 1.0, angle_sd_rad: float = 0.00314
+) -> tuple[str, ...]:
+    """Every parameter of the arm, least known first: the arm's
+    :meth:`~bayesarm.arms.serial.SerialArm.preference` (offsets, then lengths, then angles),
+    stably sorted by the decade of each deviation's prior sd per typical size
+    (``length_sd_mm`` for those in m, ``angle_sd_rad`` for those in rad: the scales
+    :func:`identifiability` weighs columns by), largest first.
+
+    So of two parameters that move the data alike, the one the prior says is an order of
+    magnitude less known is calibrated: an unknown tool point (``tool_sd_mm = 200``) as the tool
+    point, not as a joint origin with a 2 mm prior that would stand in for it tens of prior sds
+    out. Prior sds within a factor of ~3 of each other keep the arm's order.
+    """
+    from bayesarm.model.priors import prior_for
+
+    arm = dataset.arm.with_free(dataset.arm.parameter_names())
+    prior = prior_for(dataset.with_arm(arm))
+    model = model_for(dataset.with_arm(arm))
+    idx = model.layout.kind_indices("kinematic")
+    sd = np.sqrt(np.diag(prior.cov))[idx]
+    typical = np.where(arm.is_length(), length_sd_mm * 1e-3, angle_sd_rad)
+    decade = dict(zip(arm.free, np.rint(np.log10(sd / typical)), strict=True))
+    return tuple(sorted(arm.preference(), key=lambda n: -decade[n]))
+
+
 def preferred_identifiable_set(
     dataset: Dataset, *, order=None, rtol: float = 1e-5, **scales
 ) -> tuple[str, ...]:
     """A maximal identifiable set of the arm's parameters, taken greedily in ``order`` (default
-    :meth:`~bayesarm.arms.serial.SerialArm.preference`: offsets, then lengths, then angles): each is
-    kept when it raises the rank of the kept columns (the placements always kept first), so
-    that of two parameters that move the data alike the preferred one is calibrated and the
-    other is held at its nominal value. Returned in the arm's parameter order; its size is the
-    rank :func:`identifiability` reports less the placements'.
+    :func:`prior_preference`: the least known first, else offsets, then lengths, then angles):
+    each is kept when it raises the rank of the kept columns (the placements always kept
+    first), so that of two parameters that move the data alike the preferred one is calibrated
+    and the other is held at its nominal value. Returned in the arm's parameter order; its size
+    is the rank :func:`identifiability` reports less the placements'.
 
     ``rtol`` and ``scales`` (``length_sd_mm``, ``angle_sd_rad``) as in :func:`identifiability`.
     """
@@ -205,7 +232,7 @@ def preferred_identifiable_set(
     ident = identifiability(dataset, names, rtol=rtol, **scales)
     kept = [n for n in ident.names if n not in names]
     rank = ident.rank_of(kept)
-    for name in arm.preference() if order is None else order:
+    for name in prior_preference(dataset, **scales) if order is None else order:
         if name in kept:
             continue
         new = ident.rank_of([*kept, name])
@@ -245,6 +272,10 @@ def free_set_advice(dataset: Dataset, ident: Identifiability) -> dict:
     model = model_for(dataset)
     placements = tuple(n for b in model.layout.of_kind("placement") for n in b.names)
     free = (*dataset.arm.free, *placements)
+    examined = [n for n in ident.names if n not in placements]
+    missing = [n for n in dataset.arm.free if n not in examined]
+    if missing:  # ident examined a subset (``identify --params``): the free set joins it
+        ident = identifiability(dataset, [*examined, *missing], rtol=ident.rtol)
     free_rank = ident.rank_of(free)
     not_identifiable = []
     if free_rank < len(free):

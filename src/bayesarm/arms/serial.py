@@ -65,6 +65,12 @@ class SerialArm:
         data identify (:func:`bayesarm.analysis.identifiability.preferred_identifiable_set`)."""
         raise NotImplementedError
 
+    def tool_parameters(self) -> tuple[str, ...]:
+        """The free deviations that move the tool point in the tip frame (the probe enters the
+        kinematics affinely in them: a registration solves for them linearly), in ``free``'s
+        order; none where the description has no free tool point (DH tables)."""
+        return ()
+
     def reading_limits(self) -> np.ndarray | None:
         """(num_joints, 2) lower and upper limits of the readings (rad or m, +-inf where none)
         where the description gives them (a URDF), else None: for plausibility warnings."""

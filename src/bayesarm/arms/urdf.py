@@ -206,6 +206,9 @@ class UrdfArm(SerialArm):
     def reading_limits(self) -> np.ndarray | None:
         return self.limits
 
+    def tool_parameters(self) -> tuple[str, ...]:
+        return tuple(n for n in self.free if n.startswith(f"{TOOL}."))
+
     def preference(self) -> tuple[str, ...]:
         """The order in which :func:`bayesarm.analysis.identifiability.preferred_identifiable_set`
         takes

@@ -137,6 +137,7 @@ def _calibrate(args) -> int:
     from bayesarm.datasets import load_dataset
     from bayesarm.report import format_summary, render_calibration
     from bayesarm.workflows.calibration import calibrate
+    from bayesarm.workflows.recommendation import recommend
     from bayesarm.workflows.sensitivity import sensitivity
 
     start = time.perf_counter()
@@ -150,6 +151,7 @@ def _calibrate(args) -> int:
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )
+    cal = recommend(cal, exact=args.exact, seed=args.seed)
     sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
     files = render_calibration(cal, sensitivity=sens)
     _write(args, files, format_summary(cal), start, cal.warnings)
@@ -159,11 +161,11 @@ def _calibrate(args) -> int:
 def _compare(args) -> int:
     from bayesarm.datasets import load_dataset
     from bayesarm.report import format_comparison, render_comparison
-    from bayesarm.workflows import calibration
+    from bayesarm.workflows import comparison
 
     start = time.perf_counter()
     dataset = load_dataset(args.dataset).with_error_model(args.error_model)
-    comp = calibration.compare(
+    comp = comparison.compare(
         dataset,
         normalisation=args.likelihood,
         k=_k(args),

@@ -129,6 +129,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_common(cal)
     cal.add_argument(
+        "--exact",
+        choices=("auto", "always", "never"),
+        default="auto",
+        help="the exact posterior (NUTS): auto (default) samples it where a quick PSIS check "
+        "rejects FSBM's Gaussian and recommends it; always samples it; never only checks",
+    )
+    cal.add_argument("--seed", type=_seed, default=0, help="seed of the check and of NUTS")
+    cal.add_argument(
         "--sensitivity",
         action="store_true",
         help="also rerun over rho 0/0.2/0.5 and each noise level's central sd x 0.5/1/1.5 "

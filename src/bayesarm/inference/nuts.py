@@ -31,14 +31,14 @@ import numpyro.distributions as dist
 from jax import lax
 from numpyro.infer.hmc import hmc
 
-from bayesarm.compilation import MANY, model_form, program
+from bayesarm.compilation import MANY, model_form, model_program, program
 from bayesarm.errors import DataError, NumericalError, between, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
 from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
 
-__all__ = ["fit_nuts", "posterior_log_density_fn", "sample_nuts"]
+__all__ = ["fit_nuts", "posterior_log_densities_fn", "posterior_log_density_fn", "sample_nuts"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +65,24 @@ def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
         return log_density(x, (data, mean, tril))
 
     return density
+
+
+def _log_posterior_over_draws(model: Model):
+    log_density = _LogPosterior(model)
+
+    def over_draws(xs, data, mean, tril):
+        return jax.vmap(lambda x: log_density(x, (data, mean, tril)))(xs)
+
+    return over_draws
+
+
+def posterior_log_densities_fn(model: Model, prior: Prior) -> Callable:
+    """``(xs (draws, params), data) -> (draws,)`` log posteriors (:func:`posterior_log_density_fn`
+    of every draw): one compiled program per model, the prior an argument of it, so every check
+    of every prior and seed reuses it (:mod:`bayesarm.compilation`)."""
+    over_draws = model_program(_log_posterior_over_draws, model)
+    mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
+    return lambda xs, data: over_draws(jnp.asarray(xs), data, mean, tril)
 
 
 def _chains(

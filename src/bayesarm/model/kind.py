@@ -121,7 +121,8 @@ class Kind:
 
     def place(self, arm: SerialArm, data, deviation, near: dict) -> dict:
         """Initial values of the placement blocks for the arm with ``deviation`` (NumPy), the
-        representation nearest ``near`` (prior means) where there are several."""
+        representation nearest ``near`` (prior means) where there are several; a kind that
+        sees the tool point may return a ``deviation`` with it registered too."""
         return {}
 
     def placement_prior(self, arm: SerialArm, settings: dict) -> dict:

@@ -308,7 +308,8 @@ class Model:
 
     def initial_point(self, data, *, near=None, deviation=None) -> np.ndarray:
         """Where fits start: ``deviation`` (zeros: the nominal arm), each placement fitted to
-        its data (the representation nearest ``near``, e.g. the prior mean), noise levels at
+        its data (the representation nearest ``near``, e.g. the prior mean) with a free tool
+        point registered with it (:meth:`~bayesarm.model.kind.Kind.place`), noise levels at
         their profile values there."""
         data = self.check_data(data)
         layout = self.layout
@@ -316,8 +317,8 @@ class Model:
         near_blocks = {} if near is None else layout.split(np.asarray(near))
         blocks = {b.name: np.zeros(len(b.names)) for b in layout.blocks}
         blocks["deviation"] = dev
-        for t in self.terms:
-            blocks.update(t.kind.place(self.arm, data[t.key], dev, near_blocks))
+        for t in self.terms:  # a kind may also start the tool point (a registration)
+            blocks.update(t.kind.place(self.arm, data[t.key], blocks["deviation"], near_blocks))
         x = layout.join(blocks)
         return np.array(compiled(self).profile_noise(jnp.asarray(x), data))
 

@@ -93,6 +93,36 @@ def predicted_points(deviation, base, arm: SerialArm, points: PointData):
     return jnp.stack(_world(arm, jnp.asarray(deviation), jnp.asarray(base), points), axis=-1)
 
 
+#: The registration's alternations stop when the tool point moves less than this (m), or after
+#: this many (each halves the error at least; a few dozen suffice from a tool 1 m off).
+_REGISTRATION_TOL_M, _REGISTRATION_STEPS = 1e-10, 200
+
+
+def _register_tool(arm, data, deviation, tool, rot, trans):
+    """Alternate the base (Kabsch, the tool held) and the tool point (linear least squares, the
+    base held: the probe is affine in it) to a registration of the arm on the measured points:
+    a block-coordinate descent on the sum of squared errors, which decreases at every step."""
+    xyz = np.asarray(data.xyz)
+    nominal = np.asarray(predicted_points(deviation, np.zeros(6), arm, data))
+    # d probe / d tool point, the same for every tool point (exactly: the probe is affine in it).
+    moved = []
+    for i in tool:
+        step = deviation.copy()
+        step[i] += 1.0
+        moved.append(np.asarray(predicted_points(step, np.zeros(6), arm, data)) - nominal)
+    jac = np.stack(moved, axis=-1)  # (n, 3, len(tool))
+    for _ in range(_REGISTRATION_STEPS):
+        lhs = np.einsum("ij,njk->nik", rot, jac).reshape(-1, len(tool))
+        rhs = (xyz - trans - nominal @ rot.T).reshape(-1)
+        change = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+        deviation[tool] += change
+        nominal = nominal + jac @ change
+        rot, trans = kabsch(nominal, xyz)
+        if np.max(np.abs(change)) < _REGISTRATION_TOL_M:
+            break
+    return deviation, rot, trans
+
+
 @dataclasses.dataclass(frozen=True)
 class Points(Kind):
     """Probe positions in an instrument's frame (m per coordinate); noise ``lambda_points``,
@@ -133,7 +163,11 @@ class Points(Kind):
 
     def place(self, arm, data, deviation, near):
         """The base transform placing the arm's predicted points on the measured ones (Kabsch),
-        its rotation vector the one nearest ``near["base"]``."""
+        its rotation vector the one nearest ``near["base"]``; with a free tool point
+        (:meth:`~bayesarm.arms.serial.SerialArm.tool_parameters`), a registration of the arm
+        with ``deviation`` otherwise held: the base and the tool point that best place the
+        predicted points on the measured ones (returned in ``deviation``)."""
+        deviation = np.array(deviation, dtype=np.float64)
         nominal = np.asarray(predicted_points(deviation, np.zeros(6), arm, data))
         centred = nominal - nominal.mean(axis=0)
         if data.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
@@ -141,9 +175,14 @@ class Points(Kind):
                 "points: at least 3 non-collinear probe positions are needed to place the "
                 f"instrument (base transform); got {data.num_points}"
             )
-        rot, trans = kabsch(nominal, np.asarray(data.xyz))
+        xyz = np.asarray(data.xyz)
+        rot, trans = kabsch(nominal, xyz)
+        tool = [arm.free.index(n) for n in arm.tool_parameters()]
+        if tool:
+            deviation, rot, trans = _register_tool(arm, data, deviation, tool, rot, trans)
         near = np.zeros(6) if near.get("base") is None else np.asarray(near["base"])
-        return {"base": np.r_[rotation_vector_near(rot, near[:3]), trans]}
+        base = np.r_[rotation_vector_near(rot, near[:3]), trans]
+        return {"base": base, "deviation": deviation} if tool else {"base": base}
 
     def placement_prior(self, arm, settings):
         for key in ("base_rotation_sd_rad", "base_translation_sd_m"):

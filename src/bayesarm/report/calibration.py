@@ -127,6 +127,13 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
     report["fsbm"] = _belief_entry(cal, "fsbm", cal.fsbm)
     report["fsbm"]["noise"] = _noise(cal, cal.fsbm)
     report["fsbm"]["engine"] = cal.fsbm.engine  # "fsbm", or "fsbm-marginal" (--expansion)
+    if cal.nuts is not None:
+        report["nuts"] = _belief_entry(cal, "nuts", cal.nuts)
+        report["nuts"]["noise"] = _noise(cal, cal.nuts)
+        report["nuts"]["engine"] = cal.nuts.engine
+    if cal.recommendation is not None:
+        report["recommended"] = cal.recommendation["recommended"]
+        report["recommendation"] = cal.recommendation
     if sensitivity is not None:
         report["sensitivity"] = sensitivity
     return report
@@ -151,16 +158,18 @@ def calibration_figures(cal: Calibration) -> dict[str, object]:
 
 
 def calibrated_arm_toml(cal: Calibration) -> str:
-    """The arm with the FSBM posterior mean applied, in the dataset arm format (reloadable with
+    """The arm with the recommended posterior's mean applied (:attr:`Calibration.recommended`:
+    FSBM's, or NUTS's where the check rejected FSBM), in the dataset arm format (reloadable with
     ``[arm] file = "calibrated_arm.toml"``), with every placement as a table of its own (the arm
     loader ignores them); sds and correlations are in report.json."""
     from bayesarm.datasets import arm_to_toml
 
-    ds, fsbm = cal.dataset, cal.fsbm
+    ds, fsbm = cal.dataset, cal.recommended
     calibrated = ds.arm.calibrated(fsbm.deviation)
     sd = ", ".join(f"{n} {v:.3g}" for n, v in zip(fsbm.names, fsbm.sd, strict=True))
+    engine = "NUTS" if fsbm is cal.nuts else "FSBM"
     header = (
-        f"Calibrated by bayesarm {version()}: FSBM posterior mean ({cal.model.normalisation} "
+        f"Calibrated by bayesarm {version()}: {engine} posterior mean ({cal.model.normalisation} "
         f"likelihood) of dataset {ds.name!r}\n({ds.source}).\n"
         f"Posterior sds (m, rad; noise levels log m): {sd}"
     )
@@ -172,7 +181,7 @@ def calibrated_arm_toml(cal: Calibration) -> str:
         )
     text = arm_to_toml(calibrated, header=header, urdf=URDF_FILE)
     for block, desc in placements(cal, fsbm).items():
-        text += f"\n# {desc['description']} (FSBM mean; sds in report.json).\n[{block}]\n"
+        text += f"\n# {desc['description']} ({engine} mean; sds in report.json).\n[{block}]\n"
         for key, value in desc.items():
             if key in ("description", "sd"):
                 continue
@@ -200,7 +209,7 @@ def calibrated_arm_files(cal: Calibration) -> dict[str, bytes]:
         from bayesarm.datasets.urdf import calibrated_urdf
         from bayesarm.report.urdf import SIDECAR_FILE, urdf_sidecar
 
-        calibrated = cal.dataset.arm.calibrated(cal.fsbm.deviation)
+        calibrated = cal.dataset.arm.calibrated(cal.recommended.deviation)
         files[URDF_FILE] = calibrated_urdf(calibrated)
         files[SIDECAR_FILE] = (json.dumps(urdf_sidecar(cal), indent=2) + "\n").encode()
     return files
@@ -227,7 +236,7 @@ def format_summary(cal: Calibration) -> str:
         term = cal.model.term(kind)
         per = " (RMS of 3-D errors; s1, s2, s3 and coverage per coordinate)"
         lines += [f"{kind}{per if len(term.kind.components) > 1 else ''}:", header]
-        for belief in ("nominal", "regression", "prior", "fsbm"):
+        for belief in ("nominal", "regression", "prior", "fsbm", "nuts"):
             entry = rep.get(belief, {}).get(kind)
             if entry is None:
                 continue
@@ -256,8 +265,13 @@ def format_summary(cal: Calibration) -> str:
             if k not in ("description", "sd", "matrix")
         )
         lines.append(f"{block} (FSBM): {values}")
-    lines.append("FSBM posterior (m, rad; noise levels log m):")
-    fs = rep["fsbm"]
+    chosen = "nuts" if cal.recommended is cal.nuts else "fsbm"
+    lines.append(f"{chosen.upper()} posterior (m, rad; noise levels log m):")
+    fs = rep[chosen]
     for name in rep["param_names"]:
         lines.append(f"  {name:13s} {fs['mean'][name]: .8g} +- {fs['sd'][name]:.3g}")
+    if cal.recommendation is not None:
+        from bayesarm.workflows.recommendation import summary_line
+
+        lines.append(summary_line(cal.recommendation))
     return "\n".join(lines)

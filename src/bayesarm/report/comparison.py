@@ -8,7 +8,7 @@ from bayesarm.measurements.dataset import SPLITS
 from bayesarm.plots import plot_coverage, plot_marginals, plot_pairs, plot_trace_rank
 from bayesarm.report.calibration import conditional_entry, prediction_entry
 from bayesarm.report.render import finite, render_files
-from bayesarm.workflows.calibration import Comparison
+from bayesarm.workflows.comparison import Comparison
 
 __all__ = ["comparison_figures", "comparison_report", "format_comparison", "render_comparison"]
 

@@ -18,7 +18,8 @@ SIDECAR_FILE = "calibrated_urdf.json"
 
 
 def urdf_sidecar(cal: Calibration) -> dict:
-    """The FSBM posterior of a URDF arm's deviations, JSON-ready.
+    """The recommended posterior of a URDF arm's deviations (FSBM's, or NUTS's where the check
+    rejected FSBM: ``engine`` says which), JSON-ready.
 
     ``joints``: ``{joint: {field: {"mean", "sd", "unit"}}}`` for the free deviations (fields
     x, y, z, roll, pitch, yaw, offset; see :mod:`bayesarm.arms.urdf` for what each moves), ``tool``
@@ -27,7 +28,7 @@ def urdf_sidecar(cal: Calibration) -> dict:
     deviations; ``calibrated_tool_m``: the probe centre in the tip link; ``folded_offsets``:
     the zero offsets that ``calibrated.urdf`` folds into its origins (rad or m).
     """
-    arm, fsbm = cal.dataset.arm, cal.fsbm
+    arm, fsbm = cal.dataset.arm, cal.recommended
     block = fsbm.block("deviation")
     mean, sd = np.asarray(block.mean), np.asarray(block.sd)
     joints: dict = {j: {} for j in arm.joint_names}

@@ -1,5 +1,6 @@
-"""The pipelines end to end, for any dataset and model: the paper's (regression, MLE, prior,
-FSBM, bounds on both splits), and the comparison of FSBM with NUTS on the same likelihood.
+"""The paper's pipeline end to end, for any dataset and model: regression, MLE, prior, FSBM,
+bounds on both splits (the comparison of FSBM with NUTS: :mod:`bayesarm.workflows.comparison`;
+which belief to hand the user: :mod:`bayesarm.workflows.recommendation`).
 
 ``calibrate(dataset)`` is what ``bayesarm calibrate`` runs and what reports are made from. A
 model with several kinds of measurement (lengths and points) has no regression step: their
@@ -15,7 +16,7 @@ import math
 import numpy as np
 
 from bayesarm.analysis.prediction import Prediction, predict
-from bayesarm.errors import DataError, check_seed, count, expect, positive
+from bayesarm.errors import DataError, expect, positive
 from bayesarm.inference.fsbm import check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
@@ -25,12 +26,13 @@ from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for, unused_settings
 from bayesarm.model.registry import model_for
 
-__all__ = ["Calibration", "Comparison", "calibrate", "compare", "nominal_belief"]
+__all__ = ["Calibration", "calibrate", "nominal_belief"]
 
 
 def nominal_belief(model: Model, data, prior: Prior) -> Posterior:
-    """The nominal arm as well placed as it can be: zero deviations, each placement fitted to its
-    data (Kabsch), noise levels at their prior means. A point estimate (``engine="nominal"``),
+    """The nominal arm as well placed as it can be: zero deviations but a free tool point, each
+    placement fitted to its data (Kabsch; with the tool point, a registration), noise levels at
+    their prior means. A point estimate (``engine="nominal"``),
     what calibration improves on."""
     x = model.initial_point(data, near=prior.mean)
     noise = model.layout.kind_indices("noise")
@@ -54,7 +56,9 @@ class Calibration:
     ``data`` are the calibration measurements (``{kind: data}``); ``nominal`` the nominal arm as
     a point estimate (:func:`nominal_belief`); ``regression`` None for a model with several
     kinds. ``warnings`` are sentences about results that stand but need care (e.g. a free set
-    the data cannot identify).
+    the data cannot identify). ``nuts`` (draws of the exact posterior) and ``recommendation``
+    (which belief to use, and why) are set by
+    :func:`bayesarm.workflows.recommendation.recommend`.
     """
 
     dataset: Dataset
@@ -67,6 +71,8 @@ class Calibration:
     fsbm: Posterior
     k: float
     warnings: tuple[str, ...] = ()
+    nuts: Posterior | None = None
+    recommendation: dict | None = None
 
     @property
     def beliefs(self) -> dict[str, Posterior]:
@@ -76,8 +82,15 @@ class Calibration:
             "prior": self.prior.to_posterior(),
             "mle": self.mle,
             "fsbm": self.fsbm,
+            "nuts": self.nuts,
         }
         return {name: b for name, b in beliefs.items() if b is not None}
+
+    @property
+    def recommended(self) -> Posterior:
+        """The belief to use: NUTS's where :attr:`recommendation` names it, else FSBM's."""
+        named = (self.recommendation or {}).get("recommended")
+        return self.nuts if named == "nuts" else self.fsbm
 
     def predict(self, belief: Posterior, name: str | None = None) -> dict:
         """``{kind: {split: Prediction}}`` of the dataset's measurements under ``belief``
@@ -122,8 +135,12 @@ class Calibration:
 
     @functools.cached_property
     def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
-        """``{"fsbm": {kind: Prediction}}``: :meth:`predict_given` of the FSBM posterior."""
-        return {"fsbm": self.predict_given(self.fsbm)}
+        """``{"fsbm"|"nuts": {kind: Prediction}}``: :meth:`predict_given` of the FSBM
+        posterior (and of NUTS's, where there is one)."""
+        out = {"fsbm": self.predict_given(self.fsbm)}
+        if self.nuts is not None:
+            out["nuts"] = self.predict_given(self.nuts)
+        return out
 
 
 def _few_residuals(model: Model, data) -> list[str]:
@@ -296,102 +313,4 @@ def calibrate(
         fsbm=fsbm,
         k=float(k),
         warnings=tuple(notes),
-    )
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Comparison:
-    """FSBM (and the prior) against NUTS on the same likelihood, with a NUTS-vs-NUTS noise floor.
-
-    ``metrics`` compares FSBM with ``nuts``; ``floor`` compares ``nuts_repeat`` (another seed)
-    with ``nuts`` in the same way, so every metric has its Monte Carlo noise level beside it;
-    ``prior_metrics`` compares the prior with ``nuts`` (how far the data moved the belief).
-    """
-
-    calibration: Calibration
-    nuts: Posterior
-    nuts_repeat: Posterior
-    diagnostics: dict
-    metrics: dict
-    floor: dict
-    prior_metrics: dict
-    agreement: dict
-
-    @functools.cached_property
-    def predictions(self) -> dict[str, dict[str, dict[str, Prediction]]]:
-        """``{"fsbm"|"nuts": {kind: {split: Prediction}}}``; NUTS's from its posterior
-        predictive."""
-        cal = self.calibration
-        return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict(self.nuts)}
-
-    @functools.cached_property
-    def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
-        """``{"fsbm"|"nuts": {kind: Prediction}}`` of the verification values given the
-        calibration ones (:meth:`Calibration.predict_given`)."""
-        cal = self.calibration
-        return {
-            "fsbm": cal.conditional_predictions["fsbm"],
-            "nuts": cal.predict_given(self.nuts),
-        }
-
-
-def compare(
-    dataset: Dataset | None = None,
-    *,
-    normalisation: str = "gaussian",
-    k: float = 2.0,
-    seed: int = 0,
-    num_chains: int = 4,
-    num_warmup: int = 1000,
-    num_samples: int = 1000,
-    dense_mass: bool = True,
-    num_khat_draws: int = 4000,
-    expansion: str = "mle",
-    **prior_overrides,
-) -> Comparison:
-    """Calibrate (FSBM), then sample the exact posterior twice with NUTS (seeds ``seed`` and
-    ``seed + 1``) and compare. See :mod:`bayesarm.analysis.agreement` for the metrics."""
-    import jax
-
-    from bayesarm.analysis.agreement import agreement, gaussian_metrics, psis_khat
-    from bayesarm.inference.diagnostics import mcmc_diagnostics
-    from bayesarm.inference.nuts import check_nuts_options, fit_nuts, posterior_log_density_fn
-
-    seed = check_seed(seed)
-    check_nuts_options(
-        num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples, dense_mass=dense_mass
-    )
-    count(num_khat_draws, "num_khat_draws", 100)
-    cal = calibrate(
-        dataset, normalisation=normalisation, k=k, expansion=expansion, **prior_overrides
-    )
-    keys = jax.random.split(jax.random.PRNGKey(int(seed)), 4)
-    options = dict(
-        num_chains=num_chains,
-        num_warmup=num_warmup,
-        num_samples=num_samples,
-        dense_mass=dense_mass,
-    )
-    runs = [
-        fit_nuts(key, cal.model, cal.data, cal.prior, fsbm=cal.fsbm, **options) for key in keys[:2]
-    ]
-    log_density = posterior_log_density_fn(cal.model, cal.prior)
-
-    def density(x):
-        return log_density(x, cal.data)
-
-    metrics = gaussian_metrics(cal.fsbm, runs[0])
-    floor = gaussian_metrics(runs[1], runs[0])
-    metrics["psis_khat"] = psis_khat(keys[2], density, cal.fsbm, num_draws=num_khat_draws)
-    floor["psis_khat"] = psis_khat(keys[3], density, cal.fsbm, num_draws=num_khat_draws)
-    prior_metrics = gaussian_metrics(cal.prior.to_posterior(), runs[0])
-    return Comparison(
-        calibration=cal,
-        nuts=runs[0],
-        nuts_repeat=runs[1],
-        diagnostics=mcmc_diagnostics(runs[0]),
-        metrics=metrics,
-        floor=floor,
-        prior_metrics=prior_metrics,
-        agreement=agreement(metrics, floor),
     )
