@@ -4,17 +4,26 @@
   reader (or a resumed run) sees the whole file or none.
 - :func:`write_results`: a command's whole result set (``--out DIR``). Every file is written into
   a temporary sibling folder, which then replaces ``DIR``: a failure (a full disk, a kill) leaves
-  the earlier ``DIR`` as it was and no temporary behind (a killed run's leftovers are removed by
-  the next run), and an earlier result set is replaced whole, never mixed with the new one. A
-  folder is only replaced when bayesarm wrote it (it holds the marker file :data:`MARKER`) or when
-  it is empty; :func:`check_output_folder` refuses anything else before any fit starts.
+  the earlier ``DIR`` as it was, and an earlier result set is replaced whole, never mixed with
+  the new one. The contract: bayesarm deletes only what it wrote. A folder is replaced only when
+  it is empty or holds nothing but the files its marker (:data:`MARKER`) lists as bayesarm's
+  (and validate's resumable ``tasks``); :func:`check_output_folder` refuses anything else
+  before any fit starts, naming the entry. Temporaries are named
+  ``.DIR.bayesarm-PID-XXXX.partial`` (PID: the writing process) and are cleared only when that
+  process is gone; one a run killed between its two renames still holds the earlier results,
+  which the next run puts back before anything else. Writers to one parent folder are
+  serialised by a lock on it (``flock``), so two runs on one ``--out`` both finish, the later
+  one's results in place.
 - :func:`write_files`: files added to a folder that may hold others (``bayesarm init``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -64,29 +73,107 @@ def _is_resumable(entry: Path) -> bool:
     return entry.name in RESUMABLE and entry.is_dir() and (entry / "run.json").is_file()
 
 
+def _recorded(out: Path) -> set[str] | None:
+    """The entries the marker of ``out`` says bayesarm wrote, or None where there is no
+    readable marker."""
+    try:
+        files = json.loads((out / MARKER).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return {*files, MARKER}
+
+
+def _foreign(out: Path) -> list[str]:
+    """Entries of an existing folder ``out`` that bayesarm did not write (sorted)."""
+    recorded = _recorded(out) or set()
+    return sorted(e.name for e in out.iterdir() if e.name not in recorded and not _is_resumable(e))
+
+
 def check_output_folder(out_dir) -> Path:
     """The result folder ``out_dir`` as a Path, or a DataError saying why it cannot be one: an
-    empty name, a file, or a folder holding files bayesarm did not write. Call it before the fit.
+    empty name, the current folder or one above it, a file, or a folder holding anything
+    bayesarm did not write (named). Call it before the fit.
     """
+    out = _check_path(out_dir)
+    if out.is_dir():
+        foreign = _foreign(out)
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            which = "which bayesarm did not write" if len(foreign) == 1 else "not bayesarm's"
+            raise DataError(
+                f"--out {out}: holds {shown}, {which}: results replace their folder whole, so "
+                "choose another --out or move it"
+            )
+    return out
+
+
+def _check_path(out_dir) -> Path:
+    """What :func:`check_output_folder` checks of the name alone (not the folder's entries)."""
     if out_dir is None or not str(out_dir).strip():
         raise DataError("--out: an output folder is needed (got an empty name)")
     out = Path(out_dir)
+    resolved = out.resolve()
+    if resolved == Path(resolved.anchor) or Path.cwd().resolve().is_relative_to(resolved):
+        raise DataError(
+            f"--out {out_dir}: is the current folder or one above it, which results would "
+            "replace; name a folder for them, e.g. --out results"
+        )
     if out.exists() and not out.is_dir():
         raise DataError(f"--out {out}: is a file, not a folder")
-    if out.is_dir():
-        entries = list(out.iterdir())
-        ours = (out / MARKER).is_file() or all(_is_resumable(e) for e in entries)
-        if entries and not ours:
-            shown = ", ".join(sorted(e.name for e in entries)[:3])
-            raise DataError(
-                f"--out {out}: holds files bayesarm did not write ({shown}"
-                f"{', ...' if len(entries) > 3 else ''}); results replace their folder whole, "
-                "so choose a new or empty folder"
-            )
-    parent = out.resolve().parent
+    parent = resolved.parent
     if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
         raise DataError(f"--out {out}: cannot write in {parent}")
     return out
+
+
+def _partial_pattern(name: str) -> re.Pattern:
+    return re.compile(rf"\.{re.escape(name)}\.bayesarm-(\d+)-[A-Za-z0-9_]+\.partial")
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _clear_stale(out: Path, parent: Path) -> None:
+    """Temporaries of ``out`` whose writer is gone: an earlier result set one of them holds
+    (a run killed between its two renames) goes back to ``out`` if ``out`` is missing; then
+    they are removed. Nothing but bayesarm's own names is touched."""
+    pattern = _partial_pattern(out.name)
+    for entry in sorted(parent.iterdir()):
+        match = pattern.fullmatch(entry.name)
+        if not match or not entry.is_dir() or _alive(int(match.group(1))):
+            continue
+        held = entry / out.name
+        if not out.exists() and held.is_dir() and (held / MARKER).is_file():
+            os.rename(held, out)
+        shutil.rmtree(entry, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _locked(folder: Path):
+    """An exclusive lock on ``folder`` (``flock`` on the folder itself: no file is created),
+    held while a result set moves in."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _temporary(out: Path, parent: Path) -> Path:
+    prefix = f".{out.name}.bayesarm-{os.getpid()}-"
+    return Path(tempfile.mkdtemp(prefix=prefix, suffix=".partial", dir=parent))
 
 
 def write_results(out_dir, files: dict[str, bytes]) -> list[Path]:
@@ -95,12 +182,17 @@ def write_results(out_dir, files: dict[str, bytes]) -> list[Path]:
 
     Returns the paths of the files written, in the order given.
     """
-    out = check_output_folder(out_dir)
+    out = _check_path(out_dir)
     parent = out.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
-    for stale in parent.glob(f".{out.name}.*.partial"):  # left by a killed run
-        shutil.rmtree(stale, ignore_errors=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=parent))
+    with _locked(parent):  # what the folder holds, read while no other writer moves it
+        _clear_stale(out, parent)
+        out = check_output_folder(out_dir)
+        return _swap_in(out, parent, files)
+
+
+def _swap_in(out: Path, parent: Path, files: dict[str, bytes]) -> list[Path]:
+    tmp = _temporary(out, parent)
     moved: list[str] = []
     previous = None  # where the earlier result set waits while the new one moves in
     try:
@@ -113,7 +205,7 @@ def write_results(out_dir, files: dict[str, bytes]) -> list[Path]:
                 os.rename(out / name, tmp / name)
                 moved.append(name)
         if out.exists():
-            holder = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=parent))
+            holder = _temporary(out, parent)
             previous = holder / out.name
             os.rename(out, previous)  # the earlier set leaves in one step ...
             os.rename(tmp, out)  # ... and the new one arrives in one step
