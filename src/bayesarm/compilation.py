@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import functools
 import logging
+import sys
+import tempfile
 from collections.abc import Callable, Hashable
 
 import jax
@@ -93,11 +95,27 @@ def enable_compilation_cache() -> None:
 
     folder = os.environ.get("BAYESARM_CACHE_DIR")
     if folder is None:
-        base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-        folder = str(base / "bayesarm" / "jax")
-    if folder:
-        jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        try:
+            base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        except (RuntimeError, KeyError):  # no home directory to be found
+            base = None
+        folder = "" if base is None else str(base / "bayesarm" / "jax")
+    if not folder:
+        return
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=folder, prefix=".bayesarm-probe-")
+        probe.close()
+    except OSError as err:
+        # A cache is an optimisation: without one every program compiles again, nothing fails.
+        print(
+            f"bayesarm: warning: compilation cache off: cannot write {folder} "
+            f"({err.strerror or err}); set BAYESARM_CACHE_DIR to a writable folder",
+            file=sys.stderr,
+        )
+        return
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def _memory_maps() -> tuple[int, int] | None:

@@ -127,6 +127,82 @@ def test_parameter_names_units_and_preference():
     assert arm.preference()[0] == "torso_lift_joint.offset"
 
 
+def _second_parent(text: str) -> str:
+    """wrist_3_link made the child of a second joint (a URDF is a tree)."""
+    extra = (
+        '<joint name="extra" type="fixed"><parent link="base_link"/>'
+        '<child link="wrist_3_link"/></joint></robot>'
+    )
+    return text.replace("</robot>", extra)
+
+
+def _loop(text: str) -> str:
+    """base_link hung below wrist_3_link, world_joint removed so that each link keeps one
+    parent: base_link -> shoulder_link -> ... -> wrist_3_link -> base_link."""
+    start = text.index('<joint name="world_joint"')
+    text = text[:start] + text[text.index("</joint>", start) + len("</joint>") :]
+    back = (
+        '<joint name="back" type="fixed"><parent link="wrist_3_link"/>'
+        '<child link="base_link"/></joint></robot>'
+    )
+    return text.replace("</robot>", back)
+
+
+PAN = 'rpy="0.0 0.0 0.0" xyz="0.0 0.0 0.163"'
+LOWER = 'lower="-6.28318530718"'
+AXIS = '<axis xyz="0 0 1"/>'
+
+
+def _swap(old: str, new: str):
+    return lambda text: text.replace(old, new, 1)
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (_swap(PAN, 'xyz="0 0 0.163 4"'), "xyz='0 0 0.163 4', expected 3 finite numbers"),
+        (_swap(PAN, 'rpy="0 0 0 0" xyz="0 0 0.163"'), "rpy='0 0 0 0'"),
+        (_swap(PAN, 'xyz="0 0 inf"'), "joint 'shoulder_pan_joint' <origin>: xyz='0 0 inf'"),
+        (_swap(AXIS, '<axis xyz="0 nan 1"/>'), "<axis>: xyz='0 nan 1'"),
+        (_swap(LOWER, 'lower="nan"'), "<limit>: lower='nan', expected a finite number"),
+        (_swap(LOWER, 'lower="7.0"'), "lower=7.0 is above upper=6.28318530718"),
+        (_second_parent, "'wrist_3_link' is the child of two joints .'wrist_3_joint' and 'extra'"),
+        (_loop, "the joints form a loop through links"),
+    ],
+)
+def test_malformed_urdf_numbers_and_trees_are_refused_in_one_line(tmp_path, edit, match):
+    path = tmp_path / "arm.urdf"
+    path.write_text(edit(UR5E.read_text()))
+    with pytest.raises(DataError, match=match) as err:
+        read_urdf_arm(path, "world", "tool0", free=("tool.x",))
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_many_links_outside_the_chain_are_read_in_linear_time(tmp_path):
+    import time
+
+    links = "".join(f'<link name="extra{i}"/>' for i in range(20000))
+    path = tmp_path / "big.urdf"
+    path.write_text(UR5E.read_text().replace("</robot>", links + "</robot>"))
+    start = time.perf_counter()
+    read_urdf_arm(path, "world", "tool0", free=("tool.x",))
+    # The duplicate-name check was quadratic: 7.4 s at 20k links, yourdfpy's parse 0.5 s.
+    assert time.perf_counter() - start < 5.0
+
+
+def test_a_non_unit_axis_is_written_as_the_unit_axis_it_means(tmp_path):
+    import yourdfpy
+
+    path = tmp_path / "arm.urdf"
+    path.write_text(UR5E.read_text().replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 2"/>', 1))
+    arm = read_urdf_arm(path, "world", "tool0", free=("shoulder_pan_joint.offset",))
+    calibrated = arm.calibrated(np.array([0.01]))
+    out = tmp_path / "calibrated.urdf"
+    out.write_bytes(calibrated_urdf(calibrated))
+    robot = yourdfpy.URDF.load(str(out), build_scene_graph=False, load_meshes=False)
+    np.testing.assert_allclose(robot.joint_map["shoulder_pan_joint"].axis, [0, 0, 1])
+
+
 @pytest.mark.parametrize(
     ("edit", "match"),
     [

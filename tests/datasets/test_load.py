@@ -171,7 +171,8 @@ def test_prior_settings_from_the_file(tmp_path):
 @pytest.mark.parametrize(
     ("new", "message"),
     [
-        ("sd = { a1 = 0.001 }", r"sd names a1, which are not free parameters"),
+        ("sd = { zz = 0.001 }", r"sd names zz, which are not parameters of the arm"),
+        ("sd = { a2 = 0.0 }", r"\[prior\] sd.a2 must be a positive number, got 0.0"),
         ("sd = 3", r"\[prior\] sd must be a table"),
         ("angle_sd_rad = 0.1\nencoder_resolution_rad = 0.2", "not both"),
     ],

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from bayesarm.arms.serial import SerialArm
-from bayesarm.errors import DataError, number
+from bayesarm.errors import DataError, number, positive
 from bayesarm.model.registry import check_error_model
 
 __all__ = [
@@ -52,14 +52,16 @@ def prior_settings(spec: dict, arm: SerialArm, where: str) -> dict:
         if key == "sd":
             if not isinstance(value, dict):
                 raise DataError(f"{where}: [prior] sd must be a table {{name = sd}} (m, rad)")
-            # Under free = "auto" the arm has every parameter free here.
-            unknown = sorted(set(value) - set(arm.free))
+            # Any parameter of the arm may be named: free = "auto" may hold some at nominal,
+            # and a calibrated arm reloaded keeps its free set, not the dataset's (their sds
+            # then apply to nothing). Every value is checked either way.
+            unknown = sorted(set(value) - set(arm.parameter_names()))
             if unknown:
                 raise DataError(
                     f"{where}: [prior] sd names {', '.join(unknown)}, which are not "
-                    f"free parameters ({', '.join(arm.free)})"
+                    f"parameters of the arm ({', '.join(arm.parameter_names())})"
                 )
-            out["sd"] = {n: number(v, f"{where}: [prior] sd.{n}") for n, v in value.items()}
+            out["sd"] = {n: positive(v, f"{where}: [prior] sd.{n}") for n, v in value.items()}
         else:
             out[key] = number(value, f"{where}: [prior] {key}")
     if "encoder_resolution_rad" in out:

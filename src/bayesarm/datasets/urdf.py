@@ -3,7 +3,8 @@ by
 yourdfpy; meshes are not read), and a calibrated copy of the file.
 
 The calibrated file is the original with only the movable joints' ``<origin>`` attributes
-rewritten (comments, links, limits, meshes, every other element untouched): joint ``j``'s origin
+rewritten (and a non-unit ``<axis>`` as the unit axis it means; comments, links, limits,
+meshes, every other element untouched): joint ``j``'s origin
 becomes ``F_j^-1 . C_j'``, where ``F_j`` is the product of the fixed joints the arm folded into
 it and ``C_j'`` its calibrated origin with the calibrated zero offset folded in
 (``C_j . Rot(axis, offset)``, or ``. Trans(axis * offset)`` for a prismatic joint: URDF has no
@@ -28,9 +29,67 @@ __all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
 _MOVABLE = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 
 
+#: Attributes that hold numbers, per element: how many each must hold (None: one).
+_NUMBERS = {
+    "origin": {"xyz": 3, "rpy": 3},
+    "axis": {"xyz": 3},
+    "limit": dict.fromkeys(("lower", "upper", "effort", "velocity")),
+}
+
+
+def _check_numbers(path: Path, joint) -> None:
+    """Every number a joint states is finite and has the count URDF gives it (``xyz="1 2 3 4"``,
+    ``rpy`` with two values, ``lower="nan"`` are refused, not read in part); lower <= upper."""
+    for tag, attributes in _NUMBERS.items():
+        element = joint.find(tag)
+        if element is None:
+            continue
+        where = f"{path}, line {element.sourceline}: joint {joint.get('name')!r} <{tag}>"
+        for key, size in attributes.items():
+            text = element.get(key)
+            if text is None:
+                continue
+            try:
+                values = [float(v) for v in text.split()]
+            except ValueError:
+                values = []
+            if len(values) != (size or 1) or not all(np.isfinite(values)):
+                what = f"{size} finite numbers" if size else "a finite number"
+                raise DataError(f"{where}: {key}={text!r}, expected {what}")
+        lower, upper = element.get("lower"), element.get("upper")
+        if tag == "limit" and lower is not None and upper is not None:
+            if float(lower) > float(upper):
+                raise DataError(f"{where}: lower={lower} is above upper={upper}")
+
+
+def _check_tree(path: Path, root) -> None:
+    """Each link has at most one parent joint and no chain of joints loops back on itself
+    (either would make the chain between two links ambiguous or endless)."""
+    parent = {}
+    for joint in root.findall("joint"):
+        child, up = joint.find("child").get("link"), joint.find("parent").get("link")
+        if child in parent:
+            raise DataError(
+                f"{path}, line {joint.sourceline}: link {child!r} is the child of two joints "
+                f"({parent[child][0]!r} and {joint.get('name')!r}); a URDF is a tree"
+            )
+        parent[child] = (joint.get("name"), up)
+    done: set = set()
+    for start in parent:
+        seen, link = [], start
+        while link in parent and link not in done:
+            if link in seen:
+                loop = " -> ".join([*seen[seen.index(link) :], link])
+                raise DataError(f"{path}: the joints form a loop through links {loop}")
+            seen.append(link)
+            link = parent[link][1]
+        done.update(seen)
+
+
 def _check_xml(path: Path) -> None:
-    """What yourdfpy needs and would otherwise fail on with a bare KeyError: well-formed XML, a
-    <robot> root, named links, joints with a name, a type and parent/child links."""
+    """What yourdfpy needs and would otherwise fail on with a bare KeyError, or hang on: well-
+    formed XML, a <robot> root, named links, joints with a name, a type and parent/child links,
+    finite numbers of the right count, a tree (no link with two parents, no loop)."""
     from lxml import etree
 
     try:
@@ -40,14 +99,14 @@ def _check_xml(path: Path) -> None:
     if root.tag != "robot":
         raise DataError(f"{path}: the root element is <{root.tag}>; a URDF's is <robot>")
     for kind in ("link", "joint"):
-        names = []
+        seen, twice = set(), set()
         for element in root.findall(kind):
-            if not element.get("name"):
+            name = element.get("name")
+            if not name:
                 raise DataError(f"{path}, line {element.sourceline}: a <{kind}> without a name")
-            names.append(element.get("name"))
-        twice = sorted({n for n in names if names.count(n) > 1})
+            (twice if name in seen else seen).add(name)
         if twice:
-            raise DataError(f"{path}: <{kind}> names used twice: {', '.join(twice)}")
+            raise DataError(f"{path}: <{kind}> names used twice: {', '.join(sorted(twice))}")
     for joint in root.findall("joint"):
         where = f"{path}, line {joint.sourceline}: joint {joint.get('name')!r}"
         if not joint.get("type"):
@@ -56,6 +115,8 @@ def _check_xml(path: Path) -> None:
             element = joint.find(end)
             if element is None or not element.get("link"):
                 raise DataError(f"{where}: no <{end} link=...>")
+        _check_numbers(path, joint)
+    _check_tree(path, root)
 
 
 def _load(path: Path):
@@ -231,5 +292,10 @@ def calibrated_urdf(arm: UrdfArm, source=None) -> bytes:
             origin = etree.SubElement(element, "origin")
         origin.set("xyz", _fmt(own[:3, 3]))
         origin.set("rpy", _fmt(urdf_rpy(own[:3, :3])))
+        axis = element.find("axis")
+        if axis is not None and abs(np.linalg.norm(joint.axis) - 1.0) > 1e-12:
+            # URDF's axis is normalised (bayesarm reads it so); not every reader does: the
+            # file states the unit axis the calibration used.
+            axis.set("xyz", _fmt(arm.axis[j]))
         folded = np.eye(4)
     return etree.tostring(tree, xml_declaration=True, encoding="utf-8")
