@@ -232,7 +232,7 @@ def test_fsbm_recovers_the_truth(case, fitted):
     assert np.max(np.abs(z)) < 4.5, dict(zip(fsbm.names, z.round(2), strict=True))
 
 
-@pytest.mark.slow_for("points", "mixed", "seating", "seating-mixed")
+@pytest.mark.slow  # every case: the default tier keeps the cheaper engines
 def test_marginal_expansion_accounts_for_the_fitted_parameters(case, fitted):
     """fsbm-marginal: the noise levels rise by about 1/2 ln(n / (n - p)) over the MLE's (REML's
     correction; exactly so for a flat prior), the kinematic parameters barely move."""
@@ -291,7 +291,7 @@ def nuts_run(case, fitted):
     )
 
 
-@pytest.mark.slow_for("points", "mixed", "seating")
+@pytest.mark.slow  # every case: the default tier keeps the cheaper engines
 def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     _, fsbm = fitted
     run = nuts_run
@@ -309,7 +309,7 @@ def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     assert np.isfinite(khat) and khat < 1.0
 
 
-@pytest.mark.slow_for("points", "mixed", "seating")
+@pytest.mark.slow  # every case: the default tier keeps the cheaper engines
 def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, nuts_run, tmp_path):
     """posterior.nc: an InferenceData file ArviZ reads, read back by load_draws as it was."""
     path = tmp_path / "posterior.nc"
@@ -375,7 +375,7 @@ def _head(data, n):
     return jax.tree_util.tree_map(lambda a: a[:n], data)
 
 
-@pytest.mark.slow_for("points", "mixed")
+@pytest.mark.slow_for("points", "mixed", "seating")
 def test_predictive_covariance_of_new_measurements(case, fitted):
     """The full first-order covariance: its diagonal is eq. (27)'s sd^2, and its parameter part
     is the covariance of the predictions over draws from the Gaussian (Monte Carlo)."""
@@ -409,7 +409,7 @@ def test_every_parameter_is_identifiable(case):
     assert np.linalg.matrix_rank(jac) == jac.shape[1]
 
 
-@pytest.mark.slow_for("points", "mixed", "seating", "seating-mixed")
+@pytest.mark.slow  # every case: the default tier keeps the cheaper engines
 def test_validation_runs_on_every_model(case):
     # A placement's prior about the design's placement (as problem_from_dataset makes it).
     placed = {"base_mean": BASE, "base_rotation_sd_rad": 0.05, "base_translation_sd_m": 0.05}

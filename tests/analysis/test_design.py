@@ -173,6 +173,7 @@ def test_design_refuses_an_empty_region(tmp_path, capsys):
         Pool.from_data(model, belief, data, empty)
 
 
+@pytest.mark.slow
 def test_design_takes_every_model(paper):
     """Points, and lengths under the seating error model, through the one model interface."""
     tracker = bayesarm.load_dataset("six-dof-tracker")

@@ -175,9 +175,9 @@ def test_conventions_are_validated():
     )
 
 
-# 12 arms: each draws its own joint count and prismatic mask, so compiles its own programs
-# (30 took 36 s of the default tier)
-@settings(max_examples=12, deadline=None)
+# 6 arms: each draws its own joint count and prismatic mask, so compiles its own programs
+# (30 took 36 s of the default tier, 12 about 15 s)
+@settings(max_examples=6, deadline=None)
 @given(n=st.integers(1, 6), data=st.data())
 def test_prismatic_joints_match_independent_implementation(n, data):
     """A prismatic joint reads a displacement s (m): its d is d + s, its theta the constant gamma,

@@ -147,6 +147,7 @@ def _assert_promise(folder: Path, err: DataError) -> None:
     assert str(folder) in message, f"the message names no file of the dataset: {message}"
 
 
+@pytest.mark.slow_for("ur5e-tracker")  # ~20 s
 @pytest.mark.parametrize("name", NAMES)
 def test_a_corrupted_dataset_loads_or_is_refused_in_one_line(tmp_path, name):
     @_settings(60)
@@ -163,6 +164,7 @@ def test_a_corrupted_dataset_loads_or_is_refused_in_one_line(tmp_path, name):
     check()
 
 
+@pytest.mark.slow_for("six-dof-tracker")
 @pytest.mark.parametrize("name", ["paper", "six-dof-tracker"])
 def test_the_cli_refuses_a_corrupted_dataset_with_one_line_and_writes_nothing(tmp_path, name):
     @_settings(12)

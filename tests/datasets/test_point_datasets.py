@@ -157,6 +157,7 @@ def test_compare_runs_nuts_on_points(tmp_path):
     assert (out / "coverage_points.png").is_file()
 
 
+@pytest.mark.slow
 def test_identify_points_sees_the_base():
     ds = load_dataset(TRACKER)
     ident = identifiability(ds)

@@ -124,6 +124,7 @@ def test_exact_simulation_has_the_modelled_moments(paper):
     )
 
 
+@pytest.mark.slow  # with the next: the paper's seating calibration, ~45 s
 def test_paper_data_under_the_seating_model(paper, seating_cal, cal_gaussian):
     """The paper's lengths prefer shared seating errors by a wide margin (MLE log-likelihood,
     one more parameter); the seating sd is about 1.1 mm per coordinate."""
@@ -145,6 +146,7 @@ def test_paper_data_under_the_seating_model(paper, seating_cal, cal_gaussian):
     assert np.exp(np.mean(np.log(sd_ratio))) > 1.02
 
 
+@pytest.mark.slow
 def test_group_log_likelihood_sums_to_the_log_likelihood(paper, seating_cal, cal_gaussian):
     for cal in (seating_cal, cal_gaussian):
         draws = cal.fsbm.mean + 1e-5 * np.random.default_rng(1).standard_normal((1, 3, 1))
@@ -155,6 +157,7 @@ def test_group_log_likelihood_sums_to_the_log_likelihood(paper, seating_cal, cal
         assert ll[0, 1].sum() == pytest.approx(total, rel=1e-12)
 
 
+@pytest.mark.slow  # ~60 s
 def test_cli_calibrate_the_paper_with_a_scale_error(tmp_path, capsys):
     """The paper's data under seating errors and a scale error per configuration: the scale
     sd about 3 mm/m; the verification lengths' +-2 sd bounds cover 92-98 % (marginal, for a
@@ -265,6 +268,7 @@ def test_seating_prior_settings_are_checked(paper):
         make_prior(model, seating_sd_mm=-1.0)
 
 
+@pytest.mark.slow  # ~55 s: the seating programs at all 660 lengths, compiled for it alone
 def test_seating_mle_recovers_simulated_noise_levels(paper):
     """Exact seating errors (1 mm) and per-length noise (30 um) at the paper's design: the MLE
     finds both levels (the per-length level includes the linearisation's second-order part)."""
@@ -279,6 +283,7 @@ def test_seating_mle_recovers_simulated_noise_levels(paper):
     assert 20e-6 < own < 60e-6
 
 
+@pytest.mark.slow_for("seating-scale")
 @pytest.mark.parametrize("error_model", ["seating", "seating-scale"])
 def test_closed_form_derivatives_of_the_noise_levels(paper, error_model):
     """The seating profile's closed-form gradient and Hessian in the levels equal automatic
@@ -306,6 +311,7 @@ def test_closed_form_derivatives_of_the_noise_levels(paper, error_model):
         np.testing.assert_allclose(h, h2, rtol=1e-9, atol=1e-9 * np.abs(h).max())
 
 
+@pytest.mark.slow_for("seating-scale")  # ~30 s
 @pytest.mark.parametrize("error_model", ["seating-scale", "iid"])
 def test_model_hessian_is_the_exact_hessian(paper, error_model):
     """The chain rule through the residuals (what Model.grad_hessian takes where errors are

@@ -186,6 +186,7 @@ def test_bad_arguments_are_data_errors(paper_problem, tmp_path):
         load_problem("no-such-arm")
 
 
+@pytest.mark.slow
 def test_six_dof_design_is_reproducible(tmp_path):
     write_six_dof_design(tmp_path)
     assert_regenerated(
