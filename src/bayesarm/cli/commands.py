@@ -1,8 +1,9 @@
 """The commands of ``bayesarm`` and the entry point.
 
 Exit status: 0 success, 2 bad input or usage, 3 numerical failure, 1 internal error, 130
-interrupted (Ctrl-C). Errors are one line on stderr (``--debug`` shows the traceback); nothing is
-written on error (``validate`` keeps its finished NUTS simulations, to resume).
+interrupted (Ctrl-C, SIGINT), 143 terminated (SIGTERM: :mod:`bayesarm.cli.signals`). Errors are
+one line on stderr (``--debug`` shows the traceback); nothing is written on error (``validate``
+keeps its finished NUTS simulations, to resume).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import sys
 import time
 import traceback
 
+from bayesarm.cli import signals
 from bayesarm.cli.parser import build_parser
 from bayesarm.files import check_output_folder, write_results
 
@@ -22,7 +24,9 @@ EXIT_DATA, EXIT_NUMERICAL, EXIT_INTERNAL, EXIT_INTERRUPTED = 2, 3, 1, 130
 
 
 def _write(args, files: dict, summary: str, start: float, warnings=()) -> None:
-    """Write the result set whole, print its summary and warnings, and say what was written."""
+    """Write the result set whole, print its summary and warnings, and say what was written
+    (not if a signal arrived whose interrupt was swallowed: :mod:`bayesarm.cli.signals`)."""
+    signals.raise_if_pending()
     written = write_results(args.out, files)
     print(summary)
     for note in warnings:
@@ -244,6 +248,18 @@ def _design(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bayesarm`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    with signals.handled():
+        code, message = _run(args)
+        if signals.pending() and code != signals.exit_status():
+            # A signal whose interrupt was swallowed and that nothing checked afterwards.
+            code, message = signals.exit_status(), "interrupted"
+    if message:
+        print(f"bayesarm: {message}", file=sys.stderr)
+    return code
+
+
+def _run(args) -> tuple[int, str]:
+    """The command's exit status and its one line for stderr ("" when there is none)."""
     from bayesarm.errors import DataError, NumericalError
 
     try:
@@ -261,9 +277,9 @@ def main(argv: list[str] | None = None) -> int:
             "init": _init,
             "validate": _validate,
         }
-        return commands[args.command](args)
+        return commands[args.command](args), ""
     except KeyboardInterrupt:
-        code, message = EXIT_INTERRUPTED, "interrupted; nothing was written"
+        code, message = signals.exit_status(), "interrupted; nothing was written"
         if args.command == "validate":
             message = (
                 "interrupted; finished NUTS simulations are kept in OUT/tasks: rerun the same "
@@ -279,5 +295,4 @@ def main(argv: list[str] | None = None) -> int:
         else:
             code = EXIT_INTERNAL
             message = f"internal error ({type(err).__name__}: {err}); rerun with --debug"
-    print(f"bayesarm: {message}", file=sys.stderr)
-    return code
+    return code, message
