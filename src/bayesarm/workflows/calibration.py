@@ -133,6 +133,16 @@ class Calibration:
                 out[term.key] = pred
         return out
 
+    def exact_posterior(self, rng_key, **nuts_options) -> tuple[Posterior, dict]:
+        """NUTS on this calibration's posterior (its likelihood and prior), whitened by and
+        started at FSBM's Gaussian (:func:`~bayesarm.inference.nuts.fit_nuts`), and the run's
+        diagnostics (:func:`~bayesarm.inference.diagnostics.mcmc_diagnostics`)."""
+        from bayesarm.inference.diagnostics import mcmc_diagnostics
+        from bayesarm.inference.nuts import fit_nuts
+
+        run = fit_nuts(rng_key, self.model, self.data, self.prior, fsbm=self.fsbm, **nuts_options)
+        return run, mcmc_diagnostics(run)
+
     @functools.cached_property
     def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
         """``{"fsbm"|"nuts": {kind: Prediction}}``: :meth:`predict_given` of the FSBM

@@ -29,10 +29,8 @@ import scipy.stats
 
 from bayesarm import _arviz
 from bayesarm.errors import DataError, NumericalError, check_seed, expect
-from bayesarm.inference.diagnostics import mcmc_diagnostics
 from bayesarm.inference.draws import pointwise_log_likelihood_fn
 from bayesarm.inference.laplace import fit_laplace_map
-from bayesarm.inference.nuts import fit_nuts
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model, compiled
 from bayesarm.model.posterior import Posterior
@@ -137,17 +135,9 @@ def compare_models(
     for key, name in zip(keys, names, strict=True):
         cal = calibrate(variants[name], **prior_overrides)
         laplace = fit_laplace_map(cal.model, cal.data, cal.prior, init=cal.fsbm)
-        nuts = fit_nuts(
-            key,
-            cal.model,
-            cal.data,
-            cal.prior,
-            fsbm=cal.fsbm,
-            num_chains=num_chains,
-            num_warmup=num_warmup,
-            num_samples=num_samples,
+        nuts, diagnostics = cal.exact_posterior(
+            key, num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples
         )
-        diagnostics = mcmc_diagnostics(nuts)
         if not diagnostics["trustworthy"]:
             notes.append(f"{name}: NUTS is not trustworthy: {'; '.join(diagnostics['problems'])}")
         ll, labels = group_log_likelihood(cal.model, nuts.draws, cal.data)

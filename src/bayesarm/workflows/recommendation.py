@@ -77,8 +77,7 @@ def recommend(
     import jax
 
     from bayesarm.analysis.agreement import psis_khat
-    from bayesarm.inference.diagnostics import mcmc_diagnostics
-    from bayesarm.inference.nuts import check_nuts_options, fit_nuts, posterior_log_densities_fn
+    from bayesarm.inference.nuts import check_nuts_options, posterior_log_densities_fn
 
     if not isinstance(cal, Calibration):
         raise DataError(f"recommend: cal must be a Calibration (bayesarm.calibrate), got {cal!r}")
@@ -112,22 +111,13 @@ def recommend(
         )
     nuts = None
     if exact == "always" or (exact == "auto" and rejected):
-        nuts = fit_nuts(
-            nuts_key,
-            cal.model,
-            cal.data,
-            cal.prior,
-            fsbm=cal.fsbm,
-            num_chains=num_chains,
-            num_warmup=num_warmup,
-            num_samples=num_samples,
-        )
-        diag = mcmc_diagnostics(nuts)
+        options = dict(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)
+        nuts, diag = cal.exact_posterior(nuts_key, **options)
         checks["nuts"] = {
             key: diag.get(key)
             for key in ("trustworthy", "problems", "rhat_max", "ess_bulk_min", "divergences")
         }
-        checks["nuts"].update(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)
+        checks["nuts"].update(options)
         if not diag["trustworthy"]:
             reasons.append("the NUTS run fails its diagnostics: " + "; ".join(diag["problems"]))
     trusted_nuts = nuts is not None and checks["nuts"]["trustworthy"]
