@@ -230,6 +230,23 @@ def test_sampled_candidates_take_the_urdf_joint_limits():
     assert q[:, 0].max() > np.pi and q[:, 2].max() <= np.pi
 
 
+def test_huge_joint_limits_sample_two_turns_or_are_refused_for_a_slide():
+    import dataclasses
+
+    from bayesarm.workflows.next_experiment import sample_candidates
+
+    ds = bayesarm.load_dataset("ur5e-tracker")
+    huge = ds.arm.limits.copy()
+    huge[0] = (-1e300, 1e300)  # legal numbers, no real joint: two turns hold every pose
+    arm = dataclasses.replace(ds.arm, limits=huge)
+    with np.errstate(all="raise"):  # an overflow in the scaling used to warn, then fail
+        q = np.asarray(sample_candidates(ds.with_arm(arm), model_for(ds), 64)["points"].angles)
+    assert np.all(np.abs(q[:, 0]) <= 2 * np.pi) and q[:, 0].max() > np.pi
+    slide = dataclasses.replace(arm, joint_types=("prismatic", *arm.joint_types[1:]))
+    with pytest.raises(DataError, match=r"'shoulder_pan_joint' \(prismatic\) has limits"):
+        sample_candidates(ds.with_arm(slide), model_for(ds), 64)
+
+
 def test_api_argument_types_are_data_errors(paper):
     """Issue 15 class 8 for the design API: wrong types are the package's own error."""
     model = model_for(paper)

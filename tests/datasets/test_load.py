@@ -282,3 +282,19 @@ def test_implausible_angles_are_warned(tmp_path):
     assert len(notes) == 2
     assert "[arm] joint 1: alpha = 90 rad is beyond a full turn (degrees given as rad?" in notes[0]
     assert "1 readings of revolute joints exceed two turns (joint q1" in notes[1]
+
+
+def test_a_huge_field_is_one_line_naming_the_row(tmp_path):
+    folder = _corrupt(tmp_path, "readings.csv", "1,1,255.78,53.46,73.62", "1,1," + "7" * 200_000)
+    with pytest.raises(DataError, match=r"readings.csv, row 2: not a CSV table of numbers") as err:
+        load_dataset(folder)
+    assert "at most 131072 characters" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_file_beyond_the_size_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    from bayesarm.datasets import text
+
+    folder = _corrupt(tmp_path, "readings.csv", "1,1,255.78", "1,1,255.78")
+    monkeypatch.setattr(text, "MAX_FILE_BYTES", 1000)  # the paper's readings are ~30 kB
+    with pytest.raises(DataError, match=r"MiB, more than the 0 MiB bayesarm reads from one"):
+        load_dataset(folder)

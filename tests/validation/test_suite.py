@@ -401,3 +401,13 @@ def test_cli_refuses_a_huge_seed(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["validate", "--seed", str(2**70), "--out", "x"])
     assert exc.value.code == 2 and "expected an integer in [0, 2^31)" in capsys.readouterr().err
+
+
+def test_more_simulations_than_memory_holds_are_refused_before_any_work(tmp_path, capsys):
+    from bayesarm.cli import main
+
+    out = tmp_path / "v"
+    assert main(["validate", "--num-simulations", str(10**12), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "simulations need about" in err and "GiB of memory" in err
+    assert not out.exists()

@@ -16,15 +16,29 @@ import numpy as np
 
 from bayesarm.errors import DataError
 
-__all__ = ["Table", "read_csv", "read_text"]
+__all__ = ["MAX_FIELD_CHARS", "MAX_FILE_BYTES", "Table", "read_csv", "read_text"]
 
 #: Rows parsed at a time: bounds the memory of the text rows held before they are arrays.
 _CHUNK = 1 << 16
+#: The largest file read (bytes): a dataset's CSV of 10^7 rows of readings is ~0.6 GB.
+MAX_FILE_BYTES = 1 << 30
+#: The longest CSV field (characters; Python's csv module's limit): a number needs ~25.
+MAX_FIELD_CHARS = csv.field_size_limit()
+
+
+def _check_size(path: Path) -> None:
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise DataError(
+            f"{path}: {size / 2**20:.0f} MiB, more than the {MAX_FILE_BYTES / 2**20:.0f} MiB "
+            "bayesarm reads from one file"
+        )
 
 
 def read_text(path: Path) -> str:
     """A text file's contents: UTF-8, with or without the byte-order mark spreadsheet programs
     write; anything else is a DataError naming the file and the first bad byte."""
+    _check_size(path)
     raw = path.read_bytes()
     try:
         return raw.decode("utf-8-sig")
@@ -132,7 +146,9 @@ def read_csv(
     named = [(aliases or {}).get(c, c) for c in columns]
     if not path.is_file():
         raise DataError(f"{path}: file not found")
+    _check_size(path)
     # Decoded as it is read (no second copy of the text); on a bad byte, read_text names it.
+    reader = None
     try:
         with io.TextIOWrapper(io.BytesIO(path.read_bytes()), "utf-8-sig", newline="") as fh:
             reader = csv.reader(fh)
@@ -151,6 +167,12 @@ def read_csv(
     except UnicodeDecodeError:
         read_text(path)
         raise
+    except csv.Error as err:  # a field beyond MAX_FIELD_CHARS, a NUL byte, a stray quote
+        row = "" if reader is None else f", row {reader.line_num}"
+        raise DataError(
+            f"{path}{row}: not a CSV table of numbers ({err}; a field holds at most "
+            f"{MAX_FIELD_CHARS} characters)"
+        ) from None
     if not parts:
         raise DataError(f"{path}: no data rows")
     arrays = {c: np.concatenate([p[i] for p in parts]) for i, c in enumerate(columns)}

@@ -38,6 +38,7 @@ The Gaussian engines run as one vectorised JAX program over all simulations
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -72,6 +73,34 @@ class Validation:
     @property
     def calibrated(self) -> dict[str, bool]:
         return {e: s["calibrated"] for e, s in self.summary["engines"].items()}
+
+
+#: Copies of every simulation's values and of its rank draws held at once (observed values, the
+#: fits' moments, the draws that rank the truth): the basis of the memory check, deliberately
+#: generous.
+_COPIES = 8
+
+
+def _available_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _check_memory(problem: Problem, num_simulations: int, num_rank_draws: int) -> None:
+    """Refuse, before any work, a validation whose simulations cannot fit in memory (they are
+    held at once): a clear line instead of a MemoryError minutes in."""
+    values = sum(problem.model.num_values(problem.design).values())
+    values += sum(problem.model.num_values(problem.held_out).values())
+    per_sim = 8 * _COPIES * (values + (num_rank_draws + 1) * len(problem.prior.names))
+    need, free = per_sim * num_simulations, _available_bytes()
+    if free is not None and need > free:
+        most = max(int(free // per_sim), 0)
+        raise DataError(
+            f"validate: {num_simulations} simulations need about {need / 2**30:.3g} GiB, more "
+            f"than the {free / 2**30:.3g} GiB of memory free; run at most ~{most}"
+        )
 
 
 def validate(
@@ -137,6 +166,7 @@ def validate(
             f"{num_rank_draws}"
         )
     seed = check_seed(seed)
+    _check_memory(problem, int(num_simulations), int(num_rank_draws))
     if "nuts" in engines and out is None:
         raise DataError("validating NUTS needs an output folder (its per-simulation results)")
     if "nuts" in engines and num_chains < 2:

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.analysis.design import Design, Pool
-from bayesarm.errors import DataError, NumericalError, count
+from bayesarm.errors import FAR_M, DataError, NumericalError, count
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
@@ -100,6 +100,16 @@ def sample_candidates(dataset: Dataset, model: Model, num: int, seed: int = 0) -
     if limits is not None:
         lo = np.where(np.isfinite(limits[:, 0]), limits[:, 0], lo)
         hi = np.where(np.isfinite(limits[:, 1]), limits[:, 1], hi)
+    # A revolute joint repeats every turn: two turns hold every pose its limits allow. A
+    # prismatic stroke must be one the arm could have (a huge limit overflows the scaling).
+    turn = 2.0 * np.pi
+    slide = dataset.arm.prismatic
+    lo, hi = np.where(slide, lo, np.maximum(lo, -turn)), np.where(slide, hi, np.minimum(hi, turn))
+    for j in np.flatnonzero(slide & ((np.abs(lo) > FAR_M) | (np.abs(hi) > FAR_M))):
+        raise DataError(
+            f"design: joint {dataset.arm.joint_names[j]!r} (prismatic) has limits "
+            f"[{lo[j]:.3g}, {hi[j]:.3g}] m, beyond {FAR_M:.0e} m: give its real stroke"
+        )
     hi = np.where(hi > lo, hi, lo + 1e-9)
     unit = qmc.Sobol(d=q.shape[1], scramble=True, seed=seed).random(num)
     readings = qmc.scale(unit, lo, hi)
