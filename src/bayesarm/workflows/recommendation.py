@@ -155,4 +155,5 @@ def summary_line(recommendation: dict) -> str:
         f"{k} {v['values_per_parameter']:.1f} values per parameter"
         for k, v in checks["kinds"].items()
     )
-    return f"recommended: {recommendation['recommended']} ({why} against {KHAT_LIMIT}; {few})"
+    named = recommendation["recommended"] or "none (no belief passes its diagnostics)"
+    return f"recommended: {named} ({why} against {KHAT_LIMIT}; {few})"
