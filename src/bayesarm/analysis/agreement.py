@@ -26,7 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from bayesarm._arviz import psis_khat as _khat
-from bayesarm.errors import DataError, expect
+from bayesarm.errors import DataError, count, expect
 from bayesarm.model.posterior import Posterior
 
 __all__ = [
@@ -95,6 +95,12 @@ def psis_khat(
     program: :func:`bayesarm.inference.nuts.posterior_log_densities_fn`), else it is vectorised
     and compiled here.
     """
+    from bayesarm.inference.nuts import check_key
+
+    check_key(rng_key, "psis_khat")
+    if not callable(log_density_fn):
+        raise DataError(f"psis_khat: log_density_fn must be a function, got {log_density_fn!r}")
+    count(num_draws, "psis_khat: num_draws", 2)
     mean, cov = moments(gaussian)
     chol = np.linalg.cholesky(cov)
     z = np.asarray(jax.random.normal(rng_key, (num_draws, len(mean))))

@@ -26,7 +26,7 @@ import scipy.linalg
 
 from bayesarm.analysis.prediction import predict
 from bayesarm.compilation import model_program
-from bayesarm.errors import NumericalError, expect
+from bayesarm.errors import NumericalError, between, expect, positive
 from bayesarm.inference.regression import least_squares_fn
 from bayesarm.measurements.dataset import SPLITS, Dataset
 from bayesarm.model.model import Model, compiled
@@ -147,6 +147,10 @@ def identifiability(
         exceeds this.
     """
     expect(dataset, Dataset, "identifiability: dataset", "bayesarm.load_dataset(path)")
+    positive(length_sd_mm, "identifiability: length_sd_mm")
+    positive(angle_sd_rad, "identifiability: angle_sd_rad")
+    between(rtol, "identifiability: rtol", 0.0, 1.0)
+    between(loading, "identifiability: loading", 0.0, 1.0)
     model = _model(dataset, names)
     data = dataset.measurements("calibration")
     jac = np.asarray(_jacobian_fn(model)(jnp.asarray(model.initial_point(data)), data))

@@ -265,8 +265,16 @@ def _link_rotation_translation(table, angles, convention="generalized-dh", prism
     return rot, trans
 
 
-def _checked(table, angles, what: str):
-    """A public FK function's concrete arguments as float64, (n, 5) and (..., n); traced pass."""
+def _checked(table, angles, what: str, convention=None, tool=None):
+    """A public FK function's concrete arguments as float64, (n, 5) and (..., n); traced pass.
+    ``convention`` one of :data:`CONVENTIONS` and ``tool`` None or 3 numbers where given."""
+    if convention is not None and convention not in CONVENTIONS:
+        raise DataError(
+            f"{what}: convention must be one of {', '.join(CONVENTIONS)}, got {convention!r}"
+        )
+    if tool is not None and not isinstance(tool, jax.core.Tracer):
+        if as_float64(tool, f"{what}: tool").shape != (3,):
+            raise DataError(f"{what}: tool must be 3 numbers (x, y, z in the last frame, m)")
     if isinstance(table, jax.core.Tracer) or isinstance(angles, jax.core.Tracer):
         return table, angles
     table, angles = as_float64(table, f"{what}: table"), as_float64(angles, f"{what}: angles")
@@ -281,7 +289,7 @@ def _checked(table, angles, what: str):
 def link_transforms(table, angles, convention="generalized-dh", prismatic=None):
     """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad
     (m for the joints ``prismatic`` marks)."""
-    table, angles = _checked(table, angles, "link_transforms")
+    table, angles = _checked(table, angles, "link_transforms", convention)
     rot, trans = _link_rotation_translation(table, angles, convention, prismatic)
     top = jnp.concatenate([rot, trans[..., None]], axis=-1)
     bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), (*top.shape[:-2], 1, 4))
@@ -389,7 +397,7 @@ def probe_positions(table, angles, tool=None, convention="generalized-dh", prism
     The same kinematics as :func:`forward_kinematics` (tested against it), evaluated point-wise
     by :func:`probe_xyz`.
     """
-    table, angles = _checked(table, angles, "probe_positions")
+    table, angles = _checked(table, angles, "probe_positions", convention, tool)
     angles = jnp.asarray(angles)
     trig = jnp.cos(angles), jnp.sin(angles)
     xyz = probe_xyz(table, *trig, tool, convention, q=angles, prismatic=prismatic)

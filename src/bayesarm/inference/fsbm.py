@@ -40,7 +40,7 @@ import jax.scipy.linalg
 import numpy as np
 
 from bayesarm.compilation import model_program
-from bayesarm.errors import DataError, NumericalError
+from bayesarm.errors import DataError, NumericalError, as_float64, expect
 from bayesarm.inference.mle import fit_mle, newton_polish
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
@@ -108,12 +108,19 @@ def fsbm_update(
         If ``g`` or ``H`` is not finite, or ``Sigma_pri^-1 - H`` is not positive definite (the
         expansion point is not near a maximum in some direction the prior does not pin down).
     """
+    if not callable(grad_hessian_fn):
+        raise DataError(f"fsbm_update: grad_hessian_fn must be a function, got {grad_hessian_fn!r}")
+    expect(prior, Prior, "fsbm_update: prior", "bayesarm.make_prior(model, ...)")
     start = time.perf_counter()
-    x_star = np.asarray(expansion_point, dtype=np.float64)
+    x_star = as_float64(expansion_point, "fsbm_update: expansion_point")
+    if x_star.shape != prior.mean.shape:
+        raise DataError(
+            f"fsbm_update: expansion_point has shape {x_star.shape}, the prior {prior.mean.shape}"
+        )
     g, h = (np.asarray(v, dtype=np.float64) for v in grad_hessian_fn(x_star))
     p = x_star.shape[0]
     if g.shape != (p,) or h.shape != (p, p):
-        raise ValueError(f"gradient/Hessian shapes {g.shape}, {h.shape} do not match ({p},)")
+        raise DataError(f"gradient/Hessian shapes {g.shape}, {h.shape} do not match ({p},)")
     if not (np.all(np.isfinite(g)) and np.all(np.isfinite(h))):
         raise NumericalError("FSBM: the log-likelihood's gradient or Hessian is not finite")
     h = 0.5 * (h + h.T)

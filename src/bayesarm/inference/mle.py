@@ -37,7 +37,7 @@ import numpy as np
 from jax import lax
 
 from bayesarm.compilation import model_program
-from bayesarm.errors import NumericalError
+from bayesarm.errors import NumericalError, count, positive
 from bayesarm.inference.regression import least_squares_fn, least_squares_program
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
@@ -274,6 +274,8 @@ def fit_mle(
         If a solver fails, a value is not finite, or the gradient is above tolerance.
     """
     check_model(model, "fit_mle")
+    positive(gtol, "fit_mle: gtol")
+    count(max_steps, "fit_mle: max_steps", 1)
     data = model.check_data(data)
     model.check_enough(data)
     x0 = model.starting_point(data, init)

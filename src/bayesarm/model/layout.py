@@ -53,6 +53,10 @@ class Layout:
     blocks: tuple[Block, ...]
 
     def __post_init__(self):
+        if not isinstance(self.blocks, tuple | list) or not all(
+            isinstance(b, Block) for b in self.blocks
+        ):
+            raise DataError(f"Layout: blocks must be a list of Block, got {self.blocks!r}")
         blocks = tuple(self.blocks)
         object.__setattr__(self, "blocks", blocks)
         block_names = [b.name for b in blocks]

@@ -64,6 +64,8 @@ class Model:
             raise DataError(
                 f"model: arm must be a bayesarm.Arm or UrdfArm, got {type(self.arm).__name__}"
             )
+        if isinstance(self.terms, str) or not isinstance(self.terms, tuple | list):
+            raise DataError(f"model: terms must be a list of Term, got {self.terms!r}")
         terms = tuple(self.terms)
         if not terms or not all(isinstance(t, Term) for t in terms):
             raise DataError("model: needs one or more measurement kinds (Term instances)")
@@ -331,11 +333,15 @@ class Model:
             if tuple(init.names) != self.names:
                 raise DataError(f"init is over {tuple(init.names)}, the model's are {self.names}")
             init = init.mean
-        x0 = np.asarray(init, dtype=np.float64)
-        if x0.shape != (self.num_params,):
+        try:
+            x0 = np.asarray(init, dtype=np.float64)
+        except (TypeError, ValueError):
+            x0 = None
+        if x0 is None or x0.shape != (self.num_params,) or not np.all(np.isfinite(x0)):
+            got = f"shape {x0.shape}" if x0 is not None else repr(init)[:80]
             raise DataError(
-                f"init has shape {x0.shape}; the model has {self.num_params} parameters "
-                f"({', '.join(self.names)})"
+                f"init: expected a belief or {self.num_params} finite numbers (the model's "
+                f"parameters: {', '.join(self.names)}), got {got}"
             )
         return x0
 

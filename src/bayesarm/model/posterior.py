@@ -60,24 +60,26 @@ class Posterior:
         p = len(names)
         layout = Layout.flat(names) if self.layout is None else self.layout
         if layout.names != names:
-            raise ValueError(f"layout {layout.names} does not match names {names}")
+            raise DataError(f"layout {layout.names} does not match names {names}")
         object.__setattr__(self, "layout", layout)
         mean = np.array(self.mean, dtype=np.float64)
         if mean.shape != (p,):
-            raise ValueError(f"mean has shape {mean.shape}, expected ({p},)")
+            raise DataError(f"Posterior: mean has shape {mean.shape}, expected ({p},)")
         mean.setflags(write=False)
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "mean", mean)
         if self.cov is not None:
             cov = np.array(self.cov, dtype=np.float64)
             if cov.shape != (p, p):
-                raise ValueError(f"cov has shape {cov.shape}, expected ({p}, {p})")
+                raise DataError(f"Posterior: cov has shape {cov.shape}, expected ({p}, {p})")
             cov.setflags(write=False)
             object.__setattr__(self, "cov", cov)
         if self.draws is not None:
             draws = np.array(self.draws, dtype=np.float64)
             if draws.ndim != 3 or draws.shape[-1] != p:
-                raise ValueError(f"draws has shape {draws.shape}, expected (chains, draws, {p})")
+                raise DataError(
+                    f"Posterior: draws has shape {draws.shape}, expected (chains, draws, {p})"
+                )
             draws.setflags(write=False)
             object.__setattr__(self, "draws", draws)
         object.__setattr__(self, "diagnostics", MappingProxyType(dict(self.diagnostics)))

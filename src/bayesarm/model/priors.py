@@ -15,6 +15,7 @@ Blocks are uncorrelated with each other.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -208,6 +209,8 @@ def make_prior(model: Model, **settings) -> Prior:
             raise DataError(f"prior setting {key} does not apply to this arm ({arm.name})")
         sd = _positive(key, values[key]) * factor
         dev_sd = np.where([g == key for g in groups], sd, dev_sd)
+    if values["sd"] is not None and not isinstance(values["sd"], Mapping):
+        raise DataError(f"prior sd must be a table {{name: sd}} (m, rad), got {values['sd']!r}")
     for name, value in (values["sd"] or {}).items():
         if name not in arm.free:
             raise DataError(f"prior sd given for {name!r}, which is not a free parameter")

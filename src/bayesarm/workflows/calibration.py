@@ -251,6 +251,10 @@ def calibrate(
         dataset = paper_dataset()
     expect(dataset, Dataset, "calibrate: dataset", "bayesarm.load_dataset(path)")
     positive(k, "k (the bounds' number of sds)")
+    if prior is not None:
+        expect(prior, Prior, "calibrate: prior", "bayesarm.make_prior(model, ...)")
+    if mle is not None:
+        expect(mle, Posterior, "calibrate: mle", "a previous bayesarm.fit_mle result")
     model = model_for(dataset, normalisation)
     data = model.check_data(dataset.measurements("calibration"), f"{dataset.source}: calibration")
     prior = prior_for(dataset, model, **prior_overrides) if prior is None else prior

@@ -1,0 +1,45 @@
+"""Wrong argument types and values through the public API are the package's DataError naming
+the argument, never a foreign exception or silent acceptance (issue 27 item 7: the cases it
+lists; the API-wide sweep over bayesarm.__all__ is still to be written)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import bayesarm as b
+from bayesarm import DataError
+
+CASES = {
+    "calibrate mle": (lambda c: b.calibrate(c.dataset, mle={}), "calibrate: mle"),
+    "calibrate prior": (lambda c: b.calibrate(c.dataset, prior="x"), "calibrate: prior"),
+    "fit_mle init": (lambda c: b.fit_mle(c.model, c.data, init="x"), "init: expected"),
+    "fit_mle max_steps 0": (lambda c: b.fit_mle(c.model, c.data, max_steps=0), "max_steps"),
+    "fit_mle max_steps 2.5": (lambda c: b.fit_mle(c.model, c.data, max_steps=2.5), "max_steps"),
+    "fit_mle gtol": (lambda c: b.fit_mle(c.model, c.data, gtol=-1), "gtol must be a positive"),
+    "identifiability rtol": (lambda c: b.identifiability(c.dataset, rtol="x"), "rtol"),
+    "probe_positions tool": (
+        lambda c: b.probe_positions(c.dataset.arm.nominal, np.zeros((1, 3)), tool=[0.1, 0.2]),
+        "tool must be 3 numbers",
+    ),
+    "forward_kinematics convention": (
+        lambda c: b.forward_kinematics(c.dataset.arm.nominal, np.zeros((1, 3)), convention="x"),
+        "convention must be one of",
+    ),
+    "make_prior sd": (lambda c: b.make_prior(c.model, sd="x"), "prior sd must be a table"),
+    "Posterior cov": (
+        lambda c: b.Posterior(names=("a", "b"), mean=np.zeros(2), cov=np.eye(3)),
+        "cov has shape",
+    ),
+    "Model terms": (lambda c: b.Model(c.dataset.arm, None), "terms must be a list of Term"),
+    "Layout blocks": (lambda c: b.Layout(None), "blocks must be a list of Block"),
+    "psis_khat key": (lambda c: b.psis_khat(0, lambda x: 0.0, c.fsbm), "PRNG key"),
+    "fsbm_update fn": (lambda c: b.fsbm_update(None, c.prior, c.fsbm.mean), "must be a function"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_a_wrong_argument_is_a_data_error_naming_it(cal_gaussian, case):
+    call, message = CASES[case]
+    with pytest.raises(DataError, match=message):
+        call(cal_gaussian)
