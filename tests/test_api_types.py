@@ -13,7 +13,7 @@ from bayesarm import DataError
 CASES = {
     "calibrate mle": (lambda c: b.calibrate(c.dataset, mle={}), "calibrate: mle"),
     "calibrate prior": (lambda c: b.calibrate(c.dataset, prior="x"), "calibrate: prior"),
-    "fit_mle init": (lambda c: b.fit_mle(c.model, c.data, init="x"), "init: expected"),
+    "fit_mle init": (lambda c: b.fit_mle(c.model, c.data, init="x"), "init .a belief.*numbers"),
     "fit_mle max_steps 0": (lambda c: b.fit_mle(c.model, c.data, max_steps=0), "max_steps"),
     "fit_mle max_steps 2.5": (lambda c: b.fit_mle(c.model, c.data, max_steps=2.5), "max_steps"),
     "fit_mle gtol": (lambda c: b.fit_mle(c.model, c.data, gtol=-1), "gtol must be a positive"),

@@ -178,16 +178,16 @@ def test_malformed_urdf_numbers_and_trees_are_refused_in_one_line(tmp_path, edit
     assert str(path) in str(err.value) and "\n" not in str(err.value)
 
 
-def test_many_links_outside_the_chain_are_read_in_linear_time(tmp_path):
-    import time
-
+def test_many_links_outside_the_chain_are_read(tmp_path):
+    # 20k links beside the chain (a 50 MB URDF hung: the duplicate-name check was quadratic,
+    # 7.4 s at 20k; its cost is measured by benchmarks, not asserted here): the same arm.
     links = "".join(f'<link name="extra{i}"/>' for i in range(20000))
     path = tmp_path / "big.urdf"
     path.write_text(UR5E.read_text().replace("</robot>", links + "</robot>"))
-    start = time.perf_counter()
-    read_urdf_arm(path, "world", "tool0", free=("tool.x",))
-    # The duplicate-name check was quadratic: 7.4 s at 20k links, yourdfpy's parse 0.5 s.
-    assert time.perf_counter() - start < 5.0
+    big = read_urdf_arm(path, "world", "tool0", free=("tool.x",))
+    plain = read_urdf_arm(UR5E, "world", "tool0", free=("tool.x",))
+    np.testing.assert_array_equal(big.origin_xyz, plain.origin_xyz)
+    assert big.joint_names == plain.joint_names
 
 
 def test_a_non_unit_axis_is_written_as_the_unit_axis_it_means(tmp_path):

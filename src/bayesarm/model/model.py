@@ -27,7 +27,7 @@ import numpy as np
 
 from bayesarm.arms.serial import SerialArm
 from bayesarm.compilation import model_program
-from bayesarm.errors import DataError, expect, require_x64
+from bayesarm.errors import DataError, as_float64, expect, require_x64
 from bayesarm.model import derivatives
 from bayesarm.model.layout import Block, Layout
 from bayesarm.model.likelihood import NORMALISATIONS, split_key
@@ -333,16 +333,9 @@ class Model:
             if tuple(init.names) != self.names:
                 raise DataError(f"init is over {tuple(init.names)}, the model's are {self.names}")
             init = init.mean
-        try:
-            x0 = np.asarray(init, dtype=np.float64)
-        except (TypeError, ValueError):
-            x0 = None
-        if x0 is None or x0.shape != (self.num_params,) or not np.all(np.isfinite(x0)):
-            got = f"shape {x0.shape}" if x0 is not None else repr(init)[:80]
-            raise DataError(
-                f"init: expected a belief or {self.num_params} finite numbers (the model's "
-                f"parameters: {', '.join(self.names)}), got {got}"
-            )
+        x0 = as_float64(init, "init (a belief, or the model's parameters)")
+        if x0.shape != (self.num_params,):
+            raise DataError(f"init has shape {x0.shape}; the model's parameters: {self.names}")
         return x0
 
     # --- variants ----------------------------------------------------------------------------

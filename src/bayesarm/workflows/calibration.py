@@ -26,7 +26,7 @@ from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for, unused_settings
 from bayesarm.model.registry import model_for
 
-__all__ = ["Calibration", "calibrate", "nominal_belief"]
+__all__ = ["Calibration", "calibrate", "nominal_belief", "values_and_parameters"]
 
 
 def nominal_belief(model: Model, data, prior: Prior) -> Posterior:
@@ -153,6 +153,11 @@ class Calibration:
         return out
 
 
+def values_and_parameters(model: Model, data) -> dict[str, tuple[int, int]]:
+    """Per kind: how many values the data hold, and how many parameters move them."""
+    return {t.key: (int(t.kind.num_values(data[t.key])), len(model.reads(t))) for t in model.terms}
+
+
 def _few_residuals(model: Model, data) -> list[str]:
     """A warning per kind whose ``n`` values fit ``p`` parameters that move them with ``p / n``
     large enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
@@ -160,7 +165,7 @@ def _few_residuals(model: Model, data) -> list[str]:
     much (measured by `bayesarm validate`: benchmarks/bench_validation.py)."""
     notes = []
     for term in model.terms:
-        n, p = term.kind.num_values(data[term.key]), len(model.reads(term))
+        n, p = values_and_parameters(model, data)[term.key]
         factor = math.sqrt(max(n - p, 0) / n)
         if factor < 0.95:
             notes.append(

@@ -28,7 +28,7 @@ import dataclasses
 import math
 
 from bayesarm.errors import DataError, check_seed, count
-from bayesarm.workflows.calibration import Calibration
+from bayesarm.workflows.calibration import Calibration, values_and_parameters
 
 __all__ = ["EXACT", "KHAT_LIMIT", "recommend", "summary_line"]
 
@@ -43,12 +43,11 @@ def _values_per_parameter(cal: Calibration) -> dict:
     """Per kind: values, parameters that move them, and the MLE noise level's expected low bias
     ``1 - sqrt((n - p) / n)`` in sds of the level (``sd(log sigma) ~ 1 / sqrt(2 n)``)."""
     out = {}
-    for term in cal.model.terms:
-        n, p = term.kind.num_values(cal.data[term.key]), len(cal.model.reads(term))
+    for key, (n, p) in values_and_parameters(cal.model, cal.data).items():
         bias = -0.5 * math.log(max(n - p, 1) / n)  # in log sigma
-        out[term.key] = {
-            "values": int(n),
-            "parameters": int(p),
+        out[key] = {
+            "values": n,
+            "parameters": p,
             "values_per_parameter": n / p,
             "noise_level_bias_sds": bias * math.sqrt(2.0 * n),
         }
