@@ -248,7 +248,7 @@ def preferred_identifiable_set(
 
 def _masked_refit(model: Model):
     fit = least_squares_fn(model)
-    return lambda data, x0, mask: fit(data, x0, mask)[:2]
+    return lambda data, x0, mask: fit(data, x0, mask=mask)[:2]
 
 
 def _refit_fn(model: Model):

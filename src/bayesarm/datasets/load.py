@@ -20,11 +20,16 @@ package reads its own format. Every error names the file, row and column and wha
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg",
                prismatic_unit = "m"|"mm" (readings of prismatic joints)
-    [points]   file = "points.csv" (columns point,x,y,z,q1..qn), unit = "m"|"mm" (of x, y, z),
-               angle_unit = "rad"|"deg" (of q), prismatic_unit: probe positions measured by an
-               instrument. The reading columns may be named by joint (a URDF's movable joints)
+    [points]   file = "points.csv" (columns point,x,y,z,q1..qn, optionally session), unit =
+               "m"|"mm" (of x, y, z), angle_unit = "rad"|"deg" (of q), prismatic_unit: probe
+               positions measured by an instrument. The reading columns may be named by joint
+               (a URDF's movable joints); ``session`` names the measurement session of each point
+    [sessions] offsets = true|false|[joint names] (joint zeros that move between sessions: all by
+               default), base = true|false (the base frame moves between sessions; default
+               true): the session model of points from two or more sessions
+               (:mod:`bayesarm.model.sessions`; its sds are [prior] session_*)
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
-               verification_points = [...]
+               verification_points = [...], verification_sessions = ["day3", ...]
     [errors]   model = "iid"|"seating"|"seating-scale" (how lengths err: independently, with a
                shared error per seating of the probe, :mod:`bayesarm.model.seating`, or with
                seatings and a scale error per configuration), floor_mm = smallest sd of a length
@@ -86,14 +91,21 @@ _SCHEMA = {
         "points",
         "split",
         "errors",
+        "sessions",
     },
     "arm": ARM_KEYS,
     "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
     "artifact": {"file", "unit"},
     "readings": {"file", "unit", "prismatic_unit"},
     "points": {"file", "unit", "angle_unit", "prismatic_unit"},
-    "split": {"verification_holes", "verification_pairs", "verification_points"},
+    "split": {
+        "verification_holes",
+        "verification_pairs",
+        "verification_points",
+        "verification_sessions",
+    },
     "errors": {"model", "floor_mm"},
+    "sessions": {"offsets", "base"},
 }
 _REQUIRED = {"": {"arm"}}
 
@@ -222,7 +234,9 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     to_m = unit(pts, "unit", LENGTH_UNITS, "m", f"{where}: [points]")
     scale = _reading_scale(pts, "angle_unit", arm, f"{where}: [points]")
     qcols, names = _reading_columns(arm)
-    table = read_csv(path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names)
+    table = read_csv(
+        path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names, labels=("session",)
+    )
     ids = table["point"]
     repeat = _first_repeat(ids[:, None])
     if repeat is not None:
@@ -240,10 +254,31 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
             f"{where}: [split] verification_points {unknown} are not in {path.name} "
             f"(points {ids.min()}..{ids.max()})"
         )
+    sessions, index = (), None
+    if "session" in table.columns:  # in the order they first appear
+        labels = table["session"]
+        sessions = tuple(dict.fromkeys(labels.tolist()))
+        index = np.array([sessions.index(v) for v in labels]) if len(sessions) > 1 else None
+    held = spec.get("split", {}).get("verification_sessions", [])
+    if not isinstance(held, list) or not all(isinstance(v, str | int) for v in held):
+        raise DataError(f"{where}: [split] verification_sessions must be a list of session names")
+    held = [str(v) for v in held]
+    unknown = sorted(set(held) - set(sessions))
+    if unknown:
+        named = f"sessions {', '.join(sessions)}" if sessions else "no session column"
+        raise DataError(
+            f"{where}: [split] verification_sessions {unknown} are not sessions of "
+            f"{path.name} ({named})"
+        )
     points = PointData.from_arrays(
-        table.stack(qcols) * scale, table.stack(["x", "y", "z"]) * to_m, ids
+        table.stack(qcols) * scale, table.stack(["x", "y", "z"]) * to_m, ids, index
     )
-    return dict(measured_points=points, verification_points=tuple(ver))
+    return dict(
+        measured_points=points,
+        verification_points=tuple(ver),
+        sessions=sessions if len(sessions) > 1 else (),
+        verification_sessions=tuple(held) if len(sessions) > 1 else (),
+    )
 
 
 def load_dataset(path: str | Path | None = None) -> Dataset:
@@ -279,7 +314,16 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         raise DataError(f"{toml_path}: not valid TOML ({err})") from None
     where = str(toml_path)
     _check_keys(spec, "", where)
-    for section in ("arm", "prior", "artifact", "readings", "points", "split", "errors"):
+    for section in (
+        "arm",
+        "prior",
+        "artifact",
+        "readings",
+        "points",
+        "split",
+        "errors",
+        "sessions",
+    ):
         if section in spec and not isinstance(spec[section], dict):
             raise DataError(
                 f"{where}: {section} must be a table ([{section}] with keys), got "
@@ -288,7 +332,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     for key in ("name", "description"):
         if key in spec and not isinstance(spec[key], str):
             raise DataError(f"{where}: {key} must be a string, got {spec[key]!r}")
-    for section in ("prior", "artifact", "readings", "points", "split", "errors"):
+    for section in ("prior", "artifact", "readings", "points", "split", "errors", "sessions"):
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:
@@ -316,6 +360,8 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         raise DataError(f"{where}: [split] names verification holes, but there is no [artifact]")
     if "points" not in spec and "verification_points" in split:
         raise DataError(f"{where}: [split] names verification_points, but there is no [points]")
+    if "points" not in spec and ("sessions" in spec or "verification_sessions" in split):
+        raise DataError(f"{where}: sessions are a column of points.csv, but there is no [points]")
     fields = _load_lengths(spec, folder, arm, where) if has_lengths else {}
     if "points" in spec:
         fields.update(_load_points(spec, folder, arm, where))
@@ -335,6 +381,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         **fields,
         prior_settings=prior_settings(prior_spec, arm, where),
         error_settings=error_settings(spec.get("errors", {}), kinds, where),
+        session_settings=dict(spec.get("sessions", {})),
         name=str(spec.get("name", folder.name)),
         source=where,
     )

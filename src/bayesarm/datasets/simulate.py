@@ -162,15 +162,24 @@ def simulate_points(
     reading_noise_rad: float = 2e-6,
     seed: int = 0,
     ranges=None,
+    *,
+    offsets=None,
+    base_motion=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
     (num_joints, 2), default +-pi), the TRUE
     arm's probe positions (4x4-transform FK) moved by ``base`` = (rotation vector, translation)
     into the instrument's frame plus ``noise_m`` per coordinate; the readings returned carry
-    encoder noise."""
+    encoder noise. A session's effects (:mod:`bayesarm.model.sessions`): ``offsets`` (joints,)
+    added to the true joint positions, not to the readings (a re-homed arm), ``base_motion``
+    (rotation vector, translation) moving the base frame (applied before ``base``)."""
     rng = np.random.default_rng(seed)
     q = _draw_readings(rng, arm, ranges, (num_points,))
-    p = np.asarray(arm.positions(np.asarray(true_deviation), q))
+    shift = np.zeros(arm.num_joints) if offsets is None else np.asarray(offsets, float)
+    p = np.asarray(arm.positions(np.asarray(true_deviation), q + shift))
+    if base_motion is not None:
+        motion = np.asarray(base_motion, dtype=np.float64)
+        p = p @ Rotation.from_rotvec(motion[:3]).as_matrix().T + motion[3:]
     base = np.asarray(base, dtype=np.float64)
     rot = Rotation.from_rotvec(base[:3]).as_matrix()
     xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
@@ -195,6 +204,8 @@ def write_simulated_points(
     add: bool = False,
     ranges=None,
     auto_free: bool = False,
+    sessions=None,
+    verification_sessions=(),
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -202,13 +213,32 @@ def write_simulated_points(
 
     With ``add``, the points are added to the dataset :func:`write_simulated_dataset` wrote in
     ``folder`` (a mixed dataset); otherwise a points-only dataset is written.
+
+    With ``sessions`` (a list of ``(name, num_points, joint offsets or None, base motion or
+    None)``), each session's points in turn with its effects, a ``session`` column, and the
+    points of ``verification_sessions`` held out (``num_points`` and ``num_verification`` then
+    unused).
     """
-    readings, xyz = simulate_points(
-        arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed, ranges
-    )
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    ver = ", ".join(str(i) for i in range(num_points - num_verification + 1, num_points + 1))
+    if sessions is None:
+        readings, xyz = simulate_points(
+            arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed, ranges
+        )
+        labels = None
+        first = num_points - num_verification + 1
+        ver = ", ".join(str(i) for i in range(first, num_points + 1))
+    else:
+        parts = [
+            simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
+                            seed + k, ranges, offsets=e, base_motion=m)
+            for k, (_, n, e, m) in enumerate(sessions)
+        ]  # fmt: skip
+        readings = np.concatenate([r for r, _ in parts])
+        xyz = np.concatenate([x for _, x in parts])
+        labels = [name for name, n, _, _ in sessions for _ in range(n)]
+        held = ", ".join(f'"{name}"' for name in verification_sessions)
+        ver = f"]\nverification_sessions = [{held}"
     points_toml = (
         f'[points]\nfile = "points.csv"\nunit = "mm"\nangle_unit = "deg"\n{_prismatic_unit(arm)}'
     )
@@ -223,10 +253,12 @@ def write_simulated_points(
             + f"{points_toml}[split]\nverification_points = [{ver}]\n"
         )
     qcols = ",".join(arm.joint_names)
+    session = "" if labels is None else ",session"
     (folder / "points.csv").write_text(
-        f"point,x,y,z,{qcols}\n"
+        f"point,x,y,z,{qcols}{session}\n"
         + "".join(
             ",".join([str(i + 1), *(repr(float(v)) for v in (*x * 1e3, *_reading_cells(arm, r)))])
+            + ("" if labels is None else f",{labels[i]}")
             + "\n"
             for i, (x, r) in enumerate(zip(xyz, readings, strict=True))
         )

@@ -1,5 +1,6 @@
 """Reading a dataset's text files: UTF-8 (a byte-order mark accepted, anything else named), and
-CSV tables with exactly the expected columns, every error naming the file, row and column.
+CSV tables with exactly the expected columns (and any of the optional ones, e.g. a ``session``
+label), every error naming the file, row and column.
 
 Tables are read column-wise, in chunks of rows: time linear in the rows and memory that of the
 parsed arrays (10^6 rows of readings in seconds; ``benchmarks/bench_loading.py``).
@@ -51,8 +52,9 @@ def read_text(path: Path) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Table:
-    """A CSV file's data rows as columns: ``columns[name]`` an int64 or float64 array, and
-    ``rows`` the row number in the file of each (the header is row 1; blank rows skipped)."""
+    """A CSV file's data rows as columns: ``columns[name]`` an int64, float64 or (a label
+    column) str array, and ``rows`` the row number in the file of each (the header is row 1;
+    blank rows skipped). An optional column the file does not have is not in ``columns``."""
 
     path: Path
     columns: dict[str, np.ndarray]
@@ -86,11 +88,23 @@ def _cell(path, lineno, col, text, is_int):
     return value
 
 
-def _parse(path, lines, chunk, columns, int_columns):
+def _labels(path, lines, col, cells) -> np.ndarray:
+    """A label column's cells, stripped; an empty one a DataError naming it."""
+    values = np.array([c.strip() for c in cells], dtype=str)
+    empty = np.flatnonzero(values == "")
+    if empty.size:
+        raise DataError(f"{path}, row {lines[empty[0]]}, column {col}: empty (expected a label)")
+    return values
+
+
+def _parse(path, lines, chunk, columns, int_columns, text_columns=frozenset()):
     """One chunk of text rows (all of the right width) as arrays, column by column: numpy's
     parser first, and cell by cell (naming the first bad one) where it fails."""
     out = []
     for col, cells in zip(columns, zip(*chunk, strict=True), strict=True):
+        if col in text_columns:
+            out.append(_labels(path, lines, col, cells))
+            continue
         dtype = np.int64 if col in int_columns else np.float64
         try:
             values = np.array(cells, dtype=dtype)
@@ -109,7 +123,7 @@ def _parse(path, lines, chunk, columns, int_columns):
     return out
 
 
-def _data_rows(reader, path: Path, columns: list[str], int_columns: set[str]):
+def _data_rows(reader, path: Path, columns: list[str], int_columns: set[str], text_columns):
     """The parsed chunks of a reader past the header, and the row number of each row."""
     width = len(columns)
     parts: list[list[np.ndarray]] = []
@@ -125,23 +139,29 @@ def _data_rows(reader, path: Path, columns: list[str], int_columns: set[str]):
         chunk.append(raw)
         lines.append(lineno)
         if len(chunk) == _CHUNK:
-            parts.append(_parse(path, lines, chunk, columns, int_columns))
+            parts.append(_parse(path, lines, chunk, columns, int_columns, text_columns))
             numbers.append(np.asarray(lines, dtype=np.int64))
             chunk, lines = [], []
     if chunk:
-        parts.append(_parse(path, lines, chunk, columns, int_columns))
+        parts.append(_parse(path, lines, chunk, columns, int_columns, text_columns))
         numbers.append(np.asarray(lines, dtype=np.int64))
     return parts, numbers
 
 
 def read_csv(
-    path: Path, columns: list[str], int_columns: set[str], *, aliases: dict | None = None
+    path: Path,
+    columns: list[str],
+    int_columns: set[str],
+    *,
+    aliases: dict | None = None,
+    labels: tuple[str, ...] = (),
 ) -> Table:
     """The data rows of a CSV file with exactly these columns, numbers parsed, errors with
     row/column.
 
     With ``aliases`` ({column: other name}), a header naming the columns so (e.g. readings by
     joint name rather than q1..qn) is accepted too; the columns are keyed by ``columns``.
+    ``labels``: optional columns of text labels (e.g. ``session``), anywhere in the header.
     """
     named = [(aliases or {}).get(c, c) for c in columns]
     if not path.is_file():
@@ -158,12 +178,18 @@ def read_csv(
                 raise DataError(
                     f"{path}: file is empty; expected header {','.join(columns)}"
                 ) from None
-            if header != columns and header != named:
+            present = [h for h in header if h in labels]
+            required = [h for h in header if h not in labels]
+            if (required != columns and required != named) or len(set(present)) < len(present):
                 expected = ",".join(columns)
                 if named != columns:
                     expected += f" or {','.join(named)}"
+                if labels:
+                    expected += f" (and optionally {', '.join(labels)}, once)"
                 raise DataError(f"{path}: header is {','.join(header)}; expected {expected}")
-            parts, numbers = _data_rows(reader, path, columns, int_columns)
+            source = columns if required == columns else named
+            order = [h if h in labels else columns[source.index(h)] for h in header]
+            parts, numbers = _data_rows(reader, path, order, int_columns, set(labels))
     except UnicodeDecodeError:
         read_text(path)
         raise
@@ -175,5 +201,5 @@ def read_csv(
         ) from None
     if not parts:
         raise DataError(f"{path}: no data rows")
-    arrays = {c: np.concatenate([p[i] for p in parts]) for i, c in enumerate(columns)}
+    arrays = {c: np.concatenate([p[i] for p in parts]) for i, c in enumerate(order)}
     return Table(path, arrays, np.concatenate(numbers))

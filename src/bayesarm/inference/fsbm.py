@@ -16,7 +16,7 @@ a noise level ignores the ``p`` parameters fitted to the same residuals (``E sig
 (n - p) / n sigma^2``), so FSBM's noise levels come out low by about ``p / 2n`` in log sd, a
 large fraction of their sd when there are few residuals per parameter (tracker points). The
 marginal expansion adds to the log-likelihood the Laplace correction for integrating the
-kinematic and placement parameters ``theta`` out at fixed noise levels ``eta``::
+kinematic, placement and random parameters ``theta`` out at fixed noise levels ``eta``::
 
     l_m(x) = l(x) - 1/2 log det(J_w^T J_w + P_theta)
 
@@ -42,6 +42,7 @@ import numpy as np
 from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, NumericalError, as_float64, expect
 from bayesarm.inference.mle import fit_mle, newton_polish
+from bayesarm.inference.regression import random_mode_program
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
@@ -239,7 +240,7 @@ def _correction_fn(model: Model):
     Jacobian ``J`` in ``theta`` at ``x`` (computed once, no derivative in ``eta``), whitened by
     the error model's linear map (:meth:`Model.whiten`) at the noise levels ``eta``. The
     kinematics are differentiated once, not three times."""
-    idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
+    idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement", "random"))
     noise = jnp.asarray(model.layout.kind_indices("noise"))
 
     def run(x, data, theta_precision):
@@ -261,15 +262,16 @@ def _correction_fn(model: Model):
 def marginal_log_likelihood(model: Model, x, data, theta_precision):
     """``l(x) - 1/2 log det(J_w^T J_w + P_theta)`` (see the module's description), JAX, the
     correction's ``theta`` held at ``x``'s: ``theta_precision`` is the prior precision of the
-    kinematic and placement parameters, in layout order."""
+    kinematic, placement and random parameters, in layout order."""
     data = model.check_data(data)
     c, _, _ = _correction_fn(model)(jnp.asarray(x), data, jnp.asarray(theta_precision))
     return model.log_likelihood(jnp.asarray(x), data) + c
 
 
 def kinematic_prior_precision(model: Model, prior: Prior) -> np.ndarray:
-    """The prior precision of the kinematic and placement parameters (given the noise levels)."""
-    idx = model.layout.kind_indices("kinematic", "placement")
+    """The prior precision of the kinematic, placement and random parameters (given the noise
+    levels)."""
+    idx = model.layout.kind_indices("kinematic", "placement", "random")
     return np.asarray(prior.precision)[np.ix_(idx, idx)]
 
 
@@ -301,6 +303,50 @@ def floored_levels(model: Model) -> np.ndarray:
     noise = np.zeros(model.num_params, bool)
     noise[model.layout.kind_indices("noise")] = True
     return noise & np.isfinite(model.lower_bounds)
+
+
+def _with_random_prior(model: Model, grad_hessian, prior: Prior):
+    """``grad_hessian`` plus the prior's log density in the random effects (their prior ties
+    them; the other parameters keep the likelihood alone): what a fit of random effects
+    maximises (Lee and Nelder's h-likelihood). The same function where there are none."""
+    idx = model.layout.kind_indices("random")
+    if not idx.size:
+        return grad_hessian
+    mean = np.asarray(prior.mean)[idx]
+    precision = np.linalg.inv(np.asarray(prior.cov)[np.ix_(idx, idx)])
+
+    def with_prior(x, data):
+        g, h = (np.array(v) for v in grad_hessian(x, data))
+        g[idx] -= precision @ (np.asarray(x)[idx] - mean)
+        h[np.ix_(idx, idx)] -= precision
+        return g, h
+
+    return with_prior
+
+
+def _random_mode(model: Model, grad_hessian, x, data, prior: Prior, gtol: float):
+    """``(x*, steps)``: from the MLE (random effects at zero), the maximum of the
+    log-likelihood plus the random effects' log prior (:func:`_with_random_prior`): there the
+    likelihood's expansion is a good one in the effects' directions too (at the MLE, with
+    effects the data call for held at zero, it need not even be concave). Levenberg-Marquardt
+    rounds first (robust from afar), then exact Newton steps."""
+    idx = model.layout.kind_indices("random")
+    mean, sd = np.asarray(prior.mean)[idx], np.sqrt(np.diag(np.asarray(prior.cov))[idx])
+    x, _, _ = random_mode_program(model)(data, jnp.asarray(x), jnp.asarray(mean), jnp.asarray(sd))
+    polished = newton_polish(
+        _with_random_prior(model, grad_hessian, prior),
+        x,
+        data,
+        gtol=gtol,
+        max_steps=20,
+        lower=model.lower_bounds,
+    )
+    if not bool(polished.ok):
+        raise NumericalError(
+            f"FSBM: the random effects' mode was not found (scaled gradient "
+            f"{float(polished.gmax):.2e} after {polished.steps} Newton steps from the MLE)"
+        )
+    return polished.x, polished.steps
 
 
 def _expansion_point(model: Model, grad_hessian, x, data, prior: Prior):
@@ -370,6 +416,8 @@ def fit_fsbm(
             return noise_gh(jnp.asarray(x), d)
 
         x, steps = mle.mean, None
+        if model.held_by_fits.any():
+            x, steps = _random_mode(model, grad_hessian, x, data, prior, gtol)
     else:
         fn = marginal_grad_hessian_fn(model)
         p = jnp.asarray(kinematic_prior_precision(model, prior))
@@ -379,7 +427,12 @@ def fit_fsbm(
 
         mode_grad_hessian = grad_hessian
         x, _, _, ok, gmax, steps, _ = newton_polish(
-            grad_hessian, mle.mean, data, gtol=gtol, max_steps=20, lower=model.lower_bounds
+            _with_random_prior(model, grad_hessian, prior),
+            mle.mean,
+            data,
+            gtol=gtol,
+            max_steps=20,
+            lower=model.lower_bounds,
         )
         if not bool(ok):
             raise NumericalError(

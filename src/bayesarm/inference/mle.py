@@ -152,7 +152,14 @@ class Polished(NamedTuple):
 
 
 def newton_polish(
-    grad_hessian, x, data, *, gtol: float, max_steps: int = POLISH_STEPS, lower=None
+    grad_hessian,
+    x,
+    data,
+    *,
+    gtol: float,
+    max_steps: int = POLISH_STEPS,
+    lower=None,
+    held=None,
 ) -> Polished:
     """Exact Newton steps from ``x`` (one estimate (p,), or a batch (n, p) with a batched
     ``grad_hessian``), each kept only if it lowers the scaled gradient, until :func:`accept`
@@ -160,11 +167,18 @@ def newton_polish(
     at full length, then halved up to three times. With ``lower`` (p,) bounds
     (:attr:`Model.lower_bounds`) the steps are projected onto them and a parameter at its bound
     whose gradient points out is held there (the likelihood's maximum in that direction is the
-    bound)."""
+    bound). ``held`` (p,) bool: parameters that do not move (random effects, which a fit from
+    data alone holds at their prior mean: :meth:`Model.held_by_fits`), their gradient not
+    tested."""
     lower = np.full(np.shape(x)[-1], -np.inf) if lower is None else np.asarray(lower)
+    fixed = np.zeros(np.shape(x)[-1], bool) if held is None else np.asarray(held, bool)
+
+    def bound(x, g, h):
+        return at_bound(x, g, h, lower, gtol) | fixed
+
     x = np.maximum(np.array(x, dtype=np.float64), lower)
     g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(x), data))
-    active = at_bound(x, g, h, lower, gtol)
+    active = bound(x, g, h)
     ok, gmax = accept(g, h, gtol, active)
     steps = 0
     for _ in range(max_steps):
@@ -176,7 +190,7 @@ def newton_polish(
         step = -_solve(h_free, np.where(active, 0.0, g))
         trial = np.maximum(np.where(np.isfinite(step), x + step, x), lower)
         g2, h2 = (np.asarray(v) for v in grad_hessian(jnp.asarray(trial), data))
-        active2 = at_bound(trial, g2, h2, lower, gtol)
+        active2 = bound(trial, g2, h2)
         ok2, gmax2 = accept(g2, h2, gtol, active2)
         better = (gmax2 < gmax) & ~ok
         retry = ~ok & ~better
@@ -185,7 +199,7 @@ def newton_polish(
             for fraction in _FRACTIONS:
                 t = np.maximum(np.where(np.isfinite(ascent), x + fraction * ascent, x), lower)
                 g3, h3 = (np.asarray(v) for v in grad_hessian(jnp.asarray(t), data))
-                active3 = at_bound(t, g3, h3, lower, gtol)
+                active3 = bound(t, g3, h3)
                 ok3, gmax3 = accept(g3, h3, gtol, active3)
                 take = retry & (gmax3 < gmax)
                 trial = np.where(take[..., None], t, trial)
@@ -204,7 +218,7 @@ def newton_polish(
         h = np.where(better[..., None, None], h2, h)
         active = np.where(better[..., None], active2, active)
         ok, gmax = np.where(better, ok2, ok), np.where(better, gmax2, gmax)
-    return Polished(x, g, h, ok, gmax, steps, active)
+    return Polished(x, g, h, ok, gmax, steps, active & ~fixed)
 
 
 def _mle_program(model: Model, max_steps: int):
@@ -220,17 +234,25 @@ def _mle_program(model: Model, max_steps: int):
     return model_program(mle_fn, model, max_steps=max_steps)
 
 
-def information_cov(h, scale, active=None) -> tuple[np.ndarray | None, str]:
+def information_cov(h, scale, active=None, held=None) -> tuple[np.ndarray | None, str]:
     """``(-H)^-1`` and "positive definite", or None and why not (some parameter unidentified,
-    or held at its lower bound: ``active``, where the maximum has no curvature)."""
+    held at its lower bound: ``active``, where the maximum has no curvature, or not fitted:
+    ``held``, random effects at their prior mean)."""
     info = -np.asarray(h)
     free = np.ones(info.shape[0], bool) if active is None else ~np.asarray(active)
+    if held is not None and np.any(held):
+        free = free & ~np.asarray(held)
     sub = (info * np.outer(scale, scale))[np.ix_(free, free)]
     eig = np.linalg.eigvalsh(sub)
     if eig[0] <= 1e-10 * eig[-1]:
         return None, (
             f"singular or indefinite (scaled eigenvalues {eig[0]:.3g} .. {eig[-1]:.3g}): some "
             "parameters are not identifiable from these data"
+        )
+    if held is not None and np.any(held):
+        return None, (
+            "positive definite in the fitted parameters (random effects are held at their "
+            "prior mean: the data alone cannot tell them from the parameters they add to)"
         )
     if not free.all():
         return None, (
@@ -278,11 +300,12 @@ def fit_mle(
     count(max_steps, "fit_mle: max_steps", 1)
     data = model.check_data(data)
     model.check_enough(data)
-    x0 = model.starting_point(data, init)
+    x0 = np.where(model.held_by_fits, 0.0, model.starting_point(data, init))
     start = time.perf_counter()
     x, ok, steps = _mle_program(model, int(max_steps))(data, jnp.asarray(x0))
+    held = model.held_by_fits
     x, _, h, good, gmax, polish, active = newton_polish(
-        compiled(model).grad_hessian, x, data, gtol=gtol, lower=model.lower_bounds
+        compiled(model).grad_hessian, x, data, gtol=gtol, lower=model.lower_bounds, held=held
     )
     seconds = time.perf_counter() - start
     # The gradient test decides: near the maximum, float64 rounding can keep the least-squares
@@ -294,7 +317,7 @@ def fit_mle(
             f"{'converged' if ok else 'did not converge'}; scaled gradient {gtext} against a "
             f"tolerance of {gtol:g}; {int(steps)} solver steps, {polish} Newton steps)"
         )
-    cov, information = information_cov(h, curvature_scale(h), active)
+    cov, information = information_cov(h, curvature_scale(h), active, held)
     return Posterior(
         names=model.names,
         mean=x,

@@ -26,7 +26,13 @@ from bayesarm.errors import DataError, NumericalError
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 
-__all__ = ["fit_regression", "least_squares_fn", "least_squares_program", "rms"]
+__all__ = [
+    "fit_regression",
+    "least_squares_fn",
+    "least_squares_program",
+    "random_mode_program",
+    "rms",
+]
 
 
 def rms(residuals) -> float:
@@ -41,26 +47,36 @@ def _column_norms(jac, num: int):
     return jnp.sqrt(sum(jnp.sum(j.reshape(-1, num) ** 2, axis=0) for j in leaves))
 
 
-def least_squares_fn(model: Model, *, max_steps: int = 200):
+def least_squares_fn(model: Model, *, max_steps: int = 200, random_prior: bool = False):
     """Levenberg-Marquardt on the whitened residuals over every non-noise parameter, the noise
     levels held at the start's: ``(data, x0, mask=None) -> (x, ok, num_steps)``, traceable and
     vmappable. ``mask`` (one 0/1 per non-noise parameter) holds the zeros at ``x0``: one
     compiled solver for every subset of free parameters.
 
     For one kind, the solution does not depend on its noise level: it is the regression.
+
+    With ``random_prior``, the random effects move too, their prior's whitened residuals
+    ``(x_r - m) / sd`` added (the mode of the likelihood times their prior):
+    ``(data, x0, mean, sd, mask=None)`` with the effects' prior means and sds.
     """
-    idx = jnp.asarray(model.layout.kind_indices("kinematic", "placement"))
+    kinds = ("kinematic", "placement", "random") if random_prior else ("kinematic", "placement")
+    idx = jnp.asarray(model.layout.kind_indices(*kinds))
+    effects = jnp.asarray(model.layout.kind_indices("random"))
     solver = optx.LevenbergMarquardt(rtol=1e-11, atol=1e-11)
 
     def residuals(u, args):
-        data, x0, scale, whitening = args
-        return model.whitened_residuals(x0.at[idx].add(scale * u), data, whitening)
+        data, x0, scale, whitening, mean, sd = args
+        x = x0.at[idx].add(scale * u)
+        whitened = model.whitened_residuals(x, data, whitening)
+        return whitened if mean is None else (whitened, (x[effects] - mean) / sd)
 
-    def fit(data, x0, mask=None):
+    def fit(data, x0, *prior, mask=None):
+        mean, sd = prior if random_prior else (None, None)
         zeros = jnp.zeros(idx.shape[0])
         # the noise is held: its factors once, not at every step (Model.whitening)
         whitening = model.whitening(x0, data)
-        jac = jax.jacfwd(residuals)(zeros, (data, x0, jnp.ones_like(zeros), whitening))
+        args = (data, x0, jnp.ones_like(zeros), whitening, mean, sd)
+        jac = jax.jacfwd(residuals)(zeros, args)
         norms = _column_norms(jac, idx.shape[0])
         scale = jnp.where(norms > 0, 1.0 / jnp.where(norms > 0, norms, 1.0), 1.0)
         if mask is not None:
@@ -69,7 +85,7 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
             residuals,
             solver,
             zeros,
-            args=(data, x0, scale, whitening),
+            args=(data, x0, scale, whitening, mean, sd),
             max_steps=max_steps,
             throw=False,
         )
@@ -78,6 +94,33 @@ def least_squares_fn(model: Model, *, max_steps: int = 200):
         return x, ok, sol.stats["num_steps"]
 
     return fit
+
+
+#: Rounds of (least squares, noise profile) towards the random effects' mode.
+ROUNDS = 10
+
+
+def _random_mode_fn(model: Model, max_steps: int):
+    """``(data, x0, mean, sd) -> (x, ok, steps)``: rounds of :func:`least_squares_fn` with the
+    random effects' prior, each followed by the noise profile (as the MLE's rounds)."""
+    lsq = least_squares_fn(model, max_steps=max_steps, random_prior=True)
+
+    def run(data, x0, mean, sd):
+        def one(carry, _):
+            x, ok, steps = carry
+            x, ok_lsq, n = lsq(data, x, mean, sd)
+            return (model.profile_noise(x, data), ok & ok_lsq, steps + n), None
+
+        start = (x0, jnp.array(True), jnp.array(0))
+        return jax.lax.scan(one, start, None, length=ROUNDS)[0]
+
+    return run
+
+
+def random_mode_program(model: Model, max_steps: int = 200):
+    """:func:`_random_mode_fn`, compiled for a few calls: from the MLE (random effects at
+    zero) towards the maximum of the likelihood times the effects' prior."""
+    return model_program(_random_mode_fn, model, max_steps)
 
 
 def _least_squares_with_jacobian(model: Model, max_steps: int):
@@ -155,7 +198,7 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
         )
     data = model.check_data(data)
     model.check_enough(data)
-    x0 = model.starting_point(data, init)
+    x0 = np.where(model.held_by_fits, 0.0, model.starting_point(data, init))
     start = time.perf_counter()
     program = least_squares_program(model, int(max_steps))
     x, ok, steps, residuals, jac = program(data, jnp.asarray(x0))

@@ -151,6 +151,10 @@ class PointData(NamedTuple):
         Measured positions in the instrument's frame, m.
     point : (n,) int
         Labels, for reports.
+    session : (n,) int
+        The measurement session of each point: its position in the dataset's session names
+        (:attr:`bayesarm.measurements.dataset.Dataset.sessions`); 0 for all when the data name
+        none. A session model (:mod:`bayesarm.model.sessions`) gives each its own effects.
     """
 
     angles: jnp.ndarray
@@ -158,14 +162,16 @@ class PointData(NamedTuple):
     sin: jnp.ndarray
     xyz: jnp.ndarray
     point: np.ndarray
+    session: np.ndarray
 
     @property
     def num_points(self) -> int:
         return int(self.xyz.shape[0])
 
     @classmethod
-    def from_arrays(cls, angles, xyz, point=None) -> PointData:
-        """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m."""
+    def from_arrays(cls, angles, xyz, point=None, session=None) -> PointData:
+        """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m; ``point``
+        labels (1..n by default), ``session`` indices (0 by default)."""
         angles = as_float64(angles, "point readings")
         xyz = as_float64(xyz, "measured points")
         if angles.ndim != 2 or xyz.shape != (angles.shape[0], 3):
@@ -175,11 +181,19 @@ class PointData(NamedTuple):
             )
         if angles.shape[0] == 0:
             raise DataError("points: no measured points")
-        point = np.arange(1, angles.shape[0] + 1) if point is None else np.asarray(point, int)
+        n = angles.shape[0]
+        point = np.arange(1, n + 1) if point is None else np.asarray(point, int)
+        session = np.zeros(n, int) if session is None else np.asarray(session, int)
+        if point.shape != (n,) or session.shape != (n,):
+            raise DataError(
+                f"points: {n} readings, but {point.shape} point labels and {session.shape} "
+                "session indices"
+            )
         return cls(
             jnp.asarray(angles),
             jnp.asarray(np.cos(angles)),
             jnp.asarray(np.sin(angles)),
             jnp.asarray(xyz),
             point,
+            session,
         )

@@ -7,7 +7,8 @@ A pair that involves a verification hole (or is a verification pair) is verifica
 others calibration data (paper sec. 5.5: hole 6 is the verification hole).
 
 Points are probe positions measured by an external instrument (laser tracker, CMM) in its own
-frame, each with the readings it was taken at; a point listed for verification is held out.
+frame, each with the readings it was taken at; a point listed for verification is held out, and
+so is every point of a verification session (a held-out session: tomorrow's measurements).
 
 :meth:`Dataset.measurements` gives a split as ``{kind: data}`` (``"lengths"``: LengthData,
 ``"points"``: PointData), the form every model and engine takes. Files on disk are read by
@@ -85,6 +86,14 @@ class Dataset:
         Probe positions in the instrument's frame (m) with their readings; ``None`` if none.
     verification_points : tuple of int
         Point numbers reserved for verification.
+    sessions : tuple of str
+        Names of the measurement sessions (``measured_points.session`` indexes them); empty
+        when the data name none.
+    verification_sessions : tuple of str
+        Sessions whose points are all verification data.
+    session_settings : dict
+        Which effects a session has (``[sessions]`` in dataset.toml: ``offsets``, ``base``;
+        :class:`bayesarm.model.sessions.Sessions`).
     prior_settings : dict
         Keyword arguments of :func:`bayesarm.model.priors.make_prior` declared with the data.
     error_settings : dict
@@ -106,6 +115,9 @@ class Dataset:
     verification_pairs: tuple[tuple[int, int], ...] = ()
     measured_points: PointData | None = None
     verification_points: tuple[int, ...] = ()
+    sessions: tuple[str, ...] = ()
+    verification_sessions: tuple[str, ...] = ()
+    session_settings: dict = dataclasses.field(default_factory=dict)
     prior_settings: dict = dataclasses.field(default_factory=dict)
     error_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
@@ -134,6 +146,8 @@ class Dataset:
             self._check_points()
         elif self.verification_points:
             raise DataError(f"{self.source}: verification points given, but no points")
+        elif self.sessions or self.verification_sessions:
+            raise DataError(f"{self.source}: sessions given, but no points")
 
     def _check_lengths(self):
         where = self.source
@@ -221,12 +235,38 @@ class Dataset:
         if unknown:
             raise DataError(f"{where}: verification point(s) {unknown} are not measured points")
         object.__setattr__(self, "verification_points", ver)
+        self._check_sessions()
         for split in SPLITS:
             if self.point_data(split) is None:
+                held = f", verification sessions {list(self.verification_sessions)}"
                 raise DataError(
                     f"{where}: the {split} split of the points is empty ({ids.size} points, "
-                    f"verification points {list(ver)})"
+                    f"verification points {list(ver)}{held if self.sessions else ''})"
                 )
+
+    def _check_sessions(self):
+        where, session = self.source, np.asarray(self.measured_points.session)
+        names = tuple(str(s) for s in self.sessions)
+        if len(set(names)) != len(names):
+            raise DataError(f"{where}: sessions named twice: {list(names)}")
+        if names and (session.min() < 0 or session.max() >= len(names)):
+            raise DataError(f"{where}: point session indices outside 0..{len(names) - 1}")
+        if not names and np.any(session != 0):
+            raise DataError(f"{where}: points carry session indices, but no sessions are named")
+        held = tuple(str(s) for s in self.verification_sessions)
+        unknown = sorted(set(held) - set(names))
+        if unknown:
+            raise DataError(
+                f"{where}: verification session(s) {unknown} are not sessions of the points "
+                f"({', '.join(names) or 'none named'})"
+            )
+        object.__setattr__(self, "sessions", names)
+        object.__setattr__(self, "verification_sessions", held)
+
+    def _point_is_verification(self) -> np.ndarray:
+        points = self.measured_points
+        held = [self.sessions.index(s) for s in self.verification_sessions]
+        return np.isin(points.point, self.verification_points) | np.isin(points.session, held)
 
     @property
     def has_lengths(self) -> bool:
@@ -266,7 +306,7 @@ class Dataset:
             pa, pb = _pair_rows(self.pose_config, self.pose_hole)
             is_ver = self._is_verification_pair(self.pose_hole[pa], self.pose_hole[pb])
         elif kind == "points":
-            is_ver = np.isin(self.measured_points.point, self.verification_points)
+            is_ver = self._point_is_verification()
         else:
             raise DataError(f"unknown kind of measurement {kind!r}")
         if split == "all":
@@ -287,7 +327,7 @@ class Dataset:
         if self.measured_points is None:
             return None
         points = self.measured_points
-        is_ver = np.isin(points.point, self.verification_points)
+        is_ver = self._point_is_verification()
         keep = np.ones_like(is_ver) if split == "all" else is_ver == (split == "verification")
         if not keep.any():
             return None
@@ -345,6 +385,9 @@ class Dataset:
         if self.has_points:
             out["num_points"] = {s: self.point_data(s).num_points for s in SPLITS}
             out["verification_points"] = list(self.verification_points)
+        if self.sessions:
+            out["sessions"] = list(self.sessions)
+            out["verification_sessions"] = list(self.verification_sessions)
         return out
 
     def plausibility(self) -> list[str]:

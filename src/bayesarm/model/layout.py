@@ -19,8 +19,11 @@ __all__ = ["KINDS", "Block", "Layout"]
 
 #: Kinds of block. ``kinematic``: the arm's deviations (m, rad). ``placement``: where an
 #: instrument's frame sits (a nuisance known only from the data, e.g. a tracker's base
-#: transform). ``noise``: a log sd (log m).
-KINDS = ("kinematic", "placement", "noise")
+#: transform). ``noise``: a log sd (log m). ``random``: random effects (a session's re-homed
+#: joint zeros, :mod:`bayesarm.model.sessions`), known through their prior: a fit from data
+#: alone holds them at their prior mean, since the data cannot tell them from the kinematic and
+#: placement parameters they add to.
+KINDS = ("kinematic", "placement", "noise", "random")
 _UNITS = ("m", "rad", "log m", "log")
 
 

@@ -119,6 +119,15 @@ class Model:
             bounds[self.layout.slice(term.noise)] = term.lower_bounds()
         return bounds
 
+    @functools.cached_property
+    def held_by_fits(self) -> np.ndarray:
+        """(p,) bool: the random effects (blocks of kind ``random``: sessions,
+        :mod:`bayesarm.model.sessions`), which fits from data alone (regression, MLE) hold at
+        their prior mean, zero: the data cannot tell them from what they add to."""
+        held = np.zeros(self.num_params, bool)
+        held[self.layout.kind_indices("random")] = True
+        return held
+
     def term(self, key: str) -> Term:
         for t in self.terms:
             if t.key == key:
@@ -190,7 +199,9 @@ class Model:
                 "parameters"
             )
         for t in self.terms:
-            own = sum(len(b.names) for b in t.kind.placement_blocks(self.arm))
+            own = sum(
+                len(b.names) for b in t.kind.placement_blocks(self.arm) if b.kind == "placement"
+            )
             if own and counts[t.key] <= own:
                 raise DataError(
                     f"{where}: {counts[t.key]} {t.kind.quantity} values cannot fix the {own} "

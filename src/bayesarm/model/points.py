@@ -25,6 +25,8 @@ from bayesarm.errors import DataError, as_float64, expect, positive
 from bayesarm.measurements.data import PointData
 from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block
+from bayesarm.model.sessions import PRIOR_DEFAULTS as SESSION_DEFAULTS
+from bayesarm.model.sessions import Sessions, rotation_matrix
 
 __all__ = [
     "BASE_NAMES",
@@ -36,18 +38,6 @@ __all__ = [
 ]
 
 BASE_NAMES = ("base_rx", "base_ry", "base_rz", "base_tx", "base_ty", "base_tz")
-
-
-def rotation_matrix(rotvec):
-    """Rodrigues' formula, differentiable everywhere (a series near zero)."""
-    theta2 = rotvec @ rotvec
-    small = theta2 < 1e-12
-    theta = jnp.sqrt(jnp.where(small, 1.0, theta2))
-    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(theta) / theta)
-    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(theta)) / theta**2)
-    x, y, z = rotvec
-    k = jnp.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return jnp.eye(3) + a * k + b * (k @ k)
 
 
 def kabsch(source, target) -> tuple[np.ndarray, np.ndarray]:
@@ -74,8 +64,12 @@ def rotation_vector_near(rot, near) -> np.ndarray:
     return min(candidates, key=lambda c: float(np.sum((c - near) ** 2)))
 
 
-def _world(arm: SerialArm, deviation, base, data: PointData):
-    x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin)
+def _world(arm: SerialArm, deviation, base, data: PointData, sessions=None, params=None):
+    if sessions is None:
+        x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin)
+    else:  # each session's joint zeros and base frame (bayesarm.model.sessions)
+        q = sessions.readings(arm, params, data.angles, data.cos, data.sin, data.session)
+        x, y, z = sessions.move(params, data.session, *arm.probe(deviation, *q))
     rot, t = rotation_matrix(base[:3]), base[3:6]
     return tuple(rot[i, 0] * x + rot[i, 1] * y + rot[i, 2] * z + t[i] for i in range(3))
 
@@ -126,7 +120,10 @@ def _register_tool(arm, data, deviation, tool, rot, trans):
 @dataclasses.dataclass(frozen=True)
 class Points(Kind):
     """Probe positions in an instrument's frame (m per coordinate); noise ``lambda_points``,
-    placement ``base``."""
+    placement ``base``; with ``sessions`` (:class:`~bayesarm.model.sessions.Sessions`), every
+    session's re-homed joint zeros and moved base frame as random effects."""
+
+    sessions: Sessions | None = None
 
     key = "points"
     noise = "lambda_points"
@@ -137,14 +134,19 @@ class Points(Kind):
     data_type = PointData
     noise_defaults = MappingProxyType({"sigma_points_mm": 0.05, "sigma_points_halfrange_mm": 0.025})
     placement_defaults = MappingProxyType(
-        {"base_rotation_sd_rad": math.pi / 2, "base_translation_sd_m": 10.0}
+        {"base_rotation_sd_rad": math.pi / 2, "base_translation_sd_m": 10.0, **SESSION_DEFAULTS}
     )
 
+    def __post_init__(self):
+        if self.sessions is not None and not isinstance(self.sessions, Sessions):
+            raise DataError(f"points: sessions must be a Sessions, got {self.sessions!r}")
+
     def placement_blocks(self, arm):
-        return (Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3),)
+        base = Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3)
+        return (base,) if self.sessions is None else (base, *self.sessions.blocks(arm))
 
     def predict_values(self, arm, params, data):
-        return _world(arm, params["deviation"], params["base"], data)
+        return _world(arm, params["deviation"], params["base"], data, self.sessions, params)
 
     def observed(self, data):
         return tuple(data.xyz[:, k] for k in range(3))
@@ -160,6 +162,11 @@ class Points(Kind):
             raise DataError(f"points: expected PointData, got {type(data).__name__}")
         if data.angles.shape[-1] != arm.num_joints:
             raise DataError(f"points have {data.angles.shape[-1]} joints, the arm {arm.num_joints}")
+        session, count = np.asarray(data.session), len(getattr(self.sessions, "names", ()))
+        if self.sessions is not None and (session.min() < 0 or session.max() >= count):
+            raise DataError(
+                f"points: session indices up to {session.max()}, the model has {count} session(s)"
+            )
 
     def place(self, arm, data, deviation, near):
         """The base transform placing the arm's predicted points on the measured ones (Kabsch),
@@ -189,7 +196,8 @@ class Points(Kind):
             positive(settings[key], f"prior {key}")
         mean = np.asarray(settings.get("base_mean", np.zeros(6)), dtype=np.float64)
         sd = np.r_[[settings["base_rotation_sd_rad"]] * 3, [settings["base_translation_sd_m"]] * 3]
-        return {"base": (mean, sd)}
+        out = {"base": (mean, sd)}
+        return out if self.sessions is None else {**out, **self.sessions.prior(arm, settings)}
 
     def labels(self, data):
         return {"point": data.point}

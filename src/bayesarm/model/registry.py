@@ -15,6 +15,7 @@ from bayesarm.model.model import Model
 from bayesarm.model.noise import Iid, NoiseModel
 from bayesarm.model.points import Points
 from bayesarm.model.seating import Seating, SeatingScale
+from bayesarm.model.sessions import sessions_for
 from bayesarm.model.term import Term
 
 __all__ = ["KINDS", "NOISE_MODELS", "check_error_model", "model_for", "settings_of_kind"]
@@ -60,15 +61,17 @@ def settings_of_kind(key: str) -> set[str]:
 def model_for(dataset, normalisation: str = "gaussian") -> Model:
     """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm, under
     its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
-    options, e.g. ``floor_mm``)."""
+    options, e.g. ``floor_mm``); points of two or more sessions get the session effects
+    ``dataset.session_settings`` asks for (:func:`bayesarm.model.sessions.sessions_for`)."""
     from bayesarm.measurements.dataset import Dataset
 
     expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
     settings = dict(dataset.error_settings)
     name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
     terms = []
+    sessions = sessions_for(dataset.sessions, dataset.session_settings, dataset.source)
     for key in dataset.kinds:
-        kind = KINDS[key]()
+        kind = KINDS[key](sessions=sessions) if key == "points" and sessions else KINDS[key]()
         cls = NOISE_MODELS[name]
         fields = {f.name for f in dataclasses.fields(cls)}
         try:

@@ -32,14 +32,35 @@ __all__ = [
 ]
 
 
-def prediction_entry(preds: dict) -> dict:
+def prediction_entry(preds: dict, sessions: tuple[str, ...] = ()) -> dict:
     """RMS error, sd components and coverage of both splits (mm) of one kind's predictions (for
-    points: RMS of 3-D errors; sd components and coverage per coordinate)."""
-    return {
+    points: RMS of 3-D errors; sd components and coverage per coordinate); with ``sessions``
+    (the dataset's names), the same per session of each split (``by_session``)."""
+    entry = {
         "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
         "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
         "coverage": {s: preds[s].coverage() for s in SPLITS},
     }
+    if sessions:
+        entry["by_session"] = {s: by_session(preds[s], sessions) for s in SPLITS}
+    return entry
+
+
+def by_session(pred, sessions: tuple[str, ...]) -> dict:
+    """``{session: {num, rms_mm, coverage}}`` of one split's predictions, for the sessions it
+    has (a held-out session is a new day: its bounds carry the between-session variance)."""
+    index = np.asarray(pred.data.session)
+    out = {}
+    for i, name in enumerate(sessions):
+        keep = index == i
+        if keep.any():
+            err = pred.error[keep].reshape(int(keep.sum()), -1)
+            out[name] = {
+                "num": int(keep.sum()),
+                "rms_mm": float(np.sqrt(np.mean(np.sum(err**2, axis=-1))) * 1e3),
+                "coverage": float(np.mean(pred.covered[keep])),
+            }
+    return out
 
 
 def conditional_entry(pred) -> dict:
@@ -60,17 +81,20 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
         "corr": belief.corr.tolist(),
     }
     for kind, preds in cal.predictions.get(name, {}).items():
-        entry[kind] = prediction_entry(preds)
+        entry[kind] = prediction_entry(preds, cal.dataset.sessions if kind == "points" else ())
     for kind, pred in cal.conditional_predictions.get(name, {}).items():
         entry[kind]["verification_given_calibration"] = conditional_entry(pred)
     return entry
 
 
 def placements(cal: Calibration, belief: Posterior) -> dict:
-    """``{block: description}`` of every placement block (e.g. ``base``) under ``belief``."""
+    """``{block: description}`` of every placement block (e.g. ``base``) under ``belief``
+    (session effects are parameters of their own, in the belief's mean and sd)."""
     out = {}
     for term in cal.model.terms:
         for block in term.kind.placement_blocks(cal.model.arm):
+            if block.kind != "placement":
+                continue
             b = belief.block(block.name)
             out[block.name] = term.kind.describe_placement(b.mean, b.sd)
     return out
@@ -127,6 +151,8 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
     report["fsbm"] = _belief_entry(cal, "fsbm", cal.fsbm)
     report["fsbm"]["noise"] = _noise(cal, cal.fsbm)
     report["fsbm"]["engine"] = cal.fsbm.engine  # "fsbm", or "fsbm-marginal" (--expansion)
+    if "between_session_sd" in cal.fsbm.diagnostics:
+        report["fsbm"]["between_session_sd"] = cal.fsbm.diagnostics["between_session_sd"]
     if cal.nuts is not None:
         report["nuts"] = _belief_entry(cal, "nuts", cal.nuts)
         report["nuts"]["noise"] = _noise(cal, cal.nuts)
@@ -256,6 +282,16 @@ def format_summary(cal: Calibration) -> str:
                     f"{'  given cal.':14s}{'':9s}{given['rms_mm']:9.3f}{sig['s1']:8.3f}"
                     f"{sig['s2']:9.3f}{sig['s3']:7.3f}{'':11s}{100 * given['coverage']:11.1f}"
                 )
+        chosen = "nuts" if cal.recommended is cal.nuts else "fsbm"
+        sessions = rep[chosen].get(kind, {}).get("by_session")
+        if sessions:
+            lines.append(f"by session ({chosen.upper()}; a held-out session is a new day):")
+            for split, table in sessions.items():
+                for name, row in table.items():
+                    lines.append(
+                        f"  {name:12s}{split:>13s}{row['num']:6d} points  RMS "
+                        f"{row['rms_mm']:8.3f}  cover {100 * row['coverage']:6.1f}"
+                    )
         noise = rep["mle"]["noise"][kind]
         lines.append(f"MLE sigma of a {term.kind.quantity} {noise['sigma_mm']:.4g} mm")
     for block, desc in placements(cal, cal.fsbm).items():
@@ -268,8 +304,12 @@ def format_summary(cal: Calibration) -> str:
     chosen = "nuts" if cal.recommended is cal.nuts else "fsbm"
     lines.append(f"{chosen.upper()} posterior (m, rad; noise levels log m):")
     fs = rep[chosen]
+    random = {n for n, h in zip(cal.model.names, cal.model.held_by_fits, strict=True) if h}
     for name in rep["param_names"]:
-        lines.append(f"  {name:13s} {fs['mean'][name]: .8g} +- {fs['sd'][name]:.3g}")
+        if name not in random:
+            lines.append(f"  {name:13s} {fs['mean'][name]: .8g} +- {fs['sd'][name]:.3g}")
+    if random:
+        lines.append(f"  and {len(random)} session effects (name@session: report.json)")
     if cal.recommendation is not None:
         from bayesarm.workflows.recommendation import summary_line
 

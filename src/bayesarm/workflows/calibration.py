@@ -17,6 +17,7 @@ import numpy as np
 
 from bayesarm.analysis.prediction import Prediction, predict
 from bayesarm.errors import DataError, expect, positive
+from bayesarm.inference.between_sessions import estimate_between_session_sds, measured_sessions
 from bayesarm.inference.fsbm import check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
@@ -154,8 +155,28 @@ class Calibration:
 
 
 def values_and_parameters(model: Model, data) -> dict[str, tuple[int, int]]:
-    """Per kind: how many values the data hold, and how many parameters move them."""
-    return {t.key: (int(t.kind.num_values(data[t.key])), len(model.reads(t))) for t in model.terms}
+    """Per kind: how many values the data hold, and how many parameters fitted to them move
+    them (random effects, which their prior ties, not counted)."""
+    held = {n for n, h in zip(model.names, model.held_by_fits, strict=True) if h}
+    return {
+        t.key: (int(t.kind.num_values(data[t.key])), len(set(model.reads(t)) - held))
+        for t in model.terms
+    }
+
+
+def _between_note(between: dict) -> str:
+    units = {"mrad": "mrad", "mm": "mm"}
+    parts = ", ".join(
+        f"{key.removeprefix('session_').rsplit('_sd_', 1)[0].replace('_', ' ')} "
+        f"{v['estimated']:.3g} {units[key.rsplit('_', 1)[1]]} (stated {v['stated']:.3g})"
+        for key, v in between.items()
+        if isinstance(v, dict)
+    )
+    return (
+        f"between-session sds estimated from the {between['sessions']} calibration sessions "
+        f"(empirical Bayes, the stated sds counting as one session): {parts}; with few "
+        "sessions these are rough: a new session's bounds rest on them"
+    )
 
 
 def _few_residuals(model: Model, data) -> list[str]:
@@ -200,14 +221,18 @@ def _far_from_prior(model: Model, prior: Prior, mle: Posterior, fsbm: Posterior)
             f"{FAR_DEVIATION_SD:g}): check the units of the arm table and the readings, the "
             "prior sds, and whether the free set can be identified (`bayesarm identify`)"
         )
+    # with random effects the MLE holds them at zero and its noise levels take their share:
+    # FSBM's (at the effects' mode) are the estimates to judge
+    est, label = (fsbm, "FSBM") if model.held_by_fits.any() else (mle, "MLE")
     for term in model.terms:
         for i in np.arange(model.num_params)[model.layout.slice(term.noise)]:
             if model.names[i] in mle.diagnostics.get("at_lower_bound", []):
                 continue  # not an estimate but an upper limit: calibrate says so
-            zi = (float(mle.mean[i]) - prior.mean[i]) / sd[i]
+            zi = (float(est.mean[i]) - prior.mean[i]) / sd[i]
             if abs(zi) > FAR_NOISE_SD:
                 notes.append(
-                    f"the MLE noise level {model.names[i]} is {math.exp(mle.mean[i]) * 1e3:.4g} "
+                    f"the {label} noise level {model.names[i]} is "
+                    f"{math.exp(est.mean[i]) * 1e3:.4g} "
                     f"mm, {zi:+.0f} prior sds from the prior's {math.exp(prior.mean[i]) * 1e3:.4g}"
                     f" mm ({term.key}): check the units of the measurements (mm declared as m?), "
                     "outliers, and the [prior] noise settings"
@@ -272,7 +297,16 @@ def calibrate(
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
     fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
-    notes = dataset.plausibility() + _far_from_prior(model, prior, mle, fsbm)
+    notes = []
+    if measured_sessions(model, data).size >= 2:  # their spread measures a new day's
+        prior, fsbm, between = estimate_between_session_sds(
+            model, data, prior, mle, expansion=expansion
+        )
+        fsbm = dataclasses.replace(
+            fsbm, diagnostics={**fsbm.diagnostics, "between_session_sd": between}
+        )
+        notes.append(_between_note(between))
+    notes = dataset.plausibility() + _far_from_prior(model, prior, mle, fsbm) + notes
     notes += _few_residuals(model, data) if expansion == "mle" else []
     bounded = mle.diagnostics.get("at_lower_bound", [])
     moved = fsbm.diagnostics.get("expanded_at_conditional_mode", [])
