@@ -80,19 +80,10 @@ __all__ = ["load_dataset", "paper_dataset"]
 #: Prior settings each kind of measurement takes under any error model (those of a kind the
 #: dataset lacks are refused).
 _KIND_PRIOR = {key: settings_of_kind(key) for key in KINDS}
+#: The tables of dataset.toml.
+_TABLES = ("arm", "prior", "artifact", "readings", "points", "split", "errors", "sessions")
 _SCHEMA = {
-    "": {
-        "name",
-        "description",
-        "arm",
-        "prior",
-        "artifact",
-        "readings",
-        "points",
-        "split",
-        "errors",
-        "sessions",
-    },
+    "": {"name", "description", *_TABLES},
     "arm": ARM_KEYS,
     "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
     "artifact": {"file", "unit"},
@@ -314,16 +305,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         raise DataError(f"{toml_path}: not valid TOML ({err})") from None
     where = str(toml_path)
     _check_keys(spec, "", where)
-    for section in (
-        "arm",
-        "prior",
-        "artifact",
-        "readings",
-        "points",
-        "split",
-        "errors",
-        "sessions",
-    ):
+    for section in _TABLES:
         if section in spec and not isinstance(spec[section], dict):
             raise DataError(
                 f"{where}: {section} must be a table ([{section}] with keys), got "
@@ -332,7 +314,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
     for key in ("name", "description"):
         if key in spec and not isinstance(spec[key], str):
             raise DataError(f"{where}: {key} must be a string, got {spec[key]!r}")
-    for section in ("prior", "artifact", "readings", "points", "split", "errors", "sessions"):
+    for section in _TABLES[1:]:
         _check_keys(spec.get(section, {}), section, where)
     arm_spec, arm_where = spec["arm"], where
     if isinstance(arm_spec, dict) and set(arm_spec) == {"file"}:

@@ -1,0 +1,161 @@
+"""Where FSBM expands the log-likelihood, beyond the MLE itself.
+
+- Noise levels with a floor (:func:`floored_levels`): their likelihood is flat below the floor,
+  so they are expanded at their conditional posterior mode (:func:`boundary_mode`), where the
+  likelihood has the curvature the flat boundary lacks.
+- Random effects (measurement sessions, :mod:`bayesarm.model.sessions`): a fit from data alone
+  holds them at zero; FSBM expands at the maximum of the likelihood times their prior
+  (:func:`random_mode`), where the expansion is a good one in their directions too.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from bayesarm.errors import NumericalError
+from bayesarm.inference.mle import newton_polish
+from bayesarm.inference.regression import random_mode_program
+from bayesarm.model.model import Model
+from bayesarm.model.priors import Prior
+
+__all__ = [
+    "boundary_mode",
+    "expansion_point",
+    "floored_levels",
+    "random_mode",
+    "with_random_prior",
+]
+
+
+def boundary_mode(
+    grad_hessian, x, data, active, prior: Prior, lower, *, gtol: float = 1e-6, max_steps: int = 60
+):
+    """The expansion point for parameters whose likelihood is flat below a floor (``active``,
+    (p,) or (n, p) bool: :func:`floored_levels`): those move to the mode of the log posterior
+    along them, the others held at ``x``; ``(x*, ok)``, NumPy, one estimate or a batch. There
+    the likelihood has the curvature the flat boundary lacks, so eqs. (19)-(20) see how fast it
+    falls above the floor; at the bound FSBM would return the prior for such a level, whatever
+    the data say against it.
+
+    Newton steps on the active block, capped at one prior sd, projected onto the bounds,
+    falling back to the prior's scaled gradient where the block's curvature is not negative,
+    halved where the directional derivative changes sign and grows (a step past a steep edge).
+    Converged where every active gradient of the log posterior is below ``gtol`` times its
+    curvature (or points out at the bound)."""
+    x = np.array(x, dtype=np.float64)
+    active = np.asarray(active, bool)
+    lower = np.broadcast_to(np.asarray(lower, dtype=np.float64), x.shape)
+    mean, precision = np.asarray(prior.mean), np.asarray(prior.precision)
+    prior_sd = 1.0 / np.sqrt(np.diag(precision))
+    eye = np.eye(x.shape[-1])
+
+    def gradients(point):
+        g, h = (np.asarray(v) for v in grad_hessian(jnp.asarray(point), data))
+        gp = g - (point - mean) @ precision
+        return np.where(active, gp, 0.0), h - precision
+
+    def converged(point, gp, hp):
+        curv = np.maximum(-np.diagonal(hp, axis1=-2, axis2=-1), 1e-300)
+        scaled = np.abs(gp) / np.sqrt(curv)
+        out = (point <= lower + 1e-9) & (gp <= 0.0)
+        return np.all(np.where(active & ~out, scaled <= gtol, True), axis=-1)
+
+    gp, hp = gradients(x)
+    ok = converged(x, gp, hp)
+    for _ in range(max_steps):
+        if np.all(ok):
+            break
+        held = ~(active[..., :, None] & active[..., None, :])
+        block = np.where(held, 0.0, hp) - eye * ~active[..., None, :]
+        with np.errstate(all="ignore"):
+            step = -np.linalg.solve(block, gp[..., None])[..., 0]
+        ascent = np.sum(step * gp, axis=-1) > 0
+        fallback = gp / np.diag(precision)
+        step = np.where((ascent & np.all(np.isfinite(step), axis=-1))[..., None], step, fallback)
+        size = np.max(np.abs(step) / prior_sd, axis=-1, keepdims=True)
+        step = np.where(ok[..., None], 0.0, step / np.maximum(size, 1.0))
+        for _halving in range(30):
+            trial = np.maximum(x + step, lower)
+            gp2, hp2 = gradients(trial)
+            past = (np.sum(step * gp2, axis=-1) < 0) & (
+                np.linalg.norm(gp2 * prior_sd, axis=-1) > np.linalg.norm(gp * prior_sd, axis=-1)
+            )
+            if not np.any(past):
+                break
+            step = np.where(past[..., None], 0.5 * step, step)
+        x, gp, hp = trial, gp2, hp2
+        ok = converged(x, gp, hp)
+    return x, ok
+
+
+def floored_levels(model: Model) -> np.ndarray:
+    """(p,) bool: the noise levels with a floor (a finite :attr:`Model.lower_bounds`), whose
+    likelihood is not locally quadratic: it falls above the floor and is flat below. Expanded
+    at the MLE, FSBM extrapolates that fall into the plateau (a level at the edge comes out too
+    high, one at the bound comes back as its prior, wherever the likelihood falls), so FSBM
+    expands them at their conditional posterior mode (:func:`boundary_mode`)."""
+    noise = np.zeros(model.num_params, bool)
+    noise[model.layout.kind_indices("noise")] = True
+    return noise & np.isfinite(model.lower_bounds)
+
+
+def with_random_prior(model: Model, grad_hessian, prior: Prior):
+    """``grad_hessian`` plus the prior's log density in the random effects (their prior ties
+    them; the other parameters keep the likelihood alone): what a fit of random effects
+    maximises (Lee and Nelder's h-likelihood). The same function where there are none."""
+    idx = model.layout.kind_indices("random")
+    if not idx.size:
+        return grad_hessian
+    mean = np.asarray(prior.mean)[idx]
+    precision = np.linalg.inv(np.asarray(prior.cov)[np.ix_(idx, idx)])
+
+    def with_prior(x, data):
+        g, h = (np.array(v) for v in grad_hessian(x, data))
+        g[idx] -= precision @ (np.asarray(x)[idx] - mean)
+        h[np.ix_(idx, idx)] -= precision
+        return g, h
+
+    return with_prior
+
+
+def random_mode(model: Model, grad_hessian, x, data, prior: Prior, gtol: float):
+    """``(x*, steps)``: from the MLE (random effects at zero), the maximum of the
+    log-likelihood plus the random effects' log prior (:func:`with_random_prior`): there the
+    likelihood's expansion is a good one in the effects' directions too (at the MLE, with
+    effects the data call for held at zero, it need not even be concave). Levenberg-Marquardt
+    rounds first (robust from afar), then exact Newton steps."""
+    idx = model.layout.kind_indices("random")
+    mean, sd = np.asarray(prior.mean)[idx], np.sqrt(np.diag(np.asarray(prior.cov))[idx])
+    x, _, _ = random_mode_program(model)(data, jnp.asarray(x), jnp.asarray(mean), jnp.asarray(sd))
+    polished = newton_polish(
+        with_random_prior(model, grad_hessian, prior),
+        x,
+        data,
+        gtol=gtol,
+        max_steps=20,
+        lower=model.lower_bounds,
+    )
+    if not bool(polished.ok):
+        raise NumericalError(
+            f"FSBM: the random effects' mode was not found (scaled gradient "
+            f"{float(polished.gmax):.2e} after {polished.steps} Newton steps from the MLE)"
+        )
+    return polished.x, polished.steps
+
+
+def expansion_point(model: Model, grad_hessian, x, data, prior: Prior):
+    """``x`` with the floored noise levels (:func:`floored_levels`) at their conditional
+    posterior mode (:func:`boundary_mode`), and the diagnostics that say so. ``grad_hessian``
+    need be right in the noise block only (:meth:`Model.noise_grad_hessian`)."""
+    active = floored_levels(model)
+    if not active.any():
+        return np.asarray(x, dtype=np.float64), {}
+    x_star, ok = boundary_mode(grad_hessian, x, data, active, prior, model.lower_bounds)
+    names = [n for n, a in zip(model.names, active, strict=True) if a]
+    if not bool(ok):
+        raise NumericalError(
+            f"FSBM: the posterior mode of {', '.join(names)} (noise levels with a floor) given "
+            "the other parameters was not found"
+        )
+    return x_star, {"expanded_at_conditional_mode": names}
