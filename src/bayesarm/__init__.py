@@ -13,7 +13,8 @@ The layers, first to last; a module imports only from its own layer and the ones
     analysis/      predictions and bounds, agreement with the exact posterior,
                    identifiability, Bayesian design
     datasets/      the dataset format, the bundled datasets, templates, simulation
-    workflows/     calibrate, compare, model selection, sensitivity, the next experiment
+    workflows/     calibrate, compare, model selection, sensitivity, the next experiment,
+                   leave-one-session-out
     validation/    simulation-based calibration, NUTS simulations on Dask
     plots/, report/, cli/   figures, reports, the command line
 
@@ -63,10 +64,12 @@ from bayesarm.model.posterior import Posterior  # noqa: E402
 from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
 from bayesarm.model.registry import KINDS, NOISE_MODELS, model_for  # noqa: E402
 from bayesarm.model.seating import Seating  # noqa: E402
+from bayesarm.model.sessions import Sessions  # noqa: E402
 from bayesarm.model.term import Term  # noqa: E402
 from bayesarm.workflows.calibration import Calibration, calibrate  # noqa: E402
 from bayesarm.workflows.comparison import Comparison, compare  # noqa: E402
 from bayesarm.workflows.sensitivity import sensitivity  # noqa: E402
+from bayesarm.workflows.sessions import leave_one_session_out  # noqa: E402
 
 # NUTS and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
 _LAZY = {
@@ -126,6 +129,7 @@ __all__ = [
     "Prior",
     "Seating",
     "SerialArm",
+    "Sessions",
     "Term",
     "UrdfArm",
     "block_correlation",
@@ -145,6 +149,7 @@ __all__ = [
     "identifiability",
     "k_for_level",
     "lambda_prior",
+    "leave_one_session_out",
     "length_residuals",
     "link_transforms",
     "load_dataset",

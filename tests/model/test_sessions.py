@@ -225,3 +225,21 @@ def test_several_calibration_sessions_measure_the_between_session_sd(tmp_path):
     assert cover >= 0.85, cover
     assert not any("+16 prior sds" in w or "MLE noise level" in w for w in cal.warnings)
     assert any("between-session sds estimated from the 4" in w for w in cal.warnings)
+
+
+@pytest.mark.slow
+def test_leave_one_session_out_predicts_each_day_from_the_others(tmp_path):
+    """Three days at 0.5 mrad / 0.5 mm: each held out in turn, its bounds from the other two
+    (the sds estimated from them) cover most of its coordinates; the folds' own calibration
+    figures stand beside them."""
+    from bayesarm import leave_one_session_out
+
+    ds = load_dataset(_write(tmp_path, _sessions(2, cal_points=25), ["day3"]))
+    rows = leave_one_session_out(ds)
+    assert [r["session"] for r in rows] == ["day1", "day2", "day3"]
+    assert [r["held_out"]["num"] for r in rows] == [25, 25, 25]
+    assert all(r["between_session_sd"]["sessions"] == 2 for r in rows)
+    assert np.mean([r["held_out"]["coverage"] for r in rows]) >= 0.85
+    assert all(r["calibration"]["coverage"] >= 0.85 for r in rows)
+    with pytest.raises(DataError, match="two or more sessions"):
+        leave_one_session_out(load_dataset("six-dof-tracker"))

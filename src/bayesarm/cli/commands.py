@@ -157,8 +157,16 @@ def _calibrate(args) -> int:
     )
     cal = recommend(cal, exact=args.exact, seed=args.seed)
     sens = sensitivity(dataset, normalisation=args.likelihood, k=k) if args.sensitivity else None
-    files = render_calibration(cal, sensitivity=sens)
-    _write(args, files, format_summary(cal), start, cal.warnings)
+    summary, folds = format_summary(cal), None
+    if args.leave_one_session_out:
+        from bayesarm.workflows.sessions import format_folds, leave_one_session_out
+
+        folds = leave_one_session_out(
+            dataset, normalisation=args.likelihood, k=k, expansion=args.expansion
+        )
+        summary += "\n" + format_folds(folds)
+    files = render_calibration(cal, sensitivity=sens, sessions=folds)
+    _write(args, files, summary, start, cal.warnings)
     return 0
 
 

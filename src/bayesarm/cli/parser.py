@@ -142,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="also rerun over rho 0/0.2/0.5 and each noise level's central sd x 0.5/1/1.5 "
         "(the paper's Tables V-VI: sigma 2/4/6 mm)",
     )
+    cal.add_argument(
+        "--leave-one-session-out",
+        action="store_true",
+        help="also calibrate on every session but one and predict that one as a new day, for "
+        "each session of the points (one calibration per session)",
+    )
     cmp = sub.add_parser(
         "compare",
         help="FSBM against NUTS on the same likelihood; writes compare.json and figures",

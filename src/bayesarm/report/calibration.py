@@ -112,7 +112,12 @@ def _noise(cal: Calibration, belief: Posterior) -> dict:
     }
 
 
-def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict:
+def calibration_report(
+    cal: Calibration,
+    *,
+    sensitivity: list[dict] | None = None,
+    sessions: list[dict] | None = None,
+) -> dict:
     """The report as a JSON-ready dict (keys documented in the README)."""
     model, reg, mle = cal.model, cal.regression, cal.mle
     report = {
@@ -162,6 +167,8 @@ def calibration_report(cal: Calibration, *, sensitivity: list[dict] | None = Non
         report["recommendation"] = cal.recommendation
     if sensitivity is not None:
         report["sensitivity"] = sensitivity
+    if sessions is not None:  # bayesarm.workflows.sessions.leave_one_session_out
+        report["leave_one_session_out"] = sessions
     return report
 
 
@@ -219,9 +226,14 @@ def calibrated_arm_toml(cal: Calibration) -> str:
     return text
 
 
-def render_calibration(cal: Calibration, *, sensitivity: list[dict] | None = None) -> dict:
+def render_calibration(
+    cal: Calibration,
+    *,
+    sensitivity: list[dict] | None = None,
+    sessions: list[dict] | None = None,
+) -> dict:
     """report.json, calibrated_arm.toml and every figure, rendered in memory."""
-    report = calibration_report(cal, sensitivity=sensitivity)
+    report = calibration_report(cal, sensitivity=sensitivity, sessions=sessions)
     files = render_files("report.json", report, calibration_figures(cal))
     files.update(calibrated_arm_files(cal))
     return files
