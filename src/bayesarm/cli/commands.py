@@ -185,7 +185,7 @@ def _compare(args) -> int:
         num_chains=args.chains,
         num_warmup=args.warmup,
         num_samples=args.draws,
-        dense_mass=not args.diagonal_mass,
+        dense_mass=False if args.diagonal_mass else "auto",
         expansion=args.expansion,
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,

@@ -149,17 +149,33 @@ _COUNTS = {"num_chains": 1, "num_warmup": 0, "num_samples": 1, "max_tree_depth":
 
 def check_nuts_options(**options) -> None:
     """Refuse (DataError) NUTS options of the wrong type or range: the counts (integers, not
-    booleans), ``dense_mass`` (a boolean) and ``target_accept_prob`` in (0, 1)."""
+    booleans), ``dense_mass`` (a boolean or "auto") and ``target_accept_prob`` in (0, 1)."""
     for name, value in options.items():
         if name in _COUNTS:
             count(value, f"NUTS: {name}", _COUNTS[name])
         elif name == "dense_mass":
-            if not isinstance(value, bool | np.bool_):
-                raise DataError(f"NUTS: dense_mass must be True or False, got {value!r}")
+            if not (isinstance(value, bool | np.bool_) or value == "auto"):
+                raise DataError(f"NUTS: dense_mass must be True, False or 'auto', got {value!r}")
         elif name == "target_accept_prob":
             between(value, "NUTS: target_accept_prob", 0.0, 1.0)
         else:
             raise DataError(f"NUTS: unknown option {name!r}")
+
+
+#: ``dense_mass="auto"`` adapts a dense mass matrix where the warmup has at least this many
+#: draws per parameter, a diagonal one otherwise: the chains already run in coordinates
+#: whitened by FSBM's covariance, and a dense estimate from too few draws is near-singular
+#: (measured, 2026-12-18: 51 parameters, 150 warmup draws, 584 s dense against 57 s diagonal,
+#: the dense run's steps at the tree-depth limit).
+DENSE_DRAWS_PER_PARAMETER = 20
+
+
+def resolve_dense_mass(dense_mass, num_params: int, num_warmup: int) -> bool:
+    """The mass matrix ``dense_mass`` asks for: itself, or for "auto" dense where
+    ``num_warmup >= DENSE_DRAWS_PER_PARAMETER * num_params``."""
+    if dense_mass == "auto":
+        return num_warmup >= DENSE_DRAWS_PER_PARAMETER * num_params
+    return bool(dense_mass)
 
 
 def check_key(rng_key, what: str) -> None:
@@ -186,7 +202,7 @@ def sample_nuts(
     num_chains: int = 4,
     num_warmup: int = 1000,
     num_samples: int = 1000,
-    dense_mass: bool = True,
+    dense_mass: bool | str = "auto",
     target_accept_prob: float = 0.8,
     max_tree_depth: int = 10,
     engine: str = "nuts",
@@ -206,7 +222,9 @@ def sample_nuts(
         Whitening: a point near the mode and a lower-triangular factor of a covariance near the
         posterior's (FSBM's). Chains start at ``shift``.
     num_chains, num_warmup, num_samples, dense_mass, target_accept_prob, max_tree_depth
-        NUTS settings (numpyro's meaning).
+        NUTS settings (numpyro's meaning); ``dense_mass="auto"`` (the default): dense where the
+        warmup has :data:`DENSE_DRAWS_PER_PARAMETER` draws per parameter
+        (:func:`resolve_dense_mass`).
 
     Returns
     -------
@@ -236,6 +254,7 @@ def sample_nuts(
         max_tree_depth=max_tree_depth,
     )
     check_key(rng_key, "NUTS")
+    dense_mass = resolve_dense_mass(dense_mass, p, int(num_warmup))
     start_density = float(log_density_fn(shift, data))
     if not np.isfinite(start_density):
         raise NumericalError(f"NUTS: the log density is {start_density} at the starting point")

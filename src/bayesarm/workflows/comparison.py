@@ -62,7 +62,7 @@ def compare(
     num_chains: int = 4,
     num_warmup: int = 1000,
     num_samples: int = 1000,
-    dense_mass: bool = True,
+    dense_mass: bool | str = "auto",
     num_khat_draws: int = 4000,
     expansion: str = "mle",
     **prior_overrides,
