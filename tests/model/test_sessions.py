@@ -243,3 +243,29 @@ def test_leave_one_session_out_predicts_each_day_from_the_others(tmp_path):
     assert all(r["calibration"]["coverage"] >= 0.85 for r in rows)
     with pytest.raises(DataError, match="two or more sessions"):
         leave_one_session_out(load_dataset("six-dof-tracker"))
+
+
+@pytest.mark.slow
+def test_nuts_draws_a_held_out_sessions_effects_from_their_prior(tmp_path):
+    """A session without calibration data leaves its effects' posterior at their prior: NUTS
+    samples the rest and draws those exactly (R-hat of prior-only dimensions sampled by NUTS
+    was what failed the PR2 session run's diagnostics, 1.011 for torso_lift_joint@day2)."""
+    import jax
+
+    from bayesarm import fit_nuts
+
+    ds = load_dataset(_write(tmp_path, _sessions(2), ["day3"]))
+    cal = calibrate(ds)
+    run = fit_nuts(jax.random.PRNGKey(0), cal.model, cal.data, cal.prior, fsbm=cal.fsbm,
+                   num_chains=2, num_warmup=150, num_samples=150)  # fmt: skip
+    held = [n for n in cal.model.names if n.endswith("@day3")]
+    # day3's effects, and the last joint's zero on the other days (the probe sits on its axis:
+    # turning it moves nothing the tracker sees)
+    assert set(run.diagnostics["prior_only"]) == {*held, "q6@day1", "q6@day2"}
+    index = cal.model.layout.indices(held)
+    draws = run.draws.reshape(-1, cal.model.num_params)[:, index]
+    np.testing.assert_allclose(draws.std(axis=0), TAU, rtol=0.25)
+    assert abs(draws.mean(axis=0)).max() < 4 * TAU / np.sqrt(300)
+    assert run.draws.shape == (2, 150, cal.model.num_params)
+    informed = [i for i, n in enumerate(cal.model.names) if n not in held]
+    assert np.all(run.draws.reshape(-1, cal.model.num_params)[:, informed].std(axis=0) > 0)

@@ -34,11 +34,17 @@ from numpyro.infer.hmc import hmc
 from bayesarm.compilation import MANY, model_form, model_program, program
 from bayesarm.errors import DataError, NumericalError, between, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
-from bayesarm.model.model import Model, check_model
+from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
 
-__all__ = ["fit_nuts", "posterior_log_densities_fn", "posterior_log_density_fn", "sample_nuts"]
+__all__ = [
+    "fit_nuts",
+    "posterior_log_densities_fn",
+    "posterior_log_density_fn",
+    "prior_only",
+    "sample_nuts",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +59,30 @@ class _LogPosterior:
         data, mean, scale_tril = args
         prior = dist.MultivariateNormal(mean, scale_tril=scale_tril)
         return self.model.log_likelihood(x, data) + prior.log_prob(x)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Informed:
+    """``(x_sub, (args, x_held)) -> log posterior`` at ``x_held`` with the parameters at
+    ``index`` set to ``x_sub``: the target over the parameters the data inform (the others'
+    posterior is their prior, drawn exactly: :func:`prior_only`)."""
+
+    log_density: _LogPosterior
+    index: tuple[int, ...]
+
+    def __call__(self, x, args):
+        inner, held = args
+        return self.log_density(held.at[jnp.asarray(self.index)].set(x), inner)
+
+
+def prior_only(model: Model, data, prior: Prior, point) -> np.ndarray:
+    """(p,) bool: parameters the data do not touch (the log-likelihood's gradient and Hessian
+    rows exactly zero at ``point``, e.g. the effects of a session without calibration data)
+    and the prior holds independent of the others: their posterior is exactly their prior."""
+    g, h = (np.asarray(v) for v in compiled(model).grad_hessian(jnp.asarray(point), data))
+    cov = np.asarray(prior.cov)
+    alone = np.all((cov - np.diag(np.diag(cov))) == 0.0, axis=1)
+    return alone & (g == 0.0) & np.all(h == 0.0, axis=1)
 
 
 def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
@@ -320,7 +350,10 @@ def fit_nuts(
     ``nuts_options`` go to :func:`sample_nuts` (``num_chains``, ``num_warmup``, ``num_samples``,
     ``dense_mass``, ...). The posterior targeted is exact whatever ``fsbm`` is; a poor ``fsbm``
     only makes sampling slower. The sampler runs the model with its kinematics unrolled
-    (:mod:`bayesarm.compilation`: a sampler evaluates it many times).
+    (:mod:`bayesarm.compilation`: a sampler evaluates it many times). Parameters whose
+    posterior is exactly their prior (:func:`prior_only`: a held-out session's effects) are
+    drawn from it, independently, and NUTS samples the others (``diagnostics["prior_only"]``
+    names them).
     """
     check_model(model, "fit_nuts")
     check_key(rng_key, "fit_nuts")
@@ -329,13 +362,41 @@ def fit_nuts(
     check_gaussian(model, fsbm, "the Gaussian NUTS whitens by (fsbm)")
     data = model.check_data(data)
     args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
+    log_density = _LogPosterior(model_form(model, MANY))
+    exact = prior_only(model, data, prior, fsbm.mean)
+    if not exact.any():
+        result = sample_nuts(
+            rng_key,
+            log_density,
+            args,
+            model.names,
+            shift=fsbm.mean,
+            chol=np.linalg.cholesky(fsbm.cov),
+            **nuts_options,
+        )
+        return dataclasses.replace(result, normalisation=model.normalisation, layout=model.layout)
+    idx = np.flatnonzero(~exact)
     result = sample_nuts(
         rng_key,
-        _LogPosterior(model_form(model, MANY)),
-        args,
-        model.names,
-        shift=fsbm.mean,
-        chol=np.linalg.cholesky(fsbm.cov),
+        _Informed(log_density, tuple(int(i) for i in idx)),
+        (args, jnp.asarray(prior.mean)),
+        tuple(model.names[i] for i in idx),
+        shift=fsbm.mean[idx],
+        chol=np.linalg.cholesky(fsbm.cov[np.ix_(idx, idx)]),
         **nuts_options,
     )
-    return dataclasses.replace(result, normalisation=model.normalisation, layout=model.layout)
+    chains, num = result.draws.shape[:2]
+    draws = np.empty((chains, num, model.num_params))
+    draws[..., idx] = result.draws
+    rest = np.flatnonzero(exact)
+    normal = np.asarray(jax.random.normal(jax.random.fold_in(rng_key, 1), (chains, num, rest.size)))
+    draws[..., rest] = prior.mean[rest] + np.sqrt(np.diag(prior.cov))[rest] * normal
+    return Posterior(
+        names=model.names,
+        mean=draws.reshape(-1, model.num_params).mean(axis=0),
+        draws=draws,
+        engine=result.engine,
+        normalisation=model.normalisation,
+        layout=model.layout,
+        diagnostics={**result.diagnostics, "prior_only": [model.names[i] for i in rest]},
+    )
