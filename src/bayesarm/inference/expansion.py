@@ -23,6 +23,7 @@ __all__ = [
     "boundary_mode",
     "expansion_point",
     "floored_levels",
+    "random_effects_prior",
     "random_mode",
     "with_random_prior",
 ]
@@ -103,7 +104,8 @@ def floored_levels(model: Model) -> np.ndarray:
 def with_random_prior(model: Model, grad_hessian, prior: Prior):
     """``grad_hessian`` plus the prior's log density in the random effects (their prior ties
     them; the other parameters keep the likelihood alone): what a fit of random effects
-    maximises (Lee and Nelder's h-likelihood). The same function where there are none."""
+    maximises (Lee and Nelder's h-likelihood). The same function where there are none. One
+    point (p,) or a batch (n, p)."""
     idx = model.layout.kind_indices("random")
     if not idx.size:
         return grad_hessian
@@ -112,11 +114,17 @@ def with_random_prior(model: Model, grad_hessian, prior: Prior):
 
     def with_prior(x, data):
         g, h = (np.array(v) for v in grad_hessian(x, data))
-        g[idx] -= precision @ (np.asarray(x)[idx] - mean)
-        h[np.ix_(idx, idx)] -= precision
+        g[..., idx] -= (np.asarray(x)[..., idx] - mean) @ precision.T
+        h[..., idx[:, None], idx[None, :]] -= precision
         return g, h
 
     return with_prior
+
+
+def random_effects_prior(model: Model, prior: Prior) -> tuple[np.ndarray, np.ndarray]:
+    """``(mean, sd)`` of the random effects' prior (independent), in layout order."""
+    idx = model.layout.kind_indices("random")
+    return np.asarray(prior.mean)[idx], np.sqrt(np.diag(np.asarray(prior.cov))[idx])
 
 
 def random_mode(model: Model, grad_hessian, x, data, prior: Prior, gtol: float):
@@ -125,8 +133,7 @@ def random_mode(model: Model, grad_hessian, x, data, prior: Prior, gtol: float):
     likelihood's expansion is a good one in the effects' directions too (at the MLE, with
     effects the data call for held at zero, it need not even be concave). Levenberg-Marquardt
     rounds first (robust from afar), then exact Newton steps."""
-    idx = model.layout.kind_indices("random")
-    mean, sd = np.asarray(prior.mean)[idx], np.sqrt(np.diag(np.asarray(prior.cov))[idx])
+    mean, sd = random_effects_prior(model, prior)
     x, _, _ = random_mode_program(model)(data, jnp.asarray(x), jnp.asarray(mean), jnp.asarray(sd))
     polished = newton_polish(
         with_random_prior(model, grad_hessian, prior),

@@ -30,6 +30,7 @@ __all__ = [
     "fit_regression",
     "least_squares_fn",
     "least_squares_program",
+    "random_mode_fn",
     "random_mode_program",
     "rms",
 ]
@@ -100,7 +101,7 @@ def least_squares_fn(model: Model, *, max_steps: int = 200, random_prior: bool =
 ROUNDS = 10
 
 
-def _random_mode_fn(model: Model, max_steps: int):
+def random_mode_fn(model: Model, max_steps: int = 200):
     """``(data, x0, mean, sd) -> (x, ok, steps)``: rounds of :func:`least_squares_fn` with the
     random effects' prior, each followed by the noise profile (as the MLE's rounds)."""
     lsq = least_squares_fn(model, max_steps=max_steps, random_prior=True)
@@ -118,9 +119,9 @@ def _random_mode_fn(model: Model, max_steps: int):
 
 
 def random_mode_program(model: Model, max_steps: int = 200):
-    """:func:`_random_mode_fn`, compiled for a few calls: from the MLE (random effects at
+    """:func:`random_mode_fn`, compiled for a few calls: from the MLE (random effects at
     zero) towards the maximum of the likelihood times the effects' prior."""
-    return model_program(_random_mode_fn, model, max_steps)
+    return model_program(random_mode_fn, model, max_steps)
 
 
 def _least_squares_with_jacobian(model: Model, max_steps: int):

@@ -15,6 +15,7 @@ import numpy as np
 
 from bayesarm.analysis.prediction import k_for_level, predictive_moments
 from bayesarm.compilation import MANY, model_program
+from bayesarm.inference.expansion import random_effects_prior, with_random_prior
 from bayesarm.inference.fsbm import (
     boundary_mode,
     floored_levels,
@@ -24,6 +25,7 @@ from bayesarm.inference.fsbm import (
 )
 from bayesarm.inference.laplace import map_fn
 from bayesarm.inference.mle import mle_fn, newton_polish
+from bayesarm.inference.regression import random_mode_fn
 from bayesarm.model.model import Model
 from bayesarm.validation.problem import Problem
 
@@ -49,6 +51,15 @@ def _batched_least_squares(model: Model):
         return mle(model.with_observed(design, observed), x0)
 
     return jax.vmap(least_squares, in_axes=(None, 0, 0))
+
+
+def _batched_random_mode(model: Model):
+    mode = random_mode_fn(model, 200)
+
+    def random_mode(design, mean, sd, observed, x0):
+        return mode(model.with_observed(design, observed), x0, mean, sd)
+
+    return jax.vmap(random_mode, in_axes=(None, None, None, 0, 0))
 
 
 def _batched_grad_hessian(model: Model):
@@ -95,6 +106,7 @@ def _stages(model: Model) -> dict:
     evaluations per simulation: compiling dominates)."""
     builds = {
         "mle": _batched_least_squares,
+        "random_mode": _batched_random_mode,
         "grad_hessian": _batched_grad_hessian,
         "noise_grad_hessian": _batched_noise_grad_hessian,
         "marginal_grad_hessian": _batched_marginal,
@@ -119,12 +131,22 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
     def noise_grad_hessian(x, obs):  # what the boundary mode needs: noise levels only
         return _chunked(stage["noise_grad_hessian"], (design,), np.asarray(x), obs)
 
-    lower = model.lower_bounds
-    x, _, _ = _chunked(stage["mle"], (design,), observed, x0)
+    lower, held = model.lower_bounds, model.held_by_fits
+    x, _, _ = _chunked(stage["mle"], (design,), observed, np.where(held, 0.0, x0))
     mle, g, h, ok_mle, _, _, active = newton_polish(
-        grad_hessian, x, observed, gtol=_GTOL, lower=lower
+        grad_hessian, x, observed, gtol=_GTOL, lower=lower, held=held
     )
     x = mle
+    if held.any():  # as fit_fsbm: random effects at their mode (likelihood x their prior)
+        effects = tuple(jnp.asarray(v) for v in random_effects_prior(model, problem.prior))
+        x, _, _ = _chunked(stage["random_mode"], (design, *effects), observed, x)
+        h_grad_hessian = with_random_prior(model, grad_hessian, problem.prior)
+        x, g, h, ok_mode, _, _, _ = newton_polish(
+            h_grad_hessian, x, observed, gtol=_GTOL, max_steps=20, lower=lower
+        )
+        g, h = grad_hessian(x, observed)
+        ok_mle = ok_mle & ok_mode
+        mle = x
     floored = np.broadcast_to(floored_levels(model), x.shape)
     if floored.any():  # as fit_fsbm: levels with a floor at their conditional mode
         x, ok_mode = boundary_mode(noise_grad_hessian, mle, observed, floored, problem.prior, lower)
@@ -141,7 +163,12 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
             )
 
         xm, gm, hm, ok_m, _, _, _ = newton_polish(  # from the MLE, as fit_fsbm
-            marginal, mle, observed, gtol=_GTOL, max_steps=20, lower=lower
+            with_random_prior(model, marginal, problem.prior),
+            mle,
+            observed,
+            gtol=_GTOL,
+            max_steps=20,
+            lower=lower,
         )
         if floored.any():
             xm, ok_mode = boundary_mode(marginal, xm, observed, floored, problem.prior, lower)

@@ -58,13 +58,6 @@ class Problem:
     prior: Prior
 
     def __post_init__(self):
-        if self.model.held_by_fits.any():
-            raise DataError(
-                f"{self.name}: the validation suite does not yet fit random effects (measurement "
-                "sessions: its vectorised FSBM expands at the MLE, not at the effects' mode); "
-                "validate a one-session design, or switch the session model off ([sessions] "
-                "offsets = false, base = false)"
-            )
         object.__setattr__(self, "design", self.model.check_data(self.design, "design"))
         self.model.check_enough(self.design, "design")
         object.__setattr__(self, "held_out", self.model.check_data(self.held_out, "held-out"))
