@@ -196,8 +196,10 @@ def check_nuts_options(**options) -> None:
 #: draws per parameter, a diagonal one otherwise: the chains already run in coordinates
 #: whitened by FSBM's covariance, and a dense estimate from too few draws is near-singular
 #: (measured, 2026-12-18: 51 parameters, 150 warmup draws, 584 s dense against 57 s diagonal,
-#: the dense run's steps at the tree-depth limit).
-DENSE_DRAWS_PER_PARAMETER = 20
+#: the dense run's steps at the tree-depth limit; at 20 draws per parameter a UR5e with an
+#: unknown marker, 27 parameters, 500 warmup draws, failed its diagnostics diagonal and passes
+#: dense).
+DENSE_DRAWS_PER_PARAMETER = 10
 
 
 def resolve_dense_mass(dense_mass, num_params: int, num_warmup: int) -> bool:
