@@ -155,8 +155,10 @@ def test_the_report_names_each_session(new_days, tmp_path):
     assert sum(r["num"] for r in table["verification"].values()) == 150
     json.dumps(rep)
     text = format_summary(on)
-    assert "by session" in text and "day7" in text and "36 session effects" not in text
-    assert "session effects (name@session" in text
+    assert "by session" in text and "day7" in text
+    # the effects are counted, not listed, in the printout (all of them are in report.json)
+    assert "and 84 session effects (name@session" in text and "q1@day2" not in text  # 7 x 12
+    assert "q1@day2" in rep["fsbm"]["mean"]
     assert rep["dataset"]["sessions"][0] == "day1"
 
 

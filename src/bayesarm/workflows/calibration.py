@@ -165,10 +165,9 @@ def values_and_parameters(model: Model, data) -> dict[str, tuple[int, int]]:
 
 
 def _between_note(between: dict) -> str:
-    units = {"mrad": "mrad", "mm": "mm"}
-    parts = ", ".join(
+    parts = ", ".join(  # a setting's name says what and in which unit: session_offset_sd_mrad
         f"{key.removeprefix('session_').rsplit('_sd_', 1)[0].replace('_', ' ')} "
-        f"{v['estimated']:.3g} {units[key.rsplit('_', 1)[1]]} (stated {v['stated']:.3g})"
+        f"{v['estimated']:.3g} {key.rsplit('_', 1)[1]} (stated {v['stated']:.3g})"
         for key, v in between.items()
         if isinstance(v, dict)
     )
