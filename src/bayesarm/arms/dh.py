@@ -188,24 +188,26 @@ class Arm(SerialArm):
         """(num_free, 2) array of (joint, column) of each free deviation."""
         return self._index
 
-    def probe(self, deviation, q, cos_q, sin_q):
+    def probe(self, deviation, q, cos_q, sin_q, marker=None):
         return probe_xyz(
             self.table(deviation),
             cos_q,
             sin_q,
-            self.tool,
+            self.tool if marker is None else self.tool + marker,
             self.convention,
             self.unroll,
             q=q,
             prismatic=self.prismatic if "prismatic" in self.joint_types else None,
         )
 
-    def positions(self, deviation, q):
+    def positions(self, deviation, q, marker=None):
         """Probe positions (..., 3), m, by the 4x4-transform FK (:func:`forward_kinematics`),
-        an implementation independent of :meth:`probe` (simulations use it)."""
-        return forward_kinematics(
-            self.table(deviation), q, self.tool, self.convention, self.prismatic
-        )[..., :3, 3]
+        an implementation independent of :meth:`probe` (simulations use it); ``marker`` as
+        :meth:`probe`'s."""
+        tool = self.tool if marker is None else self.tool + np.asarray(marker)
+        return forward_kinematics(self.table(deviation), q, tool, self.convention, self.prismatic)[
+            ..., :3, 3
+        ]
 
     def table(self, deviation):
         """Joint table ``nominal + deviation`` scattered into the free cells (eq. (4)).
@@ -305,8 +307,8 @@ def forward_kinematics(table, angles, tool=None, convention="generalized-dh", pr
         Joint table (alpha, a, d, gamma, beta), rad and m.
     angles : array, shape (..., n)
         Encoder readings eta, rad.
-    tool : array, shape (3,), optional
-        Probe centre in the last frame, m.
+    tool : array, shape (3,) or broadcastable to (..., 3), optional
+        Probe centre in the last frame, m (one per reading where the readings have several).
     convention : str
         One of :data:`CONVENTIONS`.
     prismatic : (n,) bool, optional
@@ -317,7 +319,7 @@ def forward_kinematics(table, angles, tool=None, convention="generalized-dh", pr
     for i in range(1, links.shape[-3]):
         pose = pose @ links[..., i, :, :]
     if tool is not None:
-        pose = pose.at[..., :3, 3].add(jnp.einsum("...ij,j->...i", pose[..., :3, :3], tool))
+        pose = pose.at[..., :3, 3].add(jnp.einsum("...ij,...j->...i", pose[..., :3, :3], tool))
     return pose
 
 
@@ -353,7 +355,7 @@ def probe_xyz(
     if tool is None:
         start = (jnp.zeros(batch),) * 3
     else:
-        start = tuple(jnp.broadcast_to(tool[k], batch) for k in range(3))
+        start = tuple(jnp.broadcast_to(jnp.asarray(tool)[..., k], batch) for k in range(3))
     modified = convention == "modified-dh"
     if prismatic is not None:
         slide = np.asarray(prismatic, dtype=bool)

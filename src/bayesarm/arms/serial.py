@@ -47,10 +47,12 @@ class SerialArm:
         """``"m"`` or ``"rad"``."""
         raise NotImplementedError
 
-    def probe(self, deviation, q, cos_q, sin_q):
+    def probe(self, deviation, q, cos_q, sin_q, marker=None):
         """x, y, z of the probe centre (m) with the free ``deviation`` applied, for readings
         ``q`` (..., num_joints) given with their cosines and sines: the kinematics every
-        measurement uses."""
+        measurement uses. ``marker`` (..., 3), m: a point per reading added to the tool point in
+        the tip frame (a marker of a rigid body, :mod:`bayesarm.model.markers`); the probe is
+        affine in it."""
         raise NotImplementedError
 
     def calibrated(self, deviation) -> SerialArm:

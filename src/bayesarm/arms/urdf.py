@@ -239,15 +239,18 @@ class UrdfArm(SerialArm):
             jnp.asarray(self.tool) + dev[n, :3],
         )
 
-    def probe(self, deviation, q, cos_q, sin_q):
+    def probe(self, deviation, q, cos_q, sin_q, marker=None):
         rot, trans, offset, tool = self._origins(deviation)
+        if marker is not None:  # one point per reading: (..., 3)
+            tool = tool + marker
         frames = np.stack([_frame_along(u) for u in self.axis])
         prev = np.concatenate([np.eye(3)[None], frames[:-1]])
         # In each joint's axis-aligned frame: p <- B (Rz(theta) (p + s e_z)) + c.
         b = jnp.einsum("nji,njk,nkl->nil", prev, rot, frames)
         c = jnp.einsum("nji,nj->ni", prev, trans)
         tip = jnp.asarray(self.tip)
-        start = frames[-1].T @ (tip[:3, :3] @ tool + tip[:3, 3])
+        start = jnp.einsum("ij,...j->...i", frames[-1].T @ tip[:3, :3], tool)
+        start = start + frames[-1].T @ tip[:3, 3]
         slide = self.prismatic
         turn = jnp.where(slide, 0.0, offset)
         shift = jnp.where(slide, offset, 0.0)
@@ -272,12 +275,12 @@ class UrdfArm(SerialArm):
         if lin is not None:
             readings.append(jnp.moveaxis(lin, -1, 0)[::-1])
         rows = (b[::-1], c[::-1], jnp.cos(turn)[::-1], jnp.sin(turn)[::-1], shift[::-1])
-        init = tuple(jnp.broadcast_to(start[k], batch) for k in range(3))
+        init = tuple(jnp.broadcast_to(start[..., k], batch) for k in range(3))
         unroll = bool(self.unroll) or int(np.prod(batch)) >= UNROLL_FROM
         (x, y, z), _ = lax.scan(link, init, (*rows, *readings), unroll=unroll)
         return x, y, z
 
-    def positions(self, deviation, q):
+    def positions(self, deviation, q, marker=None):
         """Probe positions (..., 3), m, as a product of 4x4 transforms with Rodrigues' rotation
         about each axis: an implementation independent of :meth:`probe` (simulations use it)."""
         rot, trans, offset, tool = self._origins(deviation)
@@ -298,7 +301,9 @@ class UrdfArm(SerialArm):
             link = link.at[..., :3, 3].set(trans[j] + jnp.einsum("ij,...j->...i", rot[j], motion_t))
             pose = pose @ link
         tip = pose @ jnp.asarray(self.tip)
-        return jnp.einsum("...ij,j->...i", tip[..., :3, :3], tool) + tip[..., :3, 3]
+        if marker is not None:
+            tool = tool + jnp.asarray(marker)
+        return jnp.einsum("...ij,...j->...i", tip[..., :3, :3], tool) + tip[..., :3, 3]
 
     def calibrated(self, deviation) -> UrdfArm:
         rot, trans, offset, tool = (np.asarray(v) for v in self._origins(jnp.asarray(deviation)))

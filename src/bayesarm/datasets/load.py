@@ -20,10 +20,15 @@ package reads its own format. Every error names the file, row and column and wha
     [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg",
                prismatic_unit = "m"|"mm" (readings of prismatic joints)
-    [points]   file = "points.csv" (columns point,x,y,z,q1..qn, optionally session), unit =
-               "m"|"mm" (of x, y, z), angle_unit = "rad"|"deg" (of q), prismatic_unit: probe
-               positions measured by an instrument. The reading columns may be named by joint
-               (a URDF's movable joints); ``session`` names the measurement session of each point
+    [points]   file = "points.csv" (columns point,x,y,z,q1..qn, optionally session, marker),
+               unit = "m"|"mm" (of x, y, z), angle_unit = "rad"|"deg" (of q), prismatic_unit:
+               probe positions measured by an instrument. The reading columns may be named by
+               joint (a URDF's movable joints); ``session`` names the measurement session of
+               each point, ``marker`` the marker of a rigid body it is of (a row per marker
+               seen at a posture, the point number the posture's)
+    [markers]  reference = "name" (the marker that is the arm's tool point; default: the first
+               in points.csv): several markers (:mod:`bayesarm.model.markers`; [prior]
+               marker_sd_mm)
     [sessions] offsets = true|false|[joint names] (joint zeros that move between sessions: all by
                default), base = true|false (the base frame moves between sessions; default
                true): the session model of points from two or more sessions
@@ -81,7 +86,17 @@ __all__ = ["load_dataset", "paper_dataset"]
 #: dataset lacks are refused).
 _KIND_PRIOR = {key: settings_of_kind(key) for key in KINDS}
 #: The tables of dataset.toml.
-_TABLES = ("arm", "prior", "artifact", "readings", "points", "split", "errors", "sessions")
+_TABLES = (
+    "arm",
+    "prior",
+    "artifact",
+    "readings",
+    "points",
+    "split",
+    "errors",
+    "sessions",
+    "markers",
+)
 _SCHEMA = {
     "": {"name", "description", *_TABLES},
     "arm": ARM_KEYS,
@@ -97,6 +112,7 @@ _SCHEMA = {
     },
     "errors": {"model", "floor_mm"},
     "sessions": {"offsets", "base"},
+    "markers": {"reference"},
 }
 _REQUIRED = {"": {"arm"}}
 
@@ -226,15 +242,34 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     scale = _reading_scale(pts, "angle_unit", arm, f"{where}: [points]")
     qcols, names = _reading_columns(arm)
     table = read_csv(
-        path, ["point", "x", "y", "z", *qcols], {"point"}, aliases=names, labels=("session",)
+        path,
+        ["point", "x", "y", "z", *qcols],
+        {"point"},
+        aliases=names,
+        labels=("session", "marker"),
     )
     ids = table["point"]
-    repeat = _first_repeat(ids[:, None])
+    markers, marker = _labels(table, "marker")
+    markers, marker = _reference_first(markers, marker, spec.get("markers", {}), path, where)
+    repeat = _first_repeat(np.c_[ids, np.zeros(len(ids), int) if marker is None else marker])
     if repeat is not None:
         i, j = repeat
+        also = f" (marker {table['marker'][j]})" if marker is not None else ""
         raise DataError(
-            f"{table.at(j, 'point')}: point {ids[j]} is already measured in row {table.rows[i]}"
+            f"{table.at(j, 'point')}: point {ids[j]}{also} is already measured in row "
+            f"{table.rows[i]}"
         )
+    readings = table.stack(qcols) * scale
+    if marker is not None:  # a point is a posture: each of its markers at the same readings
+        _, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+        moved = np.flatnonzero(np.any(readings != readings[first[inverse]], axis=-1))
+        if moved.size:
+            j = int(moved[0])
+            raise DataError(
+                f"{table.at(j, 'point')}: point {ids[j]}'s readings differ from row "
+                f"{table.rows[first[inverse[j]]]} (another marker of the same point); a point is "
+                "one posture: give each posture its own point number"
+            )
     if pts.get("angle_unit", "rad") == "rad":
         angle_cols = [q for q, slide in zip(qcols, arm.prismatic, strict=True) if not slide]
         _check_radians(table, angle_cols, "[points] angle_unit")
@@ -245,11 +280,7 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
             f"{where}: [split] verification_points {unknown} are not in {path.name} "
             f"(points {ids.min()}..{ids.max()})"
         )
-    sessions, index = (), None
-    if "session" in table.columns:  # in the order they first appear
-        labels = table["session"]
-        sessions = tuple(dict.fromkeys(labels.tolist()))
-        index = np.array([sessions.index(v) for v in labels]) if len(sessions) > 1 else None
+    sessions, index = _labels(table, "session")
     held = spec.get("split", {}).get("verification_sessions", [])
     if not isinstance(held, list) or not all(isinstance(v, str | int) for v in held):
         raise DataError(f"{where}: [split] verification_sessions must be a list of session names")
@@ -262,14 +293,42 @@ def _load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
             f"{path.name} ({named})"
         )
     points = PointData.from_arrays(
-        table.stack(qcols) * scale, table.stack(["x", "y", "z"]) * to_m, ids, index
+        readings, table.stack(["x", "y", "z"]) * to_m, ids, index, marker
     )
     return dict(
         measured_points=points,
         verification_points=tuple(ver),
         sessions=sessions if len(sessions) > 1 else (),
         verification_sessions=tuple(held) if len(sessions) > 1 else (),
+        markers=markers if len(markers) > 1 else (),
     )
+
+
+def _labels(table, column: str) -> tuple[tuple[str, ...], np.ndarray | None]:
+    """The names in a label column in the order they first appear, and each row's index into
+    them (None where the column is absent or names one)."""
+    if column not in table.columns:
+        return (), None
+    labels = table[column]
+    names = tuple(dict.fromkeys(labels.tolist()))
+    index = np.array([names.index(v) for v in labels]) if len(names) > 1 else None
+    return names, index
+
+
+def _reference_first(markers, index, settings: dict, path: Path, where: str):
+    """Markers with ``[markers] reference`` (the arm's tool point) first, re-indexed."""
+    reference = settings.get("reference")
+    if reference is None:
+        return markers, index
+    if not isinstance(reference, str) or reference not in markers:
+        named = f"markers {', '.join(markers)}" if markers else "no marker column"
+        raise DataError(
+            f"{where}: [markers] reference = {reference!r} is not a marker of {path.name} ({named})"
+        )
+    order = (reference, *(m for m in markers if m != reference))
+    if index is None:
+        return order, index
+    return order, np.array([order.index(markers[i]) for i in index])
 
 
 def load_dataset(path: str | Path | None = None) -> Dataset:
@@ -344,6 +403,8 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         raise DataError(f"{where}: [split] names verification_points, but there is no [points]")
     if "points" not in spec and ("sessions" in spec or "verification_sessions" in split):
         raise DataError(f"{where}: sessions are a column of points.csv, but there is no [points]")
+    if "points" not in spec and "markers" in spec:
+        raise DataError(f"{where}: markers are a column of points.csv, but there is no [points]")
     fields = _load_lengths(spec, folder, arm, where) if has_lengths else {}
     if "points" in spec:
         fields.update(_load_points(spec, folder, arm, where))

@@ -165,6 +165,7 @@ def simulate_points(
     *,
     offsets=None,
     base_motion=None,
+    markers=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
     (num_joints, 2), default +-pi), the TRUE
@@ -172,11 +173,19 @@ def simulate_points(
     into the instrument's frame plus ``noise_m`` per coordinate; the readings returned carry
     encoder noise. A session's effects (:mod:`bayesarm.model.sessions`): ``offsets`` (joints,)
     added to the true joint positions, not to the readings (a re-homed arm), ``base_motion``
-    (rotation vector, translation) moving the base frame (applied before ``base``)."""
+    (rotation vector, translation) moving the base frame (applied before ``base``). With
+    ``markers`` ((k, 3) m: points in the tip link added to the true tool point), xyz is (n, k, 3):
+    every marker at every posture, each with its own noise."""
     rng = np.random.default_rng(seed)
     q = _draw_readings(rng, arm, ranges, (num_points,))
     shift = np.zeros(arm.num_joints) if offsets is None else np.asarray(offsets, float)
-    p = np.asarray(arm.positions(np.asarray(true_deviation), q + shift))
+    dev = np.asarray(true_deviation)
+    if markers is None:
+        p = np.asarray(arm.positions(dev, q + shift))
+    else:
+        marker = np.asarray(markers, dtype=np.float64)
+        at = np.broadcast_to((q + shift)[:, None, :], (num_points, len(marker), arm.num_joints))
+        p = np.asarray(arm.positions(dev, at, marker[None]))
     if base_motion is not None:
         motion = np.asarray(base_motion, dtype=np.float64)
         p = p @ Rotation.from_rotvec(motion[:3]).as_matrix().T + motion[3:]
@@ -206,6 +215,8 @@ def write_simulated_points(
     auto_free: bool = False,
     sessions=None,
     verification_sessions=(),
+    markers=None,
+    missing: float = 0.0,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -218,27 +229,32 @@ def write_simulated_points(
     None)``), each session's points in turn with its effects, a ``session`` column, and the
     points of ``verification_sessions`` held out (``num_points`` and ``num_verification`` then
     unused).
+
+    With ``markers`` (a list of ``(name, (3,) point in the tip link from the true tool point,
+    m)``), a row per marker per posture with a ``marker`` column; each marker but the first is
+    left out of a posture with probability ``missing`` (occlusions).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    names = None if markers is None else [name for name, _ in markers]
+    points = None if markers is None else np.array([m for _, m in markers], dtype=np.float64)
     if sessions is None:
-        readings, xyz = simulate_points(
-            arm, true_deviation, base, num_points, noise_m, reading_noise_rad, seed, ranges
-        )
-        labels = None
+        sessions, held = [(None, num_points, None, None)], ()
         first = num_points - num_verification + 1
         ver = ", ".join(str(i) for i in range(first, num_points + 1))
     else:
-        parts = [
-            simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
-                            seed + k, ranges, offsets=e, base_motion=m)
-            for k, (_, n, e, m) in enumerate(sessions)
-        ]  # fmt: skip
-        readings = np.concatenate([r for r, _ in parts])
-        xyz = np.concatenate([x for _, x in parts])
-        labels = [name for name, n, _, _ in sessions for _ in range(n)]
-        held = ", ".join(f'"{name}"' for name in verification_sessions)
-        ver = f"]\nverification_sessions = [{held}"
+        held, ver = tuple(verification_sessions), ""
+    parts = [
+        simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
+                        seed + k, ranges, offsets=e, base_motion=m, markers=points)
+        for k, (_, n, e, m) in enumerate(sessions)
+    ]  # fmt: skip
+    readings = np.concatenate([r for r, _ in parts])
+    xyz = np.concatenate([x for _, x in parts])
+    labels = [name for name, n, _, _ in sessions for _ in range(n)]
+    split = f"verification_points = [{ver}]\n"
+    if held:
+        split += f"verification_sessions = [{', '.join(f'{chr(34)}{h}{chr(34)}' for h in held)}]\n"
     points_toml = (
         f'[points]\nfile = "points.csv"\nunit = "mm"\nangle_unit = "deg"\n{_prismatic_unit(arm)}'
     )
@@ -246,21 +262,25 @@ def write_simulated_points(
     if add:
         text = toml_path.read_text()
         assert text.rstrip().splitlines()[-2] == "[split]", "expected [split] last"
-        toml_path.write_text(f"{text}verification_points = [{ver}]\n{points_toml}")
+        toml_path.write_text(f"{text}{split}{points_toml}")
     else:
         toml_path.write_text(
             _arm_toml(arm, name, prior_toml, description, folder, auto_free)
-            + f"{points_toml}[split]\nverification_points = [{ver}]\n"
+            + f"{points_toml}[split]\n{split}"
         )
-    qcols = ",".join(arm.joint_names)
-    session = "" if labels is None else ",session"
-    (folder / "points.csv").write_text(
-        f"point,x,y,z,{qcols}{session}\n"
-        + "".join(
-            ",".join([str(i + 1), *(repr(float(v)) for v in (*x * 1e3, *_reading_cells(arm, r)))])
-            + ("" if labels is None else f",{labels[i]}")
-            + "\n"
-            for i, (x, r) in enumerate(zip(xyz, readings, strict=True))
-        )
-    )
+    rng = np.random.default_rng(seed + 7919)
+    rows = []
+    for i, (x, r) in enumerate(zip(xyz, readings, strict=True)):
+        cells = [repr(float(v)) for v in _reading_cells(arm, r)]
+        extra = [] if sessions[0][0] is None else [labels[i]]
+        for k, at in enumerate(x[None] if names is None else x):
+            if names is not None and k > 0 and rng.random() < missing:
+                continue  # occluded (the first marker is always seen)
+            mark = [] if names is None else [names[k]]
+            rows.append(",".join([str(i + 1), *(repr(float(v)) for v in at * 1e3), *cells,
+                                  *extra, *mark]) + "\n")  # fmt: skip
+    header = ["point", "x", "y", "z", *arm.joint_names]
+    header += [] if sessions[0][0] is None else ["session"]
+    header += [] if names is None else ["marker"]
+    (folder / "points.csv").write_text(",".join(header) + "\n" + "".join(rows))
     return folder

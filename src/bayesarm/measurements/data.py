@@ -155,6 +155,11 @@ class PointData(NamedTuple):
         The measurement session of each point: its position in the dataset's session names
         (:attr:`bayesarm.measurements.dataset.Dataset.sessions`); 0 for all when the data name
         none. A session model (:mod:`bayesarm.model.sessions`) gives each its own effects.
+    marker : (n,) int
+        The marker each position is of: its position in the dataset's marker names
+        (:attr:`bayesarm.measurements.dataset.Dataset.markers`); 0 for all when the data name
+        none (the arm's tool point). A marker model (:mod:`bayesarm.model.markers`) gives every
+        other marker its own point in the tip link.
     """
 
     angles: jnp.ndarray
@@ -163,15 +168,16 @@ class PointData(NamedTuple):
     xyz: jnp.ndarray
     point: np.ndarray
     session: np.ndarray
+    marker: np.ndarray
 
     @property
     def num_points(self) -> int:
         return int(self.xyz.shape[0])
 
     @classmethod
-    def from_arrays(cls, angles, xyz, point=None, session=None) -> PointData:
+    def from_arrays(cls, angles, xyz, point=None, session=None, marker=None) -> PointData:
         """From readings ``angles`` (n, num_joints) rad and positions ``xyz`` (n, 3) m; ``point``
-        labels (1..n by default), ``session`` indices (0 by default)."""
+        labels (1..n by default), ``session`` and ``marker`` indices (0 by default)."""
         angles = as_float64(angles, "point readings")
         xyz = as_float64(xyz, "measured points")
         if angles.ndim != 2 or xyz.shape != (angles.shape[0], 3):
@@ -184,10 +190,11 @@ class PointData(NamedTuple):
         n = angles.shape[0]
         point = np.arange(1, n + 1) if point is None else np.asarray(point, int)
         session = np.zeros(n, int) if session is None else np.asarray(session, int)
-        if point.shape != (n,) or session.shape != (n,):
+        marker = np.zeros(n, int) if marker is None else np.asarray(marker, int)
+        if point.shape != (n,) or session.shape != (n,) or marker.shape != (n,):
             raise DataError(
-                f"points: {n} readings, but {point.shape} point labels and {session.shape} "
-                "session indices"
+                f"points: {n} readings, but {point.shape} point labels, {session.shape} "
+                f"session indices and {marker.shape} marker indices"
             )
         return cls(
             jnp.asarray(angles),
@@ -196,4 +203,5 @@ class PointData(NamedTuple):
             jnp.asarray(xyz),
             point,
             session,
+            marker,
         )

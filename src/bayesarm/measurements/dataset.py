@@ -24,6 +24,7 @@ import numpy as np
 from bayesarm.arms.serial import SerialArm
 from bayesarm.errors import DataError, as_float64, check_size
 from bayesarm.measurements.data import LengthData, PointData
+from bayesarm.measurements.point_checks import checked_points, point_is_verification
 
 __all__ = ["SPLITS", "Dataset"]
 
@@ -94,6 +95,10 @@ class Dataset:
     session_settings : dict
         Which effects a session has (``[sessions]`` in dataset.toml: ``offsets``, ``base``;
         :class:`bayesarm.model.sessions.Sessions`).
+    markers : tuple of str
+        Names of the markers of a rigid body (``measured_points.marker`` indexes them), the
+        reference (the arm's tool point) first; empty when the data name none
+        (:mod:`bayesarm.model.markers`).
     prior_settings : dict
         Keyword arguments of :func:`bayesarm.model.priors.make_prior` declared with the data.
     error_settings : dict
@@ -118,6 +123,7 @@ class Dataset:
     sessions: tuple[str, ...] = ()
     verification_sessions: tuple[str, ...] = ()
     session_settings: dict = dataclasses.field(default_factory=dict)
+    markers: tuple[str, ...] = ()
     prior_settings: dict = dataclasses.field(default_factory=dict)
     error_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
@@ -146,8 +152,8 @@ class Dataset:
             self._check_points()
         elif self.verification_points:
             raise DataError(f"{self.source}: verification points given, but no points")
-        elif self.sessions or self.verification_sessions:
-            raise DataError(f"{self.source}: sessions given, but no points")
+        elif self.sessions or self.verification_sessions or self.markers:
+            raise DataError(f"{self.source}: sessions or markers given, but no points")
 
     def _check_lengths(self):
         where = self.source
@@ -220,53 +226,16 @@ class Dataset:
                 )
 
     def _check_points(self):
-        where, points = self.source, self.measured_points
-        check_size(points.xyz, f"{where}: measured points")
-        if points.angles.shape[-1] != self.arm.num_joints:
-            raise DataError(
-                f"{where}: point readings have {points.angles.shape[-1]} joints, the arm "
-                f"{self.arm.num_joints}"
-            )
-        ids, counts = np.unique(points.point, return_counts=True)
-        if np.any(counts > 1):
-            raise DataError(f"{where}: point {ids[np.argmax(counts > 1)]} is measured twice")
-        ver = tuple(int(v) for v in self.verification_points)
-        unknown = sorted(set(ver) - set(ids.tolist()))
-        if unknown:
-            raise DataError(f"{where}: verification point(s) {unknown} are not measured points")
-        object.__setattr__(self, "verification_points", ver)
-        self._check_sessions()
+        for field, value in checked_points(self).items():
+            object.__setattr__(self, field, value)
         for split in SPLITS:
             if self.point_data(split) is None:
                 held = f", verification sessions {list(self.verification_sessions)}"
                 raise DataError(
-                    f"{where}: the {split} split of the points is empty ({ids.size} points, "
-                    f"verification points {list(ver)}{held if self.sessions else ''})"
+                    f"{self.source}: the {split} split of the points is empty "
+                    f"({np.unique(self.measured_points.point).size} points, verification points "
+                    f"{list(self.verification_points)}{held if self.sessions else ''})"
                 )
-
-    def _check_sessions(self):
-        where, session = self.source, np.asarray(self.measured_points.session)
-        names = tuple(str(s) for s in self.sessions)
-        if len(set(names)) != len(names):
-            raise DataError(f"{where}: sessions named twice: {list(names)}")
-        if names and (session.min() < 0 or session.max() >= len(names)):
-            raise DataError(f"{where}: point session indices outside 0..{len(names) - 1}")
-        if not names and np.any(session != 0):
-            raise DataError(f"{where}: points carry session indices, but no sessions are named")
-        held = tuple(str(s) for s in self.verification_sessions)
-        unknown = sorted(set(held) - set(names))
-        if unknown:
-            raise DataError(
-                f"{where}: verification session(s) {unknown} are not sessions of the points "
-                f"({', '.join(names) or 'none named'})"
-            )
-        object.__setattr__(self, "sessions", names)
-        object.__setattr__(self, "verification_sessions", held)
-
-    def _point_is_verification(self) -> np.ndarray:
-        points = self.measured_points
-        held = [self.sessions.index(s) for s in self.verification_sessions]
-        return np.isin(points.point, self.verification_points) | np.isin(points.session, held)
 
     @property
     def has_lengths(self) -> bool:
@@ -306,7 +275,7 @@ class Dataset:
             pa, pb = _pair_rows(self.pose_config, self.pose_hole)
             is_ver = self._is_verification_pair(self.pose_hole[pa], self.pose_hole[pb])
         elif kind == "points":
-            is_ver = self._point_is_verification()
+            is_ver = point_is_verification(self)
         else:
             raise DataError(f"unknown kind of measurement {kind!r}")
         if split == "all":
@@ -327,7 +296,7 @@ class Dataset:
         if self.measured_points is None:
             return None
         points = self.measured_points
-        is_ver = self._point_is_verification()
+        is_ver = point_is_verification(self)
         keep = np.ones_like(is_ver) if split == "all" else is_ver == (split == "verification")
         if not keep.any():
             return None
@@ -388,6 +357,9 @@ class Dataset:
         if self.sessions:
             out["sessions"] = list(self.sessions)
             out["verification_sessions"] = list(self.verification_sessions)
+        if self.markers:
+            out["markers"] = list(self.markers)
+            out["num_postures"] = {s: int(np.unique(self.point_data(s).point).size) for s in SPLITS}
         return out
 
     def plausibility(self) -> list[str]:

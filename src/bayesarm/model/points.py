@@ -25,6 +25,8 @@ from bayesarm.errors import DataError, as_float64, expect, positive
 from bayesarm.measurements.data import PointData
 from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block
+from bayesarm.model.markers import MARKERS, Markers
+from bayesarm.model.markers import PRIOR_DEFAULTS as MARKER_DEFAULTS
 from bayesarm.model.sessions import PRIOR_DEFAULTS as SESSION_DEFAULTS
 from bayesarm.model.sessions import Sessions, rotation_matrix
 
@@ -64,12 +66,17 @@ def rotation_vector_near(rot, near) -> np.ndarray:
     return min(candidates, key=lambda c: float(np.sum((c - near) ** 2)))
 
 
-def _world(arm: SerialArm, deviation, base, data: PointData, sessions=None, params=None):
+def _world(
+    arm: SerialArm, deviation, base, data: PointData, params=None, sessions=None, markers=None
+):
+    """The predicted points in the instrument's frame, per coordinate; ``params`` (a block dict)
+    holds the session and marker blocks where ``sessions`` or ``markers`` are given."""
+    marker = None if markers is None else markers.offsets(params, data.marker)
     if sessions is None:
-        x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin)
+        x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin, marker)
     else:  # each session's joint zeros and base frame (bayesarm.model.sessions)
         q = sessions.readings(arm, params, data.angles, data.cos, data.sin, data.session)
-        x, y, z = sessions.move(params, data.session, *arm.probe(deviation, *q))
+        x, y, z = sessions.move(params, data.session, *arm.probe(deviation, *q, marker))
     rot, t = rotation_matrix(base[:3]), base[3:6]
     return tuple(rot[i, 0] * x + rot[i, 1] * y + rot[i, 2] * z + t[i] for i in range(3))
 
@@ -87,34 +94,49 @@ def predicted_points(deviation, base, arm: SerialArm, points: PointData):
     return jnp.stack(_world(arm, jnp.asarray(deviation), jnp.asarray(base), points), axis=-1)
 
 
-#: The registration's alternations stop when the tool point moves less than this (m), or after
-#: this many (each halves the error at least; a few dozen suffice from a tool 1 m off).
+#: The registration's alternations stop when the tool point and markers move less than this (m),
+#: or after this many (each halves the error at least; a few dozen suffice from a tool 1 m off).
 _REGISTRATION_TOL_M, _REGISTRATION_STEPS = 1e-10, 200
 
 
-def _register_tool(arm, data, deviation, tool, rot, trans):
-    """Alternate the base (Kabsch, the tool held) and the tool point (linear least squares, the
-    base held: the probe is affine in it) to a registration of the arm on the measured points:
-    a block-coordinate descent on the sum of squared errors, which decreases at every step."""
+def _base_frame_points(arm, data, deviation, markers, offsets) -> np.ndarray:
+    """(n, 3) predicted points in the arm's base frame (NumPy; sessions' effects at zero)."""
+    params = None if markers is None else {MARKERS: jnp.asarray(offsets)}
+    world = _world(arm, jnp.asarray(deviation), jnp.zeros(6), data, params, None, markers)
+    return np.stack([np.asarray(v) for v in world], axis=-1)
+
+
+def _register(arm, data, deviation, tool, markers, offsets, rot, trans):
+    """Alternate the base (Kabsch, the rest held) and the points in the tip link (the free tool
+    coordinates ``tool``, indices into ``deviation``, and the ``markers``' ``offsets``: linear
+    least squares, the base held, the probe being affine in them) to a registration of the arm
+    on the measured points: a block-coordinate descent on the sum of squared errors, which
+    decreases at every step. Returns ``deviation, offsets, rot, trans``."""
     xyz = np.asarray(data.xyz)
-    nominal = np.asarray(predicted_points(deviation, np.zeros(6), arm, data))
-    # d probe / d tool point, the same for every tool point (exactly: the probe is affine in it).
+    nominal = _base_frame_points(arm, data, deviation, markers, offsets)
+    # d probe / d (tool point, marker offsets): constant (the probe is affine in them).
     moved = []
     for i in tool:
         step = deviation.copy()
         step[i] += 1.0
-        moved.append(np.asarray(predicted_points(step, np.zeros(6), arm, data)) - nominal)
-    jac = np.stack(moved, axis=-1)  # (n, 3, len(tool))
+        moved.append(_base_frame_points(arm, data, step, markers, offsets) - nominal)
+    for i in range(0 if offsets is None else offsets.size):
+        step = offsets.copy()
+        step[i] += 1.0
+        moved.append(_base_frame_points(arm, data, deviation, markers, step) - nominal)
+    jac = np.stack(moved, axis=-1)  # (n, 3, unknowns)
     for _ in range(_REGISTRATION_STEPS):
-        lhs = np.einsum("ij,njk->nik", rot, jac).reshape(-1, len(tool))
+        lhs = np.einsum("ij,njk->nik", rot, jac).reshape(-1, jac.shape[-1])
         rhs = (xyz - trans - nominal @ rot.T).reshape(-1)
         change = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-        deviation[tool] += change
+        deviation[tool] += change[: len(tool)]
+        if offsets is not None:
+            offsets = offsets + change[len(tool) :]
         nominal = nominal + jac @ change
         rot, trans = kabsch(nominal, xyz)
         if np.max(np.abs(change)) < _REGISTRATION_TOL_M:
             break
-    return deviation, rot, trans
+    return deviation, offsets, rot, trans
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,6 +146,7 @@ class Points(Kind):
     session's re-homed joint zeros and moved base frame as random effects."""
 
     sessions: Sessions | None = None
+    markers: Markers | None = None
 
     key = "points"
     noise = "lambda_points"
@@ -134,19 +157,32 @@ class Points(Kind):
     data_type = PointData
     noise_defaults = MappingProxyType({"sigma_points_mm": 0.05, "sigma_points_halfrange_mm": 0.025})
     placement_defaults = MappingProxyType(
-        {"base_rotation_sd_rad": math.pi / 2, "base_translation_sd_m": 10.0, **SESSION_DEFAULTS}
+        {
+            "base_rotation_sd_rad": math.pi / 2,
+            "base_translation_sd_m": 10.0,
+            **SESSION_DEFAULTS,
+            **MARKER_DEFAULTS,
+        }
     )
 
     def __post_init__(self):
         if self.sessions is not None and not isinstance(self.sessions, Sessions):
             raise DataError(f"points: sessions must be a Sessions, got {self.sessions!r}")
+        if self.markers is not None and not isinstance(self.markers, Markers):
+            raise DataError(f"points: markers must be a Markers, got {self.markers!r}")
 
     def placement_blocks(self, arm):
-        base = Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3)
-        return (base,) if self.sessions is None else (base, *self.sessions.blocks(arm))
+        out = [Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3)]
+        if self.markers is not None:
+            out.append(self.markers.block())
+        if self.sessions is not None:
+            out.extend(self.sessions.blocks(arm))
+        return tuple(out)
 
     def predict_values(self, arm, params, data):
-        return _world(arm, params["deviation"], params["base"], data, self.sessions, params)
+        return _world(
+            arm, params["deviation"], params["base"], data, params, self.sessions, self.markers
+        )
 
     def observed(self, data):
         return tuple(data.xyz[:, k] for k in range(3))
@@ -167,29 +203,42 @@ class Points(Kind):
             raise DataError(
                 f"points: session indices up to {session.max()}, the model has {count} session(s)"
             )
+        marker, count = np.asarray(data.marker), len(getattr(self.markers, "names", ("tool",)))
+        if marker.min() < 0 or marker.max() >= count:
+            raise DataError(
+                f"points: marker indices up to {marker.max()}, the model has {count} marker(s)"
+            )
 
     def place(self, arm, data, deviation, near):
         """The base transform placing the arm's predicted points on the measured ones (Kabsch),
         its rotation vector the one nearest ``near["base"]``; with a free tool point
-        (:meth:`~bayesarm.arms.serial.SerialArm.tool_parameters`), a registration of the arm
-        with ``deviation`` otherwise held: the base and the tool point that best place the
-        predicted points on the measured ones (returned in ``deviation``)."""
+        (:meth:`~bayesarm.arms.serial.SerialArm.tool_parameters`) or several markers, a
+        registration of the arm with ``deviation`` otherwise held: the base, the tool point and
+        the markers' points that best place the predicted points on the measured ones (returned
+        in ``deviation`` and ``markers``)."""
         deviation = np.array(deviation, dtype=np.float64)
-        nominal = np.asarray(predicted_points(deviation, np.zeros(6), arm, data))
+        markers = self.markers
+        offsets = None if markers is None else np.zeros(len(markers.block().names))
+        nominal = _base_frame_points(arm, data, deviation, markers, offsets)
         centred = nominal - nominal.mean(axis=0)
         if data.num_points < 3 or np.linalg.matrix_rank(centred, tol=1e-9) < 2:
             raise DataError(
                 "points: at least 3 non-collinear probe positions are needed to place the "
                 f"instrument (base transform); got {data.num_points}"
             )
-        xyz = np.asarray(data.xyz)
-        rot, trans = kabsch(nominal, xyz)
+        rot, trans = kabsch(nominal, np.asarray(data.xyz))
         tool = [arm.free.index(n) for n in arm.tool_parameters()]
-        if tool:
-            deviation, rot, trans = _register_tool(arm, data, deviation, tool, rot, trans)
+        if tool or markers is not None:
+            deviation, offsets, rot, trans = _register(
+                arm, data, deviation, tool, markers, offsets, rot, trans
+            )
         near = np.zeros(6) if near.get("base") is None else np.asarray(near["base"])
-        base = np.r_[rotation_vector_near(rot, near[:3]), trans]
-        return {"base": base, "deviation": deviation} if tool else {"base": base}
+        out = {"base": np.r_[rotation_vector_near(rot, near[:3]), trans]}
+        if tool:
+            out["deviation"] = deviation
+        if markers is not None:
+            out[MARKERS] = offsets
+        return out
 
     def placement_prior(self, arm, settings):
         for key in ("base_rotation_sd_rad", "base_translation_sd_m"):
@@ -197,7 +246,11 @@ class Points(Kind):
         mean = np.asarray(settings.get("base_mean", np.zeros(6)), dtype=np.float64)
         sd = np.r_[[settings["base_rotation_sd_rad"]] * 3, [settings["base_translation_sd_m"]] * 3]
         out = {"base": (mean, sd)}
-        return out if self.sessions is None else {**out, **self.sessions.prior(arm, settings)}
+        if self.markers is not None:
+            out.update(self.markers.prior(settings))
+        if self.sessions is not None:
+            out.update(self.sessions.prior(arm, settings))
+        return out
 
     def labels(self, data):
         return {"point": data.point}
@@ -211,8 +264,12 @@ class Points(Kind):
     def label(self, labels):
         return f"p{labels['point']}"
 
-    def describe_placement(self, mean, sd) -> dict:
-        """The instrument frame from the arm's base, ``y = R x + t``, with sds (rad, m)."""
+    def describe_placement(self, block, mean, sd, arm=None) -> dict:
+        """The instrument frame from the arm's base, ``y = R x + t``, with sds (rad, m); the
+        markers' points (:meth:`~bayesarm.model.markers.Markers.describe`; with ``arm``, the
+        calibrated arm, each marker's point in the tip link too)."""
+        if block == MARKERS:
+            return self.markers.describe(mean, sd, None if arm is None else arm.tool)
         return {
             "description": "The instrument's frame from the arm's base, y = R x + t",
             "rotation_vector_rad": [float(v) for v in mean[:3]],

@@ -11,6 +11,7 @@ import dataclasses
 from bayesarm.errors import DataError, expect
 from bayesarm.model.kind import Kind
 from bayesarm.model.lengths import Lengths
+from bayesarm.model.markers import markers_for
 from bayesarm.model.model import Model
 from bayesarm.model.noise import Iid, NoiseModel
 from bayesarm.model.points import Points
@@ -62,7 +63,8 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     """The model of a dataset's kinds of measurement (:meth:`Dataset.kinds`), on its arm, under
     its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
     options, e.g. ``floor_mm``); points of two or more sessions get the session effects
-    ``dataset.session_settings`` asks for (:func:`bayesarm.model.sessions.sessions_for`)."""
+    ``dataset.session_settings`` asks for (:func:`bayesarm.model.sessions.sessions_for`), points
+    of two or more markers a point in the tip link per marker (:mod:`bayesarm.model.markers`)."""
     from bayesarm.measurements.dataset import Dataset
 
     expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
@@ -70,8 +72,9 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     name = check_error_model(settings.pop("model", "iid"), dataset.kinds, dataset.source)
     terms = []
     sessions = sessions_for(dataset.sessions, dataset.session_settings, dataset.source)
+    markers = markers_for(dataset.markers)
     for key in dataset.kinds:
-        kind = KINDS[key](sessions=sessions) if key == "points" and sessions else KINDS[key]()
+        kind = KINDS[key](sessions, markers) if key == "points" else KINDS[key]()
         cls = NOISE_MODELS[name]
         fields = {f.name for f in dataclasses.fields(cls)}
         try:

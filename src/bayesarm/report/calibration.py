@@ -32,26 +32,29 @@ __all__ = [
 ]
 
 
-def prediction_entry(preds: dict, sessions: tuple[str, ...] = ()) -> dict:
+def prediction_entry(preds: dict, labels: dict | None = None) -> dict:
     """RMS error, sd components and coverage of both splits (mm) of one kind's predictions (for
-    points: RMS of 3-D errors; sd components and coverage per coordinate); with ``sessions``
-    (the dataset's names), the same per session of each split (``by_session``)."""
+    points: RMS of 3-D errors; sd components and coverage per coordinate); with ``labels``
+    (``{"session": the dataset's session names, "marker": its marker names}``, those it has),
+    the same per session and per marker of each split (``by_session``, ``by_marker``)."""
     entry = {
         "rms_mm": {s: preds[s].rms_error() * 1e3 for s in SPLITS},
         "sigma_mm": {s: preds[s].summary_mm() for s in SPLITS},
         "coverage": {s: preds[s].coverage() for s in SPLITS},
     }
-    if sessions:
-        entry["by_session"] = {s: by_session(preds[s], sessions) for s in SPLITS}
+    for field, names in (labels or {}).items():
+        if names:
+            entry[f"by_{field}"] = {s: by_label(preds[s], field, names) for s in SPLITS}
     return entry
 
 
-def by_session(pred, sessions: tuple[str, ...]) -> dict:
-    """``{session: {num, rms_mm, coverage}}`` of one split's predictions, for the sessions it
+def by_label(pred, field: str, names: tuple[str, ...]) -> dict:
+    """``{name: {num, rms_mm, coverage}}`` of one split's points per value of a label
+    (``field``: "session" or "marker", the names its indices point into), for those the split
     has (a held-out session is a new day: its bounds carry the between-session variance)."""
-    index = np.asarray(pred.data.session)
+    index = np.asarray(getattr(pred.data, field))
     out = {}
-    for i, name in enumerate(sessions):
+    for i, name in enumerate(names):
         keep = index == i
         if keep.any():
             err = pred.error[keep].reshape(int(keep.sum()), -1)
@@ -61,6 +64,15 @@ def by_session(pred, sessions: tuple[str, ...]) -> dict:
                 "coverage": float(np.mean(pred.covered[keep])),
             }
     return out
+
+
+def _by_label_lines(table: dict) -> list[str]:
+    return [
+        f"  {name:12s}{split:>13s}{row['num']:6d} points  RMS "
+        f"{row['rms_mm']:8.3f}  cover {100 * row['coverage']:6.1f}"
+        for split, rows in table.items()
+        for name, row in rows.items()
+    ]
 
 
 def conditional_entry(pred) -> dict:
@@ -81,7 +93,8 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
         "corr": belief.corr.tolist(),
     }
     for kind, preds in cal.predictions.get(name, {}).items():
-        entry[kind] = prediction_entry(preds, cal.dataset.sessions if kind == "points" else ())
+        labels = {"session": cal.dataset.sessions, "marker": cal.dataset.markers}
+        entry[kind] = prediction_entry(preds, labels if kind == "points" else None)
     for kind, pred in cal.conditional_predictions.get(name, {}).items():
         entry[kind]["verification_given_calibration"] = conditional_entry(pred)
     return entry
@@ -96,7 +109,10 @@ def placements(cal: Calibration, belief: Posterior) -> dict:
             if block.kind != "placement":
                 continue
             b = belief.block(block.name)
-            out[block.name] = term.kind.describe_placement(b.mean, b.sd)
+            deviation = belief.block("deviation").mean
+            out[block.name] = term.kind.describe_placement(
+                block.name, b.mean, b.sd, cal.model.arm.calibrated(deviation)
+            )
     return out
 
 
@@ -262,6 +278,12 @@ def format_summary(cal: Calibration) -> str:
         f"verification {k}"
         for k in cal.model.keys
     ]
+    if "num_postures" in ds:  # several markers: a row per marker seen at a posture
+        post = ds["num_postures"]
+        counts[cal.model.keys.index("points")] += (
+            f" at {post['calibration']} + {post['verification']} postures, "
+            f"{len(ds['markers'])} markers"
+        )
     lines = [
         f"bayesarm calibrate: {ds['name']} ({'; '.join(counts)}), {rep['likelihood']} "
         f"likelihood, bounds +-{cal.k:g} sd ({100 * rep['level']:.1f} %)"
@@ -295,18 +317,20 @@ def format_summary(cal: Calibration) -> str:
                     f"{sig['s2']:9.3f}{sig['s3']:7.3f}{'':11s}{100 * given['coverage']:11.1f}"
                 )
         chosen = "nuts" if cal.recommended is cal.nuts else "fsbm"
-        sessions = rep[chosen].get(kind, {}).get("by_session")
-        if sessions:
-            lines.append(f"by session ({chosen.upper()}; a held-out session is a new day):")
-            for split, table in sessions.items():
-                for name, row in table.items():
-                    lines.append(
-                        f"  {name:12s}{split:>13s}{row['num']:6d} points  RMS "
-                        f"{row['rms_mm']:8.3f}  cover {100 * row['coverage']:6.1f}"
-                    )
+        for field, note in (("session", "; a held-out session is a new day"), ("marker", "")):
+            table = rep[chosen].get(kind, {}).get(f"by_{field}")
+            if table:
+                lines.append(f"by {field} ({chosen.upper()}{note}):")
+                lines.extend(_by_label_lines(table))
         noise = rep["mle"]["noise"][kind]
         lines.append(f"MLE sigma of a {term.kind.quantity} {noise['sigma_mm']:.4g} mm")
     for block, desc in placements(cal, cal.fsbm).items():
+        if "offset_mm" in desc:  # markers (bayesarm.model.markers.Markers.describe)
+            values = ", ".join(
+                f"{m} " + " ".join(f"{v:.3f}" for v in at) for m, at in desc["offset_mm"].items()
+            )
+            lines.append(f"{block} (FSBM, mm from {desc['reference']} in the tip link): {values}")
+            continue
         values = ", ".join(
             f"{k} " + " ".join(f"{v:.6f}" for v in desc[k])
             for k in desc
