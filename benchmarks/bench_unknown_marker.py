@@ -1,7 +1,7 @@
 """A real robot's hard case, simulated: an unknown marker, few postures, other sessions.
 
     python benchmarks/bench_unknown_marker.py [--drift-mrad 0 1] [--exact auto]
-        [--sessions on off] [--stated-mrad 0.5]
+        [--sessions on off] [--stated-mrad 0.5] [--markers 1] [--name bench_unknown_marker]
 
 The PR2's torso and right arm (tests/data/urdf/pr2_right_arm.urdf: a prismatic joint and seven
 revolute ones), every deviation drawn at 1 mm / 1 mrad, a marker (30, -20, 80) mm from the tool
@@ -12,8 +12,10 @@ from day2 and day3 (a ``session`` column) whose joint offsets have drifted by ``
 stated as ``--stated-mrad``) and off. Per case: free = "auto"'s choice of the tool point, then
 `bayesarm calibrate`'s recommendation (PSIS k-hat, NUTS where it rejects FSBM) and every
 belief's held-out RMS (3-D, mm) and +-2 sd coverage (per coordinate), with the seconds each
-step took. Writes
-benchmarks/results/bench_unknown_marker.json.
+step took. With ``--markers 3`` (or 2, 4), a rigid body of markers instead of one: the first at
+the unknown point, the others at (60, 0, 20), (0, -50, 40), (-40, 30, 10) mm from it in the tip
+link, each but the first occluded at a posture with probability 0.1 (a ``marker`` column;
+their points unknown too, bayesarm.model.markers). Writes benchmarks/results/NAME.json.
 """
 
 from __future__ import annotations
@@ -52,7 +54,18 @@ def _ranges(arm) -> np.ndarray:
     return np.array(out)
 
 
-def campaign(folder: Path, drift_rad: float, sessions: str, stated_mrad: float | None) -> Path:
+#: The rigid body of markers, from the first (at MARKER_M from the tool frame), m.
+BODY = [
+    ("A", (0, 0, 0)),
+    ("B", (0.06, 0, 0.02)),
+    ("C", (0, -0.05, 0.04)),
+    ("D", (-0.04, 0.03, 0.01)),
+]
+
+
+def campaign(
+    folder: Path, drift_rad: float, sessions: str, stated_mrad: float | None, markers: int = 1
+) -> Path:
     """The dataset: 36 calibration points of day1 from the true arm, 2 x 63 held out from
     days whose joint zeros have drifted (a ``session`` column; ``sessions`` "off" switches the
     session model off, ``stated_mrad`` the prior's between-session sd of the offsets)."""
@@ -71,7 +84,8 @@ def campaign(folder: Path, drift_rad: float, sessions: str, stated_mrad: float |
     write_simulated_points(
         folder, arm, truth, TRACKER_BASE, noise_m=NOISE_M, seed=4, ranges=_ranges(arm),
         prior_toml=prior, name="pr2-unknown-marker", auto_free=True, sessions=days,
-        verification_sessions=("day2", "day3"),
+        verification_sessions=("day2", "day3"), markers=BODY[:markers] if markers > 1 else None,
+        missing=0.1,
     )  # fmt: skip
     if sessions == "off":
         with (folder / "dataset.toml").open("a") as fh:
@@ -79,10 +93,10 @@ def campaign(folder: Path, drift_rad: float, sessions: str, stated_mrad: float |
     return folder
 
 
-def run(drift_mrad: float, exact: str, sessions: str, stated_mrad: float | None) -> dict:
+def run(drift_mrad: float, exact: str, sessions: str, stated_mrad: float | None, markers: int):
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        ds = load_dataset(campaign(Path(tmp), drift_mrad * 1e-3, sessions, stated_mrad))
+        ds = load_dataset(campaign(Path(tmp), drift_mrad * 1e-3, sessions, stated_mrad, markers))
         t1 = time.perf_counter()
         cal = calibrate(ds)
         t2 = time.perf_counter()
@@ -97,6 +111,8 @@ def run(drift_mrad: float, exact: str, sessions: str, stated_mrad: float | None)
             if name in ("fsbm", "nuts"):
                 beliefs[name]["coverage"] = pred.coverage()
         return {
+            "markers": markers,
+            "num_calibration_rows": ds.point_data("calibration").num_points,
             "drift_mrad": drift_mrad,
             "session_model": sessions,
             "stated_offset_sd_mrad": stated_mrad if stated_mrad is not None else 0.5,
@@ -114,19 +130,28 @@ def main() -> None:
     parser.add_argument("--exact", choices=("auto", "always", "never"), default="auto")
     parser.add_argument("--sessions", choices=("on", "off"), nargs="+", default=["on", "off"])
     parser.add_argument("--stated-mrad", type=float, nargs="+", default=[0.5])
+    parser.add_argument("--markers", type=int, nargs="+", default=[1], choices=(1, 2, 3, 4))
+    parser.add_argument("--name", default="bench_unknown_marker")
     args = parser.parse_args()
     runs = []
-    cases = [(d, s, m) for d in args.drift_mrad for s in args.sessions for m in args.stated_mrad]
-    for drift, sessions, stated in cases:
+    cases = [
+        (d, s, m, k)
+        for k in args.markers
+        for d in args.drift_mrad
+        for s in args.sessions
+        for m in args.stated_mrad
+    ]
+    for drift, sessions, stated, markers in cases:
         if sessions == "off" and stated != args.stated_mrad[0]:
             continue  # the stated sd is not used without the session model
-        runs.append(run(drift, args.exact, sessions, stated))
+        runs.append(run(drift, args.exact, sessions, stated, markers))
         r = runs[-1]
-        print(f"drift {drift} mrad, sessions {sessions} (stated {stated} mrad): "
+        print(f"{markers} marker(s), drift {drift} mrad, sessions {sessions} "
+              f"(stated {stated} mrad): "
               f"recommended {r['recommendation']['recommended']}, "
               f"k-hat {r['recommendation']['checks']['psis_khat']:.2f}, held out {r['held_out']}, "
               f"{r['seconds']}")  # fmt: skip
-    print(f"wrote {write_result('bench_unknown_marker', {'exact': args.exact, 'runs': runs})}")
+    print(f"wrote {write_result(args.name, {'exact': args.exact, 'runs': runs})}")
 
 
 if __name__ == "__main__":

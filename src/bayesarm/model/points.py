@@ -253,7 +253,9 @@ class Points(Kind):
         return out
 
     def labels(self, data):
-        return {"point": data.point}
+        if self.markers is None:
+            return {"point": data.point}
+        return {"point": data.point, "marker": data.marker}
 
     def readings(self, data):
         return np.asarray(data.angles)
@@ -262,6 +264,8 @@ class Points(Kind):
         return PointData.from_arrays(readings, np.zeros((len(readings), 3)))
 
     def label(self, labels):
+        if "marker" in labels:  # p12.B: marker B at posture 12
+            return f"p{labels['point']}.{self.markers.names[labels['marker']]}"
         return f"p{labels['point']}"
 
     def describe_placement(self, block, mean, sd, arm=None) -> dict:
