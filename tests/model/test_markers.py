@@ -47,14 +47,14 @@ def marked(tmp_path_factory):
 def test_each_marker_is_the_arm_with_its_point_as_tool(tmp_path):
     """The model's prediction of a marker equals the arm's 4x4-transform FK with the tool point
     moved by the marker's offset (a DH arm and a URDF arm, with a session model too)."""
-    ds = load_dataset(_write(tmp_path / "dh", missing=0.0))
+    dh = load_dataset(_write(tmp_path / "dh", missing=0.0))
     pr2 = read_urdf_arm(PR2, "base_footprint", "r_gripper_tool_frame", free=("tool.x",))
     days = [("day1", 6, None, None), ("day2", 6, None, None)]
     write_simulated_points(
         tmp_path / "urdf", pr2, np.zeros(1), TRACKER_BASE, prior_toml=PRIOR, markers=MARKERS,
         sessions=days, verification_sessions=["day2"], ranges=[[0, 0.3]] + [[-1.5, 1.5]] * 7,
     )  # fmt: skip
-    for ds in (ds, load_dataset(tmp_path / "urdf")):
+    for ds in (dh, load_dataset(tmp_path / "urdf")):
         model = model_for(ds)
         data = model.check_data(ds.measurements("all"))
         blocks = model.split(np.zeros(model.num_params))
@@ -105,7 +105,7 @@ def test_the_registration_starts_at_the_markers(tmp_path):
 
 
 def test_markers_calibrate_to_the_noise_level(marked):
-    ds, cal = marked
+    _, cal = marked
     truth = np.ravel([m for _, m in MARKERS[1:]])
     markers = cal.fsbm.block("markers")
     assert np.all(np.abs(markers.mean - truth) < 4 * markers.sd), (markers.mean, markers.sd)

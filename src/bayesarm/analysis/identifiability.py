@@ -157,7 +157,12 @@ def identifiability(
     idx = model.layout.kind_indices("kinematic", "placement")
     names = tuple(model.names[i] for i in idx)
     units = np.array([model.layout.units[i] for i in idx])
-    scale = np.where(units == "m", length_sd_mm * 1e-3, angle_sd_rad)
+    # a compliance's scale: a joint load of ~10 N m (N) moves it by an angle_sd_rad (length)
+    scale = np.select(
+        [units == "m", units == "rad", units == "m/N"],
+        [length_sd_mm * 1e-3, angle_sd_rad, length_sd_mm * 1e-4],
+        angle_sd_rad / 10.0,
+    )
     scaled = jac * scale
     s = np.linalg.svd(scaled, compute_uv=False)
     tol = rtol * s[0]
@@ -212,7 +217,7 @@ def prior_preference(
     arm = dataset.arm.with_free(dataset.arm.parameter_names())
     prior = prior_for(dataset.with_arm(arm))
     model = model_for(dataset.with_arm(arm))
-    idx = model.layout.kind_indices("kinematic")
+    idx = model.layout.indices(model.layout.block("deviation").names)
     sd = np.sqrt(np.diag(prior.cov))[idx]
     typical = np.where(arm.is_length(), length_sd_mm * 1e-3, angle_sd_rad)
     decade = dict(zip(arm.free, np.rint(np.log10(sd / typical)), strict=True))

@@ -95,6 +95,12 @@ class UrdfArm(SerialArm):
     limits : (n, 2) array, optional
         The joints' lower and upper limits (rad or m; +-inf where none, e.g. continuous
         joints), for plausibility checks of readings only: not part of the kinematics.
+    mass : (n,) array, kg, optional
+    com : (n, 3) array, m, optional
+        The mass that moves with each joint and not with the next (the URDF's ``<inertial>``
+        masses of its child link and of everything rigidly below it, other branches' joints at
+        zero) and its centre in the joint's child frame: what :meth:`gravity_torques` loads
+        the joints with (joint compliance, :mod:`bayesarm.model.compliance`).
     """
 
     joint_names: tuple[str, ...]
@@ -112,6 +118,8 @@ class UrdfArm(SerialArm):
     tip_link: str = ""
     source: str = ""
     limits: np.ndarray | None = None
+    mass: np.ndarray | None = None
+    com: np.ndarray | None = None
 
     def __post_init__(self):
         names, types = tuple(self.joint_names), tuple(self.joint_types)
@@ -156,6 +164,19 @@ class UrdfArm(SerialArm):
                 raise DataError(f"{self.name}: limits must have shape ({n}, 2), no NaN")
             limits.setflags(write=False)
             object.__setattr__(self, "limits", limits)
+        if (self.mass is None) != (self.com is None):
+            raise DataError(f"{self.name}: mass and com go together")
+        if self.mass is not None:
+            mass = np.array(as_float64(self.mass, f"{self.name}: mass"))
+            com = np.array(as_float64(self.com, f"{self.name}: com"))
+            if mass.shape != (n,) or com.shape != (n, 3) or np.any(mass < 0):
+                raise DataError(
+                    f"{self.name}: mass must be ({n},) kg, not negative, and com ({n}, 3) m; got "
+                    f"{mass.shape} and {com.shape}"
+                )
+            for field, arr in (("mass", mass), ("com", com)):
+                arr.setflags(write=False)
+                object.__setattr__(self, field, arr)
         object.__setattr__(self, "joint_names", names)
         object.__setattr__(self, "joint_types", types)
         free = self._check_free()
@@ -174,6 +195,8 @@ class UrdfArm(SerialArm):
 
     def _key(self):
         arrays = (self.origin_xyz, self.origin_rot, self.axis, self.tool, self.tip, self.offset)
+        if self.mass is not None:  # compiled gravity torques hold them
+            arrays = (*arrays, self.mass, self.com)
         return (
             self.joint_names,
             self.joint_types,
@@ -304,6 +327,54 @@ class UrdfArm(SerialArm):
         if marker is not None:
             tool = tool + jnp.asarray(marker)
         return jnp.einsum("...ij,...j->...i", tip[..., :3, :3], tool) + tip[..., :3, 3]
+
+    def gravity_torques(self, q, gravity, payload_kg=0.0):
+        """The static load on every joint (..., n) at readings ``q`` (..., n) of the arm as
+        described (its offsets; no deviation): the gravity torque about a revolute joint's axis
+        (N m) or force along a prismatic one's (N) of every mass after it (:attr:`mass` at
+        :attr:`com`, and ``payload_kg`` at the tool point), ``gravity`` (3,) m/s^2 in the base
+        frame. JAX; the loads the joints' compliance deflects them by."""
+        if self.mass is None:
+            raise DataError(
+                f"{self.name}: no masses: joint loads need the URDF's <inertial> elements"
+            )
+        q = jnp.asarray(q)
+        g = jnp.asarray(gravity, dtype=jnp.float64)
+        rot = jnp.broadcast_to(jnp.eye(3), (*q.shape[:-1], 3, 3))
+        pos = jnp.zeros((*q.shape[:-1], 3))
+        axes, origins, weights, centres = [], [], [], []
+        tip = np.asarray(self.tip)
+        for j, u in enumerate(self.axis):
+            pos = pos + jnp.einsum("...ij,j->...i", rot, self.origin_xyz[j])
+            rot = rot @ self.origin_rot[j]
+            axes.append(jnp.einsum("...ij,j->...i", rot, u))
+            origins.append(pos)
+            value = q[..., j] + self.offset[j]
+            if self.joint_types[j] == "prismatic":
+                pos = pos + value[..., None] * axes[-1]
+            else:
+                k = jnp.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+                c, s = jnp.cos(value)[..., None, None], jnp.sin(value)[..., None, None]
+                rot = rot @ (jnp.eye(3) + s * k + (1.0 - c) * (k @ k))
+            mass, centre = self.mass[j], jnp.asarray(self.com[j])
+            if j == self.num_joints - 1 and payload_kg:  # the payload at the tool point
+                at = tip[:3, :3] @ np.asarray(self.tool) + tip[:3, 3]
+                centre = (mass * centre + payload_kg * at) / (mass + payload_kg)
+                mass = mass + payload_kg
+            weights.append(mass)
+            centres.append(pos + jnp.einsum("...ij,j->...i", rot, centre))
+        out = []
+        for j in range(self.num_joints):
+            force = sum(weights[k] for k in range(j, self.num_joints)) * g
+            if self.joint_types[j] == "prismatic":
+                out.append(jnp.einsum("...i,i->...", axes[j], force))
+                continue
+            moment = sum(
+                jnp.cross(centres[k] - origins[j], weights[k] * g)
+                for k in range(j, self.num_joints)
+            )
+            out.append(jnp.sum(axes[j] * moment, axis=-1))
+        return jnp.stack(out, axis=-1)
 
     def calibrated(self, deviation) -> UrdfArm:
         rot, trans, offset, tool = (np.asarray(v) for v in self._origins(jnp.asarray(deviation)))

@@ -29,6 +29,10 @@ package reads its own format. Every error names the file, row and column and wha
     [markers]  reference = "name" (the marker that is the arm's tool point; default: the first
                in points.csv): several markers (:mod:`bayesarm.model.markers`; [prior]
                marker_sd_mm)
+    [compliance] joints = "auto"|[joint names], payload_kg = 0, gravity = [0, 0, -9.80665]
+               (m/s^2, base frame): joints that give under gravity, a URDF arm with <inertial>
+               masses (:mod:`bayesarm.model.compliance`; [prior] compliance_sd_urad_per_nm,
+               compliance_sd_um_per_n)
     [sessions] offsets = true|false|[joint names] (joint zeros that move between sessions: all by
                default), base = true|false (the base frame moves between sessions; default
                true): the session model of points from two or more sessions
@@ -96,6 +100,7 @@ _TABLES = (
     "errors",
     "sessions",
     "markers",
+    "compliance",
 )
 _SCHEMA = {
     "": {"name", "description", *_TABLES},
@@ -113,6 +118,7 @@ _SCHEMA = {
     "errors": {"model", "floor_mm"},
     "sessions": {"offsets", "base"},
     "markers": {"reference"},
+    "compliance": {"joints", "payload_kg", "gravity"},
 }
 _REQUIRED = {"": {"arm"}}
 
@@ -425,6 +431,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         prior_settings=prior_settings(prior_spec, arm, where),
         error_settings=error_settings(spec.get("errors", {}), kinds, where),
         session_settings=dict(spec.get("sessions", {})),
+        compliance_settings=dict(spec["compliance"]) if "compliance" in spec else None,
         name=str(spec.get("name", folder.name)),
         source=where,
     )

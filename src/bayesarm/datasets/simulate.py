@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 from bayesarm.arms.dh import Arm
 from bayesarm.arms.urdf import UrdfArm
 from bayesarm.datasets.template import arm_to_toml
+from bayesarm.model.compliance import GRAVITY
 
 __all__ = ["simulate_points", "write_simulated_dataset", "write_simulated_points"]
 
@@ -166,6 +167,7 @@ def simulate_points(
     offsets=None,
     base_motion=None,
     markers=None,
+    compliance=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
     (num_joints, 2), default +-pi), the TRUE
@@ -175,11 +177,17 @@ def simulate_points(
     added to the true joint positions, not to the readings (a re-homed arm), ``base_motion``
     (rotation vector, translation) moving the base frame (applied before ``base``). With
     ``markers`` ((k, 3) m: points in the tip link added to the true tool point), xyz is (n, k, 3):
-    every marker at every posture, each with its own noise."""
+    every marker at every posture, each with its own noise. With ``compliance`` (``(c, payload
+    kg)``, ``c`` (joints,) rad/(N m) or m/N), every joint stands past its position by ``c`` times
+    its gravity load (the TRUE arm's, :meth:`~bayesarm.arms.urdf.UrdfArm.gravity_torques`)."""
     rng = np.random.default_rng(seed)
     q = _draw_readings(rng, arm, ranges, (num_points,))
     shift = np.zeros(arm.num_joints) if offsets is None else np.asarray(offsets, float)
     dev = np.asarray(true_deviation)
+    if compliance is not None:
+        give, payload = compliance
+        loads = arm.calibrated(dev).gravity_torques(q + shift, GRAVITY, payload)
+        shift = shift + np.asarray(give, dtype=np.float64) * np.asarray(loads)
     if markers is None:
         p = np.asarray(arm.positions(dev, q + shift))
     else:
@@ -217,6 +225,7 @@ def write_simulated_points(
     verification_sessions=(),
     markers=None,
     missing: float = 0.0,
+    compliance=None,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -232,7 +241,8 @@ def write_simulated_points(
 
     With ``markers`` (a list of ``(name, (3,) point in the tip link from the true tool point,
     m)``), a row per marker per posture with a ``marker`` column; each marker but the first is
-    left out of a posture with probability ``missing`` (occlusions).
+    left out of a posture with probability ``missing`` (occlusions). ``compliance`` as
+    :func:`simulate_points`'s.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -246,7 +256,8 @@ def write_simulated_points(
         held, ver = tuple(verification_sessions), ""
     parts = [
         simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
-                        seed + k, ranges, offsets=e, base_motion=m, markers=points)
+                        seed + k, ranges, offsets=e, base_motion=m, markers=points,
+                        compliance=compliance)
         for k, (_, n, e, m) in enumerate(sessions)
     ]  # fmt: skip
     readings = np.concatenate([r for r, _ in parts])

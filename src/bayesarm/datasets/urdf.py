@@ -217,7 +217,10 @@ def read_urdf_arm(
             f"{path}: no revolute, continuous or prismatic joint between {base_link!r} and "
             f"{tip_link!r}"
         )
+    mass, com = _inertia(robot, chain, path)
     return UrdfArm(
+        mass=mass,
+        com=com,
         joint_names=tuple(names),
         joint_types=tuple(types),
         origin_xyz=np.array(xyz),
@@ -232,6 +235,36 @@ def read_urdf_arm(
         source=str(path),
         limits=np.array(limits),
     )
+
+
+def _inertia(robot, chain: list, path: Path):
+    """``(mass (n,), com (n, 3))`` of every movable joint of ``chain``: the URDF's ``<inertial>``
+    masses that move with it and not with the next movable joint (its child link, the links
+    fixed to it, and branches off it with their joints at zero) and their centre in its child
+    frame; ``(None, None)`` where the URDF states no mass below the chain's first joint."""
+    movable = [j for j in chain if j.type != "fixed"]
+    group = {j.child: k for k, j in enumerate(movable)}
+    parent_joint = {j.child: j for j in robot.joint_map.values()}
+    mass, moment = np.zeros(len(movable)), np.zeros((len(movable), 3))
+    for name, link in robot.link_map.items():
+        inertial = link.inertial
+        if inertial is None or inertial.mass is None or float(inertial.mass) <= 0.0:
+            continue
+        centre = np.eye(4) if inertial.origin is None else np.asarray(inertial.origin, float)
+        pose, at = centre, name
+        while at not in group and at in parent_joint:  # up to the chain, other joints at zero
+            joint = parent_joint[at]
+            pose = _transform(joint) @ pose
+            at = joint.parent
+        if at in group:
+            if not np.all(np.isfinite(pose)) or not np.isfinite(float(inertial.mass)):
+                raise DataError(f"{path}: link {name!r}: non-finite <inertial>")
+            mass[group[at]] += float(inertial.mass)
+            moment[group[at]] += float(inertial.mass) * pose[:3, 3]
+    if not mass.any():
+        return None, None
+    com = np.divide(moment, mass[:, None], out=np.zeros_like(moment), where=mass[:, None] > 0)
+    return mass, com
 
 
 def _limits(joint) -> tuple[float, float]:

@@ -99,6 +99,9 @@ class Dataset:
         Names of the markers of a rigid body (``measured_points.marker`` indexes them), the
         reference (the arm's tool point) first; empty when the data name none
         (:mod:`bayesarm.model.markers`).
+    compliance_settings : dict or None
+        ``[compliance]`` in dataset.toml (``joints``, ``payload_kg``, ``gravity``): the joints'
+        give under gravity (:mod:`bayesarm.model.compliance`); None: no compliance model.
     prior_settings : dict
         Keyword arguments of :func:`bayesarm.model.priors.make_prior` declared with the data.
     error_settings : dict
@@ -124,6 +127,7 @@ class Dataset:
     verification_sessions: tuple[str, ...] = ()
     session_settings: dict = dataclasses.field(default_factory=dict)
     markers: tuple[str, ...] = ()
+    compliance_settings: dict | None = None
     prior_settings: dict = dataclasses.field(default_factory=dict)
     error_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
@@ -154,6 +158,11 @@ class Dataset:
             raise DataError(f"{self.source}: verification points given, but no points")
         elif self.sessions or self.verification_sessions or self.markers:
             raise DataError(f"{self.source}: sessions or markers given, but no points")
+        if self.compliance_settings is not None and (self.has_lengths or not self.has_points):
+            raise DataError(
+                f"{self.source}: [compliance] is a model of points (yet): these data have "
+                "artifact lengths"
+            )
 
     def _check_lengths(self):
         where = self.source

@@ -24,13 +24,17 @@ __all__ = ["KINDS", "Block", "Layout"]
 #: alone holds them at their prior mean, since the data cannot tell them from the kinematic and
 #: placement parameters they add to.
 KINDS = ("kinematic", "placement", "noise", "random")
-_UNITS = ("m", "rad", "log m", "log")
+#: Units of parameters: lengths, angles, log sds, logs of fractions, and compliances (a joint's
+#: give per unit load: :mod:`bayesarm.model.compliance`).
+UNITS = ("m", "rad", "log m", "log", "rad/N m", "m/N")
+_UNITS = UNITS
 
 
 @dataclasses.dataclass(frozen=True)
 class Block:
     """A named group of parameters of one kind, each with its unit (``"m"``, ``"rad"``, ``"log
-    m"`` or ``"log"``: the log of a fraction, e.g. of a length)."""
+    m"``, ``"log"``: the log of a fraction, e.g. of a length; ``"rad/N m"``, ``"m/N"``: a
+    compliance)."""
 
     name: str
     names: tuple[str, ...]

@@ -23,6 +23,8 @@ from scipy.spatial.transform import Rotation
 from bayesarm.arms.serial import SerialArm, check_deviation
 from bayesarm.errors import DataError, as_float64, expect, positive
 from bayesarm.measurements.data import PointData
+from bayesarm.model.compliance import COMPLIANCE, Compliance
+from bayesarm.model.compliance import PRIOR_DEFAULTS as COMPLIANCE_DEFAULTS
 from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block
 from bayesarm.model.markers import MARKERS, Markers
@@ -67,15 +69,18 @@ def rotation_vector_near(rot, near) -> np.ndarray:
 
 
 def _world(
-    arm: SerialArm, deviation, base, data: PointData, params=None, sessions=None, markers=None
+    arm: SerialArm, deviation, base, data, params=None, sessions=None, markers=None, compliance=None
 ):
     """The predicted points in the instrument's frame, per coordinate; ``params`` (a block dict)
-    holds the session and marker blocks where ``sessions`` or ``markers`` are given."""
+    holds the session, marker and compliance blocks where those models are given."""
     marker = None if markers is None else markers.offsets(params, data.marker)
+    q = data.angles, data.cos, data.sin
+    if compliance is not None:  # the joints' give under their loads (bayesarm.model.compliance)
+        q = compliance.readings(arm, params, *q)
     if sessions is None:
-        x, y, z = arm.probe(deviation, data.angles, data.cos, data.sin, marker)
+        x, y, z = arm.probe(deviation, *q, marker)
     else:  # each session's joint zeros and base frame (bayesarm.model.sessions)
-        q = sessions.readings(arm, params, data.angles, data.cos, data.sin, data.session)
+        q = sessions.readings(arm, params, *q, data.session)
         x, y, z = sessions.move(params, data.session, *arm.probe(deviation, *q, marker))
     rot, t = rotation_matrix(base[:3]), base[3:6]
     return tuple(rot[i, 0] * x + rot[i, 1] * y + rot[i, 2] * z + t[i] for i in range(3))
@@ -147,6 +152,7 @@ class Points(Kind):
 
     sessions: Sessions | None = None
     markers: Markers | None = None
+    compliance: Compliance | None = None
 
     key = "points"
     noise = "lambda_points"
@@ -162,6 +168,7 @@ class Points(Kind):
             "base_translation_sd_m": 10.0,
             **SESSION_DEFAULTS,
             **MARKER_DEFAULTS,
+            **COMPLIANCE_DEFAULTS,
         }
     )
 
@@ -170,18 +177,29 @@ class Points(Kind):
             raise DataError(f"points: sessions must be a Sessions, got {self.sessions!r}")
         if self.markers is not None and not isinstance(self.markers, Markers):
             raise DataError(f"points: markers must be a Markers, got {self.markers!r}")
+        if self.compliance is not None and not isinstance(self.compliance, Compliance):
+            raise DataError(f"points: compliance must be a Compliance, got {self.compliance!r}")
 
     def placement_blocks(self, arm):
         out = [Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3)]
         if self.markers is not None:
             out.append(self.markers.block())
+        if self.compliance is not None:
+            out.append(self.compliance.block(arm))
         if self.sessions is not None:
             out.extend(self.sessions.blocks(arm))
         return tuple(out)
 
     def predict_values(self, arm, params, data):
         return _world(
-            arm, params["deviation"], params["base"], data, params, self.sessions, self.markers
+            arm,
+            params["deviation"],
+            params["base"],
+            data,
+            params,
+            self.sessions,
+            self.markers,
+            self.compliance,
         )
 
     def observed(self, data):
@@ -248,6 +266,8 @@ class Points(Kind):
         out = {"base": (mean, sd)}
         if self.markers is not None:
             out.update(self.markers.prior(settings))
+        if self.compliance is not None:
+            out.update(self.compliance.prior(arm, settings))
         if self.sessions is not None:
             out.update(self.sessions.prior(arm, settings))
         return out
@@ -274,6 +294,8 @@ class Points(Kind):
         calibrated arm, each marker's point in the tip link too)."""
         if block == MARKERS:
             return self.markers.describe(mean, sd, None if arm is None else arm.tool)
+        if block == COMPLIANCE:
+            return self.compliance.describe(arm, mean, sd)
         return {
             "description": "The instrument's frame from the arm's base, y = R x + t",
             "rotation_vector_rad": [float(v) for v in mean[:3]],

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 from bayesarm.errors import DataError, expect
+from bayesarm.model.compliance import compliance_for
 from bayesarm.model.kind import Kind
 from bayesarm.model.lengths import Lengths
 from bayesarm.model.markers import markers_for
@@ -64,7 +65,8 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     its error model (``dataset.error_settings``: ``model``, default "iid", and the error model's
     options, e.g. ``floor_mm``); points of two or more sessions get the session effects
     ``dataset.session_settings`` asks for (:func:`bayesarm.model.sessions.sessions_for`), points
-    of two or more markers a point in the tip link per marker (:mod:`bayesarm.model.markers`)."""
+    of two or more markers a point in the tip link per marker (:mod:`bayesarm.model.markers`),
+    ``[compliance]`` the joints' give under gravity (:mod:`bayesarm.model.compliance`)."""
     from bayesarm.measurements.dataset import Dataset
 
     expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
@@ -73,8 +75,14 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     terms = []
     sessions = sessions_for(dataset.sessions, dataset.session_settings, dataset.source)
     markers = markers_for(dataset.markers)
+    compliance, _ = compliance_for(
+        dataset.arm,
+        dataset.point_data("calibration").angles if dataset.has_points else None,
+        dataset.compliance_settings,
+        dataset.source,
+    )
     for key in dataset.kinds:
-        kind = KINDS[key](sessions, markers) if key == "points" else KINDS[key]()
+        kind = KINDS[key](sessions, markers, compliance) if key == "points" else KINDS[key]()
         cls = NOISE_MODELS[name]
         fields = {f.name for f in dataclasses.fields(cls)}
         try:

@@ -11,7 +11,14 @@ from bayesarm.model.posterior import Posterior
 
 __all__ = ["plot_correlations", "plot_marginals", "plot_pairs", "plot_trace_rank"]
 
-_DISPLAY = {"m": (1e3, "mm"), "rad": (1e3, "mrad"), "log m": (1.0, "log m"), "log": (1.0, "log")}
+_DISPLAY = {
+    "m": (1e3, "mm"),
+    "rad": (1e3, "mrad"),
+    "log m": (1.0, "log m"),
+    "log": (1.0, "log"),
+    "rad/N m": (1e6, "urad/(N m)"),
+    "m/N": (1e6, "um/N"),
+}
 
 
 def _display(belief: Posterior, i: int) -> tuple[float, str]:

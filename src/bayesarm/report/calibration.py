@@ -101,12 +101,13 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
 
 
 def placements(cal: Calibration, belief: Posterior) -> dict:
-    """``{block: description}`` of every placement block (e.g. ``base``) under ``belief``
-    (session effects are parameters of their own, in the belief's mean and sd)."""
+    """``{block: description}`` of every block a kind adds (the ``base`` placement, ``markers``,
+    ``compliance``) under ``belief`` (session effects are parameters of their own, in the
+    belief's mean and sd)."""
     out = {}
     for term in cal.model.terms:
         for block in term.kind.placement_blocks(cal.model.arm):
-            if block.kind != "placement":
+            if block.kind == "random":
                 continue
             b = belief.block(block.name)
             deviation = belief.block("deviation").mean
@@ -330,6 +331,13 @@ def format_summary(cal: Calibration) -> str:
                 f"{m} " + " ".join(f"{v:.3f}" for v in at) for m, at in desc["offset_mm"].items()
             )
             lines.append(f"{block} (FSBM, mm from {desc['reference']} in the tip link): {values}")
+            continue
+        if "joints" in desc:  # compliance (bayesarm.model.compliance.Compliance.describe)
+            values = ", ".join(
+                f"{j} {row['compliance']:.3g} +- {row['sd']:.2g} {row['unit']}"
+                for j, row in desc["joints"].items()
+            )
+            lines.append(f"{block} (FSBM): {values}")
             continue
         values = ", ".join(
             f"{k} " + " ".join(f"{v:.6f}" for v in desc[k])

@@ -22,6 +22,7 @@ from bayesarm.inference.fsbm import check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
 from bayesarm.measurements.dataset import SPLITS, Dataset
+from bayesarm.model.compliance import compliance_for
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for, unused_settings
@@ -205,6 +206,17 @@ def _few_residuals(model: Model, data) -> list[str]:
 FAR_DEVIATION_SD, FAR_NOISE_SD = 20.0, 8.0
 
 
+def _compliance_notes(dataset) -> list[str]:
+    """Which joints have no compliance to identify (:func:`bayesarm.model.compliance.
+    compliance_for`)."""
+    if dataset.compliance_settings is None:
+        return []
+    calibration = dataset.point_data("calibration").angles
+    settings = dataset.compliance_settings
+    _, notes = compliance_for(dataset.arm, calibration, settings, dataset.source)
+    return [f"{dataset.source}: {n}" for n in notes]
+
+
 def _far_from_prior(model: Model, prior: Prior, mle: Posterior, fsbm: Posterior) -> list[str]:
     """Warnings for results that land implausibly far from the prior: wrong units, a wrong free
     set or a prior that does not describe the arm."""
@@ -305,7 +317,12 @@ def calibrate(
             fsbm, diagnostics={**fsbm.diagnostics, "between_session_sd": between}
         )
         notes.append(_between_note(between))
-    notes = dataset.plausibility() + _far_from_prior(model, prior, mle, fsbm) + notes
+    notes = (
+        dataset.plausibility()
+        + _compliance_notes(dataset)
+        + _far_from_prior(model, prior, mle, fsbm)
+        + notes
+    )
     notes += _few_residuals(model, data) if expansion == "mle" else []
     bounded = mle.diagnostics.get("at_lower_bound", [])
     moved = fsbm.diagnostics.get("expanded_at_conditional_mode", [])
