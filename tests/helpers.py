@@ -134,6 +134,14 @@ def reference_modified_link(alpha, a, d, theta) -> np.ndarray:
     return rx @ tx @ rz @ tz
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def assert_regenerated(new_dir: Path, old_dir: Path, names) -> None:
     """Files written again by a dataset generator match the bundled ones: the same text, and
     CSV numbers to 1e-12 (their last printed digit moves with the JAX/NumPy build)."""
@@ -144,5 +152,11 @@ def assert_regenerated(new_dir: Path, old_dir: Path, names) -> None:
             continue
         new, old = new.splitlines(), old.splitlines()
         assert new[0] == old[0] and len(new) == len(old), name
-        values = [np.loadtxt(rows[1:], delimiter=",", ndmin=2) for rows in (new, old)]
+        cells = [[row.split(",") for row in rows[1:]] for rows in (new, old)]
+        numeric = [i for i, c in enumerate(cells[1][0]) if _is_number(c)]  # labels: as text
+        for a, b in zip(*cells, strict=True):
+            assert [a[i] for i in range(len(a)) if i not in numeric] == [
+                b[i] for i in range(len(b)) if i not in numeric
+            ], name
+        values = [np.array([[float(r[i]) for i in numeric] for r in c]) for c in cells]
         np.testing.assert_allclose(values[0], values[1], rtol=1e-12, atol=1e-12, err_msg=name)

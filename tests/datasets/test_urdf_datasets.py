@@ -50,6 +50,22 @@ def test_ur5e_dataset_is_reproducible(tmp_path):
     assert_regenerated(tmp_path, UR5E, ("dataset.toml", "points.csv", "ur5e.urdf"))
 
 
+def test_the_realistic_example_is_reproducible(tmp_path):
+    from bayesarm.datasets.recipes import write_pr2_mocap
+
+    write_pr2_mocap(tmp_path)
+    files = ("dataset.toml", "points.csv", "pr2_right_arm.urdf")
+    assert_regenerated(tmp_path, BUNDLED["pr2-mocap"], files)
+    ds = load_dataset("pr2-mocap")
+    assert ds.sessions == ("day1", "day2", "day3") and ds.verification_sessions == ("day3",)
+    assert ds.markers == ("A", "B", "C") and ds.compliance_settings == {"joints": "auto"}
+    assert all(f"tool.{c}" in ds.arm.free for c in "xyz")  # the unknown marker point
+    model = model_for(ds)
+    kind = model.terms[0].kind
+    assert kind.sessions is not None and kind.markers is not None
+    assert "r_shoulder_lift_joint" in kind.compliance.joints
+
+
 def test_auto_free_is_a_maximal_identifiable_set_in_preference_order():
     ds = load_dataset(UR5E)
     arm = ds.arm

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import bayesarm.datasets
 from bayesarm import DataError, calibrate, load_dataset, model_for
 from bayesarm.arms.urdf import UrdfArm
 from bayesarm.datasets.recipes import TRACKER_BASE
@@ -16,7 +17,7 @@ from bayesarm.datasets.simulate import write_simulated_points
 from bayesarm.datasets.urdf import read_urdf_arm
 from bayesarm.model.compliance import GRAVITY, Compliance, compliance_for
 
-PR2 = Path(__file__).parents[1] / "data" / "urdf" / "pr2_right_arm_inertial.urdf"
+PR2 = Path(bayesarm.datasets.__file__).parent / "pr2_mocap" / "pr2_right_arm.urdf"
 RANGES = np.array([[0.0, 0.3], [-2.2, 0.7], [-0.5, 1.3], [-3.7, 0.6], [-2.1, 0.0],
                    [-np.pi, np.pi], [-2.0, 0.0], [-np.pi, np.pi]])  # fmt: skip
 #: The true give of each joint (rad/(N m); the torso's m/N), as the calibration is to find it.

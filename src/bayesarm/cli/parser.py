@@ -56,7 +56,14 @@ def _add_error_model(cmd: argparse.ArgumentParser) -> None:
 
 #: The bundled datasets' names (bayesarm.datasets.BUNDLED, tested equal; not imported here,
 #: so that --help does not load JAX).
-BUNDLED_NAMES = ("paper", "six-dof", "six-dof-tracker", "six-dof-mixed", "ur5e-tracker")
+BUNDLED_NAMES = (
+    "paper",
+    "six-dof",
+    "six-dof-tracker",
+    "six-dof-mixed",
+    "ur5e-tracker",
+    "pr2-mocap",
+)
 
 
 def _add_dataset(cmd: argparse.ArgumentParser) -> None:

@@ -4,8 +4,10 @@
 arm in generalized DH with a 50 mm probe, 30 plate poses x 5 holes), the ``six_dof_tracker``
 dataset (the same arm, 9 deviations, 60 tracker points of which 20 for verification), the
 ``six_dof_mixed`` one (the same arm and truth, 20 plate poses and 30 tracker points) and
-``ur5e_tracker`` (the UR5e URDF, 80 tracker points), with the simulators of
-:mod:`bayesarm.datasets.simulate`; the tests check that it reproduces the shipped files.
+``ur5e_tracker`` (the UR5e URDF, 80 tracker points) and ``pr2_mocap`` (a mobile manipulator
+measured by motion capture on three days, with what a real robot has: :func:`write_pr2_mocap`),
+with the simulators of :mod:`bayesarm.datasets.simulate`; the tests check that it reproduces the
+shipped files.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ __all__ = [
     "six_dof_arm",
     "ur5e_arm",
     "ur5e_true_deviation",
+    "write_pr2_mocap",
     "write_six_dof_design",
     "write_six_dof_mixed",
     "write_six_dof_tracker",
@@ -167,6 +170,88 @@ def write_ur5e_tracker(folder: Path) -> Path:
     )
 
 
+#: The PR2's torso and right arm with pr2_description's masses (the bundled example's URDF).
+PR2_URDF = Path(__file__).parent / "pr2_mocap" / "pr2_right_arm.urdf"
+#: Where the PR2's joints are driven in the example (torso m, the rest rad): inside the limits.
+PR2_RANGES = np.array([[0.0, 0.3], [-2.1, 0.6], [-0.4, 1.2], [-3.6, 0.5], [-2.0, -0.1],
+                       [-np.pi, np.pi], [-1.9, -0.1], [-np.pi, np.pi]])  # fmt: skip
+#: The rigid body of motion-capture markers: A at PR2_MARKER_A from the tool frame (the point
+#: nobody measured), B and C from A, in the tip link (m).
+PR2_MARKER_A = np.array([0.03, -0.02, 0.08])
+PR2_MARKERS = [("A", (0.0, 0.0, 0.0)), ("B", (0.06, 0.0, 0.02)), ("C", (0.0, -0.05, 0.04))]
+#: The true joints' compliance (rad/(N m); the torso's m/N) and backlash (rad; m).
+PR2_GIVE = np.array([0.0, 0.0, 3e-5, 5e-5, 4e-5, 5e-5, 6e-5, 5e-5])
+PR2_BACKLASH = np.array([0.0, *[0.2e-3] * 7])
+PR2_PRIOR = (
+    "xyz_sd_mm = 1\nrpy_sd_mrad = 1\noffset_sd_mrad = 1\noffset_sd_mm = 1\ntool_sd_mm = 200\n"
+    "sigma_points_mm = 0.3\nsigma_points_halfrange_mm = 0.2\n"
+    "session_offset_sd_mrad = 0.5\nsession_offset_sd_mm = 0.5\n"
+    "session_base_rotation_sd_mrad = 1\nsession_base_translation_sd_mm = 1\n"
+)
+
+
+def pr2_arm(free=("tool.x", "tool.y", "tool.z")):
+    from bayesarm.datasets.urdf import read_urdf_arm
+
+    return read_urdf_arm(PR2_URDF, "base_footprint", "r_gripper_tool_frame", free=free)
+
+
+def pr2_truth(arm) -> np.ndarray:
+    """Every URDF deviation of the PR2 drawn once (seed 21) at 0.5 mm / 0.5 mrad, the tool
+    point at PR2_MARKER_A."""
+    scale = np.where(arm.is_length(), 0.5e-3, 0.5e-3)
+    truth = scale * np.random.default_rng(21).standard_normal(arm.num_free)
+    truth[[arm.free.index(f"tool.{c}") for c in "xyz"]] = PR2_MARKER_A
+    return truth
+
+
+def write_pr2_mocap(folder: Path) -> Path:
+    """The bundled realistic example: a PR2 (prismatic torso, seven revolute joints; its
+    published kinematics and masses) measured by motion capture, simulated with what a real
+    robot has and a geometric model lacks. Every URDF deviation drawn at 0.5 mm / 0.5 mrad; a
+    rigid body of three markers (PR2_MARKERS) at a point of the hand nobody measured (declared at
+    the tool frame with ``tool_sd_mm = 200``), each occluded at a posture with probability 0.1;
+    joints that give under gravity (PR2_GIVE, the true arm's loads) and have 0.2 mrad of
+    backlash (a side drawn per posture); 20 urad of encoder noise; 0.3 mm of noise per
+    coordinate; three days of 40 postures, days 2 and 3 re-homed (every joint's zero moved at
+    0.5 mrad; the torso's at 0.5 mm) and the capture system set up again (1 mrad, 1 mm).
+    Calibrated on days 1 and 2, judged on day 3 (a new day). ``[compliance]`` on,
+    ``free = "auto"``."""
+    arm = pr2_arm()
+    arm = arm.with_free(arm.parameter_names())
+    rng = np.random.default_rng(22)
+    days = [("day1", 40, None, None)]
+    for name in ("day2", "day3"):
+        offsets = 0.5e-3 * rng.standard_normal(arm.num_joints)
+        motion = 1e-3 * rng.standard_normal(6)
+        days.append((name, 40, offsets, motion))
+    out = write_simulated_points(
+        folder,
+        arm,
+        pr2_truth(arm),
+        TRACKER_BASE,
+        noise_m=0.3e-3,
+        reading_noise_rad=20e-6,
+        seed=23,
+        prior_toml=PR2_PRIOR,
+        name="pr2-mocap",
+        description="Simulated by bayesarm.datasets.recipes.write_pr2_mocap: a PR2 measured by "
+        "motion capture on three days (unknown marker body, compliance, backlash, re-homing, "
+        "a moved capture system)",
+        ranges=PR2_RANGES,
+        auto_free=True,
+        sessions=days,
+        verification_sessions=["day3"],
+        markers=PR2_MARKERS,
+        missing=0.1,
+        compliance=(PR2_GIVE, 0.0),
+        backlash=PR2_BACKLASH,
+    )
+    with (out / "dataset.toml").open("a") as fh:
+        fh.write('[compliance]\njoints = "auto"\n')
+    return out
+
+
 def write_six_dof_design(folder: Path) -> Path:
     """The bundled six-joint validation design (nominal arm, seed 0)."""
     arm = six_dof_arm()
@@ -189,5 +274,6 @@ if __name__ == "__main__":
         write_six_dof_tracker(here / "six_dof_tracker"),
         write_six_dof_mixed(here / "six_dof_mixed"),
         write_ur5e_tracker(here / "ur5e_tracker"),
+        write_pr2_mocap(here / "pr2_mocap"),
     ):
         print(f"wrote {out}")

@@ -168,6 +168,7 @@ def simulate_points(
     base_motion=None,
     markers=None,
     compliance=None,
+    backlash=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
     (num_joints, 2), default +-pi), the TRUE
@@ -179,7 +180,10 @@ def simulate_points(
     ``markers`` ((k, 3) m: points in the tip link added to the true tool point), xyz is (n, k, 3):
     every marker at every posture, each with its own noise. With ``compliance`` (``(c, payload
     kg)``, ``c`` (joints,) rad/(N m) or m/N), every joint stands past its position by ``c`` times
-    its gravity load (the TRUE arm's, :meth:`~bayesarm.arms.urdf.UrdfArm.gravity_torques`)."""
+    its gravity load (the TRUE arm's, :meth:`~bayesarm.arms.urdf.UrdfArm.gravity_torques`).
+    With ``backlash`` ((joints,) rad or m: each joint's play), every joint stands half its play
+    to one side or the other of where it would, the side drawn per posture (the direction the
+    joint last moved in, which the data do not record)."""
     rng = np.random.default_rng(seed)
     q = _draw_readings(rng, arm, ranges, (num_points,))
     shift = np.zeros(arm.num_joints) if offsets is None else np.asarray(offsets, float)
@@ -188,6 +192,9 @@ def simulate_points(
         give, payload = compliance
         loads = arm.calibrated(dev).gravity_torques(q + shift, GRAVITY, payload)
         shift = shift + np.asarray(give, dtype=np.float64) * np.asarray(loads)
+    if backlash is not None:
+        side = rng.choice([-1.0, 1.0], size=q.shape)
+        shift = shift + 0.5 * np.asarray(backlash, dtype=np.float64) * side
     if markers is None:
         p = np.asarray(arm.positions(dev, q + shift))
     else:
@@ -226,6 +233,7 @@ def write_simulated_points(
     markers=None,
     missing: float = 0.0,
     compliance=None,
+    backlash=None,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -241,8 +249,8 @@ def write_simulated_points(
 
     With ``markers`` (a list of ``(name, (3,) point in the tip link from the true tool point,
     m)``), a row per marker per posture with a ``marker`` column; each marker but the first is
-    left out of a posture with probability ``missing`` (occlusions). ``compliance`` as
-    :func:`simulate_points`'s.
+    left out of a posture with probability ``missing`` (occlusions). ``compliance`` and
+    ``backlash`` as :func:`simulate_points`'s.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -257,7 +265,7 @@ def write_simulated_points(
     parts = [
         simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
                         seed + k, ranges, offsets=e, base_motion=m, markers=points,
-                        compliance=compliance)
+                        compliance=compliance, backlash=backlash)
         for k, (_, n, e, m) in enumerate(sessions)
     ]  # fmt: skip
     readings = np.concatenate([r for r, _ in parts])

@@ -1,0 +1,111 @@
+"""The models a real user would try, compared on the bundled realistic example (pr2-mocap).
+
+    python benchmarks/bench_realistic.py [--exact never] [--variants ...]
+
+The bundled ``pr2-mocap`` dataset (bayesarm.datasets.recipes.write_pr2_mocap: a PR2 measured by
+motion capture on three days with an unknown marker body, gravity compliance, backlash,
+re-homing and a moved capture system; days 1 and 2 calibrate, day 3 is held out) calibrated
+under each model variant: geometric only (one marker, no compliance, no sessions), + compliance,
++ sessions, + the other markers of the body, and the full model with the marker's point given
+(its true point, tool_sd_mm 0.05) instead of unknown. Per variant: the free set's size, the
+parameters, FSBM's PSIS k-hat (and NUTS with ``--exact auto``), and every belief's RMS (3-D, mm)
+and +-2 sd coverage (per coordinate) on the calibration days and on day 3, with the seconds it
+took. One-marker variants keep marker A's rows only. Writes benchmarks/results/bench_realistic.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from bayesarm import calibrate, load_dataset
+from bayesarm.datasets.bundled import BUNDLED
+from bayesarm.datasets.recipes import PR2_MARKER_A
+from bayesarm.workflows.recommendation import recommend
+from common import write_result
+
+#: name: (all markers, compliance, sessions, marker given)
+VARIANTS = {
+    "geometric": (False, False, False, False),
+    "+ compliance": (False, True, False, False),
+    "+ sessions": (False, True, True, False),
+    "+ markers": (True, True, True, False),
+    "markers only": (True, False, False, False),
+    "full, marker given": (True, True, True, True),
+}
+
+
+def variant(folder: Path, markers: bool, compliance: bool, sessions: bool, given: bool) -> Path:
+    """A copy of pr2-mocap edited to the variant."""
+    shutil.copytree(BUNDLED["pr2-mocap"], folder)
+    toml = folder / "dataset.toml"
+    text = toml.read_text()
+    if not compliance:
+        text = text.replace('[compliance]\njoints = "auto"\n', "")
+    if not sessions:
+        text += "[sessions]\noffsets = false\nbase = false\n"
+    if given:
+        tool = ", ".join(repr(float(v)) for v in PR2_MARKER_A)
+        text = text.replace("tool = [0.0, 0.0, 0.0]", f"tool = [{tool}]")
+        text = text.replace("tool_sd_mm = 200", "tool_sd_mm = 0.05")
+    toml.write_text(text)
+    if not markers:
+        csv = folder / "points.csv"
+        lines = csv.read_text().splitlines()
+        keep = [lines[0]] + [row for row in lines[1:] if row.endswith(",A")]
+        csv.write_text("\n".join(keep) + "\n")
+    return folder
+
+
+def run(name: str, exact: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        ds = load_dataset(variant(Path(tmp) / "data", *VARIANTS[name]))
+        t1 = time.perf_counter()
+        cal = calibrate(ds)
+        t2 = time.perf_counter()
+        rec = recommend(cal, exact=exact)
+        t3 = time.perf_counter()
+        beliefs = {}
+        for belief in ("nominal", "regression", "fsbm", "nuts"):
+            if belief not in rec.beliefs:
+                continue
+            preds = rec.predict(rec.beliefs[belief], belief)["points"]
+            beliefs[belief] = {s: {"rms_mm": preds[s].rms_error() * 1e3} for s in preds}
+            if belief in ("fsbm", "nuts"):
+                for s in preds:
+                    beliefs[belief][s]["coverage"] = preds[s].coverage()
+        return {
+            "variant": name,
+            "num_free": len(ds.arm.free),
+            "num_params": cal.model.num_params,
+            "num_calibration_rows": ds.point_data("calibration").num_points,
+            "recommendation": rec.recommendation,
+            "beliefs": beliefs,
+            "warnings": list(rec.warnings),
+            "seconds": {"load": t1 - t0, "calibrate": t2 - t1, "recommend": t3 - t2},
+        }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--exact", choices=("auto", "always", "never"), default="never")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    args = parser.parse_args()
+    runs = []
+    for name in args.variants:
+        runs.append(run(name, args.exact))
+        r, fs = runs[-1], runs[-1]["beliefs"]["fsbm"]
+        print(f"{name:20s} params {r['num_params']:3d}  FSBM cal {fs['calibration']['rms_mm']:.3f} "
+              f"mm {100 * fs['calibration']['coverage']:.1f} %, day3 "
+              f"{fs['verification']['rms_mm']:.3f} mm {100 * fs['verification']['coverage']:.1f} %"
+              f"  regression day3 {r['beliefs'].get('regression', {}).get('verification', {})}"
+              f"  k-hat {r['recommendation']['checks']['psis_khat']}  {r['seconds']}")  # fmt: skip
+    print(f"wrote {write_result('bench_realistic', {'exact': args.exact, 'runs': runs})}")
+
+
+if __name__ == "__main__":
+    main()
