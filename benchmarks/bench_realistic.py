@@ -1,6 +1,6 @@
 """The models a real user would try, compared on the bundled realistic example (pr2-mocap).
 
-    python benchmarks/bench_realistic.py [--exact never] [--variants ...]
+    python benchmarks/bench_realistic.py [--exact never] [--variants ...] [--new-days 1]
 
 The bundled ``pr2-mocap`` dataset (bayesarm.datasets.recipes.write_pr2_mocap: a PR2 measured by
 motion capture on three days with an unknown marker body, gravity compliance, backlash,
@@ -10,7 +10,10 @@ under each model variant: geometric only (one marker, no compliance, no sessions
 (its true point, tool_sd_mm 0.05) instead of unknown. Per variant: the free set's size, the
 parameters, FSBM's PSIS k-hat (and NUTS with ``--exact auto``), and every belief's RMS (3-D, mm)
 and +-2 sd coverage (per coordinate) on the calibration days and on day 3, with the seconds it
-took. One-marker variants keep marker A's rows only. Writes benchmarks/results/bench_realistic.json.
+took. One-marker variants keep marker A's rows only. ``--new-days N`` judges on N new days
+(day3, day4, ...: write_pr2_mocap's ``new_days``) instead of day 3 alone: one held-out day is one
+draw of a day's effects, and so is the coverage measured on it. Writes
+benchmarks/results/NAME.json (``--name``, default bench_realistic).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 
 from bayesarm import calibrate, load_dataset
 from bayesarm.datasets.bundled import BUNDLED
-from bayesarm.datasets.recipes import PR2_MARKER_A
+from bayesarm.datasets.recipes import PR2_MARKER_A, write_pr2_mocap
 from bayesarm.workflows.recommendation import recommend
 from common import write_result
 
@@ -38,9 +41,14 @@ VARIANTS = {
 }
 
 
-def variant(folder: Path, markers: bool, compliance: bool, sessions: bool, given: bool) -> Path:
-    """A copy of pr2-mocap edited to the variant."""
-    shutil.copytree(BUNDLED["pr2-mocap"], folder)
+def variant(
+    folder: Path, markers: bool, compliance: bool, sessions: bool, given: bool, new_days: int = 1
+) -> Path:
+    """pr2-mocap (with ``new_days`` held-out days) edited to the variant."""
+    if new_days == 1:
+        shutil.copytree(BUNDLED["pr2-mocap"], folder)
+    else:
+        write_pr2_mocap(folder, new_days)
     toml = folder / "dataset.toml"
     text = toml.read_text()
     if not compliance:
@@ -60,10 +68,10 @@ def variant(folder: Path, markers: bool, compliance: bool, sessions: bool, given
     return folder
 
 
-def run(name: str, exact: str) -> dict:
+def run(name: str, exact: str, new_days: int = 1) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        ds = load_dataset(variant(Path(tmp) / "data", *VARIANTS[name]))
+        ds = load_dataset(variant(Path(tmp) / "data", *VARIANTS[name], new_days))
         t1 = time.perf_counter()
         cal = calibrate(ds)
         t2 = time.perf_counter()
@@ -80,6 +88,7 @@ def run(name: str, exact: str) -> dict:
                     beliefs[belief][s]["coverage"] = preds[s].coverage()
         return {
             "variant": name,
+            "new_days": new_days,
             "num_free": len(ds.arm.free),
             "num_params": cal.model.num_params,
             "num_calibration_rows": ds.point_data("calibration").num_points,
@@ -94,17 +103,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--exact", choices=("auto", "always", "never"), default="never")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--new-days", type=int, default=1)
+    parser.add_argument("--name", default="bench_realistic")
     args = parser.parse_args()
     runs = []
     for name in args.variants:
-        runs.append(run(name, args.exact))
+        runs.append(run(name, args.exact, args.new_days))
         r, fs = runs[-1], runs[-1]["beliefs"]["fsbm"]
         print(f"{name:20s} params {r['num_params']:3d}  FSBM cal {fs['calibration']['rms_mm']:.3f} "
               f"mm {100 * fs['calibration']['coverage']:.1f} %, day3 "
               f"{fs['verification']['rms_mm']:.3f} mm {100 * fs['verification']['coverage']:.1f} %"
               f"  regression day3 {r['beliefs'].get('regression', {}).get('verification', {})}"
               f"  k-hat {r['recommendation']['checks']['psis_khat']}  {r['seconds']}")  # fmt: skip
-    print(f"wrote {write_result('bench_realistic', {'exact': args.exact, 'runs': runs})}")
+    print(f"wrote {write_result(args.name, {'exact': args.exact, 'runs': runs})}")
 
 
 if __name__ == "__main__":

@@ -461,3 +461,25 @@ def test_plausibility_warnings_reach_report_json(tmp_path):
     assert main(["calibrate", str(folder), "--out", str(tmp_path / "out")]) == 0
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
     assert any("outside its limits" in w for w in rep["warnings"])
+
+
+@pytest.mark.slow
+def test_the_realistic_example_calibrates_what_a_real_robot_has():
+    """pr2-mocap with every model on (sessions, markers, compliance; the marker's point
+    unknown): the markers' and the shoulder's give found, the calibration days fitted to their
+    noise, and day 3 (a new day) predicted no worse than the regression, its bounds covering."""
+    from bayesarm.datasets.recipes import PR2_GIVE, PR2_MARKERS
+
+    cal = calibrate(load_dataset("pr2-mocap"))
+    markers = cal.fsbm.block("markers")
+    truth = np.ravel([m for _, m in PR2_MARKERS[1:]])
+    assert np.all(np.abs(markers.mean - truth) < 4 * markers.sd + 0.1e-3), markers.mean
+    names = cal.model.layout.block("compliance").names
+    lift = names.index("r_shoulder_lift_joint.compliance")
+    give = cal.fsbm.block("compliance")
+    assert abs(give.mean[lift] - PR2_GIVE[2]) < 4 * give.sd[lift] + 5e-6, give.mean[lift]
+    fsbm = cal.predictions["fsbm"]["points"]
+    regression = cal.predictions["regression"]["points"]
+    assert fsbm["calibration"].rms_error() < 0.6e-3  # 3-D noise 0.52 mm; days 1-2 differ
+    assert fsbm["verification"].rms_error() <= 1.02 * regression["verification"].rms_error()
+    assert fsbm["verification"].coverage() >= 0.9

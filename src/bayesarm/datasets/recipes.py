@@ -205,7 +205,7 @@ def pr2_truth(arm) -> np.ndarray:
     return truth
 
 
-def write_pr2_mocap(folder: Path) -> Path:
+def write_pr2_mocap(folder: Path, new_days: int = 1) -> Path:
     """The bundled realistic example: a PR2 (prismatic torso, seven revolute joints; its
     published kinematics and masses) measured by motion capture, simulated with what a real
     robot has and a geometric model lacks. Every URDF deviation drawn at 0.5 mm / 0.5 mrad; a
@@ -215,13 +215,16 @@ def write_pr2_mocap(folder: Path) -> Path:
     backlash (a side drawn per posture); 20 urad of encoder noise; 0.3 mm of noise per
     coordinate; three days of 40 postures, days 2 and 3 re-homed (every joint's zero moved at
     0.5 mrad; the torso's at 0.5 mm) and the capture system set up again (1 mrad, 1 mm).
-    Calibrated on days 1 and 2, judged on day 3 (a new day). ``[compliance]`` on,
+    Calibrated on days 1 and 2, judged on day 3 (a new day); ``new_days`` > 1 adds further new
+    days drawn alike (day4, ...: one held-out day is one draw of a day's effects, so a coverage
+    measured on it is one draw too), the first three days unchanged. ``[compliance]`` on,
     ``free = "auto"``."""
     arm = pr2_arm()
     arm = arm.with_free(arm.parameter_names())
     rng = np.random.default_rng(22)
     days = [("day1", 40, None, None)]
-    for name in ("day2", "day3"):
+    held = [f"day{k}" for k in range(3, 3 + new_days)]
+    for name in ("day2", *held):
         offsets = 0.5e-3 * rng.standard_normal(arm.num_joints)
         motion = 1e-3 * rng.standard_normal(6)
         days.append((name, 40, offsets, motion))
@@ -241,7 +244,7 @@ def write_pr2_mocap(folder: Path) -> Path:
         ranges=PR2_RANGES,
         auto_free=True,
         sessions=days,
-        verification_sessions=["day3"],
+        verification_sessions=held,
         markers=PR2_MARKERS,
         missing=0.1,
         compliance=(PR2_GIVE, 0.0),
