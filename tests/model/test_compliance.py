@@ -49,7 +49,9 @@ def test_masses_are_the_urdfs_grouped_by_joint():
     assert arm.mass[-1] == pytest.approx(1.44)
     assert arm.mass[0] == pytest.approx(36.248046)  # the torso link
     assert read_urdf_arm(
-        PR2.with_name("pr2_right_arm.urdf"), "base_footprint", "r_gripper_tool_frame",
+        Path(__file__).parents[1] / "data" / "urdf" / "pr2_right_arm.urdf",
+        "base_footprint",
+        "r_gripper_tool_frame",
         free=("tool.x",),
     ).mass is None  # fmt: skip
 

@@ -181,7 +181,8 @@ def test_bad_arguments_are_data_errors(paper_problem, tmp_path):
     with pytest.raises(DataError, match="output folder"):
         validate(paper_problem, engines=("nuts",), num_simulations=4)
     with pytest.raises(
-        DataError, match="expected paper, six-dof, six-dof-tracker, six-dof-mixed, ur5e-tracker or"
+        DataError,
+        match="expected paper, six-dof, six-dof-tracker, six-dof-mixed, ur5e-tracker, pr2-mocap or",
     ):
         load_problem("no-such-arm")
 

@@ -216,16 +216,17 @@ class Points(Kind):
             raise DataError(f"points: expected PointData, got {type(data).__name__}")
         if data.angles.shape[-1] != arm.num_joints:
             raise DataError(f"points have {data.angles.shape[-1]} joints, the arm {arm.num_joints}")
-        session, count = np.asarray(data.session), len(getattr(self.sessions, "names", ()))
-        if self.sessions is not None and (session.min() < 0 or session.max() >= count):
-            raise DataError(
-                f"points: session indices up to {session.max()}, the model has {count} session(s)"
-            )
-        marker, count = np.asarray(data.marker), len(getattr(self.markers, "names", ("tool",)))
-        if marker.min() < 0 or marker.max() >= count:
-            raise DataError(
-                f"points: marker indices up to {marker.max()}, the model has {count} marker(s)"
-            )
+        if data.num_points == 0:  # a design's empty region: nothing to index
+            return
+        for field, model in (("session", self.sessions), ("marker", self.markers)):
+            index = np.asarray(getattr(data, field))
+            count = 1 if model is None else len(model.names)
+            if (model is not None or field == "marker") and (
+                index.min() < 0 or index.max() >= count
+            ):
+                raise DataError(
+                    f"points: {field} indices up to {index.max()}, the model has {count} {field}(s)"
+                )
 
     def place(self, arm, data, deviation, near):
         """The base transform placing the arm's predicted points on the measured ones (Kabsch),
