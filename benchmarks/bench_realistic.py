@@ -21,14 +21,12 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
-from bayesarm import calibrate, load_dataset
+from bayesarm import load_dataset
 from bayesarm.datasets.bundled import BUNDLED
 from bayesarm.datasets.recipes import PR2_MARKER_A, write_pr2_mocap
-from bayesarm.workflows.recommendation import recommend
-from common import write_result
+from common import point_figures, timed_calibration, write_result
 
 #: name: (all markers, compliance, sessions, marker given)
 VARIANTS = {
@@ -70,32 +68,21 @@ def variant(
 
 def run(name: str, exact: str, new_days: int = 1) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        ds = load_dataset(variant(Path(tmp) / "data", *VARIANTS[name], new_days))
-        t1 = time.perf_counter()
-        cal = calibrate(ds)
-        t2 = time.perf_counter()
-        rec = recommend(cal, exact=exact)
-        t3 = time.perf_counter()
-        beliefs = {}
-        for belief in ("nominal", "regression", "fsbm", "nuts"):
-            if belief not in rec.beliefs:
-                continue
-            preds = rec.predict(rec.beliefs[belief], belief)["points"]
-            beliefs[belief] = {s: {"rms_mm": preds[s].rms_error() * 1e3} for s in preds}
-            if belief in ("fsbm", "nuts"):
-                for s in preds:
-                    beliefs[belief][s]["coverage"] = preds[s].coverage()
+        ds, rec, seconds = timed_calibration(
+            lambda: load_dataset(variant(Path(tmp) / "data", *VARIANTS[name], new_days)), exact
+        )
+        figures = {s: point_figures(rec, s) for s in ("calibration", "verification")}
+        beliefs = {b: {s: figures[s][b] for s in figures} for b in figures["verification"]}
         return {
             "variant": name,
             "new_days": new_days,
             "num_free": len(ds.arm.free),
-            "num_params": cal.model.num_params,
+            "num_params": rec.model.num_params,
             "num_calibration_rows": ds.point_data("calibration").num_points,
             "recommendation": rec.recommendation,
             "beliefs": beliefs,
             "warnings": list(rec.warnings),
-            "seconds": {"load": t1 - t0, "calibrate": t2 - t1, "recommend": t3 - t2},
+            "seconds": seconds,
         }
 
 

@@ -22,18 +22,16 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import yourdfpy
 
-from bayesarm import calibrate, load_dataset
+from bayesarm import load_dataset
 from bayesarm.datasets.recipes import TRACKER_BASE
 from bayesarm.datasets.simulate import write_simulated_points
 from bayesarm.datasets.urdf import read_urdf_arm
-from bayesarm.workflows.recommendation import recommend
-from common import write_result
+from common import point_figures, timed_calibration, write_result
 
 PR2 = Path(__file__).parents[1] / "tests" / "data" / "urdf" / "pr2_right_arm.urdf"
 MARKER_M = np.array([0.03, -0.02, 0.08])
@@ -95,21 +93,12 @@ def campaign(
 
 def run(drift_mrad: float, exact: str, sessions: str, stated_mrad: float | None, markers: int):
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        ds = load_dataset(campaign(Path(tmp), drift_mrad * 1e-3, sessions, stated_mrad, markers))
-        t1 = time.perf_counter()
-        cal = calibrate(ds)
-        t2 = time.perf_counter()
-        rec = recommend(cal, exact=exact)
-        t3 = time.perf_counter()
-        beliefs = {}
-        for name in ("nominal", "regression", "fsbm", "nuts"):
-            if name not in rec.beliefs:
-                continue
-            pred = rec.predict(rec.beliefs[name], name)["points"]["verification"]
-            beliefs[name] = {"rms_mm": pred.rms_error() * 1e3}
-            if name in ("fsbm", "nuts"):
-                beliefs[name]["coverage"] = pred.coverage()
+        ds, rec, seconds = timed_calibration(
+            lambda: load_dataset(
+                campaign(Path(tmp), drift_mrad * 1e-3, sessions, stated_mrad, markers)
+            ),
+            exact,
+        )
         return {
             "markers": markers,
             "num_calibration_rows": ds.point_data("calibration").num_points,
@@ -119,8 +108,8 @@ def run(drift_mrad: float, exact: str, sessions: str, stated_mrad: float | None,
             "tool_free": all(f"tool.{c}" in ds.arm.free for c in "xyz"),
             "num_free": len(ds.arm.free),
             "recommendation": rec.recommendation,
-            "held_out": beliefs,
-            "seconds": {"load": t1 - t0, "calibrate": t2 - t1, "recommend": t3 - t2},
+            "held_out": point_figures(rec, "verification"),
+            "seconds": seconds,
         }
 
 

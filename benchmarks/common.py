@@ -49,3 +49,33 @@ def timeit(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times)
+
+
+def timed_calibration(load, exact: str):
+    """``(dataset, calibration with its recommendation, seconds)``: ``load()`` (a dataset),
+    ``bayesarm.calibrate`` and ``recommend(..., exact=exact)``, each timed."""
+    from bayesarm import calibrate
+    from bayesarm.workflows.recommendation import recommend
+
+    t0 = time.perf_counter()
+    ds = load()
+    t1 = time.perf_counter()
+    cal = calibrate(ds)
+    t2 = time.perf_counter()
+    rec = recommend(cal, exact=exact)
+    t3 = time.perf_counter()
+    return ds, rec, {"load": t1 - t0, "calibrate": t2 - t1, "recommend": t3 - t2}
+
+
+def point_figures(rec, split: str) -> dict:
+    """``{belief: {rms_mm, coverage}}`` of the points of ``split`` under every belief of a
+    calibration (coverage for the Bayesian ones): RMS of 3-D errors, +-k sd per coordinate."""
+    out = {}
+    for name in ("nominal", "regression", "fsbm", "nuts"):
+        if name not in rec.beliefs:
+            continue
+        pred = rec.predict(rec.beliefs[name], name)["points"][split]
+        out[name] = {"rms_mm": pred.rms_error() * 1e3}
+        if name in ("fsbm", "nuts"):
+            out[name]["coverage"] = pred.coverage()
+    return out

@@ -16,6 +16,8 @@ some value), :func:`expect` (an instance of a type), :func:`as_float64` (a real 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import jax
 import numpy as np
 
@@ -29,6 +31,7 @@ __all__ = [
     "check_seed",
     "check_size",
     "count",
+    "distinct_names",
     "expect",
     "is_integer",
     "is_number",
@@ -139,6 +142,17 @@ def check_size(values, what: str) -> np.ndarray:
             f"{what}: {values[i]:.6g} m{row} is beyond {FAR_M:.0e} m: check the unit and the number"
         )
     return values
+
+
+def distinct_names(names, what: str, least: int = 2) -> tuple[str, ...]:
+    """``names`` (a list of labels: sessions, markers) as a tuple of ``least`` or more distinct
+    strings, else DataError naming ``what``."""
+    if isinstance(names, str) or not isinstance(names, Sequence):
+        raise DataError(f"{what}s: names must be a list of {what} names, got {names!r}")
+    names = tuple(str(n) for n in names)
+    if len(names) < least or len(set(names)) != len(names):
+        raise DataError(f"{what}s: needs {least} or more distinct {what} names, got {names}")
+    return names
 
 
 def expect(value, kind, what: str, hint: str = ""):

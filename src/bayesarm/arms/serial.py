@@ -106,6 +106,17 @@ class SerialArm:
             raise DataError(f"{self.name}: no free parameters to calibrate")
         return free
 
+    def joint_indices(self, names: Sequence[str], what: str) -> tuple[int, ...]:
+        """Positions of the movable joints ``names`` among :attr:`joint_names`; DataError naming
+        ``what`` (the setting that lists them) for a name that is not one."""
+        unknown = [j for j in names if j not in self.joint_names]
+        if unknown:
+            raise DataError(
+                f"{what}: {', '.join(unknown)} are not movable joints of {self.name} "
+                f"({', '.join(self.joint_names)})"
+            )
+        return tuple(self.joint_names.index(j) for j in names)
+
     # Equal by value (the name aside), so that compiled functions cached per arm are reused by
     # every equal arm: a dataset loaded twice, or the same arm built in two places.
     def __eq__(self, other):

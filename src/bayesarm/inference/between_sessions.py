@@ -30,8 +30,10 @@ from bayesarm.model.priors import Prior
 
 __all__ = ["estimate_between_session_sds", "measured_sessions"]
 
-#: EM stops when no sd changes by more than this fraction, or after this many updates.
-_RTOL, _MAX_STEPS = 1e-4, 200
+#: EM stops when no sd changes by more than this fraction, or after this many updates (0.1 %:
+#: from two or three sessions an sd is known to tens of percent; on pr2-mocap EM's last updates
+#: moved it 0.3 % and 0.05 %, each a full FSBM update of 7 s).
+_RTOL, _MAX_STEPS = 1e-3, 200
 
 
 def _sessions(model: Model):

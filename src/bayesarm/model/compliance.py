@@ -77,13 +77,7 @@ class Compliance:
         object.__setattr__(self, "gravity", tuple(float(v) for v in gravity))
 
     def joint_indices(self, arm) -> tuple[int, ...]:
-        unknown = [j for j in self.joints if j not in arm.joint_names]
-        if unknown:
-            raise DataError(
-                f"[compliance] joints: {', '.join(unknown)} are not movable joints of {arm.name} "
-                f"({', '.join(arm.joint_names)})"
-            )
-        return tuple(arm.joint_names.index(j) for j in self.joints)
+        return arm.joint_indices(self.joints, "[compliance] joints")
 
     def block(self, arm) -> Block:
         """``compliance``: ``<joint>.compliance``, rad/(N m) or m/N."""

@@ -24,7 +24,7 @@ from types import MappingProxyType
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.errors import DataError, positive
+from bayesarm.errors import distinct_names, positive
 from bayesarm.model.layout import Block
 
 __all__ = ["MARKERS", "PRIOR_DEFAULTS", "Markers", "markers_for"]
@@ -49,13 +49,7 @@ class Markers:
     names: tuple[str, ...]
 
     def __post_init__(self):
-        names = self.names
-        if isinstance(names, str) or not isinstance(names, Sequence):
-            raise DataError(f"markers: names must be a list of marker names, got {names!r}")
-        names = tuple(str(n) for n in names)
-        if len(names) < 2 or len(set(names)) != len(names):
-            raise DataError(f"markers: needs two or more distinct marker names, got {names}")
-        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "names", distinct_names(self.names, "marker"))
 
     @property
     def reference(self) -> str:

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.arms.serial import SerialArm
-from bayesarm.errors import DataError, positive
+from bayesarm.errors import DataError, distinct_names, positive
 from bayesarm.model.layout import Block
 
 __all__ = ["OFFSETS", "PRIOR_DEFAULTS", "SESSION_BASE", "Sessions", "rotation_matrix"]
@@ -81,13 +81,7 @@ class Sessions:
     base: bool = True
 
     def __post_init__(self):
-        names = self.names
-        if isinstance(names, str) or not isinstance(names, Sequence):
-            raise DataError(f"sessions: names must be a list of session names, got {names!r}")
-        names = tuple(str(n) for n in names)
-        if len(names) < 2 or len(set(names)) != len(names):
-            raise DataError(f"sessions: needs two or more distinct session names, got {names}")
-        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "names", distinct_names(self.names, "session"))
         if self.joints is not None:
             if isinstance(self.joints, str) or not isinstance(self.joints, Sequence):
                 raise DataError(f"sessions: joints must be a list of joint names: {self.joints!r}")
@@ -99,13 +93,7 @@ class Sessions:
         """Positions of the joints with an offset effect among the arm's movable joints."""
         if self.joints is None:
             return tuple(range(arm.num_joints))
-        unknown = [j for j in self.joints if j not in arm.joint_names]
-        if unknown:
-            raise DataError(
-                f"[sessions] offsets: {', '.join(unknown)} are not movable joints of {arm.name} "
-                f"({', '.join(arm.joint_names)})"
-            )
-        return tuple(arm.joint_names.index(j) for j in self.joints)
+        return arm.joint_indices(self.joints, "[sessions] offsets")
 
     def blocks(self, arm: SerialArm) -> tuple[Block, ...]:
         """``session_offsets`` (``joint@session``) and ``session_base`` (``rx@session``, ...)."""
