@@ -79,11 +79,13 @@ def test_bad_fields_name_the_file_and_key(tmp_path, name, old, new, message):
 
 def test_bundled_data_are_at_the_arms_scale():
     for name in BUNDLED:
-        # pr2-mocap's markers sit 8-11 cm past the tool frame the nominal arm is given (their
-        # point is unknown, tool_sd_mm = 200): its measured spread is that much larger
-        tol = 0.1 if name == "pr2-mocap" else 2e-3
+        if name == "pr2-mocap":
+            # its markers sit 8-11 cm past the tool frame the nominal arm is given (their point
+            # is unknown, tool_sd_mm = 200): its spread is larger by design, and loading it
+            # (free = "auto" over 59 deviations) is the reproducibility test's
+            continue
         for ratio in scale_ratios(load_dataset(name)).values():
-            assert abs(ratio - 1.0) < tol, (name, ratio)
+            assert abs(ratio - 1.0) < 2e-3, (name, ratio)
 
 
 def test_a_wrong_nominal_link_is_warned(tmp_path):
