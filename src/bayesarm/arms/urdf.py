@@ -303,27 +303,36 @@ class UrdfArm(SerialArm):
         (x, y, z), _ = lax.scan(link, init, (*rows, *readings), unroll=unroll)
         return x, y, z
 
-    def positions(self, deviation, q, marker=None):
-        """Probe positions (..., 3), m, as a product of 4x4 transforms with Rodrigues' rotation
-        about each axis: an implementation independent of :meth:`probe` (simulations use it)."""
-        rot, trans, offset, tool = self._origins(deviation)
+    def _poses(self, deviation, q) -> list:
+        """Per movable joint, its frame before and after its motion in the base frame,
+        ``(before, after)`` (..., 4, 4): a product of 4x4 transforms with Rodrigues' rotation
+        about each axis, independent of :meth:`probe`'s point-wise form."""
+        rot, trans, offset, _ = self._origins(deviation)
         q = jnp.asarray(q)
-        pose = jnp.broadcast_to(jnp.eye(4), (*q.shape[:-1], 4, 4))
+        batch = q.shape[:-1]
+        pose = jnp.broadcast_to(jnp.eye(4), (*batch, 4, 4))
+        out = []
         for j, u in enumerate(self.axis):
+            origin = jnp.eye(4).at[:3, :3].set(rot[j]).at[:3, 3].set(trans[j])
+            before = pose @ origin
             value = q[..., j] + offset[j]
+            motion = jnp.broadcast_to(jnp.eye(4), (*batch, 4, 4))
             if self.joint_types[j] == "prismatic":
-                motion_r = jnp.broadcast_to(jnp.eye(3), (*value.shape, 3, 3))
-                motion_t = value[..., None] * u
+                motion = motion.at[..., :3, 3].set(value[..., None] * u)
             else:
                 k = jnp.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
                 c, s = jnp.cos(value)[..., None, None], jnp.sin(value)[..., None, None]
-                motion_r = jnp.eye(3) + s * k + (1.0 - c) * (k @ k)
-                motion_t = jnp.zeros((*value.shape, 3))
-            link = jnp.zeros((*value.shape, 4, 4)).at[..., 3, 3].set(1.0)
-            link = link.at[..., :3, :3].set(rot[j] @ motion_r)
-            link = link.at[..., :3, 3].set(trans[j] + jnp.einsum("ij,...j->...i", rot[j], motion_t))
-            pose = pose @ link
-        tip = pose @ jnp.asarray(self.tip)
+                motion = motion.at[..., :3, :3].set(jnp.eye(3) + s * k + (1.0 - c) * (k @ k))
+            pose = before @ motion
+            out.append((before, pose))
+        return out
+
+    def positions(self, deviation, q, marker=None):
+        """Probe positions (..., 3), m, from the joints' 4x4 poses (:meth:`_poses`): an
+        implementation independent of :meth:`probe` (simulations use it); ``marker`` as
+        :meth:`probe`'s."""
+        tool = self._origins(deviation)[3]
+        tip = self._poses(deviation, q)[-1][1] @ jnp.asarray(self.tip)
         if marker is not None:
             tool = tool + jnp.asarray(marker)
         return jnp.einsum("...ij,...j->...i", tip[..., :3, :3], tool) + tip[..., :3, 3]
@@ -338,31 +347,21 @@ class UrdfArm(SerialArm):
             raise DataError(
                 f"{self.name}: no masses: joint loads need the URDF's <inertial> elements"
             )
-        q = jnp.asarray(q)
         g = jnp.asarray(gravity, dtype=jnp.float64)
-        rot = jnp.broadcast_to(jnp.eye(3), (*q.shape[:-1], 3, 3))
-        pos = jnp.zeros((*q.shape[:-1], 3))
-        axes, origins, weights, centres = [], [], [], []
         tip = np.asarray(self.tip)
-        for j, u in enumerate(self.axis):
-            pos = pos + jnp.einsum("...ij,j->...i", rot, self.origin_xyz[j])
-            rot = rot @ self.origin_rot[j]
-            axes.append(jnp.einsum("...ij,j->...i", rot, u))
-            origins.append(pos)
-            value = q[..., j] + self.offset[j]
-            if self.joint_types[j] == "prismatic":
-                pos = pos + value[..., None] * axes[-1]
-            else:
-                k = jnp.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-                c, s = jnp.cos(value)[..., None, None], jnp.sin(value)[..., None, None]
-                rot = rot @ (jnp.eye(3) + s * k + (1.0 - c) * (k @ k))
-            mass, centre = self.mass[j], jnp.asarray(self.com[j])
+        axes, origins, weights, centres = [], [], [], []
+        for j, (before, after) in enumerate(self._poses(jnp.zeros(self.num_free), q)):
+            axes.append(jnp.einsum("...ij,j->...i", before[..., :3, :3], self.axis[j]))
+            origins.append(before[..., :3, 3])
+            mass, centre = self.mass[j], np.asarray(self.com[j])
             if j == self.num_joints - 1 and payload_kg:  # the payload at the tool point
                 at = tip[:3, :3] @ np.asarray(self.tool) + tip[:3, 3]
                 centre = (mass * centre + payload_kg * at) / (mass + payload_kg)
                 mass = mass + payload_kg
             weights.append(mass)
-            centres.append(pos + jnp.einsum("...ij,j->...i", rot, centre))
+            centres.append(
+                jnp.einsum("...ij,j->...i", after[..., :3, :3], centre) + after[..., :3, 3]
+            )
         out = []
         for j in range(self.num_joints):
             force = sum(weights[k] for k in range(j, self.num_joints)) * g

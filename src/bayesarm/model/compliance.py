@@ -110,7 +110,7 @@ class Compliance:
         return q + e, *(jnp.where(prismatic, o, t) for o, t in zip(old, turned, strict=True))
 
     def describe(self, arm, mean, sd) -> dict:
-        """Each joint's compliance and stiffness, with sds (urad/(N m) or um/N)."""
+        """Each joint's compliance with its sd (urad/(N m) or um/N)."""
         index = self.joint_indices(arm)
         return {
             "description": (
