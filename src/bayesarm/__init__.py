@@ -65,6 +65,7 @@ from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_p
 from bayesarm.model.registry import KINDS, NOISE_MODELS, model_for  # noqa: E402
 from bayesarm.model.seating import Seating  # noqa: E402
 from bayesarm.model.sessions import Sessions  # noqa: E402
+from bayesarm.model.student import StudentT  # noqa: E402
 from bayesarm.model.term import Term  # noqa: E402
 from bayesarm.workflows.calibration import Calibration, calibrate  # noqa: E402
 from bayesarm.workflows.comparison import Comparison, compare  # noqa: E402
@@ -130,6 +131,7 @@ __all__ = [
     "Seating",
     "SerialArm",
     "Sessions",
+    "StudentT",
     "Term",
     "UrdfArm",
     "block_correlation",

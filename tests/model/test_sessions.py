@@ -157,7 +157,8 @@ def test_the_report_names_each_session(new_days, tmp_path):
     text = format_summary(on)
     assert "by session" in text and "day7" in text
     # the effects are counted, not listed, in the printout (all of them are in report.json)
-    assert "and 84 session effects (name@session" in text and "q1@day2" not in text  # 7 x 12
+    assert "and 84 random effects (session_offsets 42, session_base 42: report" in text  # 7 x 12
+    assert "q1@day2" not in text
     assert "q1@day2" in rep["fsbm"]["mean"]
     assert rep["dataset"]["sessions"][0] == "day1"
 

@@ -208,7 +208,9 @@ def _compare_models(args) -> int:
 
     start = time.perf_counter()
     dataset = load_dataset(args.dataset)
-    names = [n.strip() for n in args.error_models.split(",") if n.strip()]
+    names = None
+    if args.error_models is not None:
+        names = [n.strip() for n in args.error_models.split(",") if n.strip()]
     result = compare_models(
         dataset,
         error_models=names,

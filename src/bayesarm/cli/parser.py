@@ -47,10 +47,11 @@ def _add_error_model(cmd: argparse.ArgumentParser) -> None:
         "--error-model",
         choices=tuple(ERROR_MODELS),
         default=None,
-        help="how lengths err: iid (independently, the paper's), seating (a shared 3-D error "
-        "per seating of the probe plus a per-length noise) or seating-scale (seating, and a "
-        "scale error shared by a configuration's lengths); default: the dataset's [errors] "
-        "model, else iid",
+        help="how values err: iid (independently, the paper's), seating (lengths: a shared "
+        "3-D error per seating of the probe plus a per-length noise), seating-scale (seating, "
+        "and a scale error shared by a configuration's lengths) or student-t (heavy-tailed "
+        "errors per measurement, [errors] nu degrees of freedom, default 4: outliers weigh "
+        "little); default: the dataset's [errors] model, else iid",
     )
 
 
@@ -264,8 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset(models)
     models.add_argument(
         "--error-models",
-        default=",".join(ERROR_MODELS),
-        help=f"comma-separated error models to compare (default {','.join(ERROR_MODELS)})",
+        default=None,
+        help=f"comma-separated error models to compare (of {','.join(ERROR_MODELS)}; default: "
+        "every one that fits the dataset's kinds of measurement)",
     )
     models.add_argument("--chains", type=_positive_int, default=4)
     models.add_argument("--warmup", type=_positive_int, default=1000)

@@ -39,10 +39,14 @@ package reads its own format. Every error names the file, row and column and wha
                (:mod:`bayesarm.model.sessions`; its sds are [prior] session_*)
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
                verification_points = [...], verification_sessions = ["day3", ...]
-    [errors]   model = "iid"|"seating"|"seating-scale" (how lengths err: independently, with a
-               shared error per seating of the probe, :mod:`bayesarm.model.seating`, or with
-               seatings and a scale error per configuration), floor_mm = smallest sd of a length
-               (seating models; default 0.001)
+    [errors]   model = "iid"|"seating"|"seating-scale"|"student-t" (how values err:
+               independently, with a shared error per seating of the probe,
+               :mod:`bayesarm.model.seating`, or with seatings and a scale error per
+               configuration (lengths); heavy-tailed per measurement, any kind,
+               :mod:`bayesarm.model.student`), floor_mm = smallest sd of a length (seating
+               models; default 0.001), nu = the Student-t's degrees of freedom (> 2; default 4),
+               certificate_sd_mm = the sd of a certified hole coordinate (lengths under any
+               model: the holes' errors as random effects, :mod:`bayesarm.model.holes`)
 
 Under the seating error model ``[prior]`` takes length_noise_mm, length_noise_halfrange_mm,
 seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrange_mm; under
@@ -108,7 +112,7 @@ _SCHEMA = {
         "verification_points",
         "verification_sessions",
     },
-    "errors": {"model", "floor_mm"},
+    "errors": {"model", "floor_mm", "nu", "certificate_sd_mm"},
     "sessions": {"offsets", "base"},
     "markers": {"reference"},
     "compliance": {"joints", "payload_kg", "gravity"},

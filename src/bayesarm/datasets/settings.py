@@ -8,6 +8,7 @@ import math
 from bayesarm.arms.serial import SerialArm
 from bayesarm.errors import DataError, number, positive
 from bayesarm.model.registry import check_error_model
+from bayesarm.model.student import check_nu
 
 __all__ = [
     "ANGLE_UNITS",
@@ -75,7 +76,9 @@ def prior_settings(spec: dict, arm: SerialArm, where: str) -> dict:
 
 
 def error_settings(spec: dict, kinds: list[str], where: str) -> dict:
-    """The ``[errors]`` table: ``model`` (a name in NOISE_MODELS) and ``floor_mm`` (> 0)."""
+    """The ``[errors]`` table: ``model`` (a name in NOISE_MODELS), ``floor_mm`` (> 0, the
+    seating models'), ``nu`` (> 2, the Student-t's degrees of freedom) and
+    ``certificate_sd_mm`` (> 0, the artifact's holes: any model of lengths)."""
     out = {}
     if "model" in spec:
         out["model"] = check_error_model(spec["model"], kinds, f"{where}: [errors] model")
@@ -87,4 +90,16 @@ def error_settings(spec: dict, kinds: list[str], where: str) -> dict:
                 f"of a length), got {floor}"
             )
         out["floor_mm"] = floor
+    if "nu" in spec:
+        out["nu"] = check_nu(spec["nu"], f"{where}: [errors] nu")
+    if "certificate_sd_mm" in spec:
+        if "lengths" not in kinds:
+            raise DataError(
+                f"{where}: [errors] certificate_sd_mm is the sd of the artifact's certified hole "
+                "positions; these data have no artifact"
+            )
+        out["certificate_sd_mm"] = positive(
+            spec["certificate_sd_mm"],
+            f"{where}: [errors] certificate_sd_mm (the sd of a certified hole coordinate, mm)",
+        )
     return out

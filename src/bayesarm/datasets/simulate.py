@@ -46,6 +46,8 @@ def write_simulated_dataset(
     prior_toml: str = "",
     name: str = "simulated",
     ranges=None,
+    mis_seated=None,
+    hole_errors_mm: float | None = None,
 ) -> Path:
     """Simulate an artifact campaign on ``arm`` with ``true_deviation`` and write it in the
     dataset format (readings in degrees, mm for prismatic joints; holes in mm): a plate of
@@ -54,10 +56,19 @@ def write_simulated_dataset(
     by least squares on the TRUE arm), plus encoder noise. ``seating_sd_mm``: each seating's
     probe centre off the hole by a 3-D normal error of that sd per coordinate (a ball seated in
     a cone); ``quantum_rad``: readings rounded to that encoder resolution (before the noise is
-    written: quantised encoders, no per-length noise). Verification hole: the last one."""
+    written: quantised encoders, no per-length noise); ``mis_seated`` ``(fraction, sd_mm)``:
+    each seating, with probability ``fraction``, off by a further 3-D normal error of ``sd_mm``
+    per coordinate (a probe seated on a burr or a chip: heavy tails); ``hole_errors_mm``: the
+    holes' true positions off the ones written (the certificate) by a normal error of that sd
+    per coordinate, the same in every configuration (drawn from a stream of its own: the rest
+    of the campaign is the one drawn without). Verification hole: the last one."""
     rng = np.random.default_rng(seed)
     true_deviation = np.asarray(true_deviation)
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
+    true_holes = holes
+    if hole_errors_mm is not None:
+        errors = np.random.default_rng(seed + 104729).standard_normal(holes.shape)
+        true_holes = holes + hole_errors_mm * 1e-3 * errors
 
     def fk(q):
         return arm.positions(true_deviation, q)
@@ -70,10 +81,12 @@ def write_simulated_dataset(
         centre = np.asarray(pos_fn(q0))
         rot = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
         config = []
-        for h, hole in enumerate(holes):
+        for h, hole in enumerate(true_holes):
             target = centre + rot @ hole
             if seating_sd_mm:  # (drawn only then: the bundled campaigns' streams stay as they are)
                 target = target + seating_sd_mm * 1e-3 * rng.standard_normal(3)
+            if mis_seated is not None and rng.random() < mis_seated[0]:
+                target = target + mis_seated[1] * 1e-3 * rng.standard_normal(3)
             sol = scipy.optimize.least_squares(
                 lambda q, t=target: np.asarray(pos_fn(q)) - t,
                 q0,
@@ -169,6 +182,7 @@ def simulate_points(
     markers=None,
     compliance=None,
     backlash=None,
+    outliers=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
     (num_joints, 2), default +-pi), the TRUE
@@ -183,7 +197,9 @@ def simulate_points(
     its gravity load (the TRUE arm's, :meth:`~bayesarm.arms.urdf.UrdfArm.gravity_torques`).
     With ``backlash`` ((joints,) rad or m: each joint's play), every joint stands half its play
     to one side or the other of where it would, the side drawn per posture (the direction the
-    joint last moved in, which the data do not record)."""
+    joint last moved in, which the data do not record). With ``outliers`` ``(fraction, sd_m)``,
+    each measured position, with probability ``fraction``, off by a further 3-D normal error of
+    ``sd_m`` per coordinate (a beam that clipped an edge, a mis-seated probe: heavy tails)."""
     rng = np.random.default_rng(seed)
     q = _draw_readings(rng, arm, ranges, (num_points,))
     shift = np.zeros(arm.num_joints) if offsets is None else np.asarray(offsets, float)
@@ -208,7 +224,12 @@ def simulate_points(
     rot = Rotation.from_rotvec(base[:3]).as_matrix()
     xyz = p @ rot.T + base[3:] + noise_m * rng.standard_normal(p.shape)
     noise = np.where(arm.prismatic, 0.0, reading_noise_rad)
-    return q + noise * rng.standard_normal(q.shape), xyz
+    readings = q + noise * rng.standard_normal(q.shape)
+    if outliers is not None:  # (drawn only then: other simulations' streams stay as they are)
+        fraction, sd = outliers
+        hit = rng.random(p.shape[:-1]) < fraction
+        xyz = xyz + np.where(hit[..., None], sd * rng.standard_normal(p.shape), 0.0)
+    return readings, xyz
 
 
 def write_simulated_points(
@@ -234,6 +255,7 @@ def write_simulated_points(
     missing: float = 0.0,
     compliance=None,
     backlash=None,
+    outliers=None,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -249,8 +271,8 @@ def write_simulated_points(
 
     With ``markers`` (a list of ``(name, (3,) point in the tip link from the true tool point,
     m)``), a row per marker per posture with a ``marker`` column; each marker but the first is
-    left out of a posture with probability ``missing`` (occlusions). ``compliance`` and
-    ``backlash`` as :func:`simulate_points`'s.
+    left out of a posture with probability ``missing`` (occlusions). ``compliance``,
+    ``backlash`` and ``outliers`` as :func:`simulate_points`'s.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -265,7 +287,7 @@ def write_simulated_points(
     parts = [
         simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
                         seed + k, ranges, offsets=e, base_motion=m, markers=points,
-                        compliance=compliance, backlash=backlash)
+                        compliance=compliance, backlash=backlash, outliers=outliers)
         for k, (_, n, e, m) in enumerate(sessions)
     ]  # fmt: skip
     readings = np.concatenate([r for r, _ in parts])

@@ -53,8 +53,6 @@ __all__ = [
     "newton_polish",
 ]
 
-#: Rounds of (least squares, noise profile) for models with several kinds.
-ROUNDS = 3
 #: Newton steps at most in :func:`newton_polish`.
 POLISH_STEPS = 10
 
@@ -96,7 +94,7 @@ def mle_fn(model: Model, *, max_steps: int = 200):
     num_steps)``: traceable, vmappable, not jitted. ``ok`` is the solvers' own success (for
     diagnostics); :func:`newton_polish` finishes and :func:`accept` judges the result."""
     lsq = least_squares_fn(model, max_steps=max_steps)
-    num = 1 if model.closed_form_profile else ROUNDS
+    num = model.rounds
 
     def fit(data, x0):
         def one(carry, _):

@@ -75,7 +75,7 @@ def least_squares_fn(model: Model, *, max_steps: int = 200, random_prior: bool =
         mean, sd = prior if random_prior else (None, None)
         zeros = jnp.zeros(idx.shape[0])
         # the noise is held: its factors once, not at every step (Model.whitening)
-        whitening = model.whitening(x0, data)
+        whitening = model.whitening(x0, data, reweight=True)
         args = (data, x0, jnp.ones_like(zeros), whitening, mean, sd)
         jac = jax.jacfwd(residuals)(zeros, args)
         norms = _column_norms(jac, idx.shape[0])
@@ -113,7 +113,7 @@ def random_mode_fn(model: Model, max_steps: int = 200):
             return (model.profile_noise(x, data), ok & ok_lsq, steps + n), None
 
         start = (x0, jnp.array(True), jnp.array(0))
-        return jax.lax.scan(one, start, None, length=ROUNDS)[0]
+        return jax.lax.scan(one, start, None, length=max(ROUNDS, model.rounds))[0]
 
     return run
 

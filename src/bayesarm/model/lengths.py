@@ -4,7 +4,8 @@ A measured length's mean is ``l_ab(phi)``, the distance between the probe positi
 readings given the deviations ``phi``; in the paper its error is normal with sd ``exp(lambda)``,
 independently across lengths (eqs. (9)-(10), (A1)-(A3): the :class:`~bayesarm.model.noise.Iid`
 noise model), or per seating (:class:`~bayesarm.model.seating.Seating`). Lengths do not see
-where the arm stands: they read the deviations only.
+where the arm stands: they read the deviations only, and, where the artifact's certificate has
+an uncertainty (``[errors] certificate_sd_mm``), the holes' errors (:mod:`bayesarm.model.holes`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import numpy as np
 from bayesarm.arms.serial import SerialArm, check_deviation
 from bayesarm.errors import DataError, expect
 from bayesarm.measurements.data import LengthData
+from bayesarm.model.holes import BLOCK as HOLES
+from bayesarm.model.holes import HoleErrors
 from bayesarm.model.kind import Kind
 
 __all__ = ["Lengths", "length_residuals", "predicted_lengths"]
@@ -32,7 +35,10 @@ def _distances(arm: SerialArm, deviation, data: LengthData):
 
 @dataclasses.dataclass(frozen=True)
 class Lengths(Kind):
-    """Lengths between probe positions, compared with the artifact's (m); noise ``lambda``."""
+    """Lengths between probe positions, compared with the artifact's (m); noise ``lambda``.
+    ``holes``: the certified holes' errors as random effects (None: the certificate exact)."""
+
+    holes: HoleErrors | None = None
 
     key = "lengths"
     noise = "lambda"
@@ -42,8 +48,19 @@ class Lengths(Kind):
     data_type = LengthData
     noise_defaults = MappingProxyType({"sigma_mm": 4.0, "sigma_halfrange_mm": 1.5})
 
+    def placement_blocks(self, arm):
+        return () if self.holes is None else (self.holes.block(),)
+
+    def placement_prior(self, arm, settings):
+        return {} if self.holes is None else self.holes.prior()
+
     def predict_values(self, arm, params, data):
-        return (_distances(arm, params["deviation"], data),)
+        """The arm's distances; with hole errors, less what the true length exceeds the
+        certified one by (the residual is then the true length less the arm's)."""
+        distances = _distances(arm, params["deviation"], data)
+        if self.holes is not None:
+            distances = distances - self.holes.length_error(params[HOLES], data)
+        return (distances,)
 
     def observed(self, data):
         return (data.length,)
@@ -61,6 +78,10 @@ class Lengths(Kind):
             raise DataError("no length measurements")
         if data.num_joints != arm.num_joints:
             raise DataError(f"readings have {data.num_joints} joints, the arm {arm.num_joints}")
+        if self.holes is not None:
+            unknown = sorted(set(np.r_[data.hole_a, data.hole_b].tolist()) - set(self.holes.holes))
+            if unknown:
+                raise DataError(f"lengths: holes {unknown} are not the certified holes")
 
     def sort_key(self, data):
         return np.asarray(data.length)

@@ -20,15 +20,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Mapping
-from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.arms.serial import SerialArm
-from bayesarm.compilation import model_program
 from bayesarm.errors import DataError, as_float64, expect, require_x64
 from bayesarm.model import derivatives
+from bayesarm.model.compiled import CompiledModel, compiled
 from bayesarm.model.layout import Block, Layout
 from bayesarm.model.likelihood import NORMALISATIONS, split_key
 from bayesarm.model.term import Term
@@ -151,6 +150,14 @@ class Model:
         return len(self.terms) == 1 and self.terms[0].closed_form_profile
 
     @property
+    def rounds(self) -> int:
+        """Rounds of (least squares, noise profile) of the MLE: one where the profile is in
+        closed form, else the most any noise model asks (:attr:`NoiseModel.rounds`)."""
+        if self.closed_form_profile:
+            return 1
+        return max(t.noise_model.rounds for t in self.terms)
+
+    @property
     def error_models(self) -> dict[str, str]:
         """``{kind: error model name}``."""
         return {t.key: t.error_model for t in self.terms}
@@ -266,11 +273,17 @@ class Model:
         params = self.split(x)
         return {t.key: t.residuals(self.arm, params, data[t.key]) for t in self.terms}
 
-    def whitening(self, x, data) -> dict:
+    def whitening(self, x, data, reweight: bool = False) -> dict:
         """``{kind: (mean, whitener)}`` of the errors at ``x``'s noise levels
-        (:meth:`Term.whitening`): computed once where the noise levels stay fixed."""
+        (:meth:`Term.whitening`): computed once where the noise levels stay fixed; with
+        ``reweight``, each measurement weighed by its residual at ``x`` where the noise model
+        does so (a least-squares start)."""
         params = self.split(x)
-        return {t.key: t.whitening(params, data[t.key]) for t in self.terms}
+        out = {}
+        for t in self.terms:
+            at = t.residuals(self.arm, params, data[t.key]) if reweight else None
+            out[t.key] = t.whitening(params, data[t.key], at)
+        return out
 
     def whitened_residuals(self, x, data, whitening=None) -> dict:
         """Residuals divided by their noise sd at ``x``: the least-squares form of the
@@ -369,48 +382,6 @@ class Model:
             "normalisation": self.normalisation,
             "blocks": {b.name: list(b.names) for b in self.layout.blocks},
         }
-
-
-class CompiledModel(NamedTuple):
-    """A model's jitted entry points, ``(x, data) -> ...``; shared by every equal model."""
-
-    log_likelihood: object
-    grad_hessian: object
-    noise_grad_hessian: object
-    profile_noise: object
-    predict: object
-
-
-def _log_likelihood(model: Model):
-    return model.log_likelihood
-
-
-def _grad_hessian(model: Model):
-    return model.grad_hessian
-
-
-def _noise_grad_hessian(model: Model):
-    return model.noise_grad_hessian
-
-
-def _profile_noise(model: Model):
-    return model.profile_noise
-
-
-def _predict(model: Model):
-    return model.predict
-
-
-def compiled(model: Model) -> CompiledModel:
-    """The log-likelihood, its exact (gradient, Hessian), the noise profile and predictions,
-    compiled (:mod:`bayesarm.compilation`) for a few calls per fit, where compiling dominates."""
-    return CompiledModel(
-        log_likelihood=model_program(_log_likelihood, model),
-        grad_hessian=model_program(_grad_hessian, model),
-        noise_grad_hessian=model_program(_noise_grad_hessian, model),
-        profile_noise=model_program(_profile_noise, model, static_argnames=("normalisation",)),
-        predict=model_program(_predict, model),
-    )
 
 
 def check_model(model, what: str) -> Model:

@@ -8,7 +8,8 @@ composes with any kind it :meth:`~NoiseModel.fits` (a :class:`~bayesarm.model.te
 engines see neither, only the model (:class:`~bayesarm.model.model.Model`).
 
 :class:`Iid` is independent normal errors of one sd per value, ``exp(lambda)``: the paper's
-model, for every kind. :class:`~bayesarm.model.seating.Seating` (artifact lengths) is another.
+model, for every kind. :class:`~bayesarm.model.seating.Seating` (artifact lengths) and
+:class:`~bayesarm.model.student.StudentT` (heavy tails, every kind) are others.
 Adding one is a subclass and an entry in :data:`bayesarm.model.registry.NOISE_MODELS`
 (``docs/models.md`` shows how, with the seating model as the example).
 
@@ -56,6 +57,10 @@ class NoiseModel:
     #: Whether every value's error is independent of the others' (the pointwise units of the
     #: log-likelihood are then the values).
     independent: ClassVar[bool] = False
+    #: Rounds of (least squares, noise profile) the MLE takes where the profile is not in closed
+    #: form (:func:`bayesarm.inference.mle.mle_fn`): more for a model whose least squares is
+    #: reweighted by the residuals (:meth:`whitener`), whose rounds are EM iterations.
+    rounds: ClassVar[int] = 3
 
     def fits(self, kind: Kind) -> bool:
         """Whether this noise model applies to ``kind``'s measurements."""
@@ -126,10 +131,12 @@ class NoiseModel:
 
         return f(noise), jax.grad(f)(noise), jax.hessian(f)(noise)
 
-    def whitener(self, kind: Kind, noise, data):
+    def whitener(self, kind: Kind, noise, data, residuals=None):
         """What :meth:`whiten` needs at ``noise``, computed once (a pytree) for many
         whitenings at fixed noise levels (a least-squares solve): by default the noise block
-        itself; a model with correlated errors returns its factors."""
+        itself; a model with correlated errors returns its factors. ``residuals``: those at a
+        least-squares solve's start, for a model that reweighs each measurement by them (a
+        scale mixture: :class:`~bayesarm.model.student.StudentT`); the others ignore them."""
         return noise
 
     def whiten_with(self, kind: Kind, whitener, residuals: tuple, data) -> tuple:
@@ -157,6 +164,12 @@ class NoiseModel:
     def pointwise_units(self, kind: Kind, data) -> tuple[str, list[str]] | None:
         """``(dimension, names)`` of the units of :meth:`pointwise_log_likelihood` in
         InferenceData files, or None where they are the values (the kind's own dimension)."""
+        return None
+
+    def weights(self, kind: Kind, residuals: tuple, noise, data):
+        """Every measurement's weight in the fit, (n,): its expected precision given its
+        residual relative to the scale's (a scale mixture's ``E[w | e]``), what an outlier has
+        little of; None where every measurement weighs alike."""
         return None
 
     def describe_levels(self, values) -> dict[str, float]:

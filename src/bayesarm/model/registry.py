@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from bayesarm.errors import DataError, expect
 from bayesarm.model.compliance import compliance_for
+from bayesarm.model.holes import HoleErrors
 from bayesarm.model.kind import Kind
 from bayesarm.model.lengths import Lengths
 from bayesarm.model.markers import markers_for
@@ -18,9 +21,17 @@ from bayesarm.model.noise import Iid, NoiseModel
 from bayesarm.model.points import Points
 from bayesarm.model.seating import Seating, SeatingScale
 from bayesarm.model.sessions import sessions_for
+from bayesarm.model.student import StudentT
 from bayesarm.model.term import Term
 
-__all__ = ["KINDS", "NOISE_MODELS", "check_error_model", "model_for", "settings_of_kind"]
+__all__ = [
+    "KINDS",
+    "NOISE_MODELS",
+    "check_error_model",
+    "error_models_for",
+    "model_for",
+    "settings_of_kind",
+]
 
 #: The kinds of measurement, by data key.
 KINDS: dict[str, type[Kind]] = {"lengths": Lengths, "points": Points}
@@ -31,7 +42,19 @@ NOISE_MODELS: dict[str, type[NoiseModel]] = {
     "iid": Iid,
     "seating": Seating,
     "seating-scale": SeatingScale,
+    "student-t": StudentT,
 }
+
+
+def _fitted_kinds(name: str) -> list[str]:
+    noise = NOISE_MODELS[name]()
+    return [k for k in KINDS if noise.fits(KINDS[k]())]
+
+
+def error_models_for(kinds) -> tuple[str, ...]:
+    """The noise models (:data:`NOISE_MODELS`) that fit some of ``kinds`` (data keys): what
+    ``compare-models`` compares by default."""
+    return tuple(n for n in NOISE_MODELS if set(_fitted_kinds(n)) & set(kinds))
 
 
 def check_error_model(name, kinds, where: str = "error model") -> str:
@@ -41,8 +64,7 @@ def check_error_model(name, kinds, where: str = "error model") -> str:
         raise DataError(
             f"{where}: unknown error model {name!r}: expected one of {', '.join(NOISE_MODELS)}"
         )
-    noise = NOISE_MODELS[name]()
-    fitted = [k for k in KINDS if noise.fits(KINDS[k]())]
+    fitted = _fitted_kinds(name)
     if not set(fitted) & set(kinds):
         raise DataError(
             f"{where}: the {name} error model is one of {', '.join(fitted)}; these data have "
@@ -66,7 +88,8 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     options, e.g. ``floor_mm``); points of two or more sessions get the session effects
     ``dataset.session_settings`` asks for (:func:`bayesarm.model.sessions.sessions_for`), points
     of two or more markers a point in the tip link per marker (:mod:`bayesarm.model.markers`),
-    ``[compliance]`` the joints' give under gravity (:mod:`bayesarm.model.compliance`)."""
+    ``[compliance]`` the joints' give under gravity (:mod:`bayesarm.model.compliance`), lengths
+    with ``[errors] certificate_sd_mm`` their holes' errors (:mod:`bayesarm.model.holes`)."""
     from bayesarm.measurements.dataset import Dataset
 
     expect(dataset, Dataset, "model_for: dataset", "bayesarm.load_dataset(path)")
@@ -81,8 +104,15 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
         dataset.compliance_settings,
         dataset.source,
     )
+    holes = None
+    if settings.get("certificate_sd_mm") is not None and dataset.has_lengths:
+        ids = tuple(np.asarray(dataset.hole_ids).tolist())
+        holes = HoleErrors(ids, settings["certificate_sd_mm"])
     for key in dataset.kinds:
-        kind = KINDS[key](sessions, markers, compliance) if key == "points" else KINDS[key]()
+        if key == "points":
+            kind = KINDS[key](sessions, markers, compliance)
+        else:
+            kind = KINDS[key](holes)
         cls = NOISE_MODELS[name]
         fields = {f.name for f in dataclasses.fields(cls)}
         try:

@@ -242,7 +242,7 @@ class Seating(NoiseModel):
         """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
         return self.whiten_with(kind, self.whitener(kind, noise, data), residuals, data)
 
-    def whitener(self, kind, noise, data):
+    def whitener(self, kind, noise, data, residuals=None):
         """``L_c^-1`` of every configuration (g, K, K), the identity over the padding."""
         _, chol = self._moments(_seatings(data), self._variances(noise))
         return lower_inverse(chol)

@@ -113,11 +113,16 @@ class Term:
         residuals less the errors' mean are independent standard normal."""
         return self.noise_model.whiten(self.kind, residuals, params[self.noise], data)
 
-    def whitening(self, params: dict, data):
+    def whitening(self, params: dict, data, residuals: tuple | None = None):
         """``(mean, whitener)`` of the errors at ``params``' noise levels: what
-        :meth:`whitened_residuals` needs, computed once for many evaluations at fixed noise."""
+        :meth:`whitened_residuals` needs, computed once for many evaluations at fixed noise.
+        ``residuals`` (at a least-squares start, the mean not taken off): what a noise model
+        that reweighs measurements by their residuals weighs them by."""
         noise = params[self.noise]
-        return self.noise_mean(params, data), self.noise_model.whitener(self.kind, noise, data)
+        mean = self.noise_mean(params, data)
+        if residuals is not None and mean is not None:
+            residuals = tuple(r - m for r, m in zip(residuals, mean, strict=True))
+        return mean, self.noise_model.whitener(self.kind, noise, data, residuals)
 
     def noise_mean(self, params: dict, data) -> tuple | None:
         """The errors' mean per component, or None where it is zero."""
@@ -157,9 +162,12 @@ class Term:
 
     def loo_groups(self, data) -> list[str]:
         """The group of every unit of :meth:`pointwise_log_likelihood`, left out together in
-        PSIS-LOO: the kind's groups where the units are its measurements, else the units."""
+        PSIS-LOO: the kind's groups where the units are its values or its measurements (the
+        kind's own dimension), else the units (a configuration)."""
         units = self.pointwise_units(data)
-        return self.kind.groups(data) if units is None else units[1]
+        if units is None or units[0] == self.kind.dim:
+            return self.kind.groups(data)
+        return units[1]
 
     def describe_noise(self, values) -> dict[str, float]:
         return self.noise_model.describe_levels(values)

@@ -75,6 +75,27 @@ def _by_label_lines(table: dict) -> list[str]:
     ]
 
 
+def _outlier_lines(entry: dict | None, belief: str, kind: str, most: int = 8) -> list[str]:
+    """The outliers of both splits (:mod:`bayesarm.analysis.outliers`), the largest first."""
+    if entry is None:
+        return []
+    first = next(iter(entry.values()))
+    lines = [
+        f"outliers ({belief.upper()}; errors beyond {first['radius_mm']:.3g} mm, the 99.9 % "
+        "radius of the scale's normal; down-weighed in the fit, worth a look):"
+    ]
+    for split, e in entry.items():
+        found = e["outliers"]
+        listed = ", ".join(
+            f"{o['id']} {o['error_mm']:.3g} mm (w {o['weight']:.2g})" for o in found[:most]
+        )
+        more = f", and {len(found) - most} more (report.json)" if len(found) > most else ""
+        lines.append(
+            f"  {split}: {len(found)} of {e['num']} {kind}" + (f": {listed}{more}" if found else "")
+        )
+    return lines
+
+
 def conditional_entry(pred) -> dict:
     """RMS error, sd components and coverage (mm) of verification values predicted given the
     calibration values (:meth:`Calibration.predict_given`), and how many they are given."""
@@ -97,6 +118,9 @@ def _belief_entry(cal: Calibration, name: str, belief: Posterior) -> dict:
         entry[kind] = prediction_entry(preds, labels if kind == "points" else None)
     for kind, pred in cal.conditional_predictions.get(name, {}).items():
         entry[kind]["verification_given_calibration"] = conditional_entry(pred)
+    if name in ("fsbm", "nuts"):
+        for kind, splits in cal.outliers(belief).items():
+            entry[kind]["outliers"] = {s: o.as_dict() for s, o in splits.items()}
     return entry
 
 
@@ -323,6 +347,7 @@ def format_summary(cal: Calibration) -> str:
             if table:
                 lines.append(f"by {field} ({chosen.upper()}{note}):")
                 lines.extend(_by_label_lines(table))
+        lines += _outlier_lines(rep[chosen].get(kind, {}).get("outliers"), chosen, kind)
         noise = rep["mle"]["noise"][kind]
         lines.append(f"MLE sigma of a {term.kind.quantity} {noise['sigma_mm']:.4g} mm")
     for block, desc in placements(cal, cal.fsbm).items():
@@ -353,7 +378,12 @@ def format_summary(cal: Calibration) -> str:
         if name not in random:
             lines.append(f"  {name:13s} {fs['mean'][name]: .8g} +- {fs['sd'][name]:.3g}")
     if random:
-        lines.append(f"  and {len(random)} session effects (name@session: report.json)")
+        counts = [
+            f"{block.name} {len(block.names)}"
+            for block in cal.model.layout.blocks
+            if block.kind == "random"
+        ]
+        lines.append(f"  and {len(random)} random effects ({', '.join(counts)}: report.json)")
     if cal.recommendation is not None:
         from bayesarm.workflows.recommendation import summary_line
 

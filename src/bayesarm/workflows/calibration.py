@@ -145,6 +145,16 @@ class Calibration:
         run = fit_nuts(rng_key, self.model, self.data, self.prior, fsbm=self.fsbm, **nuts_options)
         return run, mcmc_diagnostics(run)
 
+    def outliers(self, belief: Posterior) -> dict:
+        """``{kind: {split: Outliers}}`` of the kinds whose noise model weighs measurements
+        (:mod:`bayesarm.analysis.outliers`), at ``belief``'s mean; empty for the others."""
+        from bayesarm.analysis.outliers import outliers
+
+        per_split = {
+            s: outliers(self.model, belief.mean, self.dataset.measurements(s)) for s in SPLITS
+        }
+        return {key: {s: per_split[s][key] for s in SPLITS} for key in per_split[SPLITS[0]]}
+
     @functools.cached_property
     def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
         """``{"fsbm"|"nuts": {kind: Prediction}}``: :meth:`predict_given` of the FSBM

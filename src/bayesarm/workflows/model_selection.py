@@ -35,7 +35,7 @@ from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
-from bayesarm.model.registry import NOISE_MODELS, model_for
+from bayesarm.model.registry import error_models_for, model_for
 from bayesarm.workflows.calibration import calibrate
 
 __all__ = ["ModelComparison", "compare_models", "group_log_likelihood", "laplace_evidence"]
@@ -102,7 +102,7 @@ class ModelComparison:
 
 def compare_models(
     dataset: Dataset,
-    error_models=tuple(NOISE_MODELS),
+    error_models=None,
     *,
     seed: int = 0,
     num_chains: int = 4,
@@ -110,9 +110,10 @@ def compare_models(
     num_samples: int = 1000,
     **prior_overrides,
 ) -> ModelComparison:
-    """Fit ``dataset`` under every error model in ``error_models`` and compare them (see the
-    module's description). Raises DataError for an unknown or inapplicable model name, or fewer
-    than two models."""
+    """Fit ``dataset`` under every error model in ``error_models`` (default: every one that
+    fits its kinds, :func:`~bayesarm.model.registry.error_models_for`) and compare them (see
+    the module's description). Raises DataError for an unknown or inapplicable model name, or
+    fewer than two models."""
     expect(dataset, Dataset, "compare_models: dataset", "bayesarm.load_dataset(path)")
     from bayesarm.inference.nuts import check_nuts_options
 
@@ -121,7 +122,7 @@ def compare_models(
         raise DataError(
             f"compare_models: error_models must be a list of names, got {error_models!r}"
         )
-    names = list(error_models)
+    names = list(error_models_for(dataset.kinds) if error_models is None else error_models)
     if len(names) < 2 or len(set(names)) != len(names):
         raise DataError(f"compare_models needs two or more distinct error models, got {names}")
     seed = check_seed(seed)
