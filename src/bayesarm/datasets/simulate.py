@@ -48,6 +48,7 @@ def write_simulated_dataset(
     ranges=None,
     mis_seated=None,
     hole_errors_mm: float | None = None,
+    depth_mm: float = 0.0,
 ) -> Path:
     """Simulate an artifact campaign on ``arm`` with ``true_deviation`` and write it in the
     dataset format (readings in degrees, mm for prismatic joints; holes in mm): a plate of
@@ -61,10 +62,15 @@ def write_simulated_dataset(
     per coordinate (a probe seated on a burr or a chip: heavy tails); ``hole_errors_mm``: the
     holes' true positions off the ones written (the certificate) by a normal error of that sd
     per coordinate, the same in every configuration (drawn from a stream of its own: the rest
-    of the campaign is the one drawn without). Verification hole: the last one."""
+    of the campaign is the one drawn without); ``depth_mm``: the holes spread over that
+    height (uniform, from a stream of its own), a non-coplanar artifact. Verification hole: the
+    last one."""
     rng = np.random.default_rng(seed)
     true_deviation = np.asarray(true_deviation)
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
+    if depth_mm:
+        heights = np.random.default_rng(seed + 15485863).uniform(-0.5, 0.5, num_holes)
+        holes[:, 2] = depth_mm * 1e-3 * heights
     true_holes = holes
     if hole_errors_mm is not None:
         errors = np.random.default_rng(seed + 104729).standard_normal(holes.shape)
