@@ -11,6 +11,7 @@ from bayesarm.cli import main
 from bayesarm.datasets.recipes import TRACKER_TRUE_DEVIATION, six_dof_arm
 from bayesarm.datasets.simulate import write_simulated_dataset
 from bayesarm.model.holes import HoleErrors
+from bayesarm.report import format_summary
 
 PRIOR = "sigma_mm = 0.01\nsigma_halfrange_mm = 0.009\n"
 HOLE_SD_MM = 0.01  # 10 um certificate errors on an arm read to ~1 um
@@ -103,5 +104,9 @@ def test_hole_errors_make_the_deviations_honest(tmp_path, error_model):
         z[cert] = float(np.sqrt(np.mean(dev**2)))
         rms[cert] = cal.predictions["fsbm"]["lengths"]["verification"].rms_error()
         assert cal.predictions["fsbm"]["lengths"]["verification"].coverage() >= 0.95
+        if cert is not None:
+            text = format_summary(cal)
+            assert "holes (um off the certificate" in text and "hole5" in text
+            assert "and 15 random effects (holes 15: report.json)" in text
     assert z[None] > 1.5 and z[HOLE_SD_MM] < 1.3, z
     assert rms[HOLE_SD_MM] < 0.75 * rms[None], rms

@@ -155,9 +155,7 @@ def test_iid_errors_on_the_same_data_are_pulled_and_compare_models_knows(tmp_pat
     assert main([*argv, "--out", str(out)]) == 0
     rep = json.loads((out / "models.json").read_text())
     assert set(rep["models"]) == {"iid", "student-t"} and rep["best"] == "student-t"
-    diff = next(
-        d for d in rep["differences"] if (d["model"], d["against"]) == ("student-t", "iid")
-    )
+    diff = next(d for d in rep["differences"] if (d["model"], d["against"]) == ("student-t", "iid"))
     assert diff["elpd_diff"] > 5 * diff["se"], diff  # +305 +- 37 at 2 x 300 draws
     assert diff["log_evidence_diff"] > 100, diff  # +277
 

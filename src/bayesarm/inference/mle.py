@@ -81,12 +81,17 @@ def accept(g, h, gtol: float, active=None):
 
 
 def at_bound(x, g, h, lower, gtol: float):
-    """Which parameters sit at their lower bound (:attr:`Model.lower_bounds`) with a gradient
-    that does not point into the feasible set (within ``gtol`` curvature sds): a boundary
-    maximum in those directions. NumPy, one estimate or a batch."""
+    """Which parameters sit at their lower bound (:attr:`Model.lower_bounds`), or within one
+    curvature sd of it, with a gradient that does not point into the feasible set (within
+    ``gtol`` curvature sds): a boundary maximum in those directions. A level that close to its
+    bound lies on the likelihood's flat tail (a variance component a few percent of its
+    floor's): the data cannot tell it from the bound, where the maximum is, and the steps that
+    would take it there gain nothing (a log-likelihood ~ g^2 / |h| of 1e-10) while its scaled
+    gradient stays above any tolerance. NumPy, one estimate or a batch."""
     lower = np.broadcast_to(np.asarray(lower, dtype=np.float64), np.shape(x))
-    on = np.isfinite(lower) & (np.asarray(x) <= lower + 1e-9)
-    return on & (np.asarray(g) * curvature_scale(np.asarray(h)) <= gtol)
+    sd = curvature_scale(np.asarray(h))
+    near = np.isfinite(lower) & (np.asarray(x) <= lower + sd + 1e-9)
+    return near & (np.asarray(g) * sd <= gtol)
 
 
 def mle_fn(model: Model, *, max_steps: int = 200):

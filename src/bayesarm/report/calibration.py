@@ -96,6 +96,22 @@ def _outlier_lines(entry: dict | None, belief: str, kind: str, most: int = 8) ->
     return lines
 
 
+def _hole_lines(cal: Calibration) -> list[str]:
+    """The certified holes' errors under the recommended belief (um, +- sd), where the model
+    has them (:mod:`bayesarm.model.holes`)."""
+    if all(b.name != "holes" for b in cal.model.layout.blocks):
+        return []
+    belief = cal.recommended
+    b = belief.block("holes")
+    mean, sd = np.reshape(b.mean, (-1, 3)) * 1e6, np.reshape(b.sd, (-1, 3)) * 1e6
+    holes = [n.split(".")[0] for n in b.names[::3]]
+    lines = [f"holes (um off the certificate, x y z +- sd; {belief.engine.upper()}):"]
+    for h, m, e in zip(holes, mean, sd, strict=True):
+        values = "  ".join(f"{v:7.2f} +- {u:.2f}" for v, u in zip(m, e, strict=True))
+        lines.append(f"  {h:8s}{values}")
+    return lines
+
+
 def conditional_entry(pred) -> dict:
     """RMS error, sd components and coverage (mm) of verification values predicted given the
     calibration values (:meth:`Calibration.predict_given`), and how many they are given."""
@@ -350,6 +366,7 @@ def format_summary(cal: Calibration) -> str:
         lines += _outlier_lines(rep[chosen].get(kind, {}).get("outliers"), chosen, kind)
         noise = rep["mle"]["noise"][kind]
         lines.append(f"MLE sigma of a {term.kind.quantity} {noise['sigma_mm']:.4g} mm")
+    lines += _hole_lines(cal)
     for block, desc in placements(cal, cal.fsbm).items():
         if "offset_mm" in desc:  # markers (bayesarm.model.markers.Markers.describe)
             values = ", ".join(
