@@ -181,7 +181,7 @@ def test_a_calibration_finds_the_joints_give(tmp_path):
     assert pred.rms_error() < 0.6 * pred_off.rms_error(), (pred.rms_error(), pred_off.rms_error())
     assert pred.rms_error() < 2.5 * 50e-6
     assert 0.85 <= pred.coverage() <= 1.0
-    from bayesarm.report.calibration import calibration_report, format_summary
+    from bayesarm.report import calibration_report, format_summary
 
     rep = calibration_report(cal)
     assert rep["compliance"]["joints"]["r_shoulder_lift_joint"]["unit"] == "urad/(N m)"

@@ -116,7 +116,7 @@ def test_markers_calibrate_to_the_noise_level(marked):
 
 
 def test_the_report_gives_every_marker(marked, tmp_path):
-    from bayesarm.report.calibration import calibration_report, format_summary
+    from bayesarm.report import calibration_report, format_summary
 
     ds, cal = marked
     rep = calibration_report(cal)

@@ -145,7 +145,7 @@ def test_bounds_for_a_new_session_carry_the_between_session_variance(new_days):
 
 
 def test_the_report_names_each_session(new_days, tmp_path):
-    from bayesarm.report.calibration import calibration_report, format_summary
+    from bayesarm.report import calibration_report, format_summary
 
     on, _ = new_days
     rep = calibration_report(on)

@@ -7,7 +7,6 @@ from bayesarm.report.calibration import (
     calibrated_arm_toml,
     calibration_figures,
     calibration_report,
-    format_summary,
     render_calibration,
 )
 from bayesarm.report.comparison import (
@@ -21,6 +20,7 @@ from bayesarm.report.models import (
     model_comparison_report,
     render_model_comparison,
 )
+from bayesarm.report.summary import format_summary
 from bayesarm.report.validation import format_validation, render_validation, validation_figures
 
 __all__ = [
