@@ -6,6 +6,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from bayesarm import fit_mle, load_dataset, model_for, prior_for
 from bayesarm.datasets.recipes import six_dof_arm
@@ -23,6 +24,7 @@ def test_a_level_within_one_curvature_sd_of_its_bound_is_at_it():
     np.testing.assert_array_equal(at_bound(x, g, h, lower, 1e-6), [True, False, False, False])
 
 
+@pytest.mark.slow  # ~36 s: five seating MLEs on a new design
 def test_three_hole_campaigns_converge_under_the_seating_model():
     """A plate of three holes (three lengths per placement) leaves the seating error and the
     per-length noise barely separable: the MLE puts one of them on its flat tail a few
