@@ -17,6 +17,7 @@ from bayesarm.model.lengths import Lengths
 from bayesarm.model.points import Points
 from bayesarm.model.registry import error_models_for
 from bayesarm.model.student import StudentT
+from bayesarm.report import calibration_report, format_summary
 
 NOISE_M = 20e-6
 OUTLIERS = (0.1, 1e-3)  # a tenth of the points off by a further 1 mm per coordinate
@@ -140,6 +141,11 @@ def test_outliers_do_not_pull_the_arm(tmp_path):
     simulated = {i for i, e in zip(ids, errors, strict=True) if e > 0.3e-3}
     assert set(found["calibration"].ids) == simulated and len(simulated) >= 4
     assert np.all(found["calibration"].weights < 0.01)
+    text = format_summary(cal)
+    assert "outliers (FSBM; errors beyond" in text, text
+    assert f"calibration: {len(simulated)} of 60 points: " in text, text
+    report = calibration_report(cal)["fsbm"]["points"]["outliers"]["calibration"]
+    assert {o["id"] for o in report["outliers"]} == simulated and report["num"] == 60
 
 
 @pytest.mark.slow
