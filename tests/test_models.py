@@ -37,7 +37,7 @@ from bayesarm.analysis.agreement import psis_khat
 from bayesarm.datasets.simulate import simulate_points
 from bayesarm.inference.diagnostics import mcmc_diagnostics
 from bayesarm.inference.draws import draws_file, load_draws
-from bayesarm.inference.nuts import posterior_log_density_fn
+from bayesarm.inference.posterior_density import posterior_log_density_fn
 from bayesarm.model.model import compiled
 from bayesarm.model.priors import prior_settings_keys
 from bayesarm.validation import Problem, validate

@@ -92,8 +92,8 @@ def psis_khat(
 
     ``log_density_fn(x)`` is the unnormalised log posterior (normalisation does not affect
     k-hat); with ``over_draws``, ``log_density_fn(xs)`` takes every draw at once (a compiled
-    program: :func:`bayesarm.inference.nuts.posterior_log_densities_fn`), else it is vectorised
-    and compiled here.
+    program: :func:`bayesarm.inference.posterior_density.posterior_log_densities_fn`), else it
+    is vectorised and compiled here.
     """
     from bayesarm.inference.nuts import check_key
 

@@ -27,38 +27,22 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-import numpyro.distributions as dist
 from jax import lax
 from numpyro.infer.hmc import hmc
 
-from bayesarm.compilation import MANY, model_form, model_program, program
+from bayesarm.compilation import MANY, model_form, program
 from bayesarm.errors import DataError, NumericalError, between, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
+from bayesarm.inference.posterior_density import LogPosterior
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
 
 __all__ = [
     "fit_nuts",
-    "posterior_log_densities_fn",
-    "posterior_log_density_fn",
     "prior_only",
     "sample_nuts",
 ]
-
-
-@dataclasses.dataclass(frozen=True)
-class _LogPosterior:
-    """``(x, (data, prior mean, prior scale_tril)) -> log p(data | x) + log p(x)``: the prior is
-    an argument, so one compiled sampler serves every prior of a model; equal by value of the
-    model (the sampler's program is compiled once per log density)."""
-
-    model: Model
-
-    def __call__(self, x, args):
-        data, mean, scale_tril = args
-        prior = dist.MultivariateNormal(mean, scale_tril=scale_tril)
-        return self.model.log_likelihood(x, data) + prior.log_prob(x)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +51,7 @@ class _Informed:
     ``index`` set to ``x_sub``: the target over the parameters the data inform (the others'
     posterior is their prior, drawn exactly: :func:`prior_only`)."""
 
-    log_density: _LogPosterior
+    log_density: LogPosterior
     index: tuple[int, ...]
 
     def __call__(self, x, args):
@@ -83,36 +67,6 @@ def prior_only(model: Model, data, prior: Prior, point) -> np.ndarray:
     cov = np.asarray(prior.cov)
     alone = np.all((cov - np.diag(np.diag(cov))) == 0.0, axis=1)
     return alone & (g == 0.0) & np.all(h == 0.0, axis=1)
-
-
-def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:
-    """``(x, data) -> log p(data | x) + log p(x)``, the unnormalised log posterior of a model
-    (its one log-likelihood) and prior (NumPyro's multivariate normal)."""
-    log_density = _LogPosterior(model)
-    mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
-
-    def density(x, data):
-        return log_density(x, (data, mean, tril))
-
-    return density
-
-
-def _log_posterior_over_draws(model: Model):
-    log_density = _LogPosterior(model)
-
-    def over_draws(xs, data, mean, tril):
-        return jax.vmap(lambda x: log_density(x, (data, mean, tril)))(xs)
-
-    return over_draws
-
-
-def posterior_log_densities_fn(model: Model, prior: Prior) -> Callable:
-    """``(xs (draws, params), data) -> (draws,)`` log posteriors (:func:`posterior_log_density_fn`
-    of every draw): one compiled program per model, the prior an argument of it, so every check
-    of every prior and seed reuses it (:mod:`bayesarm.compilation`)."""
-    over_draws = model_program(_log_posterior_over_draws, model)
-    mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
-    return lambda xs, data: over_draws(jnp.asarray(xs), data, mean, tril)
 
 
 def _chains(
@@ -364,7 +318,7 @@ def fit_nuts(
     check_gaussian(model, fsbm, "the Gaussian NUTS whitens by (fsbm)")
     data = model.check_data(data)
     args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
-    log_density = _LogPosterior(model_form(model, MANY))
+    log_density = LogPosterior(model_form(model, MANY))
     exact = prior_only(model, data, prior, fsbm.mean)
     if not exact.any():
         result = sample_nuts(

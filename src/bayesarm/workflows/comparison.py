@@ -73,7 +73,8 @@ def compare(
 
     from bayesarm.analysis.agreement import agreement, gaussian_metrics, psis_khat
     from bayesarm.inference.diagnostics import mcmc_diagnostics
-    from bayesarm.inference.nuts import check_nuts_options, fit_nuts, posterior_log_densities_fn
+    from bayesarm.inference.nuts import check_nuts_options, fit_nuts
+    from bayesarm.inference.posterior_density import posterior_log_densities_fn
 
     seed = check_seed(seed)
     check_nuts_options(

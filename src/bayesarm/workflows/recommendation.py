@@ -76,7 +76,8 @@ def recommend(
     import jax
 
     from bayesarm.analysis.agreement import psis_khat
-    from bayesarm.inference.nuts import check_nuts_options, posterior_log_densities_fn
+    from bayesarm.inference.nuts import check_nuts_options
+    from bayesarm.inference.posterior_density import posterior_log_densities_fn
 
     if not isinstance(cal, Calibration):
         raise DataError(f"recommend: cal must be a Calibration (bayesarm.calibrate), got {cal!r}")
