@@ -57,7 +57,7 @@ def _entry(cal, seconds: float, key: str, good) -> dict:
     }
     found = cal.outliers(cal.fsbm).get(key)
     if found is not None:
-        out["outliers_named"] = {s: list(o.ids) for s, o in found.items()}
+        out["outliers_named"] = {s: [o.ids[i] for i in o.found] for s, o in found.items()}
     return out
 
 

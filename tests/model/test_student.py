@@ -139,8 +139,11 @@ def test_outliers_do_not_pull_the_arm(tmp_path):
     )
     ids = model_for(ds).terms[0].kind.ids(ds.measurements("calibration")["points"])
     simulated = {i for i, e in zip(ids, errors, strict=True) if e > 0.3e-3}
-    assert set(found["calibration"].ids) == simulated and len(simulated) >= 4
-    assert np.all(found["calibration"].weights < 0.01)
+    cal_found = found["calibration"]
+    assert cal_found.num == 60 and found["verification"].num == 40
+    assert {cal_found.ids[i] for i in cal_found.found} == simulated and len(simulated) >= 4
+    assert np.all(cal_found.weights[cal_found.found] < 0.01)
+    assert np.all(np.delete(cal_found.weights, cal_found.found) > 0.1)  # the others weigh
     text = format_summary(cal)
     assert "outliers (FSBM; errors beyond" in text, text
     assert f"calibration: {len(simulated)} of 60 points: " in text, text

@@ -27,23 +27,43 @@ QUANTILE = 0.999
 
 @dataclasses.dataclass(frozen=True)
 class Outliers:
-    """One kind's outliers among ``num`` measurements: their ids, weights and error sizes (the
-    norm of the residual, m), largest error first; ``radius``: the :data:`QUANTILE` radius of
-    the scale's normal (m), which every outlier's error is beyond."""
+    """One kind's measurements, the outliers among them first: ``ids``, ``weights`` and
+    ``errors`` (the norm of each residual, m) of every measurement; ``radius``: the
+    :data:`QUANTILE` radius of the scale's normal (m), beyond which a measurement is an outlier
+    (:attr:`found`: their positions, largest error first)."""
 
-    num: int
     ids: tuple[str, ...]
     weights: np.ndarray
     errors: np.ndarray
     radius: float
+
+    @property
+    def num(self) -> int:
+        return len(self.ids)
+
+    @property
+    def found(self) -> np.ndarray:
+        hit = np.flatnonzero(self.errors > self.radius)
+        return hit[np.argsort(-self.errors[hit])]
+
+    def subset(self, index) -> Outliers:
+        """The measurements at ``index`` (e.g. one split's, :meth:`Dataset.split_index`)."""
+        index = np.asarray(index, dtype=int)
+        return Outliers(
+            tuple(self.ids[i] for i in index), self.weights[index], self.errors[index], self.radius
+        )
 
     def as_dict(self) -> dict:
         return {
             "num": self.num,
             "radius_mm": self.radius * 1e3,
             "outliers": [
-                {"id": i, "weight": float(w), "error_mm": float(e) * 1e3}
-                for i, w, e in zip(self.ids, self.weights, self.errors, strict=True)
+                {
+                    "id": self.ids[i],
+                    "weight": float(self.weights[i]),
+                    "error_mm": float(self.errors[i]) * 1e3,
+                }
+                for i in self.found
             ],
         }
 
@@ -64,14 +84,5 @@ def outliers(model: Model, x, data) -> dict[str, Outliers]:
         scale = float(np.exp(params[term.noise][0]))
         radius = scale * float(np.sqrt(scipy.stats.chi2.ppf(QUANTILE, len(residuals))))
         errors = np.sqrt(sum(np.asarray(r) ** 2 for r in residuals))
-        hit = np.flatnonzero(errors > radius)
-        hit = hit[np.argsort(-errors[hit])]
-        ids = term.kind.ids(d)
-        out[term.key] = Outliers(
-            num=int(errors.size),
-            ids=tuple(ids[i] for i in hit),
-            weights=np.asarray(weights)[hit],
-            errors=errors[hit],
-            radius=radius,
-        )
+        out[term.key] = Outliers(tuple(term.kind.ids(d)), np.asarray(weights), errors, radius)
     return out

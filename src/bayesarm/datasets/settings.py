@@ -7,6 +7,7 @@ import math
 
 from bayesarm.arms.serial import SerialArm
 from bayesarm.errors import DataError, number, positive
+from bayesarm.model.holes import check_certificate_sd
 from bayesarm.model.registry import check_error_model
 from bayesarm.model.student import check_nu
 
@@ -98,8 +99,5 @@ def error_settings(spec: dict, kinds: list[str], where: str) -> dict:
                 f"{where}: [errors] certificate_sd_mm is the sd of the artifact's certified hole "
                 "positions; these data have no artifact"
             )
-        out["certificate_sd_mm"] = positive(
-            spec["certificate_sd_mm"],
-            f"{where}: [errors] certificate_sd_mm (the sd of a certified hole coordinate, mm)",
-        )
+        out["certificate_sd_mm"] = check_certificate_sd(spec["certificate_sd_mm"], where)
     return out

@@ -22,10 +22,16 @@ import numpy as np
 from bayesarm.errors import positive
 from bayesarm.model.layout import Block
 
-__all__ = ["BLOCK", "HoleErrors"]
+__all__ = ["BLOCK", "HoleErrors", "check_certificate_sd"]
 
 #: The block of the holes' errors.
 BLOCK = "holes"
+
+
+def check_certificate_sd(value, where: str = "") -> float:
+    """The certificate's sd (mm), a positive number, else a DataError naming the key."""
+    what = "[errors] certificate_sd_mm (the sd of a certified hole coordinate, mm)"
+    return positive(value, f"{where}: {what}" if where else what)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,8 +43,7 @@ class HoleErrors:
     certificate_sd_mm: float
 
     def __post_init__(self):
-        what = "[errors] certificate_sd_mm (the sd of a certified hole coordinate, mm)"
-        object.__setattr__(self, "certificate_sd_mm", positive(self.certificate_sd_mm, what))
+        object.__setattr__(self, "certificate_sd_mm", check_certificate_sd(self.certificate_sd_mm))
         object.__setattr__(self, "holes", tuple(sorted(int(h) for h in self.holes)))
 
     def block(self) -> Block:

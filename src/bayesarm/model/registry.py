@@ -105,7 +105,12 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
         dataset.source,
     )
     holes = None
-    if settings.get("certificate_sd_mm") is not None and dataset.has_lengths:
+    if settings.get("certificate_sd_mm") is not None:
+        if not dataset.has_lengths:
+            raise DataError(
+                f"{dataset.source}: certificate_sd_mm is the sd of the artifact's certified hole "
+                "positions; these data have no artifact"
+            )
         ids = tuple(np.asarray(dataset.hole_ids).tolist())
         holes = HoleErrors(ids, settings["certificate_sd_mm"])
     for key in dataset.kinds:

@@ -150,10 +150,11 @@ class Calibration:
         (:mod:`bayesarm.analysis.outliers`), at ``belief``'s mean; empty for the others."""
         from bayesarm.analysis.outliers import outliers
 
-        per_split = {
-            s: outliers(self.model, belief.mean, self.dataset.measurements(s)) for s in SPLITS
+        every = outliers(self.model, belief.mean, self.dataset.measurements("all"))
+        return {
+            key: {s: found.subset(self.dataset.split_index(key, s)) for s in SPLITS}
+            for key, found in every.items()
         }
-        return {key: {s: per_split[s][key] for s in SPLITS} for key in per_split[SPLITS[0]]}
 
     @functools.cached_property
     def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
