@@ -40,7 +40,7 @@ from bayesarm.model.likelihood import (
 )
 from bayesarm.model.linalg import solve_pd
 
-__all__ = ["Iid", "NoiseModel", "maximise_levels"]
+__all__ = ["Iid", "NoiseModel", "maximise_levels", "one_level_prior"]
 
 
 class NoiseModel:
@@ -196,11 +196,7 @@ class Iid(NoiseModel):
         return kind.noise_defaults
 
     def prior(self, kind, settings):
-        sigma, half = list(kind.noise_defaults)
-        mean, sd = lambda_prior(
-            settings[sigma], settings[half], f"a {kind.quantity}", (sigma, half)
-        )
-        return np.array([mean]), np.array([sd])
+        return one_level_prior(kind, settings, f"a {kind.quantity}")
 
     def log_likelihood(self, kind, residuals, noise, data, normalisation):
         return gaussian_log_likelihood(residuals, noise[0], normalisation)
@@ -231,6 +227,15 @@ class Iid(NoiseModel):
 
     def describe_levels(self, values):
         return {"sigma_mm": math.exp(float(values[0])) * 1e3}
+
+
+def one_level_prior(kind: Kind, settings: Mapping, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and sd of a one-level noise block from the kind's iid settings (its central sd and
+    half-range, :attr:`Kind.noise_defaults`): the iid model's prior, and any model whose one
+    level is such an sd (``what``: that level, for the message)."""
+    sigma, half = list(kind.noise_defaults)
+    mean, sd = lambda_prior(settings[sigma], settings[half], what, (sigma, half))
+    return np.array([mean]), np.array([sd])
 
 
 #: The fractions of a Newton step :func:`maximise_levels` tries: 1 ... 1/32.

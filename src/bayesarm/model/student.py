@@ -31,11 +31,9 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from bayesarm.errors import DataError, is_number
-from bayesarm.model.likelihood import lambda_prior
-from bayesarm.model.noise import NoiseModel, maximise_levels
+from bayesarm.model.noise import NoiseModel, maximise_levels, one_level_prior
 
 __all__ = ["DEFAULT_NU", "StudentT", "check_nu"]
 
@@ -86,10 +84,17 @@ class StudentT(NoiseModel):
         return kind.noise_defaults
 
     def prior(self, kind, settings):
-        sigma, half = list(kind.noise_defaults)
-        what = f"a {kind.quantity} (the Student-t scale)"
-        mean, sd = lambda_prior(settings[sigma], settings[half], what, (sigma, half))
-        return np.array([mean]), np.array([sd])
+        return one_level_prior(kind, settings, f"a {kind.quantity} (the Student-t scale)")
+
+    @property
+    def _sd_per_scale(self) -> float:
+        """The sd of a value in scales, ``sqrt(nu / (nu - 2))``."""
+        return math.sqrt(self.nu / (self.nu - 2.0))
+
+    def _information(self, d: int, noise):
+        """``sqrt((nu + d) / (nu + d + 2)) / s``: the root of a component's expected (Fisher)
+        information about its location, per unit residual."""
+        return math.sqrt((self.nu + d) / (self.nu + d + 2.0)) * jnp.exp(-noise[0])
 
     def _constant(self, d: int) -> float:
         nu = self.nu
@@ -108,8 +113,7 @@ class StudentT(NoiseModel):
 
     def whiten(self, kind, residuals, noise, data):
         """Scaled by the expected information: ``sqrt((nu + d) / (nu + d + 2)) / s``."""
-        d = len(residuals)
-        scale = math.sqrt((self.nu + d) / (self.nu + d + 2.0)) * jnp.exp(-noise[0])
+        scale = self._information(len(residuals), noise)
         return tuple(r * scale for r in residuals)
 
     def whitener(self, kind, noise, data, residuals=None):
@@ -117,8 +121,7 @@ class StudentT(NoiseModel):
         (held: not differentiated), the reweighting of a least-squares solve; without, the
         expected information's (as :meth:`whiten`)."""
         if residuals is None:
-            d = len(kind.components)
-            factor = math.sqrt((self.nu + d) / (self.nu + d + 2.0)) * jnp.exp(-noise[0])
+            factor = self._information(len(kind.components), noise)
             return jnp.full((kind.num_measurements(data),), factor)
         weight = self.weights(kind, residuals, noise, data)
         return jax.lax.stop_gradient(jnp.sqrt(weight) * jnp.exp(-noise[0]))
@@ -146,7 +149,7 @@ class StudentT(NoiseModel):
 
     def sd(self, kind, noise, data):
         n = kind.num_measurements(data)
-        value = jnp.exp(noise[0]) * math.sqrt(self.nu / (self.nu - 2.0))
+        value = jnp.exp(noise[0]) * self._sd_per_scale
         return tuple(jnp.full((n,), value) for _ in kind.components)
 
     def covariance(self, kind, noise, data):
@@ -167,7 +170,7 @@ class StudentT(NoiseModel):
     def describe_levels(self, values):
         scale = math.exp(float(values[0])) * 1e3
         return {
-            "sigma_mm": scale * math.sqrt(self.nu / (self.nu - 2.0)),
+            "sigma_mm": scale * self._sd_per_scale,
             "scale_mm": scale,
             "nu": self.nu,
         }

@@ -1,7 +1,9 @@
 """Which error model do the data support? PSIS-LOO by configuration and the Laplace evidence.
 
-For every error model (:data:`bayesarm.model.registry.NOISE_MODELS`) the dataset is calibrated (MLE,
-FSBM), its posterior mode found (Laplace) and its exact posterior sampled with NUTS. Then:
+For every error model compared (by default every one of
+:data:`bayesarm.model.registry.NOISE_MODELS` that fits the dataset's kinds) the dataset is
+calibrated (MLE, FSBM), its posterior mode found (Laplace) and its exact posterior sampled with
+NUTS. Then:
 
 - **PSIS-LOO** (ArviZ's ``loo``): the expected log predictive density of each left-out group,
   estimated from the NUTS draws by Pareto-smoothed importance sampling. A group is one
