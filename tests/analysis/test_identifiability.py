@@ -102,6 +102,7 @@ def test_identify_cli(tmp_path, capsys):
     assert 'free = "auto" (preference order) chooses: alpha1, a1' in out
 
 
+@pytest.mark.slow
 def test_identify_a_subset_of_parameters(tmp_path, capsys):
     # The free set is judged beside the subset (it used to fail: tuple.index(x): x not in tuple).
     assert main(["identify", "--params", "a2,a3", "--out", str(tmp_path / "out")]) == 0

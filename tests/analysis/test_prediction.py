@@ -124,6 +124,7 @@ def test_predict_new_encoder_pairs(cal_gaussian, paper):
     np.testing.assert_allclose(pred.upper - pred.mean, 1.959963984540054 * pred.sd, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_recovers_a_six_joint_arm_within_bounds():
     arm = six_joint_arm()
     model = length_model(arm)

@@ -168,6 +168,7 @@ def test_compare_writes_its_report_and_flags_a_short_run(tmp_path, capsys, monke
     assert main([*argv, "--strict", "--out", str(tmp_path / "strict")]) == 3
 
 
+@pytest.mark.slow
 def test_unidentifiable_free_set_is_warned(tmp_path, capsys):
     folder = copy_paper_dataset(tmp_path / "ds")
     toml = (folder / "dataset.toml").read_text().replace('"beta2"]', '"beta2", "d2"]', 1)
@@ -222,6 +223,7 @@ def test_init_writes_a_working_template_and_refuses_to_overwrite(tmp_path, capsy
     assert "no bundled dataset 'ur10'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_results_far_from_the_prior_are_warned(tmp_path, capsys):
     """A joint's a written 0 (a2 then moves ~0.3 m, hundreds of prior sds; leaving it out is
     refused at load) and a noise prior 30x too small are flagged in report.json and on stderr;

@@ -55,6 +55,7 @@ def tracker_run(tmp_path_factory):
     return out, json.loads((out / "report.json").read_text())
 
 
+@pytest.mark.slow
 def test_tracker_calibration_recovers_the_truth(tracker_run):
     _, rep = tracker_run
     names = rep["param_names"]

@@ -50,6 +50,7 @@ def test_ur5e_dataset_is_reproducible(tmp_path):
     assert_regenerated(tmp_path, UR5E, ("dataset.toml", "points.csv", "ur5e.urdf"))
 
 
+@pytest.mark.slow
 def test_the_realistic_example_is_reproducible(tmp_path):
     from bayesarm.datasets.recipes import write_pr2_mocap
 
@@ -170,6 +171,7 @@ def ur5e_run(tmp_path_factory):
     return out, json.loads((out / "report.json").read_text())
 
 
+@pytest.mark.slow
 def test_ur5e_calibration_predicts_held_out_points_at_the_noise_level(ur5e_run):
     out, rep = ur5e_run
     fsbm = rep["fsbm"]["points"]

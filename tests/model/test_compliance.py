@@ -72,9 +72,10 @@ def test_gravity_loads_are_the_potential_energys_gradient():
         tool = arm.positions(jnp.zeros(1), q)
         return out - payload * jnp.dot(g, tool)
 
+    gradient = jax.jit(jax.grad(energy))  # one program: op by op, the 4x4 chains take 30 s
     rng = np.random.default_rng(0)
     for q in rng.uniform(RANGES[:, 0], RANGES[:, 1], (4, arm.num_joints)):
-        want = -np.asarray(jax.grad(energy)(jnp.asarray(q)))
+        want = -np.asarray(gradient(jnp.asarray(q)))
         got = np.asarray(arm.gravity_torques(q, GRAVITY, payload))
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
 
@@ -96,6 +97,7 @@ def _write(folder, compliance: str | None, num=50, held=40, seed=4, give=GIVE, f
     return folder
 
 
+@pytest.mark.slow
 def test_the_prediction_is_the_arm_at_its_deflected_joints(tmp_path):
     ds = load_dataset(_write(tmp_path, "payload_kg = 1.5\n", num=12, held=4))
     model = model_for(ds)

@@ -104,6 +104,7 @@ def test_the_registration_starts_at_the_markers(tmp_path):
     assert np.max(np.abs(start - truth)) < 5e-3  # the nominal arm is ~2 mm off
 
 
+@pytest.mark.slow
 def test_markers_calibrate_to_the_noise_level(marked):
     _, cal = marked
     truth = np.ravel([m for _, m in MARKERS[1:]])

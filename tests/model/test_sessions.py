@@ -102,6 +102,7 @@ def test_session_blocks_names_units_and_prior(tmp_path):
     assert set(np.asarray(ds.point_data("verification").session)) == {2}
 
 
+@pytest.mark.slow
 def test_a_fit_from_data_alone_holds_the_effects_at_zero(tmp_path):
     ds = load_dataset(_write(tmp_path, _sessions(2), ["day3"]))
     model = model_for(ds)
@@ -130,6 +131,7 @@ def new_days(tmp_path_factory):
     return on, off
 
 
+@pytest.mark.slow
 def test_bounds_for_a_new_session_carry_the_between_session_variance(new_days):
     """Joint zeros and the base frame moved by 0.5 mrad / 0.5 mm between days (25x the noise):
     without the session model the bounds of the other days cover a small fraction of their

@@ -116,6 +116,7 @@ def _arm_error(cal, truth) -> float:
     return float(np.sqrt(np.mean(np.sum((pred.mean - truth) ** 2, -1))))
 
 
+@pytest.mark.slow
 def test_outliers_do_not_pull_the_arm(tmp_path):
     """A tenth of the points off by ~1.7 mm (1 mm per coordinate) on 20 um noise: the Student-t
     calibration predicts the true positions to ~the noise level (the iid one, slow test below,
