@@ -16,6 +16,14 @@ if "BAYESARM_CACHE_DIR" not in os.environ:
     _cache = tempfile.mkdtemp(prefix="bayesarm-test-jax-")
     os.environ["BAYESARM_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+# The tests compile thousands of small programs and run most of them a few times, so LLVM's
+# optimisation passes are much of what they cost: the tiers compile at XLA's lowest backend
+# optimisation level unless the environment sets XLA_FLAGS itself (measured on the 2-core
+# machine, tests/model/test_seating.py and tests/test_models.py: 166 s -> 132 s, CPU 229 s ->
+# 170 s). tests/test_compilation.py checks that the production build gives the same numbers.
+os.environ.setdefault(
+    "XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+)
 if os.environ["BAYESARM_CACHE_DIR"]:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["BAYESARM_CACHE_DIR"])
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")

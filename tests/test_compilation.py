@@ -1,3 +1,8 @@
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -33,3 +38,27 @@ def test_an_unwritable_cache_folder_turns_the_cache_off_with_one_warning(
     assert err.startswith("bayesarm: warning: compilation cache off: cannot write")
     assert err.count("\n") == 1 and str(blocker) in err
     assert jax.config.jax_compilation_cache_dir == before
+
+
+@pytest.mark.slow  # a calibration compiled afresh at XLA's default optimisation, ~40 s
+def test_the_tests_optimisation_level_gives_the_production_numbers(cal_gaussian):
+    """The tiers compile at XLA's lowest backend optimisation (tests/conftest.py); the paper's
+    calibration compiled as users get it (no XLA_FLAGS) gives the same MLE and FSBM posterior."""
+    code = (
+        "import json, bayesarm; c = bayesarm.calibrate(bayesarm.paper_dataset()); "
+        "print(json.dumps([c.mle.mean.tolist(), c.fsbm.mean.tolist(), c.fsbm.cov.tolist()]))"
+    )
+    env = {**os.environ, "XLA_FLAGS": ""}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    mle, mean, cov = (np.asarray(v) for v in json.loads(out.stdout.strip().splitlines()[-1]))
+    assert os.environ["XLA_FLAGS"]  # these, in-process, under the tiers' flags
+    # The same answer to rounding and the solvers' tolerances (another order of floating-point
+    # operations stops the MLE's iterations elsewhere within them), in units of the posterior's
+    # sd: measured 5e-7 (MLE), 4e-8 (FSBM mean), 2e-8 (covariance) on 2026-12-18.
+    sd = cal_gaussian.fsbm.sd
+    assert np.max(np.abs(mle - cal_gaussian.mle.mean) / sd) < 1e-5
+    assert np.max(np.abs(mean - cal_gaussian.fsbm.mean) / sd) < 1e-5
+    scale = np.outer(sd, sd)
+    np.testing.assert_allclose(cov / scale, cal_gaussian.fsbm.cov / scale, rtol=0, atol=1e-6)

@@ -82,6 +82,7 @@ def test_tracker_calibration_recovers_the_truth(tracker_run):
     np.testing.assert_allclose(rep["base"]["translation_m"], TRACKER_BASE[3:], atol=2e-5)
 
 
+@pytest.mark.slow
 def test_tracker_outputs_and_the_exported_arm_reload(tracker_run, tmp_path):
     out, rep = tracker_run
     # No prior figure: the prior does not know where the tracker stands.

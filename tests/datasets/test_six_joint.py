@@ -16,9 +16,8 @@ from helpers import length_model, six_joint_arm
 PRIOR = "length_sd_mm = 1.0\nangle_sd_rad = 0.002\nsigma_mm = 0.002\nsigma_halfrange_mm = 0.001"
 
 
-@pytest.mark.parametrize(
-    "convention", ["generalized-dh", pytest.param("modified-dh", marks=pytest.mark.slow)]
-)
+@pytest.mark.slow  # a six-joint campaign simulated and calibrated, ~30 s a convention
+@pytest.mark.parametrize("convention", ["generalized-dh", "modified-dh"])
 def test_six_joint_dataset_recovers_the_true_deviations(tmp_path, convention):
     arm = six_joint_arm(convention=convention)
     prior = make_prior(

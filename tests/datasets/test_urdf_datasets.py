@@ -196,6 +196,7 @@ def test_ur5e_calibration_predicts_held_out_points_at_the_noise_level(ur5e_run):
     assert err < NOISE_M
 
 
+@pytest.mark.slow
 def test_calibrated_urdf_outputs(ur5e_run):
     out, rep = ur5e_run
     side = json.loads((out / "calibrated_urdf.json").read_text())

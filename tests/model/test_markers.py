@@ -44,6 +44,7 @@ def marked(tmp_path_factory):
     return ds, calibrate(ds)
 
 
+@pytest.mark.slow
 def test_each_marker_is_the_arm_with_its_point_as_tool(tmp_path):
     """The model's prediction of a marker equals the arm's 4x4-transform FK with the tool point
     moved by the marker's offset (a DH arm and a URDF arm, with a session model too)."""
@@ -116,6 +117,7 @@ def test_markers_calibrate_to_the_noise_level(marked):
     assert 0.85 <= pred["verification"].coverage() <= 1.0
 
 
+@pytest.mark.slow
 def test_the_report_gives_every_marker(marked, tmp_path):
     from bayesarm.report import calibration_report, format_summary
 

@@ -146,6 +146,7 @@ def test_bounds_for_a_new_session_carry_the_between_session_variance(new_days):
     assert 0.9 <= cal <= 1.0
 
 
+@pytest.mark.slow
 def test_the_report_names_each_session(new_days, tmp_path):
     from bayesarm.report import calibration_report, format_summary
 
