@@ -63,7 +63,7 @@ from bayesarm.model.points import Points, predicted_points  # noqa: E402
 from bayesarm.model.posterior import Posterior  # noqa: E402
 from bayesarm.model.priors import Prior, block_correlation, lambda_prior, make_prior, prior_for  # noqa: E402
 from bayesarm.model.registry import KINDS, NOISE_MODELS, model_for  # noqa: E402
-from bayesarm.model.seating import Seating  # noqa: E402
+from bayesarm.model.seating import AnisotropicSeating, Seating, SeatingScale  # noqa: E402
 from bayesarm.model.sessions import Sessions  # noqa: E402
 from bayesarm.model.student import StudentT  # noqa: E402
 from bayesarm.model.term import Term  # noqa: E402
@@ -106,6 +106,7 @@ __all__ = [
     "NORMALISATIONS",
     "PAPER_DATASET",
     "SPLITS",
+    "AnisotropicSeating",
     "Arm",
     "BayesarmError",
     "Block",
@@ -129,6 +130,7 @@ __all__ = [
     "Prediction",
     "Prior",
     "Seating",
+    "SeatingScale",
     "SerialArm",
     "Sessions",
     "StudentT",

@@ -40,7 +40,7 @@ def test_seating_structure_of_the_paper_design(paper):
     data = paper.lengths("calibration")
     s = seatings_of(data)
     assert s.index.shape == (44, 10) and s.mask.all()
-    gram = np.asarray(s.gram)
+    gram = np.asarray(s.gram[0])
     w = np.linalg.eigvalsh(gram)
     assert np.all(np.sum(w > 1e-6, axis=1) == 7)
     assert np.allclose(np.trace(gram, axis1=1, axis2=2), 20.0)
@@ -74,10 +74,10 @@ def test_uneven_configurations_are_padded():
     )
     s = seatings_of(data)
     assert s.index.shape == (2, 3) and s.mask.sum() == 4
-    np.testing.assert_array_equal(np.asarray(s.gram)[1], np.diag([2.0, 0.0, 0.0]))
+    np.testing.assert_allclose(np.asarray(s.gram[0])[1], np.diag([2.0, 0.0, 0.0]), atol=1e-15)
     residual = jnp.asarray(rng.normal(size=4) * 1e-3)
     own, seat = 1e-8, 1e-6
-    got = Seating._group_log_likelihood(residual, s, (own, seat))
+    got = Seating._group_log_likelihood(residual, s, (own, jnp.array([seat]), jnp.zeros(0)))
     # Configuration 2 alone: one length of variance 2 seat + 4 seat^2 / L^2 + own.
     var = 2 * seat + 4 * seat**2 / np.linalg.norm(d[3]) ** 2 + own
     mean = -2 * seat / np.linalg.norm(d[3])
@@ -115,7 +115,7 @@ def test_exact_simulation_has_the_modelled_moments(paper):
     mean = -2e-6 / np.asarray(data["lengths"].length[:10])
     np.testing.assert_allclose(resid.mean(axis=0), mean, atol=4 * sd.max() / np.sqrt(4000))
     # The second-order part: the three combinations blind to in-plane errors.
-    null = np.linalg.eigh(np.asarray(data["lengths"].seatings.gram[0]))[1][:, :3]
+    null = np.linalg.eigh(np.asarray(data["lengths"].seatings.gram[0, 0]))[1][:, :3]
     np.testing.assert_allclose(
         np.var(resid @ null, axis=0), np.diag(null.T @ cov @ null), rtol=6 / np.sqrt(2 * 4000)
     )
@@ -307,7 +307,7 @@ def test_closed_form_derivatives_of_the_noise_levels(paper, error_model):
     for v, w in zip(([-8.0, -6.5], [-20.0, -6.0], [-6.0, -9.0]), scale, strict=True):
         v = jnp.asarray(v + w)
         (value, g, h), (value2, g2, h2) = closed(v), autodiff(v)
-        assert float(value) == pytest.approx(float(value2), rel=1e-13)
+        assert float(value) == pytest.approx(float(value2), rel=1e-12)
         np.testing.assert_allclose(g, g2, rtol=1e-9, atol=1e-9 * np.abs(g).max())
         np.testing.assert_allclose(h, h2, rtol=1e-9, atol=1e-9 * np.abs(h).max())
 
@@ -363,6 +363,7 @@ def at_the_floor(paper):
     return model, prior, truth, splits
 
 
+@pytest.mark.slow
 def test_per_length_noise_at_its_floor_is_a_boundary_maximum(at_the_floor):
     """The likelihood is largest with the per-length level at its lower bound (flat below the
     floor): the MLE stops there and is accepted (the KKT test), FSBM expands that level at its

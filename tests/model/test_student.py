@@ -1,5 +1,6 @@
 """The Student-t error model: heavy tails per measurement, for lengths and points."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -90,9 +91,16 @@ def test_weights_and_whitening():
     np.testing.assert_allclose(np.asarray(white[0]), np.asarray(r[0]) * np.sqrt(7 / 9) / s)
 
 
-def test_error_models_that_fit_the_kinds():
-    assert error_models_for(["points"]) == ("iid", "student-t")
-    assert error_models_for(["lengths"]) == ("iid", "seating", "seating-scale", "student-t")
+def test_error_models_that_fit_the_kinds(paper):
+    """What compare-models compares by default: the models that fit the kinds and find what
+    they need (the anisotropic seating model the holes' axes)."""
+    points = load_dataset("six-dof-tracker")
+    assert error_models_for(points) == ("iid", "student-t")
+    assert error_models_for(paper) == ("iid", "seating", "seating-scale", "student-t")
+    axes = np.tile([0.0, 0.0, 1.0], (len(paper.hole_ids), 1))
+    assert error_models_for(dataclasses.replace(paper, hole_axes=axes)) == (
+        "iid", "seating", "seating-scale", "seating-anisotropic", "student-t"
+    )  # fmt: skip
 
 
 def _write(folder: Path, outliers=OUTLIERS, seed=5) -> Path:

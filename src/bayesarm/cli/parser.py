@@ -49,9 +49,10 @@ def _add_error_model(cmd: argparse.ArgumentParser) -> None:
         default=None,
         help="how values err: iid (independently, the paper's), seating (lengths: a shared "
         "3-D error per seating of the probe plus a per-length noise), seating-scale (seating, "
-        "and a scale error shared by a configuration's lengths) or student-t (heavy-tailed "
-        "errors per measurement, [errors] nu degrees of freedom, default 4: outliers weigh "
-        "little); default: the dataset's [errors] model, else iid",
+        "and a scale error shared by a configuration's lengths), seating-anisotropic (seating, "
+        "with an sd of its own along the hole's axis: [artifact] hole_axis) or student-t "
+        "(heavy-tailed errors per measurement, [errors] nu degrees of freedom, default 4: "
+        "outliers weigh little); default: the dataset's [errors] model, else iid",
     )
 
 

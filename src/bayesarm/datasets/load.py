@@ -17,7 +17,8 @@ package reads its own format. Every error names the file, row and column and wha
                or: file = "arm.toml" (a file with that [arm] table, e.g. a calibrated arm)
     [prior]    length_sd_mm, angle_sd_rad (or encoder_resolution_rad: sd = half of it), sigma_mm,
                sigma_halfrange_mm, rho, sd = {name = sd in m or rad}   (all optional)
-    [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm"
+    [artifact] file = "artifact.csv" (columns hole,x,y,z), unit = "m"|"mm",
+               hole_axis = [x, y, z] (optional: every hole's axis, for seating-anisotropic)
     [readings] file = "readings.csv" (columns configuration,hole,q1..qn), unit = "rad"|"deg",
                prismatic_unit = "m"|"mm" (readings of prismatic joints)
     [points]   file = "points.csv" (columns point,x,y,z,q1..qn, optionally session, marker),
@@ -39,11 +40,12 @@ package reads its own format. Every error names the file, row and column and wha
                (:mod:`bayesarm.model.sessions`; its sds are [prior] session_*)
     [split]    verification_holes = [...], verification_pairs = [[hole, hole], ...],
                verification_points = [...], verification_sessions = ["day3", ...]
-    [errors]   model = "iid"|"seating"|"seating-scale"|"student-t" (how values err:
-               independently, with a shared error per seating of the probe,
-               :mod:`bayesarm.model.seating`, or with seatings and a scale error per
-               configuration (lengths); heavy-tailed per measurement, any kind,
-               :mod:`bayesarm.model.student`), floor_mm = smallest sd of a length (seating
+    [errors]   model = "iid"|"seating"|"seating-scale"|"seating-anisotropic"|"student-t"
+               (how values err: independently, with a shared error per seating of the probe,
+               :mod:`bayesarm.model.seating`, with seatings and a scale error per
+               configuration, or with seatings whose error along the hole's axis has an sd of
+               its own (lengths; needs [artifact] hole_axis); heavy-tailed per measurement,
+               any kind, :mod:`bayesarm.model.student`), floor_mm = smallest sd of a length (seating
                models; default 0.001), nu = the Student-t's degrees of freedom (> 2; default 4),
                certificate_sd_mm = the sd of a certified hole coordinate (lengths under any
                model: the holes' errors as random effects, :mod:`bayesarm.model.holes`)
@@ -51,7 +53,8 @@ package reads its own format. Every error names the file, row and column and wha
 Under the seating error model ``[prior]`` takes length_noise_mm, length_noise_halfrange_mm,
 seating_sd_mm and seating_sd_halfrange_mm instead of sigma_mm and sigma_halfrange_mm; under
 seating-scale also scale_mm_per_m and scale_halfrange_mm_per_m (a placement's scale error, mm
-per m of length).
+per m of length); under seating-anisotropic also axial_sd_mm and axial_sd_halfrange_mm (the
+seating error along the hole's axis).
 
 A dataset has artifact + readings (lengths), points, or both. With points, ``[prior]`` also takes
 base_rotation_sd_rad, base_translation_sd_m (the unknown instrument placement), sigma_points_mm
@@ -103,7 +106,7 @@ _SCHEMA = {
     "": {"name", "description", *_TABLES},
     "arm": ARM_KEYS,
     "prior": {*KINEMATIC_DEFAULTS, "encoder_resolution_rad", *set().union(*_KIND_PRIOR.values())},
-    "artifact": {"file", "unit"},
+    "artifact": {"file", "unit", "hole_axis"},
     "readings": {"file", "unit", "prismatic_unit"},
     "points": {"file", "unit", "angle_unit", "prismatic_unit"},
     "split": {

@@ -124,12 +124,34 @@ def load_lengths(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:
     return dict(
         holes=artifact.stack(["x", "y", "z"]) * to_m,
         hole_ids=hole_ids,
+        hole_axes=_hole_axes(art, len(hole_ids), where),
         angles=table.stack(qcols) * scale,
         pose_config=table["configuration"],
         pose_hole=table["hole"],
         verification_holes=tuple(_int_list(split, "verification_holes", "hole", where)),
         verification_pairs=tuple(tuple(p) for p in pairs),
     )
+
+
+def _hole_axes(art: dict, num_holes: int, where: str) -> np.ndarray | None:
+    """``[artifact] hole_axis`` (every hole's axis, three numbers, not all zero) for each
+    hole, or None where it is not given."""
+    axis = art.get("hole_axis")
+    if axis is None:
+        return None
+    what = f"{where}: [artifact] hole_axis"
+    if (
+        not isinstance(axis, list)
+        or len(axis) != 3
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in axis)
+        or not np.all(np.isfinite(axis))
+        or not np.any(axis)
+    ):
+        raise DataError(
+            f"{what} must be three numbers, not all zero (the holes' axis in the artifact's "
+            f"frame, e.g. [0, 0, 1] for a plate's normal); got {axis!r}"
+        )
+    return np.tile(np.asarray(axis, dtype=np.float64), (num_holes, 1))
 
 
 def load_points(spec: dict, folder: Path, arm: SerialArm, where: str) -> dict:

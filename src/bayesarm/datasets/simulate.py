@@ -49,6 +49,7 @@ def write_simulated_dataset(
     mis_seated=None,
     hole_errors_mm: float | None = None,
     depth_mm: float = 0.0,
+    axial_sd_mm: float | None = None,
 ) -> Path:
     """Simulate an artifact campaign on ``arm`` with ``true_deviation`` and write it in the
     dataset format (readings in degrees, mm for prismatic joints; holes in mm): a plate of
@@ -63,8 +64,10 @@ def write_simulated_dataset(
     holes' true positions off the ones written (the certificate) by a normal error of that sd
     per coordinate, the same in every configuration (drawn from a stream of its own: the rest
     of the campaign is the one drawn without); ``depth_mm``: the holes spread over that
-    height (uniform, from a stream of its own), a non-coplanar artifact. Verification hole: the
-    last one."""
+    height (uniform, from a stream of its own), a non-coplanar artifact; ``axial_sd_mm``: the
+    seating error along the holes' axis (the plate's normal, written as ``[artifact]
+    hole_axis``) has that sd, ``seating_sd_mm`` the one across it (the same normal draws, split
+    by the two projections). Verification hole: the last one."""
     rng = np.random.default_rng(seed)
     true_deviation = np.asarray(true_deviation)
     holes = np.c_[rng.uniform(-0.12, 0.12, (num_holes, 2)), np.zeros(num_holes)]
@@ -87,10 +90,17 @@ def write_simulated_dataset(
         centre = np.asarray(pos_fn(q0))
         rot = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
         config = []
+        normal = rot[:, 2]  # the holes' axis in the base frame
+        along = np.outer(normal, normal)
         for h, hole in enumerate(true_holes):
             target = centre + rot @ hole
-            if seating_sd_mm:  # (drawn only then: the bundled campaigns' streams stay as they are)
-                target = target + seating_sd_mm * 1e-3 * rng.standard_normal(3)
+            if seating_sd_mm or axial_sd_mm:  # (drawn only then: the bundled campaigns' streams)
+                z = rng.standard_normal(3)
+                if axial_sd_mm is None:
+                    target = target + seating_sd_mm * 1e-3 * z
+                else:
+                    shape = seating_sd_mm * (np.eye(3) - along) + axial_sd_mm * along
+                    target = target + 1e-3 * shape @ z
             if mis_seated is not None and rng.random() < mis_seated[0]:
                 target = target + mis_seated[1] * 1e-3 * rng.standard_normal(3)
             sol = scipy.optimize.least_squares(
@@ -112,13 +122,14 @@ def write_simulated_dataset(
             c += 1
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    axis_line = "" if axial_sd_mm is None else "hole_axis = [0.0, 0.0, 1.0]\n"
     (folder / "dataset.toml").write_text(
         _arm_toml(arm, name, prior_toml, folder=folder)
         + f"""
 [artifact]
 file = "artifact.csv"
 unit = "mm"
-[readings]
+{axis_line}[readings]
 file = "readings.csv"
 unit = "deg"
 {_prismatic_unit(arm)}[split]

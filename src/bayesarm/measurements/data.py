@@ -48,6 +48,9 @@ class LengthData(NamedTuple):
     seatings : Seatings or None
         The per-configuration structure the seating error model uses, attached by it
         (:meth:`bayesarm.model.seating.Seating.prepare`); None otherwise.
+    axes : (num_lengths, 2, 3) float64 or None
+        Unit vectors of the axes of the holes at the two ends (hole a, hole b) in the artifact's
+        frame (``[artifact] hole_axis``); None when not known.
     """
 
     angles_a: jnp.ndarray
@@ -64,6 +67,7 @@ class LengthData(NamedTuple):
     seat_b: np.ndarray
     direction: jnp.ndarray
     seatings: object = None
+    axes: object = None
 
     @property
     def num_lengths(self) -> int:
@@ -86,6 +90,7 @@ class LengthData(NamedTuple):
         seat_a=None,
         seat_b=None,
         direction=None,
+        axes=None,
     ):
         """From validated float64 arrays (see :meth:`from_pairs` for user input)."""
         m = len(length)
@@ -119,6 +124,7 @@ class LengthData(NamedTuple):
             *labels,
             *seats,
             jnp.asarray(direction),
+            axes=None if axes is None else jnp.asarray(np.asarray(axes, dtype=np.float64)),
         )
 
     @classmethod

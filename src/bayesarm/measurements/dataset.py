@@ -37,6 +37,19 @@ def _check_split(split: str) -> None:
         raise DataError(f"unknown split {split!r}: expected one of {_ALL}")
 
 
+def _unit_axes(axes, num_holes: int, where: str) -> np.ndarray:
+    """The holes' axes as unit vectors (num_holes, 3), read-only, else a DataError."""
+    axes = as_float64(axes, f"{where}: hole axes")
+    if axes.shape != (num_holes, 3):
+        raise DataError(f"{where}: hole axes must have shape ({num_holes}, 3); got {axes.shape}")
+    norm = np.linalg.norm(axes, axis=1)
+    if np.any(norm < 1e-12):
+        raise DataError(f"{where}: a hole axis is the zero vector; give its direction")
+    out = axes / norm[:, None]
+    out.setflags(write=False)
+    return out
+
+
 def _pair_rows(pose_config: np.ndarray, pose_hole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Row indices ``(a, b)`` of every pair of poses in the same configuration, configurations in
     ascending order, within one by ascending hole (``a`` the lower hole): linear in the rows for a
@@ -75,6 +88,10 @@ class Dataset:
         Hole centres in the artifact's frame, m.
     hole_ids : (num_holes,) int
         Hole numbers as the files use them.
+    hole_axes : (num_holes, 3) float64, optional
+        Every hole's axis in the artifact's frame (any length, made a unit vector; the sign
+        does not matter): what an axial seating error runs along
+        (:class:`bayesarm.model.seating.AnisotropicSeating`); None when not known.
     angles : (num_poses, num_joints) float64
         Encoder readings, rad: one row per (configuration, hole) measured.
     pose_config, pose_hole : (num_poses,) int
@@ -116,6 +133,7 @@ class Dataset:
     arm: SerialArm
     holes: np.ndarray | None = None
     hole_ids: np.ndarray | None = None
+    hole_axes: np.ndarray | None = None
     angles: np.ndarray | None = None
     pose_config: np.ndarray | None = None
     pose_hole: np.ndarray | None = None
@@ -186,6 +204,8 @@ class Dataset:
                 f"{where}: holes {hole_ids[i]} and {hole_ids[j]} are at the same position "
                 "(less than 1 um apart): their length is zero; check the artifact file"
             )
+        if self.hole_axes is not None:
+            object.__setattr__(self, "hole_axes", _unit_axes(self.hole_axes, holes.shape[0], where))
         n = self.arm.num_joints
         if angles.ndim != 2 or angles.shape[1] != n:
             raise DataError(
@@ -351,6 +371,9 @@ class Dataset:
             seat_a=pa,
             seat_b=pb,
             direction=between / true[:, None],
+            axes=None
+            if self.hole_axes is None
+            else np.stack([self.hole_axes[ia], self.hole_axes[ib]], 1),
         )
 
     def describe(self) -> dict:

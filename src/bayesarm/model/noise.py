@@ -95,6 +95,11 @@ class NoiseModel:
         """Means and sds of the noise block's parameters from the prior settings."""
         raise NotImplementedError
 
+    def missing(self, dataset) -> str | None:
+        """What ``dataset`` (a :class:`~bayesarm.measurements.dataset.Dataset`) lacks that this
+        model needs (a message naming the setting to give), or None."""
+        return None
+
     def prepare(self, kind: Kind, data):
         """``data`` with what the model precomputes from the design attached (NumPy)."""
         return data

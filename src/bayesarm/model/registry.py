@@ -19,7 +19,7 @@ from bayesarm.model.markers import markers_for
 from bayesarm.model.model import Model
 from bayesarm.model.noise import Iid, NoiseModel
 from bayesarm.model.points import Points
-from bayesarm.model.seating import Seating, SeatingScale
+from bayesarm.model.seating import AnisotropicSeating, Seating, SeatingScale
 from bayesarm.model.sessions import sessions_for
 from bayesarm.model.student import StudentT
 from bayesarm.model.term import Term
@@ -42,6 +42,7 @@ NOISE_MODELS: dict[str, type[NoiseModel]] = {
     "iid": Iid,
     "seating": Seating,
     "seating-scale": SeatingScale,
+    "seating-anisotropic": AnisotropicSeating,
     "student-t": StudentT,
 }
 
@@ -51,10 +52,16 @@ def _fitted_kinds(name: str) -> list[str]:
     return [k for k in KINDS if noise.fits(KINDS[k]())]
 
 
-def error_models_for(kinds) -> tuple[str, ...]:
-    """The noise models (:data:`NOISE_MODELS`) that fit some of ``kinds`` (data keys): what
+def error_models_for(dataset) -> tuple[str, ...]:
+    """The noise models (:data:`NOISE_MODELS`) that fit some of ``dataset``'s kinds and find
+    what they need in it (:meth:`~bayesarm.model.noise.NoiseModel.missing`): what
     ``compare-models`` compares by default."""
-    return tuple(n for n in NOISE_MODELS if set(_fitted_kinds(n)) & set(kinds))
+    kinds = set(dataset.kinds)
+    return tuple(
+        n
+        for n in NOISE_MODELS
+        if set(_fitted_kinds(n)) & kinds and NOISE_MODELS[n]().missing(dataset) is None
+    )
 
 
 def check_error_model(name, kinds, where: str = "error model") -> str:
@@ -124,5 +131,7 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
             noise = cls(**{k: v for k, v in settings.items() if k in fields})
         except DataError as err:
             raise DataError(f"{dataset.source}: [errors] {err}") from None
+        if noise.fits(kind) and (lacking := noise.missing(dataset)) is not None:
+            raise DataError(f"{dataset.source}: {lacking}")
         terms.append(Term(kind, noise if noise.fits(kind) else Iid()))
     return Model(dataset.arm, tuple(terms), normalisation)

@@ -30,7 +30,9 @@ the levels are held (a least-squares solve) the factors are computed once
 Parameters: ``lambda`` (log of the per-length part of ``sigma_l`` above the floor) and
 ``lambda_seating`` (log ``sigma_p``, per coordinate); both with lognormal priors from a central
 value and a +-2 sd range (``length_noise_mm``, ``seating_sd_mm`` and their half-ranges). Only
-the "gaussian" normalisation applies.
+the "gaussian" normalisation applies. :class:`SeatingScale` adds a scale error per
+configuration; :class:`AnisotropicSeating` an sd of its own along each hole's axis (the
+moments of a seating error with several shapes: :mod:`bayesarm.model.seatings`).
 """
 
 from __future__ import annotations
@@ -49,25 +51,31 @@ from bayesarm.measurements.data import LengthData
 from bayesarm.model.likelihood import lambda_prior
 from bayesarm.model.linalg import cholesky, forward_solve, lower_inverse
 from bayesarm.model.noise import NoiseModel, maximise_levels
-from bayesarm.model.seatings import Seatings, grouped, seatings_of
+from bayesarm.model.seatings import NO_AXES, Seatings, grouped, seatings_of
 
-__all__ = ["DEFAULT_FLOOR_MM", "Seating", "SeatingScale"]
+__all__ = ["DEFAULT_FLOOR_MM", "AnisotropicSeating", "Seating", "SeatingScale"]
 
 #: The per-length noise floor by default (mm): a length known to 1 um at best.
 DEFAULT_FLOOR_MM = 0.001
 _LOG_2PI = math.log(2 * math.pi)
-#: The prior settings (mm) of the two noise levels and their defaults.
-_PRIOR_DEFAULTS = MappingProxyType(
+#: Every level's prior settings (a central value and a +-2 sd half-range, mm; the scale's in mm
+#: per m of length, 95 % between 0.01 and 1.99 mm/m: 10 to 1990 ppm), their defaults and what
+#: the level is (for messages).
+_LEVELS = MappingProxyType(
     {
-        "length_noise_mm": 0.1,
-        "length_noise_halfrange_mm": 0.09,
-        "seating_sd_mm": 1.0,
-        "seating_sd_halfrange_mm": 0.9,
+        "own": ("length_noise_mm", 0.1, "length_noise_halfrange_mm", 0.09, "a length's own noise"),
+        "seating": (
+            "seating_sd_mm", 1.0, "seating_sd_halfrange_mm", 0.9, "a seating error per coordinate"
+        ),
+        "axial": (
+            "axial_sd_mm", 1.0, "axial_sd_halfrange_mm", 0.9, "a seating error along the hole axis"
+        ),
+        "scale": (
+            "scale_mm_per_m", 1.0, "scale_halfrange_mm_per_m", 0.99,
+            "a configuration's scale error (mm per m)",
+        ),
     }
-)
-#: The scale error's prior settings (mm per m of length) and their defaults: 95 % between
-#: 0.01 and 1.99 mm/m (10 to 1990 ppm).
-_SCALE_PRIOR_DEFAULTS = MappingProxyType({"scale_mm_per_m": 1.0, "scale_halfrange_mm_per_m": 0.99})
+)  # fmt: skip
 #: Lengths above this (m) are not expected: where the scale level stops mattering.
 _LONGEST_M = 10.0
 
@@ -90,6 +98,9 @@ class Seating(NoiseModel):
     name = "seating"
     #: Whether a configuration's lengths also share a scale error (:class:`SeatingScale`).
     scale: ClassVar[bool] = False
+    #: The seating error's shapes (:mod:`bayesarm.model.seatings`): 1 isotropic, 2 across and
+    #: along the hole's axis (:class:`AnisotropicSeating`).
+    num_shapes: ClassVar[int] = 1
 
     def __post_init__(self):
         what = f"{self.name} error model: the per-length noise floor (floor_mm, mm)"
@@ -98,12 +109,16 @@ class Seating(NoiseModel):
     def fits(self, kind):
         return kind.data_type is LengthData
 
+    def _levels(self) -> tuple[str, ...]:
+        """The noise block's levels, in order (keys of the prior settings' table)."""
+        levels = ("own", "seating", "axial")[: 1 + self.num_shapes]
+        return (*levels, "scale") if self.scale else levels
+
     def parameter_names(self, kind):
-        names = (kind.noise, f"{kind.noise}_seating")
-        return (*names, f"{kind.noise}_scale") if self.scale else names
+        return tuple(kind.noise if v == "own" else f"{kind.noise}_{v}" for v in self._levels())
 
     def units(self, kind):
-        return ("log m", "log m", "log") if self.scale else ("log m", "log m")
+        return tuple("log" if v == "scale" else "log m" for v in self._levels())
 
     def lower_bounds(self, kind):
         """Every level is inert 8 below the floor's log (a variance 1e-7 of the floor's, itself
@@ -111,57 +126,71 @@ class Seating(NoiseModel):
         there (quantised encoders), and an artifact held without play the seating error; the
         scale level (a fraction of a length) as far below the floor over a 10 m length."""
         inert = math.log(self.floor_mm * 1e-3) - 8.0
-        return (inert, inert, inert - math.log(_LONGEST_M)) if self.scale else (inert, inert)
+        return tuple(
+            inert - math.log(_LONGEST_M) if v == "scale" else inert for v in self._levels()
+        )
 
     def prior_defaults(self, kind):
-        if self.scale:
-            return MappingProxyType({**_PRIOR_DEFAULTS, **_SCALE_PRIOR_DEFAULTS})
-        return _PRIOR_DEFAULTS
+        rows = [_LEVELS[v] for v in self._levels()]
+        return MappingProxyType(
+            {k: d for k1, d1, k2, d2, _ in rows for k, d in ((k1, d1), (k2, d2))}
+        )
 
     def prior(self, kind, settings):
-        keys = list(self.prior_defaults(kind))
-        whats = (
-            "a length's own noise",
-            "a seating error per coordinate",
-            "a configuration's scale error (mm per m)",
-        )
         levels = [
             lambda_prior(settings[k1], settings[k2], what, (k1, k2))
-            for k1, k2, what in zip(keys[0::2], keys[1::2], whats[: len(keys) // 2], strict=True)
+            for k1, _, k2, _, what in (_LEVELS[v] for v in self._levels())
         ]
         return np.array([m for m, _ in levels]), np.array([sd for _, sd in levels])
 
     def prepare(self, kind, data):
-        if data.seatings is None:
-            data = data._replace(seatings=seatings_of(data))
+        if data.seatings is None or data.seatings.num_shapes != self.num_shapes:
+            data = data._replace(seatings=seatings_of(data, axial=self.num_shapes == 2))
         return data
 
+    def missing(self, dataset) -> str | None:
+        if self.num_shapes == 2 and dataset.has_lengths and dataset.hole_axes is None:
+            return NO_AXES
+        return None
+
     def _variances(self, noise):
-        """``(sigma_l^2, sigma_p^2[, sigma_s^2])`` at the noise block's values: per length
-        (m^2), per seating coordinate (m^2), of the scale (a fraction of the length, squared)."""
+        """``(sigma_l^2, theta, sigma_s^2)`` at the noise block's values: per length (m^2), of
+        every seating error shape (R,) (m^2, per coordinate), of the scale ((1,) or (0,): a
+        fraction of the length, squared)."""
         floor = self.floor_mm * 1e-3
         own = floor**2 + jnp.exp(2.0 * noise[0])
-        return (own, *(jnp.exp(2.0 * noise[i]) for i in range(1, len(noise))))
+        r = self.num_shapes
+        return own, jnp.exp(2.0 * noise[1 : 1 + r]), jnp.exp(2.0 * noise[1 + r :])
+
+    @staticmethod
+    def _seating_covariance(s: Seatings, seat):
+        """``sum_r theta_r G_r + sum_rs theta_r theta_s H_rs`` (g, K, K)."""
+        linear = jnp.einsum("r,rgij->gij", seat, s.gram)
+        return linear + jnp.einsum("r,s,rsgij->gij", seat, seat, s.quad)
 
     @staticmethod
     def _covariance_parts(s: Seatings, variances):
         """``d Cov / d theta_k`` of every level's variance ``theta_k`` (g, K, K), zero over
-        the padding: ``I``, ``G + 2 sigma_p^2 H``, ``L L^T``."""
+        the padding: ``I``, every shape's ``G_r + 2 sum_s theta_s H_rs``, ``L L^T``."""
+        _, seat, scale = variances
         mask = s.mask.astype(s.gram.dtype)
-        parts = [mask[:, :, None] * jnp.eye(s.mask.shape[1]), s.gram + 2.0 * variances[1] * s.quad]
-        return tuple(parts + [s.outer] * (len(variances) - 2))
+        own = mask[:, :, None] * jnp.eye(s.mask.shape[1])
+        shapes = [
+            s.gram[r] + 2.0 * jnp.einsum("s,sgij->gij", seat, s.quad[r]) for r in range(seat.size)
+        ]
+        return (own, *shapes, *([s.outer] * scale.shape[0]))
 
     @staticmethod
     def _moments(s: Seatings, variances):
         """Every group's residual mean (g, K) and Cholesky factor of its covariance (g, K, K),
         the identity over the padding."""
-        own, seat, *scale = variances
+        own, seat, scale = variances
         eye = jnp.eye(s.mask.shape[1])
-        cov = seat * s.gram + seat**2 * s.quad + own * eye
-        if scale:
+        cov = Seating._seating_covariance(s, seat) + own * eye
+        if scale.shape[0]:
             cov = cov + scale[0] * s.outer
         cov = jnp.where(s.mask[:, :, None] & s.mask[:, None, :], cov, eye)
-        return -2.0 * seat * s.inv_length, cholesky(cov)
+        return -jnp.einsum("r,rgi->gi", seat, s.mean), cholesky(cov)
 
     @staticmethod
     def _group_log_likelihood(residual, s: Seatings, variances):
@@ -180,9 +209,10 @@ class Seating(NoiseModel):
             d2l/dtheta_k dtheta_j = -e_k . alpha_j + alpha_j^T S_k alpha
                 + alpha^T S_kj alpha / 2 + tr(P S_j P S_k) / 2 - tr(P S_kj) / 2,
 
-        ``alpha_j = P (e_j - S_j alpha)``, ``S_k = dCov/dtheta_k`` (``I``, ``G + 2 sigma_p^2
-        H``, ``L L^T``), ``S_pp = 2 H`` the only second derivative, ``e_p = 2 / L`` the only
-        mean's; then the chain rule to the log sds. Second-order automatic differentiation
+        ``alpha_j = P (e_j - S_j alpha)``, ``S_k = dCov/dtheta_k`` (``I``, ``G_r + 2 sum_s
+        theta_s H_rs`` per seating shape, ``L L^T``), ``S_rs = 2 H_rs`` the only second
+        derivatives, ``e_r = M_r`` the only mean's (:mod:`bayesarm.model.seatings`); then the
+        chain rule to the log sds. Second-order automatic differentiation
         through the column-by-column Cholesky factorisation costs far more than these few
         matrix products (the profile's Newton steps run on them)."""
         variances = self._variances(v)
@@ -192,9 +222,9 @@ class Seating(NoiseModel):
         e = jnp.where(s.mask, grouped(residual, s) - mean, 0.0)
         alpha = jnp.einsum("gij,gj->gi", prec, e)
         cov_d = self._covariance_parts(s, variances)
-        levels = len(cov_d)
+        levels, shapes = len(cov_d), s.num_shapes
         zero = jnp.zeros_like(e)
-        e_d = (zero, 2.0 * s.inv_length, *([zero] * (levels - 2)))  # d e / d theta
+        e_d = (zero, *s.mean, *([zero] * (levels - 1 - shapes)))  # d e / d theta
         alpha_d = tuple(
             jnp.einsum("gij,gj->gi", prec, ed - jnp.einsum("gij,gj->gi", sd, alpha))
             for sd, ed in zip(cov_d, e_d, strict=True)
@@ -212,9 +242,10 @@ class Seating(NoiseModel):
             out = -jnp.vdot(e_d[i], alpha_d[j])
             out += jnp.einsum("gi,gij,gj->", alpha_d[j], cov_d[i], alpha)
             out += 0.5 * jnp.einsum("gij,gji->", ps[j], ps[i])
-            if i == 1 and j == 1:  # S_pp = 2 H
-                out += jnp.einsum("gi,gij,gj->", alpha, s.quad, alpha)
-                out -= jnp.einsum("gij,gji->", prec, s.quad)
+            if 1 <= i <= shapes and 1 <= j <= shapes:  # S_rs = 2 H_rs
+                quad = s.quad[i - 1, j - 1]
+                out += jnp.einsum("gi,gij,gj->", alpha, quad, alpha)
+                out -= jnp.einsum("gij,gji->", prec, quad)
             return out
 
         hess = jnp.array([[second(i, j) for j in range(levels)] for i in range(levels)])
@@ -236,7 +267,7 @@ class Seating(NoiseModel):
     def mean(self, kind, noise, data):
         s = _seatings(data)
         seat = self._variances(noise)[1]
-        return (jnp.zeros(data.num_lengths).at[s.index].add(-2.0 * seat * s.inv_length),)
+        return (_scattered(-jnp.einsum("r,rgi->gi", seat, s.mean), s, data.num_lengths),)
 
     def whiten(self, kind, residuals, noise, data):
         """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
@@ -265,7 +296,7 @@ class Seating(NoiseModel):
             return self._level_derivatives(residual, s, v)
 
         rms = 0.5 * jnp.log(jnp.mean(residual**2))
-        start = rms + jnp.array([-1.0, -0.5])
+        start = rms + jnp.array([-1.0] + [-0.5] * self.num_shapes)
         if self.scale:  # a scale that makes an RMS length err by e^-1 of the residuals' RMS
             start = jnp.r_[start, rms - 1.0 - jnp.log(jnp.sqrt(jnp.mean(s.length**2)))]
         return maximise_levels(
@@ -273,32 +304,40 @@ class Seating(NoiseModel):
         )
 
     def describe_levels(self, values):
-        own = math.sqrt(self.floor_mm**2 + math.exp(2.0 * float(values[0])) * 1e6)
-        seat = math.exp(float(values[1])) * 1e3
+        """Every level as an sd (mm; the scale mm per m), and ``sigma_mm``: the sd of a length
+        across the holes' axes from its seatings and its own noise."""
+        levels = dict(zip(self._levels(), (float(v) for v in values), strict=True))
+        own = math.sqrt(self.floor_mm**2 + math.exp(2.0 * levels["own"]) * 1e6)
+        seat = math.exp(levels["seating"]) * 1e3
         out = {
             "sigma_mm": math.sqrt(2.0 * seat**2 + own**2),
             "length_noise_mm": own,
             "seating_sd_mm": seat,
             "floor_mm": self.floor_mm,
         }
+        if "axial" in levels:
+            out["axial_sd_mm"] = math.exp(levels["axial"]) * 1e3
         if self.scale:
-            out["scale_mm_per_m"] = math.exp(float(values[2])) * 1e3
+            out["scale_mm_per_m"] = math.exp(levels["scale"]) * 1e3
         return out
 
     def sd(self, kind, noise, data):
-        """The marginal sd of every length: ``sqrt(2 sigma_p^2 + 4 sigma_p^4 / L^2 +
-        sigma_l^2 [+ sigma_s^2 L^2])``."""
-        own, seat, *scale = self._variances(noise)
-        length = _seatings(data).length
-        var = 2.0 * seat + 4.0 * seat**2 / length**2 + own
-        return (jnp.sqrt(var + scale[0] * length**2 if scale else var),)
+        """The marginal sd of every length: the diagonal of :meth:`covariance` (isotropic,
+        ``sqrt(2 sigma_p^2 + 4 sigma_p^4 / L^2 + sigma_l^2 [+ sigma_s^2 L^2])``)."""
+        s = _seatings(data)
+        own, seat, scale = self._variances(noise)
+        diagonal = jnp.diagonal(self._seating_covariance(s, seat), 0, 1, 2)
+        var = _scattered(diagonal, s, data.num_lengths) + own
+        return (jnp.sqrt(var + scale[0] * s.length**2 if scale.shape[0] else var),)
 
     def covariance(self, kind, noise, data):
         """``Cov Y`` over the lengths (m^2), block-diagonal by configuration."""
         s = _seatings(data)
-        own, seat, *scale = self._variances(noise)
+        own, seat, scale = self._variances(noise)
         both = s.mask[:, :, None] & s.mask[:, None, :]
-        block = seat * s.gram + seat**2 * s.quad + (scale[0] * s.outer if scale else 0.0)
+        block = self._seating_covariance(s, seat)
+        if scale.shape[0]:
+            block = block + scale[0] * s.outer
         block = jnp.where(both, block, 0.0)
         rows = jnp.broadcast_to(s.index[:, :, None], block.shape)
         cols = jnp.broadcast_to(s.index[:, None, :], block.shape)
@@ -314,12 +353,13 @@ class Seating(NoiseModel):
         Validation on such data measures the error of the linearisation the engines fit."""
         s = _seatings(data)
         pred = predicted[0]
-        own, seat, *scale = self._variances(noise)
+        own, seat, scale = self._variances(noise)
         key_seat, key_own = jax.random.split(rng_key)
-        e = jnp.sqrt(seat) * jax.random.normal(key_seat, (s.seats.shape[0], 3))
+        z = jax.random.normal(key_seat, (s.seats.shape[0], 3))
+        e = jnp.einsum("r,rskl,sl->sk", jnp.sqrt(seat), s.shapes, z)
         d = s.length[:, None] * data.direction
         moved = jnp.linalg.norm(d + e[s.seat_a] - e[s.seat_b], axis=-1)
-        if scale:
+        if scale.shape[0]:
             key_scale = jax.random.fold_in(rng_key, 1)
             factor = jnp.sqrt(scale[0]) * jax.random.normal(key_scale, (s.config.shape[0],))
             moved = moved * (1.0 + factor[s.group])
@@ -342,6 +382,26 @@ class SeatingScale(Seating):
 
     name = "seating-scale"
     scale = True
+
+
+@dataclasses.dataclass(frozen=True)
+class AnisotropicSeating(Seating):
+    """The seating model with an error along the hole's axis of its own: a seating's error has
+    covariance ``sigma_p^2 (I - n n^T) + sigma_a^2 n n^T`` (``n`` the hole's axis in the
+    artifact's frame, ``[artifact] hole_axis``), a ball held by a cone across its axis and
+    free to sit higher or lower along it. Third noise level ``lambda_axial`` (log of
+    ``sigma_a``) with its lognormal prior (``axial_sd_mm`` and its half-range). The lengths of a
+    flat plate lie across the holes' axes: the axial error moves them only to second order
+    (``sigma_a^2 / L``), so there its posterior is its prior; holes at different heights
+    (lengths with a component along the axes) measure it."""
+
+    name = "seating-anisotropic"
+    num_shapes = 2
+
+
+def _scattered(grouped_values, s: Seatings, num_lengths: int):
+    """Per-group values (g, K), zero over the padding, back to the lengths' order."""
+    return jnp.zeros(num_lengths).at[s.index].add(jnp.where(s.mask, grouped_values, 0.0))
 
 
 def _seatings(data) -> Seatings:

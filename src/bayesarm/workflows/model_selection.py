@@ -124,7 +124,7 @@ def compare_models(
         raise DataError(
             f"compare_models: error_models must be a list of names, got {error_models!r}"
         )
-    names = list(error_models_for(dataset.kinds) if error_models is None else error_models)
+    names = list(error_models_for(dataset) if error_models is None else error_models)
     if len(names) < 2 or len(set(names)) != len(names):
         raise DataError(f"compare_models needs two or more distinct error models, got {names}")
     seed = check_seed(seed)
