@@ -11,7 +11,7 @@ import pytest
 from bayesarm import fit_mle, load_dataset, model_for, prior_for
 from bayesarm.datasets.recipes import six_dof_arm
 from bayesarm.datasets.simulate import write_simulated_dataset
-from bayesarm.inference.mle import at_bound
+from bayesarm.inference.mle import at_bound, climb, newton_polish
 
 
 def test_a_level_within_one_curvature_sd_of_its_bound_is_at_it():
@@ -22,6 +22,41 @@ def test_a_level_within_one_curvature_sd_of_its_bound_is_at_it():
     g = np.array([-1e-9, 1e-3, -1.0, -1e-9])
     h = np.diag([-1e-6, -1e-6, -100.0, -1e-6])  # sds 1000, 1000, 0.1, 1000
     np.testing.assert_array_equal(at_bound(x, g, h, lower, 1e-6), [True, False, False, False])
+
+
+def test_a_climb_judged_by_the_value_reaches_the_maximum_newton_cannot():
+    """On a bump ``exp(-|x - c|^2)`` started where it is convex, Newton's steps judged by the
+    gradient they leave head away (the tail is flatter); the climb judged by the value reaches
+    the top, in the free parameters only, onto a bound where the top is past it, one estimate
+    or a batch, and the Newton polish then accepts it."""
+    centre = jnp.array([0.3, -0.2, 0.0])
+
+    def bump(x):
+        return jnp.exp(-jnp.sum((x - centre) ** 2, axis=-1))
+
+    derivatives = jax.jit(jax.vmap(lambda v: (jax.grad(bump)(v), jax.hessian(bump)(v))))
+    bumps = jax.jit(bump)
+
+    def value(x, data):
+        return bumps(x)
+
+    def grad_hessian(x, data):
+        g, h = derivatives(jnp.atleast_2d(x))
+        return (g, h) if x.ndim == 2 else (g[0], h[0])
+
+    start = np.array([2.0, 1.5, 0.7])
+    lower = np.full(3, -np.inf)
+    stuck = newton_polish(grad_hessian, start, None, gtol=1e-8, lower=lower)
+    assert not stuck.ok
+    top = climb(value, grad_hessian, start, None, free=[0, 1], lower=lower)
+    np.testing.assert_allclose(top[:2], centre[:2], atol=1e-3)
+    assert top[2] == 0.7  # not free: held
+    bounded = climb(value, grad_hessian, start, None, free=[0, 1], lower=[0.5, -np.inf, -np.inf])
+    assert bounded[0] == 0.5 and abs(bounded[1] - centre[1]) < 1e-3
+    batch = climb(value, grad_hessian, np.stack([start, -start]), None, free=[0, 1, 2], lower=lower)
+    np.testing.assert_allclose(batch, np.stack([centre, centre]), atol=1e-3)
+    polished = newton_polish(grad_hessian, batch, None, gtol=1e-8, lower=lower)
+    assert polished.ok.all()
 
 
 @pytest.mark.slow  # ~36 s: five seating MLEs on a new design

@@ -24,7 +24,11 @@ kinematic, placement and random parameters ``theta`` out at fixed noise levels `
 ``theta`` held fixed; ``P_theta`` the prior precision of ``theta``: the Laplace approximation of
 the noise levels' marginal posterior, Cox-Reid's adjustment; for one kind of iid errors and a
 flat prior exactly REML's ``-(m - p) lambda``). FSBM then expands ``l_m`` at its maximum
-(``theta`` at the least-squares solution given ``eta``, ``eta`` at its marginal mode).
+(``theta`` at the least-squares solution given ``eta``, ``eta`` at its marginal mode), found
+from the MLE by a climb in the noise levels judged by ``l_m``'s value
+(:func:`~bayesarm.inference.mle.climb`: ``l_m`` need not be concave there, e.g. two levels at
+their floor trading against each other, where Newton's steps stall), then Newton's steps in
+every parameter.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from bayesarm.inference.expansion import (
     random_mode,
     with_random_prior,
 )
-from bayesarm.inference.mle import fit_mle, newton_polish
+from bayesarm.inference.mle import climb, fit_mle, newton_polish
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
@@ -64,6 +68,8 @@ __all__ = [
     "marginal_grad_hessian",
     "marginal_grad_hessian_fn",
     "marginal_log_likelihood",
+    "marginal_value",
+    "marginal_value_fn",
 ]
 
 #: Where FSBM expands the log-likelihood: at the MLE (the paper's), or at the maximum of the
@@ -213,6 +219,21 @@ def marginal_log_likelihood(model: Model, x, data, theta_precision):
     return model.log_likelihood(jnp.asarray(x), data) + c
 
 
+def marginal_value(model: Model, x, data, theta_precision):
+    """:func:`marginal_log_likelihood` of checked ``data``, JAX (traceable, vmappable)."""
+    return model.log_likelihood(x, data) + _correction_fn(model)(x, data, theta_precision)[0]
+
+
+def _marginal_value(model: Model):
+    return functools.partial(marginal_value, model)
+
+
+def marginal_value_fn(model: Model):
+    """``(x, data, theta_precision) -> value`` of :func:`marginal_log_likelihood`, compiled:
+    what the climb to its maximum judges steps by (:func:`bayesarm.inference.mle.climb`)."""
+    return model_program(_marginal_value, model)
+
+
 def kinematic_prior_precision(model: Model, prior: Prior) -> np.ndarray:
     """The prior precision of the kinematic, placement and random parameters (given the noise
     levels)."""
@@ -251,7 +272,8 @@ def fit_fsbm(
     """FSBM on a model's data: eqs. (15)-(20) with the exact gradient and Hessian of the model's
     log-likelihood, expanded at the MLE (computed if not given; the paper's method), or, with
     ``expansion="marginal"``, of the marginally adjusted log-likelihood at its maximum, found
-    by Newton steps from the MLE (engine ``fsbm-marginal``; see the module's description).
+    by a climb in the noise levels from the MLE and Newton steps (engine ``fsbm-marginal``; see
+    the module's description).
 
     Raises
     ------
@@ -299,9 +321,18 @@ def fit_fsbm(
             return fn(jnp.asarray(x), d, p)
 
         mode_grad_hessian = grad_hessian
+        value = marginal_value_fn(model)
+        start = climb(
+            lambda x, d: value(x, d, p),
+            grad_hessian,
+            mle.mean,
+            data,
+            free=model.layout.kind_indices("noise"),
+            lower=model.lower_bounds,
+        )
         x, _, _, ok, gmax, steps, _ = newton_polish(
             with_random_prior(model, grad_hessian, prior),
-            mle.mean,
+            start,
             data,
             gtol=gtol,
             max_steps=20,

@@ -46,6 +46,7 @@ __all__ = [
     "Polished",
     "accept",
     "at_bound",
+    "climb",
     "curvature_scale",
     "fit_mle",
     "information_cov",
@@ -222,6 +223,57 @@ def newton_polish(
         active = np.where(better[..., None], active2, active)
         ok, gmax = np.where(better, ok2, ok), np.where(better, gmax2, gmax)
     return Polished(x, g, h, ok, gmax, steps, active & ~fixed)
+
+
+#: The longest step :func:`climb` takes in one parameter (for noise levels, log units: e^2).
+_CLIMB_STEP = 2.0
+
+
+def climb(value, grad_hessian, x, data, *, free, lower, max_steps: int = 40, tol: float = 1e-9):
+    """Ascent of ``value`` in the parameters ``free`` (their indices) alone, the others held: the
+    eigen-modified ascent step of their block of the Hessian (:func:`_ascent_step`, at most
+    ``_CLIMB_STEP`` in any parameter), projected onto ``lower``, halved until the value rises
+    (at most ten times); one estimate or a batch (``value`` (n,), ``grad_hessian`` batched).
+    A row stops where no step raises its value by more than ``tol``. Where an objective is not
+    concave along the way (an adjusted likelihood whose noise levels trade against each other)
+    Newton's steps, judged by the gradient they leave, stall; a step judged by the value climbs,
+    and :func:`newton_polish` then finishes from near the maximum."""
+    free = np.asarray(free, dtype=int)
+    lower = np.asarray(lower, dtype=np.float64)
+    single = np.ndim(x) == 1
+    x = np.maximum(np.atleast_2d(np.array(x, dtype=np.float64)), lower)
+
+    def evaluate(v):
+        return np.atleast_1d(np.asarray(value(jnp.asarray(v[0] if single else v), data)))
+
+    def derivatives(v):
+        g, h = (np.asarray(a) for a in grad_hessian(jnp.asarray(v[0] if single else v), data))
+        return np.atleast_2d(g), h.reshape(v.shape[0], v.shape[1], v.shape[1])
+
+    f = evaluate(x)
+    done = ~np.isfinite(f)
+    for _ in range(max_steps):
+        if done.all():
+            break
+        g, h = derivatives(x)
+        step = np.zeros_like(x)
+        block = _ascent_step(h[:, free][:, :, free], g[:, free])
+        longest = np.max(np.abs(block), axis=-1, keepdims=True)
+        step[:, free] = np.where(np.isfinite(block), block, 0.0) * np.minimum(
+            1.0, _CLIMB_STEP / np.maximum(longest, 1e-300)
+        )
+        moved = np.zeros_like(done)
+        for fraction in 0.5 ** np.arange(11):
+            trial = np.maximum(x + fraction * step, lower)
+            f2 = evaluate(trial)
+            take = ~done & ~moved & np.isfinite(f2) & (f2 > f + tol)
+            x = np.where(take[:, None], trial, x)
+            f = np.where(take, f2, f)
+            moved |= take
+            if np.all(moved | done):
+                break
+        done |= ~moved
+    return x[0] if single else x
 
 
 def _mle_program(model: Model, max_steps: int):

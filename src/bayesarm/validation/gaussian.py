@@ -22,9 +22,10 @@ from bayesarm.inference.fsbm import (
     fsbm_moments,
     kinematic_prior_precision,
     marginal_grad_hessian,
+    marginal_value,
 )
 from bayesarm.inference.laplace import map_fn
-from bayesarm.inference.mle import mle_fn, newton_polish
+from bayesarm.inference.mle import climb, mle_fn, newton_polish
 from bayesarm.inference.regression import random_mode_fn
 from bayesarm.model.model import Model
 from bayesarm.validation.problem import Problem
@@ -83,6 +84,13 @@ def _batched_marginal(model: Model):
     return jax.vmap(marginal, in_axes=(None, None, 0, 0))
 
 
+def _batched_marginal_value(model: Model):
+    def value(design, precision, x, observed):
+        return marginal_value(model, x, model.with_observed(design, observed), precision)
+
+    return jax.vmap(value, in_axes=(None, None, 0, 0))
+
+
 def _batched_moments(model: Model):
     def moments(prior_mean, prior_precision, g, h, x):
         return fsbm_moments(g, h, x, prior_mean, prior_precision)
@@ -110,6 +118,7 @@ def _stages(model: Model) -> dict:
         "grad_hessian": _batched_grad_hessian,
         "noise_grad_hessian": _batched_noise_grad_hessian,
         "marginal_grad_hessian": _batched_marginal,
+        "marginal_value": _batched_marginal_value,
         "moments": _batched_moments,
         "mode": _batched_mode,
     }
@@ -162,9 +171,14 @@ def _fit(problem: Problem, model: Model, engines, observed, x0) -> dict:
                 stage["marginal_grad_hessian"], (design, precision), np.asarray(xs), obs
             )
 
-        xm, gm, hm, ok_m, _, _, _ = newton_polish(  # from the MLE, as fit_fsbm
+        def value(xs, obs):
+            return _chunked(stage["marginal_value"], (design, precision), np.asarray(xs), obs)
+
+        noise = model.layout.kind_indices("noise")
+        start = climb(value, marginal, mle, observed, free=noise, lower=lower)
+        xm, gm, hm, ok_m, _, _, _ = newton_polish(  # from the MLE's climb, as fit_fsbm
             with_random_prior(model, marginal, problem.prior),
-            mle,
+            start,
             observed,
             gtol=_GTOL,
             max_steps=20,
