@@ -14,7 +14,7 @@ import numpy as np
 from bayesarm.arms.serial import SerialArm
 from bayesarm.datasets.settings import ANGLE_UNITS, LENGTH_UNITS, unit
 from bayesarm.datasets.text import Table, read_csv
-from bayesarm.errors import DataError, is_integer
+from bayesarm.errors import DataError, is_integer, is_number
 from bayesarm.measurements.data import PointData
 
 __all__ = ["data_file", "load_lengths", "load_points"]
@@ -143,8 +143,7 @@ def _hole_axes(art: dict, num_holes: int, where: str) -> np.ndarray | None:
     if (
         not isinstance(axis, list)
         or len(axis) != 3
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in axis)
-        or not np.all(np.isfinite(axis))
+        or not all(is_number(v) and np.isfinite(v) for v in axis)
         or not np.any(axis)
     ):
         raise DataError(

@@ -51,7 +51,7 @@ from bayesarm.measurements.data import LengthData
 from bayesarm.model.likelihood import lambda_prior
 from bayesarm.model.linalg import cholesky, forward_solve, lower_inverse
 from bayesarm.model.noise import NoiseModel, maximise_levels
-from bayesarm.model.seatings import NO_AXES, Seatings, grouped, seatings_of
+from bayesarm.model.seatings import NO_AXES, Seatings, grouped, scattered, seatings_of
 
 __all__ = ["DEFAULT_FLOOR_MM", "AnisotropicSeating", "Seating", "SeatingScale"]
 
@@ -267,7 +267,7 @@ class Seating(NoiseModel):
     def mean(self, kind, noise, data):
         s = _seatings(data)
         seat = self._variances(noise)[1]
-        return (_scattered(-jnp.einsum("r,rgi->gi", seat, s.mean), s, data.num_lengths),)
+        return (scattered(-jnp.einsum("r,rgi->gi", seat, s.mean), s, data.num_lengths),)
 
     def whiten(self, kind, residuals, noise, data):
         """``L_c^-1`` of every configuration (``Sigma_c = L_c L_c^T``): (g K,), zero padding."""
@@ -327,7 +327,7 @@ class Seating(NoiseModel):
         s = _seatings(data)
         own, seat, scale = self._variances(noise)
         diagonal = jnp.diagonal(self._seating_covariance(s, seat), 0, 1, 2)
-        var = _scattered(diagonal, s, data.num_lengths) + own
+        var = scattered(diagonal, s, data.num_lengths) + own
         return (jnp.sqrt(var + scale[0] * s.length**2 if scale.shape[0] else var),)
 
     def covariance(self, kind, noise, data):
@@ -397,11 +397,6 @@ class AnisotropicSeating(Seating):
 
     name = "seating-anisotropic"
     num_shapes = 2
-
-
-def _scattered(grouped_values, s: Seatings, num_lengths: int):
-    """Per-group values (g, K), zero over the padding, back to the lengths' order."""
-    return jnp.zeros(num_lengths).at[s.index].add(jnp.where(s.mask, grouped_values, 0.0))
 
 
 def _seatings(data) -> Seatings:

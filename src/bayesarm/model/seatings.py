@@ -29,7 +29,7 @@ import numpy as np
 from bayesarm.errors import DataError
 from bayesarm.measurements.data import LengthData
 
-__all__ = ["NO_AXES", "Seatings", "grouped", "seatings_of"]
+__all__ = ["NO_AXES", "Seatings", "grouped", "scattered", "seatings_of"]
 
 #: What an axial seating model says to data without the holes' axes.
 NO_AXES = (
@@ -162,3 +162,9 @@ def _shapes(data: LengthData, num_seats: int, compact: np.ndarray, axial: bool) 
 def grouped(residual, s: Seatings):
     """The residuals of every group, (g, K), zero over the padding."""
     return jnp.where(s.mask, residual[s.index], 0.0)
+
+
+def scattered(values, s: Seatings, num_lengths: int):
+    """Per-group values (g, K) back in the lengths' order (num_lengths,): :func:`grouped`'s
+    inverse, the padding dropped."""
+    return jnp.zeros(num_lengths).at[s.index].add(jnp.where(s.mask, values, 0.0))
