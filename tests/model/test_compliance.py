@@ -2,6 +2,7 @@
 a calibration that finds the joints' give."""
 
 import dataclasses
+import tomllib
 from pathlib import Path
 
 import jax
@@ -188,3 +189,7 @@ def test_a_calibration_finds_the_joints_give(tmp_path):
     rep = calibration_report(cal)
     assert rep["compliance"]["joints"]["r_shoulder_lift_joint"]["unit"] == "urad/(N m)"
     assert "compliance (FSBM): r_shoulder_lift_joint" in format_summary(cal)
+    from bayesarm.report.calibration import calibrated_arm_toml
+
+    written = tomllib.loads(calibrated_arm_toml(cal))["compliance"]  # the arm file parses
+    assert written["joints"] == rep["compliance"]["joints"]

@@ -14,11 +14,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.errors import DataError, as_float64, expect
 
-__all__ = ["JOINT_TYPES", "SerialArm", "check_deviation"]
+__all__ = ["JOINT_TYPES", "SerialArm", "check_deviation", "turned_readings"]
 
 #: Movable joint types (a URDF's continuous joint is revolute without limits).
 JOINT_TYPES = ("revolute", "prismatic")
@@ -177,3 +178,12 @@ def check_deviation(arm, deviation, what: str) -> np.ndarray:
             f"{', '.join(arm.free)}), got {values.shape}"
         )
     return values
+
+
+def turned_readings(q, cos_q, sin_q, e):
+    """``(q + e, cos(q + e), sin(q + e))`` from the readings with their cosines and sines and a
+    shift ``e`` of the same shape (rad or m; JAX): the joints moved by an error model (session
+    offsets, compliance, encoder harmonics). The cosines and sines of prismatic joints turn too;
+    the arms do not read them."""
+    ce, se = jnp.cos(e), jnp.sin(e)
+    return q + e, cos_q * ce - sin_q * se, sin_q * ce + cos_q * se

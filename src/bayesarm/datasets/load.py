@@ -34,6 +34,9 @@ package reads its own format. Every error names the file, row and column and wha
                (m/s^2, base frame): joints that give under gravity, a URDF arm with <inertial>
                masses (:mod:`bayesarm.model.compliance`; [prior] compliance_sd_urad_per_nm,
                compliance_sd_um_per_n)
+    [encoder]  joints = "auto"|[joint names], harmonics = [1] (per revolution): the revolute
+               joints' readings off by sinusoids of their angle (:mod:`bayesarm.model.encoders`;
+               [prior] encoder_sd_urad)
     [sessions] offsets = true|false|[joint names] (joint zeros that move between sessions: all by
                default), base = true|false (the base frame moves between sessions; default
                true): the session model of points from two or more sessions
@@ -101,6 +104,7 @@ _TABLES = (
     "sessions",
     "markers",
     "compliance",
+    "encoder",
 )
 _SCHEMA = {
     "": {"name", "description", *_TABLES},
@@ -119,6 +123,7 @@ _SCHEMA = {
     "sessions": {"offsets", "base"},
     "markers": {"reference"},
     "compliance": {"joints", "payload_kg", "gravity"},
+    "encoder": {"joints", "harmonics"},
 }
 _REQUIRED = {"": {"arm"}}
 
@@ -223,6 +228,7 @@ def load_dataset(path: str | Path | None = None) -> Dataset:
         error_settings=error_settings(spec.get("errors", {}), kinds, where),
         session_settings=dict(spec.get("sessions", {})),
         compliance_settings=dict(spec["compliance"]) if "compliance" in spec else None,
+        encoder_settings=dict(spec["encoder"]) if "encoder" in spec else None,
         name=str(spec.get("name", folder.name)),
         source=where,
     )

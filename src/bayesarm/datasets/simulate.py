@@ -200,6 +200,7 @@ def simulate_points(
     compliance=None,
     backlash=None,
     outliers=None,
+    encoder=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(readings (n, joints) rad or m, xyz (n, 3) m)``: random readings (uniform in ``ranges``,
     (num_joints, 2), default +-pi), the TRUE
@@ -216,11 +217,20 @@ def simulate_points(
     to one side or the other of where it would, the side drawn per posture (the direction the
     joint last moved in, which the data do not record). With ``outliers`` ``(fraction, sd_m)``,
     each measured position, with probability ``fraction``, off by a further 3-D normal error of
-    ``sd_m`` per coordinate (a beam that clipped an edge, a mis-seated probe: heavy tails)."""
+    ``sd_m`` per coordinate (a beam that clipped an edge, a mis-seated probe: heavy tails). With
+    ``encoder`` (``(harmonics, amplitudes)``, amplitudes (joints, len(harmonics), 2) rad: the
+    sine and cosine terms of every joint's harmonics, :mod:`bayesarm.model.encoders`), every
+    joint stands past its reading by ``sum_k s_k sin(k q) + c_k cos(k q)``."""
     rng = np.random.default_rng(seed)
     q = _draw_readings(rng, arm, ranges, (num_points,))
     shift = np.zeros(arm.num_joints) if offsets is None else np.asarray(offsets, float)
     dev = np.asarray(true_deviation)
+    if encoder is not None:
+        orders, amp = encoder
+        angle = q[..., None] * np.asarray(orders, dtype=np.float64)  # (n, joints, harmonics)
+        amp = np.asarray(amp, dtype=np.float64)
+        error = np.sum(amp[..., 0] * np.sin(angle) + amp[..., 1] * np.cos(angle), axis=-1)
+        shift = shift + np.where(arm.prismatic, 0.0, error)
     if compliance is not None:
         give, payload = compliance
         loads = arm.calibrated(dev).gravity_torques(q + shift, GRAVITY, payload)
@@ -273,6 +283,7 @@ def write_simulated_points(
     compliance=None,
     backlash=None,
     outliers=None,
+    encoder=None,
 ) -> Path:
     """Simulate instrument measurements of the probe (:func:`simulate_points`) and write them in
     the dataset format (positions in mm, readings in degrees). The last ``num_verification``
@@ -289,7 +300,7 @@ def write_simulated_points(
     With ``markers`` (a list of ``(name, (3,) point in the tip link from the true tool point,
     m)``), a row per marker per posture with a ``marker`` column; each marker but the first is
     left out of a posture with probability ``missing`` (occlusions). ``compliance``,
-    ``backlash`` and ``outliers`` as :func:`simulate_points`'s.
+    ``backlash``, ``outliers`` and ``encoder`` as :func:`simulate_points`'s.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -304,7 +315,8 @@ def write_simulated_points(
     parts = [
         simulate_points(arm, true_deviation, base, n, noise_m, reading_noise_rad,
                         seed + k, ranges, offsets=e, base_motion=m, markers=points,
-                        compliance=compliance, backlash=backlash, outliers=outliers)
+                        compliance=compliance, backlash=backlash, outliers=outliers,
+                        encoder=encoder)
         for k, (_, n, e, m) in enumerate(sessions)
     ]  # fmt: skip
     readings = np.concatenate([r for r, _ in parts])

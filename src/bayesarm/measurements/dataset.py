@@ -119,6 +119,9 @@ class Dataset:
     compliance_settings : dict or None
         ``[compliance]`` in dataset.toml (``joints``, ``payload_kg``, ``gravity``): the joints'
         give under gravity (:mod:`bayesarm.model.compliance`); None: no compliance model.
+    encoder_settings : dict or None
+        ``[encoder]`` in dataset.toml (``joints``, ``harmonics``): the readings' periodic errors
+        (:mod:`bayesarm.model.encoders`); None: no encoder harmonics.
     prior_settings : dict
         Keyword arguments of :func:`bayesarm.model.priors.make_prior` declared with the data.
     error_settings : dict
@@ -146,6 +149,7 @@ class Dataset:
     session_settings: dict = dataclasses.field(default_factory=dict)
     markers: tuple[str, ...] = ()
     compliance_settings: dict | None = None
+    encoder_settings: dict | None = None
     prior_settings: dict = dataclasses.field(default_factory=dict)
     error_settings: dict = dataclasses.field(default_factory=dict)
     name: str = "dataset"
@@ -176,11 +180,13 @@ class Dataset:
             raise DataError(f"{self.source}: verification points given, but no points")
         elif self.sessions or self.verification_sessions or self.markers:
             raise DataError(f"{self.source}: sessions or markers given, but no points")
-        if self.compliance_settings is not None and (self.has_lengths or not self.has_points):
-            raise DataError(
-                f"{self.source}: [compliance] is a model of points (yet): these data have "
-                "artifact lengths"
-            )
+        for table in ("compliance", "encoder"):
+            settings = getattr(self, f"{table}_settings")
+            if settings is not None and (self.has_lengths or not self.has_points):
+                raise DataError(
+                    f"{self.source}: [{table}] is a model of points (yet): these data have "
+                    "artifact lengths"
+                )
 
     def _check_lengths(self):
         where = self.source

@@ -28,6 +28,7 @@ from types import MappingProxyType
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.arms.serial import turned_readings
 from bayesarm.errors import DataError, as_float64, positive
 from bayesarm.model.layout import Block
 
@@ -103,11 +104,7 @@ class Compliance:
         index = jnp.asarray(self.joint_indices(arm))
         shift = params[COMPLIANCE] * self.loads(arm, q)
         e = jnp.zeros(q.shape, shift.dtype).at[..., index].set(shift)
-        ce, se = jnp.cos(e), jnp.sin(e)
-        prismatic = jnp.asarray(arm.prismatic)  # their cosines and sines are not used
-        turned = cos_q * ce - sin_q * se, sin_q * ce + cos_q * se
-        old = cos_q, sin_q
-        return q + e, *(jnp.where(prismatic, o, t) for o, t in zip(old, turned, strict=True))
+        return turned_readings(q, cos_q, sin_q, e)
 
     def describe(self, arm, mean, sd) -> dict:
         """Each joint's compliance with its sd (urad/(N m) or um/N)."""

@@ -25,6 +25,8 @@ from bayesarm.errors import DataError, as_float64, expect, positive
 from bayesarm.measurements.data import PointData
 from bayesarm.model.compliance import COMPLIANCE, Compliance
 from bayesarm.model.compliance import PRIOR_DEFAULTS as COMPLIANCE_DEFAULTS
+from bayesarm.model.encoders import ENCODER, EncoderErrors
+from bayesarm.model.encoders import PRIOR_DEFAULTS as ENCODER_DEFAULTS
 from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block
 from bayesarm.model.markers import MARKERS, Markers
@@ -69,12 +71,22 @@ def rotation_vector_near(rot, near) -> np.ndarray:
 
 
 def _world(
-    arm: SerialArm, deviation, base, data, params=None, sessions=None, markers=None, compliance=None
+    arm: SerialArm,
+    deviation,
+    base,
+    data,
+    params=None,
+    sessions=None,
+    markers=None,
+    compliance=None,
+    encoder=None,
 ):
     """The predicted points in the instrument's frame, per coordinate; ``params`` (a block dict)
-    holds the session, marker and compliance blocks where those models are given."""
+    holds the session, marker, compliance and encoder blocks where those models are given."""
     marker = None if markers is None else markers.offsets(params, data.marker)
     q = data.angles, data.cos, data.sin
+    if encoder is not None:  # the readings' periodic errors (bayesarm.model.encoders)
+        q = encoder.readings(arm, params, *q)
     if compliance is not None:  # the joints' give under their loads (bayesarm.model.compliance)
         q = compliance.readings(arm, params, *q)
     if sessions is None:
@@ -153,6 +165,7 @@ class Points(Kind):
     sessions: Sessions | None = None
     markers: Markers | None = None
     compliance: Compliance | None = None
+    encoder: EncoderErrors | None = None
 
     key = "points"
     noise = "lambda_points"
@@ -169,6 +182,7 @@ class Points(Kind):
             **SESSION_DEFAULTS,
             **MARKER_DEFAULTS,
             **COMPLIANCE_DEFAULTS,
+            **ENCODER_DEFAULTS,
         }
     )
 
@@ -179,6 +193,8 @@ class Points(Kind):
             raise DataError(f"points: markers must be a Markers, got {self.markers!r}")
         if self.compliance is not None and not isinstance(self.compliance, Compliance):
             raise DataError(f"points: compliance must be a Compliance, got {self.compliance!r}")
+        if self.encoder is not None and not isinstance(self.encoder, EncoderErrors):
+            raise DataError(f"points: encoder must be an EncoderErrors, got {self.encoder!r}")
 
     def placement_blocks(self, arm):
         out = [Block("base", BASE_NAMES, "placement", ("rad",) * 3 + ("m",) * 3)]
@@ -186,6 +202,8 @@ class Points(Kind):
             out.append(self.markers.block())
         if self.compliance is not None:
             out.append(self.compliance.block(arm))
+        if self.encoder is not None:
+            out.append(self.encoder.block(arm))
         if self.sessions is not None:
             out.extend(self.sessions.blocks(arm))
         return tuple(out)
@@ -200,6 +218,7 @@ class Points(Kind):
             self.sessions,
             self.markers,
             self.compliance,
+            self.encoder,
         )
 
     def observed(self, data):
@@ -269,6 +288,8 @@ class Points(Kind):
             out.update(self.markers.prior(settings))
         if self.compliance is not None:
             out.update(self.compliance.prior(arm, settings))
+        if self.encoder is not None:
+            out.update(self.encoder.prior(arm, settings))
         if self.sessions is not None:
             out.update(self.sessions.prior(arm, settings))
         return out
@@ -297,6 +318,8 @@ class Points(Kind):
             return self.markers.describe(mean, sd, None if arm is None else arm.tool)
         if block == COMPLIANCE:
             return self.compliance.describe(arm, mean, sd)
+        if block == ENCODER:
+            return self.encoder.describe(arm, mean, sd)
         return {
             "description": "The instrument's frame from the arm's base, y = R x + t",
             "rotation_vector_rad": [float(v) for v in mean[:3]],

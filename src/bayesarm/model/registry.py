@@ -12,6 +12,7 @@ import numpy as np
 
 from bayesarm.errors import DataError, expect
 from bayesarm.model.compliance import compliance_for
+from bayesarm.model.encoders import encoder_errors_for
 from bayesarm.model.holes import HoleErrors
 from bayesarm.model.kind import Kind
 from bayesarm.model.lengths import Lengths
@@ -95,7 +96,8 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     options, e.g. ``floor_mm``); points of two or more sessions get the session effects
     ``dataset.session_settings`` asks for (:func:`bayesarm.model.sessions.sessions_for`), points
     of two or more markers a point in the tip link per marker (:mod:`bayesarm.model.markers`),
-    ``[compliance]`` the joints' give under gravity (:mod:`bayesarm.model.compliance`), lengths
+    ``[compliance]`` the joints' give under gravity (:mod:`bayesarm.model.compliance`),
+    ``[encoder]`` the readings' periodic errors (:mod:`bayesarm.model.encoders`), lengths
     with ``[errors] certificate_sd_mm`` their holes' errors (:mod:`bayesarm.model.holes`)."""
     from bayesarm.measurements.dataset import Dataset
 
@@ -105,12 +107,11 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     terms = []
     sessions = sessions_for(dataset.sessions, dataset.session_settings, dataset.source)
     markers = markers_for(dataset.markers)
+    readings = dataset.point_data("calibration").angles if dataset.has_points else None
     compliance, _ = compliance_for(
-        dataset.arm,
-        dataset.point_data("calibration").angles if dataset.has_points else None,
-        dataset.compliance_settings,
-        dataset.source,
+        dataset.arm, readings, dataset.compliance_settings, dataset.source
     )
+    encoder, _ = encoder_errors_for(dataset.arm, readings, dataset.encoder_settings, dataset.source)
     holes = None
     if settings.get("certificate_sd_mm") is not None:
         if not dataset.has_lengths:
@@ -122,7 +123,7 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
         holes = HoleErrors(ids, settings["certificate_sd_mm"])
     for key in dataset.kinds:
         if key == "points":
-            kind = KINDS[key](sessions, markers, compliance)
+            kind = KINDS[key](sessions, markers, compliance, encoder)
         else:
             kind = KINDS[key](holes)
         cls = NOISE_MODELS[name]

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.arms.serial import SerialArm
+from bayesarm.arms.serial import SerialArm, turned_readings
 from bayesarm.errors import DataError, distinct_names, positive
 from bayesarm.model.layout import Block
 
@@ -148,8 +148,7 @@ class Sessions:
             return q, cos_q, sin_q
         effects = params[OFFSETS].reshape(len(self.names), len(joints))[session]
         e = jnp.zeros(q.shape, effects.dtype).at[..., jnp.asarray(joints)].set(effects)
-        ce, se = jnp.cos(e), jnp.sin(e)
-        return q + e, cos_q * ce - sin_q * se, sin_q * ce + cos_q * se
+        return turned_readings(q, cos_q, sin_q, e)
 
     def move(self, params: dict, session, x, y, z):
         """Probe coordinates in the base frame moved by their session's base effect,

@@ -233,8 +233,18 @@ def calibrated_arm_toml(cal: Calibration) -> str:
                 rows = ",\n".join(f"  {json.dumps(r)}" for r in value)
                 text += f"{key} = [\n{rows},\n]\n"
             else:
-                text += f"{key} = {json.dumps(value)}\n"
+                text += f"{key} = {_toml_value(value)}\n"
     return text
+
+
+def _toml_value(value) -> str:
+    """A number, string, list or table (dict: an inline table, its keys quoted) as TOML."""
+    if isinstance(value, dict):
+        cells = ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items())
+        return f"{{ {cells} }}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return json.dumps(value)
 
 
 def render_calibration(

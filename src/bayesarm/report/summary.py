@@ -121,6 +121,15 @@ def format_summary(cal: Calibration) -> str:
             )
             lines.append(f"{block} (FSBM, mm from {desc['reference']} in the tip link): {values}")
             continue
+        if "harmonics" in desc:  # bayesarm.model.encoders.EncoderErrors.describe
+            values = ", ".join(
+                f"{j} {h}: sin {row['sin_urad']:.3g} +- {row['sin_sd_urad']:.2g}, "
+                f"cos {row['cos_urad']:.3g} +- {row['cos_sd_urad']:.2g}"
+                for j, rows in desc["joints"].items()
+                for h, row in rows.items()
+            )
+            lines.append(f"{block} (FSBM, urad): {values}")
+            continue
         if "joints" in desc:  # compliance (bayesarm.model.compliance.Compliance.describe)
             values = ", ".join(
                 f"{j} {row['compliance']:.3g} +- {row['sd']:.2g} {row['unit']}"
