@@ -16,19 +16,33 @@ if "BAYESARM_CACHE_DIR" not in os.environ:
     _cache = tempfile.mkdtemp(prefix="bayesarm-test-jax-")
     os.environ["BAYESARM_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
-# The tests compile thousands of small programs and run most of them a few times, so LLVM's
-# optimisation passes are much of what they cost: the tiers compile at XLA's lowest backend
-# optimisation level unless the environment sets XLA_FLAGS itself (measured on the 2-core
-# machine, tests/model/test_seating.py and tests/test_models.py: 166 s -> 132 s, CPU 229 s ->
-# 170 s). tests/test_compilation.py checks that the production build gives the same numbers.
-os.environ.setdefault(
-    "XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-)
 if os.environ["BAYESARM_CACHE_DIR"]:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["BAYESARM_CACHE_DIR"])
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import bayesarm
+from helpers import FAST_COMPILE_FLAGS
+
+
+def pytest_configure(config):
+    """The default tier (``-m "not slow"``) compiles at XLA's lowest backend optimisation level
+    unless the environment sets XLA_FLAGS itself: it compiles thousands of small programs and
+    runs most of them a few times, so LLVM's passes are much of its cost (measured on the 2-core
+    machine, tests/model/test_seating.py and tests/test_models.py: 166 s -> 132 s, CPU 229 s ->
+    170 s). Every other selection (the slow tier) compiles as users get it: its programs run
+    long (NUTS, SBC, EM on session models), and unoptimised code multiplies their run time (the
+    eight-day session calibration: 35 s -> 441 s; the slow tier went past CI's 90 minutes).
+    XLA reads the flag when its first backend starts, after this hook (importing bayesarm starts
+    none); xdist's workers and the tests' subprocesses inherit it. tests/test_compilation.py
+    checks that both levels give the same numbers. ``BAYESARM_TEST_XLA`` says which was chosen
+    (``fast``, ``production``, or ``environment`` where XLA_FLAGS was set already)."""
+    if "XLA_FLAGS" in os.environ:
+        os.environ.setdefault("BAYESARM_TEST_XLA", "environment")
+    elif config.getoption("markexpr", "") == "not slow":
+        os.environ["XLA_FLAGS"] = FAST_COMPILE_FLAGS
+        os.environ["BAYESARM_TEST_XLA"] = "fast"
+    else:
+        os.environ["BAYESARM_TEST_XLA"] = "production"
 
 
 @pytest.fixture(scope="module", autouse=True)

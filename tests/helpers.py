@@ -14,6 +14,9 @@ from bayesarm import Arm, Lengths, Model, Points, Term
 from bayesarm.datasets import BUNDLED, PAPER_DATASET
 from bayesarm.datasets.recipes import six_dof_arm
 
+#: What the default tier compiles with (tests/conftest.py): XLA's lowest backend optimisation.
+FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+
 #: The short NUTS run every quick test uses (one compiled sampler per model, shared by the tests,
 #: the notebooks' small runs and the CLI's subprocesses through the compilation cache).
 NUTS_SHORT = dict(num_chains=2, num_warmup=150, num_samples=150)

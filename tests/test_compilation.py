@@ -8,6 +8,7 @@ import pytest
 
 import bayesarm
 from bayesarm import compilation
+from helpers import FAST_COMPILE_FLAGS
 
 
 @pytest.mark.skipif(compilation._memory_maps() is None, reason="needs /proc (Linux)")
@@ -40,20 +41,22 @@ def test_an_unwritable_cache_folder_turns_the_cache_off_with_one_warning(
     assert jax.config.jax_compilation_cache_dir == before
 
 
-@pytest.mark.slow  # a calibration compiled afresh at XLA's default optimisation, ~40 s
+@pytest.mark.slow  # a calibration compiled afresh at the default tier's level, ~40 s
 def test_the_tests_optimisation_level_gives_the_production_numbers(cal_gaussian):
-    """The tiers compile at XLA's lowest backend optimisation (tests/conftest.py); the paper's
-    calibration compiled as users get it (no XLA_FLAGS) gives the same MLE and FSBM posterior."""
+    """The default tier compiles at XLA's lowest backend optimisation (tests/conftest.py), the
+    slow tier as users get it: the paper's calibration compiled at the default tier's level (a
+    subprocess) gives the same MLE and FSBM posterior as this process's."""
     code = (
         "import json, bayesarm; c = bayesarm.calibrate(bayesarm.paper_dataset()); "
         "print(json.dumps([c.mle.mean.tolist(), c.fsbm.mean.tolist(), c.fsbm.cov.tolist()]))"
     )
-    env = {**os.environ, "XLA_FLAGS": ""}
+    if os.environ["BAYESARM_TEST_XLA"] != "production":
+        pytest.skip("this process does not compile as users do (XLA_FLAGS set)")
+    env = {**os.environ, "XLA_FLAGS": FAST_COMPILE_FLAGS}
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
     mle, mean, cov = (np.asarray(v) for v in json.loads(out.stdout.strip().splitlines()[-1]))
-    assert os.environ["XLA_FLAGS"]  # these, in-process, under the tiers' flags
     # The same answer to rounding and the solvers' tolerances (another order of floating-point
     # operations stops the MLE's iterations elsewhere within them), in units of the posterior's
     # sd: measured 5e-7 (MLE), 4e-8 (FSBM mean), 2e-8 (covariance) on 2026-12-18.
@@ -62,3 +65,12 @@ def test_the_tests_optimisation_level_gives_the_production_numbers(cal_gaussian)
     assert np.max(np.abs(mean - cal_gaussian.fsbm.mean) / sd) < 1e-5
     scale = np.outer(sd, sd)
     np.testing.assert_allclose(cov / scale, cal_gaussian.fsbm.cov / scale, rtol=0, atol=1e-6)
+
+
+def test_the_default_tier_compiles_at_the_lowest_level():
+    """The default tier's processes carry the fast flags (the slow tier's test above, the
+    production ones): what tests/conftest.py sets where the environment sets none."""
+    if os.environ["BAYESARM_TEST_XLA"] == "environment":
+        pytest.skip("the environment set XLA_FLAGS itself")
+    assert os.environ["BAYESARM_TEST_XLA"] == "fast"
+    assert os.environ["XLA_FLAGS"] == FAST_COMPILE_FLAGS

@@ -12,7 +12,8 @@ one session does), by EM on FSBM's Gaussian::
 
 the sum over the ``n_g`` effects of group ``g`` in the sessions that have calibration data,
 ``mu``, ``Sigma`` FSBM's posterior of them under the current sds. An iteration is one FSBM update
-at the same MLE (the MLE does not depend on the prior). A session without calibration data
+at the same MLE (the MLE does not depend on the prior) and the same expansion of the likelihood,
+expanded again under the new sds until they hold. A session without calibration data
 then has the estimated sd as its effects' posterior: what a new day's predictions carry.
 """
 
@@ -23,7 +24,7 @@ import dataclasses
 import numpy as np
 
 from bayesarm.errors import NumericalError
-from bayesarm.inference.fsbm import fit_fsbm
+from bayesarm.inference.fsbm import fit_fsbm, fsbm_expansion, fsbm_update
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
@@ -32,8 +33,20 @@ __all__ = ["estimate_between_session_sds", "measured_sessions"]
 
 #: EM stops when no sd changes by more than this fraction, or after this many updates (0.1 %:
 #: from two or three sessions an sd is known to tens of percent; on pr2-mocap EM's last updates
-#: moved it 0.3 % and 0.05 %, each a full FSBM update of 7 s).
-_RTOL, _MAX_STEPS = 1e-3, 200
+#: moved it 0.3 % and 0.05 %). An update is linear algebra on one expansion of the likelihood
+#: (FSBM's gradient and Hessian at its expansion point, which depends on the sds through the
+#: random effects' mode); the likelihood is expanded again under EM's sds until they hold
+#: (at most this many times), so the fixed point is the one of EM with a new expansion at
+#: every update, at a few expansions' cost instead of one per update.
+_RTOL, _MAX_STEPS, _MAX_EXPANSIONS, _GTOL = 1e-3, 200, 20, 1e-6
+
+
+def _with_sds(prior: Prior, groups: dict, sd: dict) -> Prior:
+    """``prior`` with every group's session effects at its sd."""
+    cov = np.array(prior.cov)
+    for key, (pos, _) in groups.items():
+        cov[pos, pos] = sd[key] ** 2
+    return dataclasses.replace(prior, cov=cov)
 
 
 def _sessions(model: Model):
@@ -87,38 +100,48 @@ def estimate_between_session_sds(
         )
     groups = _groups(model, measured)
     stated = {k: float(np.sqrt(prior.cov[p[0], p[0]])) for k, (p, _) in groups.items()}
-    sd = dict(stated)
-    fsbm, updates = None, 0
-    for _ in range(_MAX_STEPS):
-        updates += 1
-        cov = np.array(prior.cov)
-        for key, (pos, _) in groups.items():
-            cov[pos, pos] = sd[key] ** 2
-        current = dataclasses.replace(prior, cov=cov)
-        fsbm = fit_fsbm(model, data, current, mle=mle, expansion=expansion)
-        moved = 0.0
-        for key, (pos, mine) in groups.items():
-            used = pos[mine]
-            nu0 = mine.sum() / measured.size  # one session's worth of this group's effects
-            second = np.sum(fsbm.mean[used] ** 2 + np.diag(fsbm.cov)[used])
-            new = np.sqrt((nu0 * stated[key] ** 2 + second) / (nu0 + used.size + 2))
-            moved = max(moved, abs(new / sd[key] - 1.0))
-            sd[key] = float(new)
-        if moved < _RTOL:
+    sd, updates, expansions = dict(stated), 0, 0
+    data = model.check_data(data)
+    for _ in range(_MAX_EXPANSIONS):
+        # The likelihood expanded once under the current sds; EM then runs on that expansion
+        # (each update linear algebra); the next expansion, under EM's sds, checks them.
+        expansions += 1
+        grad_hessian, x, _ = fsbm_expansion(
+            model, data, _with_sds(prior, groups, sd), mle, expansion, _GTOL
+        )
+        g, h = grad_hessian(x)
+        at_expansion = dict(sd)
+        for _ in range(_MAX_STEPS):
+            updates += 1
+            fsbm = fsbm_update(lambda _x, gh=(g, h): gh, _with_sds(prior, groups, sd), x)
+            moved = 0.0
+            for key, (pos, mine) in groups.items():
+                used = pos[mine]
+                nu0 = mine.sum() / measured.size  # one session's worth of this group's effects
+                second = np.sum(fsbm.mean[used] ** 2 + np.diag(fsbm.cov)[used])
+                new = np.sqrt((nu0 * stated[key] ** 2 + second) / (nu0 + used.size + 2))
+                moved = max(moved, abs(new / sd[key] - 1.0))
+                sd[key] = float(new)
+            if moved < _RTOL:
+                break
+        else:
+            raise NumericalError(
+                f"between-session sds: EM did not settle in {_MAX_STEPS} updates (last change "
+                f"{moved:.2g}); state them ([prior] session_*) instead"
+            )
+        if max(abs(sd[k] / at_expansion[k] - 1.0) for k in sd) < _RTOL:
             break
     else:
         raise NumericalError(
-            f"between-session sds: EM did not settle in {_MAX_STEPS} updates (last change "
-            f"{moved:.2g}); state them ([prior] session_*) instead"
+            f"between-session sds: EM's sds still moved after {_MAX_EXPANSIONS} expansions of "
+            "the likelihood; state them ([prior] session_*) instead"
         )
-    cov = np.array(prior.cov)
-    for key, (pos, _) in groups.items():
-        cov[pos, pos] = sd[key] ** 2
-    final = dataclasses.replace(prior, cov=cov)
+    final = _with_sds(prior, groups, sd)
     fsbm = fit_fsbm(model, data, final, mle=mle, expansion=expansion)
     summary = {
         key: {"stated": stated[key] * 1e3, "estimated": sd[key] * 1e3} for key in sorted(groups)
     }
     summary["sessions"] = int(measured.size)
     summary["updates"] = updates
+    summary["expansions"] = expansions
     return final, fsbm, summary

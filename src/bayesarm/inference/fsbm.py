@@ -62,6 +62,7 @@ __all__ = [
     "boundary_mode",
     "fit_fsbm",
     "floored_levels",
+    "fsbm_expansion",
     "fsbm_moments",
     "fsbm_update",
     "kinematic_prior_precision",
@@ -299,6 +300,23 @@ def fit_fsbm(
         )
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
+    grad_hessian, x, note = fsbm_expansion(model, data, prior, mle, expansion, gtol)
+    post = fsbm_update(
+        grad_hessian,
+        prior,
+        x,
+        engine=EXPANSIONS[expansion],
+        normalisation=model.normalisation,
+    )
+    return dataclasses.replace(post, diagnostics={**post.diagnostics, **note})
+
+
+def fsbm_expansion(model: Model, data, prior: Prior, mle: Posterior, expansion: str, gtol: float):
+    """``(grad_hessian, x*, notes)``: what :func:`fit_fsbm` expands (the log-likelihood, or the
+    marginally adjusted one), where (the MLE, the random effects at their mode, floored noise
+    levels at theirs), and the diagnostics that say so; ``data`` checked, ``mle`` given. FSBM's
+    posterior is :func:`fsbm_update` of them: what depends on the prior beyond the update (the
+    expansion point) is all here."""
     if expansion == "mle":
         compiled_gh = compiled(model).grad_hessian
 
@@ -345,13 +363,6 @@ def fit_fsbm(
                 "MLE)"
             )
     x, note = expansion_point(model, mode_grad_hessian, x, data, prior)
-    post = fsbm_update(
-        grad_hessian,
-        prior,
-        x,
-        engine=EXPANSIONS[expansion],
-        normalisation=model.normalisation,
-    )
     if steps is not None:
         note["newton_steps_from_mle"] = int(steps)
-    return dataclasses.replace(post, diagnostics={**post.diagnostics, **note})
+    return grad_hessian, x, note
