@@ -21,6 +21,7 @@ if os.environ["BAYESARM_CACHE_DIR"]:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import bayesarm
+
 from helpers import FAST_COMPILE_FLAGS
 
 
@@ -36,6 +37,10 @@ def pytest_configure(config):
     none); xdist's workers and the tests' subprocesses inherit it. tests/test_compilation.py
     checks that both levels give the same numbers. ``BAYESARM_TEST_XLA`` says which was chosen
     (``fast``, ``production``, or ``environment`` where XLA_FLAGS was set already)."""
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():  # then XLA has read its flags already
+        raise pytest.UsageError("tests/conftest.py: a JAX backend started before the tiers' flags")
     if "XLA_FLAGS" in os.environ:
         os.environ.setdefault("BAYESARM_TEST_XLA", "environment")
     elif config.getoption("markexpr", "") == "not slow":

@@ -8,6 +8,7 @@ import pytest
 
 import bayesarm
 from bayesarm import compilation
+
 from helpers import FAST_COMPILE_FLAGS
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from bayesarm.errors import DataError, as_float64, expect
 
-__all__ = ["JOINT_TYPES", "SerialArm", "check_deviation", "turned_readings"]
+__all__ = ["JOINT_TYPES", "SerialArm", "check_deviation", "joints_setting", "turned_readings"]
 
 #: Movable joint types (a URDF's continuous joint is revolute without limits).
 JOINT_TYPES = ("revolute", "prismatic")
@@ -187,3 +187,17 @@ def turned_readings(q, cos_q, sin_q, e):
     the arms do not read them."""
     ce, se = jnp.cos(e), jnp.sin(e)
     return q + e, cos_q * ce - sin_q * se, sin_q * ce + cos_q * se
+
+
+def joints_setting(setting, candidates, still, table: str, where: str) -> tuple[list, list]:
+    """``(chosen, still)`` of a ``[table] joints`` setting of a joint model (compliance, encoder
+    harmonics): ``"auto"`` takes the ``candidates`` but those in ``still`` (whose data do not
+    move them) and returns those left out; a list of names is taken as given (the arm checks
+    the names) with those of them in ``still``; anything else is a DataError naming the key."""
+    if setting == "auto":
+        return [j for j in candidates if j not in still], [j for j in candidates if j in still]
+    if isinstance(setting, list) and all(isinstance(j, str) for j in setting):
+        return list(setting), [j for j in setting if j in still]
+    raise DataError(
+        f'{where}: [{table}] joints must be "auto" or a list of joint names, got {setting!r}'
+    )

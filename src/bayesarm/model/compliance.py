@@ -28,7 +28,7 @@ from types import MappingProxyType
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.arms.serial import turned_readings
+from bayesarm.arms.serial import joints_setting, turned_readings
 from bayesarm.errors import DataError, as_float64, positive
 from bayesarm.model.layout import Block
 
@@ -150,27 +150,18 @@ def compliance_for(
     loads = np.asarray(probe.loads(arm, np.asarray(readings)))
     spread = loads.std(axis=0)
     moving = spread > MIN_RELATIVE_SPREAD * spread.max()
+    still = [j for j, m in zip(arm.joint_names, moving, strict=True) if not m]
+    chosen, fixed = joints_setting(joints, arm.joint_names, still, "compliance", where)
     notes = []
-    if joints == "auto":
-        chosen = [j for j, m in zip(arm.joint_names, moving, strict=True) if m]
-        still = [j for j, m in zip(arm.joint_names, moving, strict=True) if not m]
-        if still:
-            notes.append(
-                f"[compliance] no compliance for {', '.join(still)}: their load does not change "
-                "over the calibration postures (a constant deflection is the joint's offset)"
-            )
-    elif isinstance(joints, list) and all(isinstance(j, str) for j in joints):
-        chosen = joints
-        still = [j for j in joints if j in arm.joint_names and not moving[arm.joint_names.index(j)]]
-        if still:
-            notes.append(
-                f"[compliance] the loads of {', '.join(still)} do not change over the "
-                "calibration postures: their compliance is not identifiable (it stays at its "
-                "prior)"
-            )
-    else:
-        raise DataError(
-            f'{where}: [compliance] joints must be "auto" or a list of joint names, got {joints!r}'
+    if fixed and joints == "auto":
+        notes.append(
+            f"[compliance] no compliance for {', '.join(fixed)}: their load does not change "
+            "over the calibration postures (a constant deflection is the joint's offset)"
+        )
+    elif fixed:
+        notes.append(
+            f"[compliance] the loads of {', '.join(fixed)} do not change over the calibration "
+            "postures: their compliance is not identifiable (it stays at its prior)"
         )
     if not chosen:
         raise DataError(f"{where}: [compliance] no joint's load changes over the postures")

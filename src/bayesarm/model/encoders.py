@@ -25,7 +25,7 @@ from types import MappingProxyType
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.arms.serial import turned_readings
+from bayesarm.arms.serial import joints_setting, turned_readings
 from bayesarm.errors import DataError, count, positive
 from bayesarm.model.layout import Block
 
@@ -144,26 +144,17 @@ def encoder_errors_for(
     revolute = [j for j, p in zip(arm.joint_names, arm.prismatic, strict=True) if not p]
     spread = dict(zip(arm.joint_names, np.asarray(readings).std(axis=0), strict=True))
     still = [j for j in revolute if spread[j] < MIN_SPREAD_RAD]
+    chosen, fixed = joints_setting(joints, revolute, still, "encoder", where)
     notes = []
-    if joints == "auto":
-        chosen = [j for j in revolute if j not in still]
-        if still:
-            notes.append(
-                f"[encoder] no harmonics for {', '.join(still)}: their reading does not change "
-                "over the calibration postures (a constant error is the joint's offset)"
-            )
-    elif isinstance(joints, list) and all(isinstance(j, str) for j in joints):
-        chosen = joints
-        fixed = [j for j in joints if j in still]
-        if fixed:
-            notes.append(
-                f"[encoder] the readings of {', '.join(fixed)} do not change over the "
-                "calibration postures: their harmonics are not identifiable (they stay at "
-                "their prior)"
-            )
-    else:
-        raise DataError(
-            f'{where}: [encoder] joints must be "auto" or a list of joint names, got {joints!r}'
+    if fixed and joints == "auto":
+        notes.append(
+            f"[encoder] no harmonics for {', '.join(fixed)}: their reading does not change "
+            "over the calibration postures (a constant error is the joint's offset)"
+        )
+    elif fixed:
+        notes.append(
+            f"[encoder] the readings of {', '.join(fixed)} do not change over the calibration "
+            "postures: their harmonics are not identifiable (they stay at their prior)"
         )
     if not chosen:
         raise DataError(f"{where}: [encoder] no revolute joint's reading changes over the postures")
