@@ -12,6 +12,7 @@ from bayesarm import DataError, calibrate, load_dataset, model_for
 from bayesarm.datasets.recipes import TRACKER_BASE, TRACKER_TRUE_DEVIATION, pr2_arm, six_dof_arm
 from bayesarm.datasets.simulate import write_simulated_points
 from bayesarm.model.encoders import EncoderErrors, encoder_errors_for
+from bayesarm.model.registry import model_variants_for
 
 #: The true harmonics (rad): joints 1-6, harmonics 1 and 2, (sine, cosine) terms.
 TRUE = np.zeros((6, 2, 2))
@@ -128,3 +129,24 @@ def test_a_calibration_finds_the_harmonics(tmp_path):
     assert "encoder (FSBM, urad): q1 harmonic 1: sin" in format_summary(cal)
     written = tomllib.loads(calibrated_arm_toml(cal))["encoder"]  # the arm file parses
     assert written["joints"]["q2"]["harmonic 1"] == rep["encoder"]["joints"]["q2"]["harmonic 1"]
+
+
+@pytest.mark.slow
+def test_compare_models_finds_harmonics_where_they_are_and_not_where_they_are_not(tmp_path):
+    """compare-models with the encoder model toggled (the default list's variant): on data with
+    harmonics the encoder model wins by PSIS-LOO, decisively, and by the evidence; on the same
+    arm without them the geometric model is not beaten (the harmonics' 12 parameters buy
+    nothing, and the evidence charges for them)."""
+    from bayesarm import compare_models
+
+    options = dict(num_chains=2, num_warmup=200, num_samples=200)
+    with_harmonics = load_dataset(_write(tmp_path / "on", None))
+    assert "iid+encoder" in model_variants_for(with_harmonics)
+    found = compare_models(with_harmonics, ["iid", "iid+encoder"], **options)
+    d = found.differences[("iid+encoder", "iid")]
+    assert found.best == "iid+encoder" and d["elpd_diff"] > 2 * d["se"], d
+    assert d["log_evidence_diff"] > 0, d
+    without = load_dataset(_write(tmp_path / "off", None, truth=np.zeros_like(TRUE)))
+    plain = compare_models(without, ["iid", "iid+encoder"], **options)
+    d = plain.differences[("iid+encoder", "iid")]
+    assert d["elpd_diff"] < 2 * d["se"] and d["log_evidence_diff"] < 0, d

@@ -26,12 +26,16 @@ from bayesarm.model.student import StudentT
 from bayesarm.model.term import Term
 
 __all__ = [
+    "JOINT_MODELS",
     "KINDS",
     "NOISE_MODELS",
     "check_error_model",
     "error_models_for",
     "model_for",
+    "model_variant",
+    "model_variants_for",
     "settings_of_kind",
+    "variant_name",
 ]
 
 #: The kinds of measurement, by data key.
@@ -46,6 +50,11 @@ NOISE_MODELS: dict[str, type[NoiseModel]] = {
     "seating-anisotropic": AnisotropicSeating,
     "student-t": StudentT,
 }
+
+#: The arm's opt-in parameter blocks beside its geometry, by the name a model variant gives them
+#: (``"iid+compliance"``, :func:`model_variant`), with the Dataset field holding their settings
+#: (the dataset.toml table of the same name).
+JOINT_MODELS: dict[str, str] = {"compliance": "compliance_settings", "encoder": "encoder_settings"}
 
 
 def _fitted_kinds(name: str) -> list[str]:
@@ -63,6 +72,63 @@ def error_models_for(dataset) -> tuple[str, ...]:
         for n in NOISE_MODELS
         if set(_fitted_kinds(n)) & kinds and NOISE_MODELS[n]().missing(dataset) is None
     )
+
+
+def variant_name(dataset) -> str:
+    """The name of ``dataset``'s own model as a variant: its noise model, then ``+`` and each
+    joint model it declares (``"iid"``, ``"seating"``, ``"iid+compliance+encoder"``)."""
+    noise = dataset.error_settings.get("model", "iid")
+    return "+".join(
+        [noise, *(j for j, f in JOINT_MODELS.items() if getattr(dataset, f) is not None)]
+    )
+
+
+def model_variant(dataset, name: str):
+    """``dataset`` under the model variant ``name``: a noise model (:data:`NOISE_MODELS`), then
+    ``+`` and the joint models (:data:`JOINT_MODELS`) to switch on, e.g. ``"iid+compliance"``.
+    The joint models named take the dataset's table where it declares one, else their defaults
+    (``joints = "auto"``); those not named are off (``"iid"`` on a dataset that declares
+    ``[compliance]`` is its geometric model). DataError for an unknown or repeated part or one
+    these data cannot take (:func:`model_for` is tried)."""
+    if not isinstance(name, str) or not name.strip():
+        raise DataError(f"model variant: expected a name like iid or iid+compliance, got {name!r}")
+    noise, *joints = [part.strip() for part in name.split("+")]
+    where = f"{dataset.source}: model {name!r}"
+    check_error_model(noise, dataset.kinds, where)
+    unknown = [j for j in joints if j not in JOINT_MODELS]
+    if unknown or len(set(joints)) != len(joints):
+        problem = f"unknown joint model {unknown[0]!r}" if unknown else "a part repeated"
+        raise DataError(
+            f"{where}: {problem}: expected the noise model, then + and any of "
+            f"{', '.join(JOINT_MODELS)}, each once"
+        )
+    settings = {
+        f: ((getattr(dataset, f) or {}) if j in joints else None) for j, f in JOINT_MODELS.items()
+    }
+    variant = dataclasses.replace(dataset, **settings).with_error_model(noise)
+    model_for(variant)  # refuses, before any fit, what these data cannot take
+    return variant
+
+
+def model_variants_for(dataset) -> tuple[str, ...]:
+    """What ``compare-models`` compares by default: every noise model that fits the data
+    (:func:`error_models_for`) with the joint models the dataset declares, and the dataset's own
+    model with each joint model that applies to its data toggled (added where not declared,
+    removed where declared): whether the data support compliance or encoder harmonics is a
+    model comparison of its own."""
+    own = variant_name(dataset)
+    declared = own.split("+")[1:]
+    names = ["+".join([n, *declared]) for n in error_models_for(dataset)]
+    noise = own.split("+")[0]
+    for joint in JOINT_MODELS:
+        toggled = [j for j in JOINT_MODELS if (j in declared) != (j == joint)]
+        candidate = "+".join([noise, *toggled])
+        try:
+            model_variant(dataset, candidate)
+        except DataError:
+            continue  # e.g. compliance on an arm without masses, or on lengths
+        names.append(candidate)
+    return tuple(dict.fromkeys(names))
 
 
 def check_error_model(name, kinds, where: str = "error model") -> str:

@@ -1,9 +1,12 @@
 """Which error model do the data support? PSIS-LOO by configuration and the Laplace evidence.
 
-For every error model compared (by default every one of
-:data:`bayesarm.model.registry.NOISE_MODELS` that fits the dataset's kinds) the dataset is
-calibrated (MLE, FSBM), its posterior mode found (Laplace) and its exact posterior sampled with
-NUTS. Then:
+A model compared is a noise model with the joint models it switches on
+(:func:`bayesarm.model.registry.model_variant`: ``"iid"``, ``"student-t"``,
+``"iid+compliance"``, ``"iid+encoder"``); by default every noise model of
+:data:`~bayesarm.model.registry.NOISE_MODELS` that fits the dataset's kinds, with the joint
+models it declares, and its own model with each joint model that applies toggled
+(:func:`~bayesarm.model.registry.model_variants_for`). For each the dataset is calibrated (MLE,
+FSBM), its posterior mode found (Laplace) and its exact posterior sampled with NUTS. Then:
 
 - **PSIS-LOO** (ArviZ's ``loo``): the expected log predictive density of each left-out group,
   estimated from the NUTS draws by Pareto-smoothed importance sampling. A group is one
@@ -37,7 +40,7 @@ from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
-from bayesarm.model.registry import error_models_for, model_for
+from bayesarm.model.registry import model_variant, model_variants_for
 from bayesarm.workflows.calibration import calibrate
 
 __all__ = ["ModelComparison", "compare_models", "group_log_likelihood", "laplace_evidence"]
@@ -112,10 +115,11 @@ def compare_models(
     num_samples: int = 1000,
     **prior_overrides,
 ) -> ModelComparison:
-    """Fit ``dataset`` under every error model in ``error_models`` (default: every one that
-    fits its kinds, :func:`~bayesarm.model.registry.error_models_for`) and compare them (see
-    the module's description). Raises DataError for an unknown or inapplicable model name, or
-    fewer than two models."""
+    """Fit ``dataset`` under every model in ``error_models`` (names of noise models, each with
+    ``+`` and the joint models it switches on, :func:`~bayesarm.model.registry.model_variant`;
+    default: :func:`~bayesarm.model.registry.model_variants_for`) and compare them (see the
+    module's description). Raises DataError, before any fit, for an unknown or inapplicable
+    model name, or fewer than two models."""
     expect(dataset, Dataset, "compare_models: dataset", "bayesarm.load_dataset(path)")
     from bayesarm.inference.nuts import check_nuts_options
 
@@ -124,14 +128,11 @@ def compare_models(
         raise DataError(
             f"compare_models: error_models must be a list of names, got {error_models!r}"
         )
-    names = list(error_models_for(dataset) if error_models is None else error_models)
+    names = list(model_variants_for(dataset) if error_models is None else error_models)
     if len(names) < 2 or len(set(names)) != len(names):
-        raise DataError(f"compare_models needs two or more distinct error models, got {names}")
+        raise DataError(f"compare_models needs two or more distinct models, got {names}")
     seed = check_seed(seed)
-    variants = {}
-    for name in names:
-        variants[name] = dataset.with_error_model(name)
-        model_for(variants[name])  # refuses an unknown or inapplicable name before any fit
+    variants = {name: model_variant(dataset, name) for name in names}
     keys = jax.random.split(jax.random.PRNGKey(seed), len(names))
     entries, notes = {}, []
     groups = None
