@@ -10,6 +10,13 @@ import pytest
 import bayesarm as b
 from bayesarm import DataError
 
+
+def _KEY():
+    import jax
+
+    return jax.random.PRNGKey(0)
+
+
 CASES = {
     "calibrate mle": (lambda c: b.calibrate(c.dataset, mle={}), "calibrate: mle"),
     "calibrate prior": (lambda c: b.calibrate(c.dataset, prior="x"), "calibrate: prior"),
@@ -35,6 +42,21 @@ CASES = {
     "Layout blocks": (lambda c: b.Layout(None), "blocks must be a list of Block"),
     "psis_khat key": (lambda c: b.psis_khat(0, lambda x: 0.0, c.fsbm), "PRNG key"),
     "fsbm_update fn": (lambda c: b.fsbm_update(None, c.prior, c.fsbm.mean), "must be a function"),
+    "compare engines": (lambda c: b.compare(c.dataset, engines=["vi"]), "unknown engine 'vi'"),
+    "compare engines str": (lambda c: b.compare(c.dataset, engines="svi"), "a list of names"),
+    "fit_svi key": (lambda c: b.fit_svi(0, c.model, c.data, c.prior, init=c.fsbm), "PRNG key"),
+    "fit_svi steps": (
+        lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm, num_steps=2.5),
+        "SVI: num_steps",
+    ),
+    "fit_svi rate": (
+        lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm, learning_rate=0),
+        "SVI: learning_rate",
+    ),
+    "fit_svi init": (
+        lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm.mean),
+        "SVI starts at",
+    ),
 }
 
 

@@ -8,6 +8,8 @@ lengths (1.5 mm noise; or, under the seating error model, 1 mm per seating coord
 50 um per length) and tracker points (20 um) with a known truth.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -20,6 +22,7 @@ from bayesarm import (
     DataError,
     Lengths,
     Model,
+    NumericalError,
     PointData,
     Points,
     Seating,
@@ -30,6 +33,7 @@ from bayesarm import (
     fit_mle,
     fit_nuts,
     fit_regression,
+    fit_svi,
     make_prior,
     predict,
 )
@@ -309,6 +313,56 @@ def test_nuts_samples_the_posterior_fsbm_approximates(case, fitted, nuts_run):
     assert np.isfinite(khat) and khat < 1.0
 
 
+def _importance_moments(case, gaussian, num_draws=20000):
+    """The exact posterior's mean and sds by self-normalised importance sampling from
+    ``gaussian`` (an oracle independent of SVI and NUTS; reliable where k-hat is small)."""
+    density = posterior_log_density_fn(case.model, case.prior)
+    chol = np.linalg.cholesky(gaussian.cov)
+    e = np.random.default_rng(5).standard_normal((num_draws, case.model.num_params))
+    xs = gaussian.mean + e @ chol.T
+    log_w = np.asarray(jax.jit(jax.vmap(lambda x: density(x, case.data)))(jnp.asarray(xs)))
+    w = np.exp(log_w + 0.5 * np.sum(e * e, axis=1) - np.max(log_w + 0.5 * np.sum(e * e, axis=1)))
+    w /= w.sum()
+    mean = w @ xs
+    return mean, np.sqrt(w @ (xs - mean) ** 2)
+
+
+@pytest.mark.slow_for("points", "mixed", "seating")
+def test_svi_is_the_gaussian_of_the_exact_posterior(case, request):
+    """SVI from FSBM's Gaussian: converged by its own stationarity check, accepted by its k-hat,
+    and its moments the exact posterior's (importance-sampled from FSBM's Gaussian). SVI never
+    asks which model it fits: the lengths (default tier) and the points (slow) stand for all
+    (tests/datasets/test_point_datasets.py compares it with NUTS on tracker points)."""
+    if case.kind not in ("lengths", "points"):
+        pytest.skip("SVI is model-blind: the lengths and points cases stand for every model")
+    _, fsbm = request.getfixturevalue("fitted")  # not fitted for the cases skipped
+    svi = fit_svi(jax.random.PRNGKey(3), case.model, case.data, case.prior, init=fsbm)
+    d = svi.diagnostics
+    assert svi.engine == "svi" and svi.layout == case.model.layout
+    assert d["elbo"].shape == (d["num_steps"],) and abs(d["elbo_drift"]) < 3 * d["elbo_noise"]
+    assert d["mean_offset_sd"] < 0.1 and d["scale_offset"] < 0.1
+    assert d["psis_khat"] < 0.5, d["psis_khat"]
+    mean, sd = _importance_moments(case, fsbm)
+    np.testing.assert_array_less(np.abs(svi.mean - mean) / sd, 0.15)
+    np.testing.assert_array_less(np.abs(svi.sd / sd - 1), 0.1)
+
+
+def test_svi_that_has_not_converged_is_refused():
+    """Started 4 sds off with a small step: far from stationary at the end, a NumericalError
+    (the decaying step has flattened its ELBO trace: the check does not read the trace). One
+    model: the check does not ask which."""
+    case = Case("lengths")
+    fsbm = fit_fsbm(case.model, case.data, case.prior, mle=fit_mle(case.model, case.data))
+    off = dataclasses.replace(fsbm, mean=fsbm.mean + 4 * fsbm.sd)
+    with pytest.raises(
+        NumericalError, match="SVI did not converge in 100 steps: its Gaussian's mean lies"
+    ):
+        fit_svi(
+            jax.random.PRNGKey(3), case.model, case.data, case.prior, init=off,
+            num_steps=100, learning_rate=0.01,
+        )  # fmt: skip
+
+
 @pytest.mark.slow  # every case: the default tier keeps the cheaper engines
 def test_draws_file_holds_the_posterior_and_the_pointwise_log_likelihood(case, nuts_run, tmp_path):
     """posterior.nc: an InferenceData file ArviZ reads, read back by load_draws as it was."""
@@ -419,7 +473,7 @@ def test_validation_runs_on_every_model(case):
     run = validate(
         problem,
         engines=("fsbm", "fsbm-marginal"),
-        num_simulations=24,
+        num_simulations=16,  # 24 until 2026-12-23: the slow tier's share of CI's 90 minutes
         num_khat_simulations=0,
         num_rank_draws=19,
     )

@@ -144,17 +144,30 @@ def test_mixed_dataset_is_reproducible_and_calibrates_with_both_noise_levels(tmp
 
 
 @pytest.mark.slow
-def test_compare_runs_nuts_on_points(tmp_path):
+def test_compare_runs_nuts_on_points(tmp_path, capsys):
+    """NUTS against FSBM, Laplace and SVI on tracker points: on 60 points for 16 parameters the
+    noise level's posterior lies above FSBM's (its MLE is biased low); SVI's Gaussian finds it."""
     out = tmp_path / "cmp"
     args = ["compare", str(TRACKER), "--chains", "2", "--warmup", "300", "--draws", "300"]
-    assert main([*args, "--out", str(out)]) == 0
+    assert main([*args, "--engines", "laplace,svi", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "SVI (" in printed and "Laplace (" in printed, printed
     rep = json.loads((out / "compare.json").read_text())
     assert "lambda_points" in rep["param_names"]
     assert rep["nuts"]["diagnostics"]["divergences"] == 0
     # The kinematic and base means agree with FSBM's to a fraction of a posterior sd.
     z = rep["metrics"]["z_error"]
     assert max(abs(z[n]) for n in (*six_dof_arm().free, *BASE_NAMES)) < 0.5, z
-    assert set(rep["points"]["coverage"]) == {"fsbm", "nuts"}
+    assert set(rep["points"]["coverage"]) == {"fsbm", "laplace", "svi", "nuts"}
+    assert list(rep["engines"]) == ["fsbm", "laplace", "svi"]
+    assert rep["engines"]["fsbm"]["metrics"] == rep["metrics"]
+    svi = rep["engines"]["svi"]
+    assert svi["seconds"] > 0 and svi["diagnostics"]["psis_khat"] < 0.7
+    assert svi["metrics"]["psis_khat"] < 0.7
+    z_noise = {
+        e: abs(rep["engines"][e]["metrics"]["z_error"]["lambda_points"]) for e in rep["engines"]
+    }
+    assert z_noise["svi"] < 0.5 < z_noise["fsbm"], z_noise
     assert "lengths" not in rep  # no lengths to cover
     assert (out / "coverage_points.png").is_file()
 

@@ -187,6 +187,7 @@ def _compare(args) -> int:
         num_samples=args.draws,
         dense_mass=False if args.diagonal_mass else "auto",
         expansion=args.expansion,
+        engines=[e.strip() for e in args.engines.split(",") if e.strip()],
         rho=args.prior_rho,
         sigma_mm=args.prior_sigma_mm,
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from bayesarm.model.registry import NOISE_MODELS
+from bayesarm.model.registry import JOINT_MODELS, NOISE_MODELS
 
 __all__ = ["build_parser"]
 
@@ -159,9 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp = sub.add_parser(
         "compare",
-        help="FSBM against NUTS on the same likelihood; writes compare.json and figures",
+        help="FSBM (and Laplace, SVI) against NUTS on the same likelihood; writes compare.json "
+        "and figures",
         description="Sample the exact posterior with NUTS (twice, for the Monte Carlo noise "
-        "floor) and compare it with the FSBM Gaussian: moments, PSIS k-hat, coverage.",
+        "floor) and compare it with the FSBM Gaussian, and with the other approximations "
+        "--engines names: moments, PSIS k-hat, coverage, seconds.",
     )
     _add_common(cmp)
     cmp.add_argument("--chains", type=_positive_int, default=4)
@@ -173,6 +175,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="diagonal mass matrix adaptation (default: dense where the warmup has 10 draws per "
         "parameter, else diagonal; the chains run whitened by FSBM's covariance either way)",
+    )
+    cmp.add_argument(
+        "--engines",
+        default="fsbm",
+        help="comma-separated approximations to set beside NUTS (of fsbm,laplace,svi; FSBM's "
+        "always): moments, k-hat, coverage and seconds of each (default: fsbm)",
     )
     cmp.add_argument(
         "--strict",
@@ -267,8 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
     models.add_argument(
         "--error-models",
         default=None,
-        help=f"comma-separated error models to compare (of {','.join(ERROR_MODELS)}; default: "
-        "every one that fits the dataset's kinds of measurement)",
+        help=f"comma-separated models to compare: an error model (of {','.join(ERROR_MODELS)}), "
+        f"each with + and the joint models to switch on (of {','.join(JOINT_MODELS)}), e.g. "
+        "iid,iid+compliance; default: every error model that fits the dataset's kinds of "
+        "measurement, and the dataset's own with each joint model that applies toggled",
     )
     models.add_argument("--chains", type=_positive_int, default=4)
     models.add_argument("--warmup", type=_positive_int, default=1000)

@@ -1,4 +1,4 @@
-"""``compare.json``, figures and the printed summary of FSBM against NUTS."""
+"""``compare.json``, figures and the printed summary of the approximations against NUTS."""
 
 from __future__ import annotations
 
@@ -11,6 +11,9 @@ from bayesarm.report.render import finite, render_files
 from bayesarm.workflows.comparison import Comparison
 
 __all__ = ["comparison_figures", "comparison_report", "format_comparison", "render_comparison"]
+
+#: How the printout names each belief.
+_LABEL = {"fsbm": "FSBM", "laplace": "Laplace", "svi": "SVI", "nuts": "NUTS"}
 
 
 def comparison_report(comp: Comparison) -> dict:
@@ -40,6 +43,7 @@ def comparison_report(comp: Comparison) -> dict:
                 "diagnostics": diag,
             },
             "metrics": comp.metrics,
+            "engines": {name: _engine_entry(entry) for name, entry in comp.engines.items()},
             "noise_floor": comp.floor,
             "prior_vs_nuts": comp.prior_metrics,
             "agreement": comp.agreement,
@@ -51,6 +55,23 @@ def comparison_report(comp: Comparison) -> dict:
             },
         }
     )
+
+
+def _engine_entry(entry: dict) -> dict:
+    """One approximation's moments, metrics against NUTS, agreement, cost and the scalar facts
+    of its own diagnostics (SVI's ELBO, Laplace's gradient)."""
+    if "posterior" not in entry:
+        return {"error": entry["error"], "seconds": entry["seconds"]}
+    post = entry["posterior"]
+    own = {k: v for k, v in post.diagnostics.items() if isinstance(v, int | float | bool | str)}
+    return {
+        "mean": post.as_dict(post.mean),
+        "sd": post.as_dict(post.sd),
+        "metrics": entry["metrics"],
+        "agrees": entry["agreement"]["agrees"],
+        "seconds": entry["seconds"],
+        "diagnostics": own,
+    }
 
 
 def _by_engine(preds: dict, kind: str) -> dict:
@@ -108,22 +129,34 @@ def format_comparison(comp: Comparison) -> str:
         f"(floor {f['kl']:.3f}), PSIS k-hat {m['psis_khat']:.2f} "
         f"(another seed {f['psis_khat']:.2f})"
     )
+    for name, entry in comp.engines.items():
+        if "error" in entry:
+            lines.append(f"{_LABEL[name]} failed ({entry['seconds']:.1f} s): {entry['error']}")
+        elif name != "fsbm":
+            e = entry["metrics"]
+            z, r = list(e["z_error"].values()), list(e["sd_ratio"].values())
+            lines.append(
+                f"{_LABEL[name]} ({entry['seconds']:.1f} s): max |z| {max(map(abs, z)):.2f}, sd "
+                f"ratio {min(r):.3f}-{max(r):.3f}, W2 {e['w2']:.3f}, KL {e['kl']:.3f}, PSIS "
+                f"k-hat {e['psis_khat']:.2f}"
+            )
+    labels = ", ".join(_LABEL.get(e, e) for e in comp.predictions)
     for kind in comp.calibration.model.keys:
-        cov = {
-            e: {s: 100 * p[kind][s].coverage() for s in SPLITS} for e, p in comp.predictions.items()
-        }
+        cov = [
+            f"{100 * p[kind]['calibration'].coverage():.1f} / "
+            f"{100 * p[kind]['verification'].coverage():.1f} %"
+            for p in comp.predictions.values()
+        ]
         lines.append(
-            f"coverage of {kind} at +-{comp.calibration.k:g} sd: FSBM "
-            f"{cov['fsbm']['calibration']:.1f} / {cov['fsbm']['verification']:.1f} %, NUTS "
-            f"{cov['nuts']['calibration']:.1f} / {cov['nuts']['verification']:.1f} % "
-            "(calibration / verification)"
+            f"coverage of {kind} at +-{comp.calibration.k:g} sd (calibration / verification), "
+            f"{labels}: {', '.join(cov)}"
         )
         given = comp.conditional_predictions
         if all(kind in p for p in given.values()):
-            cov = {e: 100 * p[kind].coverage() for e, p in given.items()}
+            cov = [f"{100 * p[kind].coverage():.1f} %" for p in given.values()]
             lines.append(
-                f"  verification given the calibration values (the same placements): FSBM "
-                f"{cov['fsbm']:.1f} %, NUTS {cov['nuts']:.1f} %"
+                f"  verification given the calibration values (the same placements), {labels}: "
+                f"{', '.join(cov)}"
             )
     lines.extend(f"- {s}" for s in comp.agreement["statements"])
     return "\n".join(lines)

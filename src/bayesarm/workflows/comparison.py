@@ -1,20 +1,27 @@
-"""FSBM against the exact posterior on the same likelihood: NUTS twice (two seeds, for the Monte
-Carlo noise floor of every metric), moments, PSIS k-hat and coverage side by side. What
-``bayesarm compare`` runs; the metrics are :mod:`bayesarm.analysis.agreement`'s.
+"""The approximations against the exact posterior on the same likelihood: NUTS twice (two seeds,
+for the Monte Carlo noise floor of every metric), and FSBM's Gaussian (with, as asked, Laplace's
+at the posterior mode and SVI's, :mod:`bayesarm.inference.svi`) beside it: moments, PSIS k-hat,
+coverage and cost side by side. What ``bayesarm compare`` runs; the metrics are
+:mod:`bayesarm.analysis.agreement`'s.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import time
 
 from bayesarm.analysis.prediction import Prediction
-from bayesarm.errors import check_seed, count
+from bayesarm.errors import DataError, NumericalError, check_seed, count
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.posterior import Posterior
 from bayesarm.workflows.calibration import Calibration, calibrate
 
-__all__ = ["Comparison", "compare"]
+__all__ = ["APPROXIMATIONS", "Comparison", "compare"]
+
+#: The Gaussian approximations ``compare`` sets beside NUTS (FSBM's always): FSBM's expansion,
+#: Laplace's at the posterior mode, SVI's full-rank Gaussian.
+APPROXIMATIONS = ("fsbm", "laplace", "svi")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -24,6 +31,10 @@ class Comparison:
     ``metrics`` compares FSBM with ``nuts``; ``floor`` compares ``nuts_repeat`` (another seed)
     with ``nuts`` in the same way, so every metric has its Monte Carlo noise level beside it;
     ``prior_metrics`` compares the prior with ``nuts`` (how far the data moved the belief).
+    ``engines[name]`` for every approximation compared (FSBM's first): ``posterior``,
+    ``metrics`` against ``nuts`` (with ``psis_khat``), ``agreement`` and ``seconds`` (its wall
+    time, compilation included; FSBM's is the calibration's whole); one that failed
+    numerically (SVI not converged) has ``error`` (the message) and ``seconds`` only.
     """
 
     calibration: Calibration
@@ -34,23 +45,29 @@ class Comparison:
     floor: dict
     prior_metrics: dict
     agreement: dict
+    engines: dict = dataclasses.field(default_factory=dict)
+
+    def _others(self):
+        """The approximations other than FSBM that gave a belief."""
+        return [(e, v) for e, v in self.engines.items() if e != "fsbm" and "posterior" in v]
 
     @functools.cached_property
     def predictions(self) -> dict[str, dict[str, dict[str, Prediction]]]:
-        """``{"fsbm"|"nuts": {kind: {split: Prediction}}}``; NUTS's from its posterior
-        predictive."""
+        """``{engine: {kind: {split: Prediction}}}`` for every approximation and ``"nuts"``
+        (from its posterior predictive)."""
         cal = self.calibration
-        return {"fsbm": cal.predictions["fsbm"], "nuts": cal.predict(self.nuts)}
+        out = {"fsbm": cal.predictions["fsbm"]}
+        out |= {e: cal.predict(v["posterior"]) for e, v in self._others()}
+        return out | {"nuts": cal.predict(self.nuts)}
 
     @functools.cached_property
     def conditional_predictions(self) -> dict[str, dict[str, Prediction]]:
-        """``{"fsbm"|"nuts": {kind: Prediction}}`` of the verification values given the
-        calibration ones (:meth:`Calibration.predict_given`)."""
+        """``{engine: {kind: Prediction}}`` of the verification values given the calibration
+        ones (:meth:`Calibration.predict_given`)."""
         cal = self.calibration
-        return {
-            "fsbm": cal.conditional_predictions["fsbm"],
-            "nuts": cal.predict_given(self.nuts),
-        }
+        out = {"fsbm": cal.conditional_predictions["fsbm"]}
+        out |= {e: cal.predict_given(v["posterior"]) for e, v in self._others()}
+        return out | {"nuts": cal.predict_given(self.nuts)}
 
 
 def compare(
@@ -65,10 +82,13 @@ def compare(
     dense_mass: bool | str = "auto",
     num_khat_draws: int = 4000,
     expansion: str = "mle",
+    engines=("fsbm",),
     **prior_overrides,
 ) -> Comparison:
     """Calibrate (FSBM), then sample the exact posterior twice with NUTS (seeds ``seed`` and
-    ``seed + 1``) and compare. See :mod:`bayesarm.analysis.agreement` for the metrics."""
+    ``seed + 1``) and compare it with every approximation of ``engines`` (of
+    :data:`APPROXIMATIONS`; FSBM's always). See :mod:`bayesarm.analysis.agreement` for the
+    metrics."""
     import jax
 
     from bayesarm.analysis.agreement import agreement, gaussian_metrics, psis_khat
@@ -76,15 +96,26 @@ def compare(
     from bayesarm.inference.nuts import check_nuts_options, fit_nuts
     from bayesarm.inference.posterior_density import posterior_log_densities_fn
 
+    engines = _check_engines(engines)
     seed = check_seed(seed)
     check_nuts_options(
         num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples, dense_mass=dense_mass
     )
     count(num_khat_draws, "num_khat_draws", 100)
+    start = time.perf_counter()
     cal = calibrate(
         dataset, normalisation=normalisation, k=k, expansion=expansion, **prior_overrides
     )
+    seconds = {"fsbm": time.perf_counter() - start}
     keys = jax.random.split(jax.random.PRNGKey(int(seed)), 4)
+    beliefs, failed = {"fsbm": cal.fsbm}, {}
+    for name in engines[1:]:
+        start = time.perf_counter()
+        try:
+            beliefs[name] = _approximation(name, cal, jax.random.fold_in(keys[0], 7))
+        except NumericalError as err:  # reported beside the others, never passed off
+            failed[name] = {"error": str(err)}
+        seconds[name] = time.perf_counter() - start
     options = dict(
         num_chains=num_chains,
         num_warmup=num_warmup,
@@ -106,6 +137,16 @@ def compare(
             key, densities, cal.fsbm, num_draws=num_khat_draws, over_draws=True
         )
     prior_metrics = gaussian_metrics(cal.prior.to_posterior(), runs[0])
+    compared = {"fsbm": {"posterior": cal.fsbm, "metrics": metrics}}
+    for name in (e for e in engines[1:] if e in beliefs):
+        m = gaussian_metrics(beliefs[name], runs[0])
+        m["psis_khat"] = psis_khat(
+            keys[2], densities, beliefs[name], num_draws=num_khat_draws, over_draws=True
+        )
+        compared[name] = {"posterior": beliefs[name], "metrics": m}
+    for entry in compared.values():
+        entry["agreement"] = agreement(entry["metrics"], floor)
+    compared = {e: compared.get(e, failed.get(e)) | {"seconds": seconds[e]} for e in engines}
     return Comparison(
         calibration=cal,
         nuts=runs[0],
@@ -114,5 +155,30 @@ def compare(
         metrics=metrics,
         floor=floor,
         prior_metrics=prior_metrics,
-        agreement=agreement(metrics, floor),
+        agreement=compared["fsbm"]["agreement"],
+        engines=compared,
     )
+
+
+def _check_engines(engines) -> tuple[str, ...]:
+    """``engines`` as names of :data:`APPROXIMATIONS`, FSBM's first, each once."""
+    if isinstance(engines, str) or not all(isinstance(e, str) for e in engines):
+        raise DataError(f"compare: engines must be a list of names, got {engines!r}")
+    unknown = [e for e in engines if e not in APPROXIMATIONS]
+    if unknown:
+        raise DataError(
+            f"compare: unknown engine {unknown[0]!r}: expected some of {', '.join(APPROXIMATIONS)}"
+            " (NUTS is the reference every one is compared with)"
+        )
+    return tuple(dict.fromkeys(["fsbm", *engines]))
+
+
+def _approximation(name: str, cal: Calibration, key) -> Posterior:
+    """The Gaussian approximation ``name`` of ``cal``'s posterior (FSBM's is ``cal.fsbm``)."""
+    if name == "laplace":
+        from bayesarm.inference.laplace import fit_laplace_map
+
+        return fit_laplace_map(cal.model, cal.data, cal.prior, init=cal.fsbm)
+    from bayesarm.inference.svi import fit_svi
+
+    return fit_svi(key, cal.model, cal.data, cal.prior, init=cal.fsbm)

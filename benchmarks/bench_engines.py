@@ -1,0 +1,100 @@
+"""Every approximation against NUTS, with its cost: FSBM, Laplace at the mode, SVI (full-rank
+Gaussian), on bundled datasets, in one run (``bayesarm.compare(..., engines=...)``).
+
+Per dataset and engine: the largest |z| of the means and the range of the sd ratios against NUTS
+(4 chains x (1000 + 1000) by default), W2 and KL, PSIS k-hat, coverage of the calibration and
+verification values at +-2 sd, and the engine's wall seconds (compilation included; FSBM's is
+the whole calibration, NUTS's its first run's sampling). Printed, and written to
+benchmarks/results/bench_engines.json with the date and machine.
+
+Run: python benchmarks/bench_engines.py [--datasets paper,six-dof-tracker] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import bayesarm
+from bayesarm.measurements.dataset import SPLITS
+from common import write_result
+
+DATASETS = ("paper", "six-dof", "six-dof-tracker", "six-dof-mixed", "ur5e-tracker")
+
+
+def _row(comp, name: str) -> dict:
+    entry = comp.engines[name]
+    if "error" in entry:
+        return {"error": entry["error"], "seconds": entry["seconds"]}
+    m = entry["metrics"]
+    coverage = {
+        kind: {s: comp.predictions[name][kind][s].coverage() for s in SPLITS}
+        for kind in comp.calibration.model.keys
+    }
+    return {
+        "max_abs_z": float(max(abs(v) for v in m["z_error"].values())),
+        "sd_ratio": [float(min(m["sd_ratio"].values())), float(max(m["sd_ratio"].values()))],
+        "w2": m["w2"],
+        "kl": m["kl"],
+        "psis_khat": m["psis_khat"],
+        "coverage": coverage,
+        "seconds": entry["seconds"],
+        "z_error": m["z_error"],
+        "sd_ratio_by_name": m["sd_ratio"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--datasets", default=",".join(DATASETS))
+    parser.add_argument("--quick", action="store_true", help="NUTS 2 x (300 + 300)")
+    args = parser.parse_args()
+    nuts = (
+        dict(num_chains=2, num_warmup=300, num_samples=300)
+        if args.quick
+        else dict(num_chains=4, num_warmup=1000, num_samples=1000)
+    )
+    results = {}
+    for name in args.datasets.split(","):
+        comp = bayesarm.compare(
+            bayesarm.load_dataset(name), engines=("fsbm", "laplace", "svi"), **nuts
+        )
+        rows = {e: _row(comp, e) for e in comp.engines}
+        nuts_cov = {
+            kind: {s: comp.predictions["nuts"][kind][s].coverage() for s in SPLITS}
+            for kind in comp.calibration.model.keys
+        }
+        rows["nuts"] = {
+            "seconds": comp.nuts.diagnostics["seconds"],
+            "coverage": nuts_cov,
+            "trustworthy": comp.diagnostics["trustworthy"],
+            "floor_max_abs_z": float(max(abs(v) for v in comp.floor["z_error"].values())),
+            "floor_sd_ratio": [
+                float(min(comp.floor["sd_ratio"].values())),
+                float(max(comp.floor["sd_ratio"].values())),
+            ],
+        }
+        results[name] = rows
+        for e, r in rows.items():
+            if "error" in r:
+                print(f"{name:16s} {e:8s} failed: {r['error']}")
+            elif e == "nuts":
+                print(
+                    f"{name:16s} {e:8s} {r['seconds']:7.1f} s  trustworthy {r['trustworthy']}, "
+                    f"floor |z| {r['floor_max_abs_z']:.2f}, sd ratio {r['floor_sd_ratio']}"
+                )
+            else:
+                cov = "; ".join(
+                    f"{k} {100 * c['calibration']:.1f}/{100 * c['verification']:.1f}"
+                    for k, c in r["coverage"].items()
+                )
+                print(
+                    f"{name:16s} {e:8s} {r['seconds']:7.1f} s  |z| {r['max_abs_z']:.2f}  sd "
+                    f"{r['sd_ratio'][0]:.3f}-{r['sd_ratio'][1]:.3f}  W2 {r['w2']:.3f}  KL "
+                    f"{r['kl']:.3f}  k-hat {r['psis_khat']:.2f}  {cov}"
+                )
+    out = write_result("bench_engines", {"nuts": nuts, "results": results, "engines": list(rows)})
+    print(f"written {out}")
+
+
+if __name__ == "__main__":
+    main()
