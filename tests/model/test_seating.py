@@ -185,10 +185,13 @@ def test_cli_calibrate_the_paper_with_a_scale_error(tmp_path, capsys):
 @pytest.mark.slow
 def test_cli_compare_models(tmp_path, capsys):
     out = tmp_path / "out"
+    # three of the default four (the Student-t is compared in tests/model/test_student.py, the
+    # four in notebook 05: the slow tier's share of CI's 90 minutes)
     argv = ["compare-models", "--chains", "2", "--warmup", "150", "--draws", "150"]
-    assert main([*argv, "--out", str(out)]) == 0
+    models = ["--error-models", "iid,seating,seating-scale"]
+    assert main([*argv, *models, "--out", str(out)]) == 0
     rep = json.loads((out / "models.json").read_text())
-    assert set(rep["models"]) == {"iid", "seating", "seating-scale", "student-t"}
+    assert set(rep["models"]) == {"iid", "seating", "seating-scale"}
     assert rep["best"] == "seating-scale"  # by 18.5 +- 7.1 nats over seating at 4 x 1000
     assert len(rep["groups"]) == 44
     for model in ("seating", "seating-scale"):
@@ -203,8 +206,8 @@ def test_cli_compare_models(tmp_path, capsys):
             "calibration",
             "verification",
         }
-    for independent in ("iid", "student-t"):  # no errors shared: nothing to condition on
-        assert rep["models"][independent]["fsbm_bounds_given_calibration"] == {}
+    # no errors shared: nothing to condition on
+    assert rep["models"]["iid"]["fsbm_bounds_given_calibration"] == {}
     assert (out / "elpd_by_group.png").read_bytes()[:4] == b"\x89PNG"
     assert "seating-scale predicts left-out groups best" in capsys.readouterr().out
 

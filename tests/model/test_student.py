@@ -170,7 +170,8 @@ def test_iid_errors_on_the_same_data_are_pulled_and_compare_models_knows(tmp_pat
     assert _arm_error(iid, truth) > 8 * 25e-6
     out = tmp_path / "models"
     argv = ["compare-models", str(folder), "--chains", "2", "--warmup", "300", "--draws", "300"]
-    assert main([*argv, "--out", str(out)]) == 0
+    # the two error models (the default list adds iid+encoder: tests/model/test_encoders.py)
+    assert main([*argv, "--error-models", "iid,student-t", "--out", str(out)]) == 0
     rep = json.loads((out / "models.json").read_text())
     assert set(rep["models"]) == {"iid", "student-t"} and rep["best"] == "student-t"
     diff = next(d for d in rep["differences"] if (d["model"], d["against"]) == ("student-t", "iid"))

@@ -109,15 +109,16 @@ def format_model_comparison(result: ModelComparison) -> str:
     """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence, FSBM's and NUTS's
     verification coverage, per model."""
     k = next(iter(result.entries.values()))["calibration"].k
+    w = max(14, *(len(name) + 2 for name in result.entries))  # iid+compliance+encoder
     lines = [
-        f"{'error model':14s}{'elpd_loo':>12s}{'se':>8s}{'p_loo':>8s}{'max k':>8s}"
+        f"{'model':{w}s}{'elpd_loo':>12s}{'se':>8s}{'p_loo':>8s}{'max k':>8s}"
         f"{'log evidence':>15s}   verification coverage at +-{k:g} sd, % (/given cal.): FSBM; NUTS"
     ]
     for name, e in result.entries.items():
         loo, cal = e["loo"], e["calibration"]
         fsbm = _verification_coverage(cal.predictions["fsbm"], cal.conditional_predictions["fsbm"])
         lines.append(
-            f"{name:14s}{loo['elpd']:12.1f}{loo['se']:8.1f}{loo['p']:8.1f}"
+            f"{name:{w}s}{loo['elpd']:12.1f}{loo['se']:8.1f}{loo['p']:8.1f}"
             f"{np.max(loo['pareto_k']):8.2f}{e['log_evidence']:15.1f}   "
             f"{fsbm}; {_verification_coverage(e['nuts_predictions'], e['nuts_given'])}"
         )
