@@ -8,7 +8,12 @@ import pytest
 
 from bayesarm import DataError, compare_models, load_dataset, model_for
 from bayesarm.cli import main
-from bayesarm.model.registry import model_variant, model_variants_for, variant_name
+from bayesarm.model.registry import (
+    joint_model_notes,
+    model_variant,
+    model_variants_for,
+    variant_name,
+)
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +39,10 @@ def test_a_variant_switches_on_the_joint_models_it_names_and_no_others(pr2):
     assert model_for(both).error_models == {"points": "student-t"}
     assert variant_name(both) == "student-t+encoder"
     assert pr2.encoder_settings is None  # the dataset itself is unchanged
+    # what calibrate warns: the joints each declared joint model leaves out, the file named
+    notes = joint_model_notes(pr2)
+    assert len(notes) == 1 and notes[0].startswith(f"{pr2.source}: [compliance] no compliance")
+    assert "torso_lift_joint" in notes[0] and joint_model_notes(plain) == []
 
 
 def test_the_default_list_toggles_each_joint_model_that_applies(pr2):

@@ -5,6 +5,8 @@
 - :class:`PointData`: probe positions measured by an external instrument (laser tracker, CMM)
   in its own frame, with the readings they were taken at.
 
+- :func:`pair_rows`: which two probe placements of an artifact configuration make each length.
+
 The trigonometry of the readings is computed here once: it does not depend on the parameters.
 A dataset on disk and its split (:mod:`bayesarm.measurements.dataset`, :mod:`bayesarm.datasets`)
 produce them.
@@ -19,7 +21,7 @@ import numpy as np
 
 from bayesarm.errors import DataError, as_float64
 
-__all__ = ["LengthData", "PointData"]
+__all__ = ["LengthData", "PointData", "pair_rows"]
 
 
 class LengthData(NamedTuple):
@@ -211,3 +213,27 @@ class PointData(NamedTuple):
             session,
             marker,
         )
+
+
+def pair_rows(pose_config: np.ndarray, pose_hole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices ``(a, b)`` of every pair of poses in the same configuration, configurations in
+    ascending order, within one by ascending hole (``a`` the lower hole): linear in the rows for a
+    bounded number of holes per configuration, vectorised by configuration size."""
+    order = np.lexsort((pose_hole, pose_config))
+    config = pose_config[order]
+    starts = np.flatnonzero(np.r_[True, config[1:] != config[:-1]])
+    sizes = np.diff(np.r_[starts, config.size])
+    firsts, seconds, group = [], [], []
+    for size in np.unique(sizes):
+        if size < 2:
+            continue
+        ia, ib = np.triu_indices(size, k=1)
+        begin = starts[sizes == size]
+        firsts.append((begin[:, None] + ia[None, :]).ravel())
+        seconds.append((begin[:, None] + ib[None, :]).ravel())
+        group.append(np.repeat(begin, ia.size))
+    if not firsts:
+        return np.zeros(0, int), np.zeros(0, int)
+    first, second, group = (np.concatenate(v) for v in (firsts, seconds, group))
+    keep = np.lexsort((second, first, group))  # configuration, then pairs in combination order
+    return order[first[keep]], order[second[keep]]

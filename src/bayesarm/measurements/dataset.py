@@ -23,7 +23,7 @@ import numpy as np
 
 from bayesarm.arms.serial import SerialArm
 from bayesarm.errors import DataError, as_float64, check_size
-from bayesarm.measurements.data import LengthData, PointData
+from bayesarm.measurements.data import LengthData, PointData, pair_rows
 from bayesarm.measurements.point_checks import checked_points, point_is_verification
 
 __all__ = ["SPLITS", "Dataset"]
@@ -48,30 +48,6 @@ def _unit_axes(axes, num_holes: int, where: str) -> np.ndarray:
     out = axes / norm[:, None]
     out.setflags(write=False)
     return out
-
-
-def _pair_rows(pose_config: np.ndarray, pose_hole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Row indices ``(a, b)`` of every pair of poses in the same configuration, configurations in
-    ascending order, within one by ascending hole (``a`` the lower hole): linear in the rows for a
-    bounded number of holes per configuration, vectorised by configuration size."""
-    order = np.lexsort((pose_hole, pose_config))
-    config = pose_config[order]
-    starts = np.flatnonzero(np.r_[True, config[1:] != config[:-1]])
-    sizes = np.diff(np.r_[starts, config.size])
-    firsts, seconds, group = [], [], []
-    for size in np.unique(sizes):
-        if size < 2:
-            continue
-        ia, ib = np.triu_indices(size, k=1)
-        begin = starts[sizes == size]
-        firsts.append((begin[:, None] + ia[None, :]).ravel())
-        seconds.append((begin[:, None] + ib[None, :]).ravel())
-        group.append(np.repeat(begin, ia.size))
-    if not firsts:
-        return np.zeros(0, int), np.zeros(0, int)
-    first, second, group = (np.concatenate(v) for v in (firsts, seconds, group))
-    keep = np.lexsort((second, first, group))  # configuration, then pairs in combination order
-    return order[first[keep]], order[second[keep]]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -307,7 +283,7 @@ class Dataset:
         that split's own order)."""
         _check_split(split)
         if kind == "lengths":
-            pa, pb = _pair_rows(self.pose_config, self.pose_hole)
+            pa, pb = pair_rows(self.pose_config, self.pose_hole)
             is_ver = self._is_verification_pair(self.pose_hole[pa], self.pose_hole[pb])
         elif kind == "points":
             is_ver = point_is_verification(self)
@@ -358,7 +334,7 @@ class Dataset:
         return self._lengths[split]
 
     def _build_lengths(self, split: str) -> LengthData:
-        pa, pb = _pair_rows(self.pose_config, self.pose_hole)
+        pa, pb = pair_rows(self.pose_config, self.pose_hole)
         ha, hb = self.pose_hole[pa], self.pose_hole[pb]
         is_ver = self._is_verification_pair(ha, hb)
         keep = np.ones_like(is_ver) if split == "all" else is_ver == (split == "verification")

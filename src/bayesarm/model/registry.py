@@ -31,6 +31,7 @@ __all__ = [
     "NOISE_MODELS",
     "check_error_model",
     "error_models_for",
+    "joint_model_notes",
     "model_for",
     "model_variant",
     "model_variants_for",
@@ -55,6 +56,27 @@ NOISE_MODELS: dict[str, type[NoiseModel]] = {
 #: (``"iid+compliance"``, :func:`model_variant`), with the Dataset field holding their settings
 #: (the dataset.toml table of the same name).
 JOINT_MODELS: dict[str, str] = {"compliance": "compliance_settings", "encoder": "encoder_settings"}
+#: What builds each joint model from its settings: ``(arm, calibration readings, settings,
+#: where) -> (model or None, notes on the joints left out)``.
+_JOINT_BUILDERS = {"compliance": compliance_for, "encoder": encoder_errors_for}
+
+
+def _joint_models(dataset) -> tuple[dict, list[str]]:
+    """Each joint model the dataset declares (None where it does not), and the notes on the
+    joints each leaves out, naming the dataset."""
+    readings = dataset.point_data("calibration").angles if dataset.has_points else None
+    models, notes = {}, []
+    for name, field in JOINT_MODELS.items():
+        settings = getattr(dataset, field)
+        models[name], said = _JOINT_BUILDERS[name](dataset.arm, readings, settings, dataset.source)
+        notes += [f"{dataset.source}: {n}" for n in said]
+    return models, notes
+
+
+def joint_model_notes(dataset) -> list[str]:
+    """Which joints the dataset's joint models (``[compliance]``, ``[encoder]``) leave out or
+    cannot identify, one note each."""
+    return _joint_models(dataset)[1]
 
 
 def _fitted_kinds(name: str) -> list[str]:
@@ -173,11 +195,7 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
     terms = []
     sessions = sessions_for(dataset.sessions, dataset.session_settings, dataset.source)
     markers = markers_for(dataset.markers)
-    readings = dataset.point_data("calibration").angles if dataset.has_points else None
-    compliance, _ = compliance_for(
-        dataset.arm, readings, dataset.compliance_settings, dataset.source
-    )
-    encoder, _ = encoder_errors_for(dataset.arm, readings, dataset.encoder_settings, dataset.source)
+    joints, _ = _joint_models(dataset)
     holes = None
     if settings.get("certificate_sd_mm") is not None:
         if not dataset.has_lengths:
@@ -189,7 +207,7 @@ def model_for(dataset, normalisation: str = "gaussian") -> Model:
         holes = HoleErrors(ids, settings["certificate_sd_mm"])
     for key in dataset.kinds:
         if key == "points":
-            kind = KINDS[key](sessions, markers, compliance, encoder)
+            kind = KINDS[key](sessions, markers, joints["compliance"], joints["encoder"])
         else:
             kind = KINDS[key](holes)
         cls = NOISE_MODELS[name]

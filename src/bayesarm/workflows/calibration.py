@@ -22,12 +22,10 @@ from bayesarm.inference.fsbm import check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
 from bayesarm.measurements.dataset import SPLITS, Dataset
-from bayesarm.model.compliance import compliance_for
-from bayesarm.model.encoders import encoder_errors_for
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for, unused_settings
-from bayesarm.model.registry import model_for
+from bayesarm.model.registry import joint_model_notes, model_for
 
 __all__ = ["Calibration", "calibrate", "nominal_belief", "values_and_parameters"]
 
@@ -218,22 +216,6 @@ def _few_residuals(model: Model, data) -> list[str]:
 FAR_DEVIATION_SD, FAR_NOISE_SD = 20.0, 8.0
 
 
-def _joint_model_notes(dataset) -> list[str]:
-    """Which joints have no compliance or encoder harmonics to identify
-    (:func:`bayesarm.model.compliance.compliance_for`,
-    :func:`bayesarm.model.encoders.encoder_errors_for`)."""
-    out = []
-    for settings, model_for_joints in (
-        (dataset.compliance_settings, compliance_for),
-        (dataset.encoder_settings, encoder_errors_for),
-    ):
-        if settings is not None:
-            calibration = dataset.point_data("calibration").angles
-            _, notes = model_for_joints(dataset.arm, calibration, settings, dataset.source)
-            out += [f"{dataset.source}: {n}" for n in notes]
-    return out
-
-
 def _far_from_prior(model: Model, prior: Prior, mle: Posterior, fsbm: Posterior) -> list[str]:
     """Warnings for results that land implausibly far from the prior: wrong units, a wrong free
     set or a prior that does not describe the arm."""
@@ -336,7 +318,7 @@ def calibrate(
         notes.append(_between_note(between))
     notes = (
         dataset.plausibility()
-        + _joint_model_notes(dataset)
+        + joint_model_notes(dataset)
         + _far_from_prior(model, prior, mle, fsbm)
         + notes
     )
