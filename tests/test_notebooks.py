@@ -19,7 +19,7 @@ NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
 #: overriding them, papermill-style).
 PARAMETERS = {
     "02_fsbm_vs_nuts": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES"),
-    "05_error_models": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES"),
+    "05_error_models": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES", "LOO_REFITS"),
     "06_design": ("NUM_RANDOM", "CHECK_SIMULATIONS", "CHECK_DESIGNS"),
     "03_posterior_validation": (
         "NUM_SIMULATIONS",
@@ -33,7 +33,7 @@ PARAMETERS = {
 #: The slow tier's sizes (a user's quick run): every cell runs, at a fraction of the cost.
 QUICK = {
     "02_fsbm_vs_nuts": "NUM_CHAINS, NUM_WARMUP, NUM_SAMPLES = 2, 200, 200",
-    "05_error_models": "NUM_CHAINS, NUM_WARMUP, NUM_SAMPLES = 2, 150, 150",
+    "05_error_models": "NUM_CHAINS, NUM_WARMUP, NUM_SAMPLES, LOO_REFITS = 2, 150, 150, 0",
     "06_design": "NUM_RANDOM, CHECK_SIMULATIONS, CHECK_DESIGNS = 50, 8, 3",
     "03_posterior_validation": (
         "NUM_SIMULATIONS, NUM_NUTS_SIMULATIONS = 40, 2\nNUTS_WARMUP = NUTS_DRAWS = 100"

@@ -139,7 +139,8 @@ def test_compare_models_finds_harmonics_where_they_are_and_not_where_they_are_no
     nothing, and the evidence charges for them)."""
     from bayesarm import compare_models
 
-    options = dict(num_chains=2, num_warmup=200, num_samples=200)
+    # LOO's refits are tested in tests/model/test_seating.py (CLI) and the default tier
+    options = dict(num_chains=2, num_warmup=200, num_samples=200, loo_refits=0)
     with_harmonics = load_dataset(_write(tmp_path / "on", None))
     assert "iid+encoder" in model_variants_for(with_harmonics)
     found = compare_models(with_harmonics, ["iid", "iid+encoder"], **options)

@@ -188,9 +188,16 @@ def test_cli_compare_models(tmp_path, capsys):
     # three of the default four (the Student-t is compared in tests/model/test_student.py, the
     # four in notebook 05: the slow tier's share of CI's 90 minutes)
     argv = ["compare-models", "--chains", "2", "--warmup", "150", "--draws", "150"]
-    models = ["--error-models", "iid,seating,seating-scale"]
+    models = ["--error-models", "iid,seating,seating-scale", "--loo-refits", "1"]
     assert main([*argv, *models, "--out", str(out)]) == 0
     rep = json.loads((out / "models.json").read_text())
+    for entry in rep["models"].values():  # one refit each of the groups above k's threshold
+        high, refits = entry["num_groups_high_k"], entry["loo_refits"]
+        assert len(refits) == min(high, 1)
+        assert len(entry["groups_unresolved"]) == high - entry["num_groups_refit"]
+        for group, refit in refits.items():
+            assert group in rep["groups"] and refit["pareto_k"] > entry["pareto_k_threshold"]
+            assert refit["trustworthy"] == (group not in entry["groups_unresolved"])
     assert set(rep["models"]) == {"iid", "seating", "seating-scale"}
     assert rep["best"] == "seating-scale"  # by 18.5 +- 7.1 nats over seating at 4 x 1000
     assert len(rep["groups"]) == 44

@@ -171,7 +171,8 @@ def test_iid_errors_on_the_same_data_are_pulled_and_compare_models_knows(tmp_pat
     out = tmp_path / "models"
     argv = ["compare-models", str(folder), "--chains", "2", "--warmup", "300", "--draws", "300"]
     # the two error models (the default list adds iid+encoder: tests/model/test_encoders.py)
-    assert main([*argv, "--error-models", "iid,student-t", "--out", str(out)]) == 0
+    models = ["--error-models", "iid,student-t", "--loo-refits", "0"]  # refits: test_seating
+    assert main([*argv, *models, "--out", str(out)]) == 0
     rep = json.loads((out / "models.json").read_text())
     assert set(rep["models"]) == {"iid", "student-t"} and rep["best"] == "student-t"
     diff = next(d for d in rep["differences"] if (d["model"], d["against"]) == ("student-t", "iid"))

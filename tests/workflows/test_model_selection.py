@@ -4,15 +4,27 @@ error models' slow tests: tests/model/test_student.py, test_seating.py, test_enc
 
 import dataclasses
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
+import scipy.special
 
-from bayesarm import DataError, compare_models, load_dataset, model_for
+from bayesarm import DataError, _arviz, calibrate, compare_models, load_dataset, model_for
 from bayesarm.cli import main
+from bayesarm.model.priors import prior_for
 from bayesarm.model.registry import (
     joint_model_notes,
     model_variant,
     model_variants_for,
     variant_name,
+)
+from bayesarm.workflows.model_selection import (
+    _loo_notes,
+    _refit_groups,
+    _with_refits,
+    group_log_likelihood,
+    group_weights,
 )
 
 
@@ -91,3 +103,68 @@ def test_compare_models_refuses_a_bad_name_before_any_fit(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "unknown joint model 'backlash'" in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("error_model", ["iid", "seating"])
+def test_a_groups_weights_take_off_exactly_its_share_of_the_likelihood(error_model):
+    """The oracle: the log-likelihood of the data with the group's measurements removed."""
+    ds = load_dataset("paper").with_error_model(error_model)
+    model = model_for(ds)
+    data = model.check_data(ds.measurements("calibration"))
+    x = jnp.asarray(prior_for(ds, model).mean) + 1e-4
+    groups = group_log_likelihood(model, np.asarray(x)[None, None], data)[1]
+    group = groups[3]
+    weights = group_weights(model, data, x, group)
+    assert set(weights) == {"lengths"} and 0 < weights["lengths"].sum() < weights["lengths"].size
+    pointwise = model.pointwise_log_likelihood(x, data)["lengths"]
+    taken = float(
+        np.sum(weights["lengths"] * np.stack(pointwise, axis=-1).reshape(weights["lengths"].shape))
+    )
+    kind = model.term("lengths").kind
+    keep = np.flatnonzero(np.asarray(kind.groups(data["lengths"])) != group.split(":", 1)[1])
+    reduced = model.check_data({"lengths": kind.take(data["lengths"], keep)})
+    full = float(model.log_likelihood(x, data))
+    assert taken == pytest.approx(full - float(model.log_likelihood(x, reduced)), rel=1e-10)
+
+
+def test_an_exact_refit_agrees_with_psis_where_psis_is_reliable():
+    """The most influential group of those PSIS estimates reliably (k < 0.7), refitted exactly
+    (NUTS on the posterior without it): its elpd is PSIS's within the Monte Carlo error of
+    both, where the posterior with it predicts it p_i nats better (3.3 on the paper, iid)."""
+    cal = calibrate(load_dataset("paper"))
+    options = dict(num_chains=2, num_warmup=300, num_samples=600)
+    nuts, diag = cal.exact_posterior(jax.random.PRNGKey(0), **options)
+    assert diag["trustworthy"]
+    ll, groups = group_log_likelihood(cal.model, nuts.draws, cal.data)
+    loo = _arviz.loo(ll, groups)
+    flat = ll.reshape(-1, ll.shape[-1])
+    lppd = scipy.special.logsumexp(flat, axis=0) - np.log(flat.shape[0])
+    influence = np.where(loo["pareto_k"] < 0.7, lppd - loo["elpd_i"], -np.inf)
+    index = int(np.argmax(influence))
+    assert influence[index] > 2.0
+    forced = {**loo, "good_k": 0.5}  # that group alone above the threshold: refitted
+    forced["pareto_k"] = np.where(np.arange(len(groups)) == index, 1.0, 0.0)
+    refits = _refit_groups(jax.random.PRNGKey(1), cal, forced, groups, 5, options)
+    ((group, refit),) = refits.items()
+    assert group == groups[index]
+    assert refit["elpd"] == pytest.approx(loo["elpd_i"][index], abs=0.5)
+    assert refit["seconds"] > 0 and refit["pareto_k"] == 1.0
+
+
+def test_groups_beyond_the_refit_limit_or_untrustworthy_stay_unresolved():
+    groups = ["lengths:a", "lengths:b", "lengths:c"]
+    loo = {
+        "elpd": -6.0, "se": 1.0, "p": 2.0, "good_k": 0.7,
+        "pareto_k": np.array([0.2, 0.9, 1.3]), "elpd_i": np.array([-1.0, -2.0, -3.0]),
+    }  # fmt: skip
+    refits = {"lengths:c": {"elpd": -4.0, "psis_elpd": -3.0, "trustworthy": True, "problems": []}}
+    merged = _with_refits(loo, groups, refits)
+    assert merged["unresolved"] == ["lengths:b"]
+    assert merged["elpd"] == -7.0 and merged["p"] == 3.0  # p = lppd - elpd, lppd unchanged
+    np.testing.assert_allclose(merged["elpd_i"], [-1.0, -2.0, -4.0])
+    refits["lengths:c"]["trustworthy"] = False
+    assert _with_refits(loo, groups, refits)["unresolved"] == ["lengths:b", "lengths:c"]
+    refits["lengths:c"].update(trustworthy=False, problems=["R-hat 1.2"])
+    notes = _loo_notes("iid", _with_refits(loo, groups, refits), 3)
+    assert any("refit without lengths:c fails its diagnostics (R-hat 1.2)" in n for n in notes)
+    assert any("unreliable for 2 of 3 groups" in n for n in notes)

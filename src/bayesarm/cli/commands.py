@@ -219,6 +219,7 @@ def _compare_models(args) -> int:
         num_chains=args.chains,
         num_warmup=args.warmup,
         num_samples=args.draws,
+        loo_refits=args.loo_refits,
     )
     files = render_model_comparison(result)
     _write(args, files, format_model_comparison(result), start, result.warnings)

@@ -283,6 +283,13 @@ def build_parser() -> argparse.ArgumentParser:
     models.add_argument("--chains", type=_positive_int, default=4)
     models.add_argument("--warmup", type=_positive_int, default=1000)
     models.add_argument("--draws", type=_positive_int, default=1000)
+    models.add_argument(
+        "--loo-refits",
+        type=_non_negative_int,
+        default=20,
+        help="at most this many LOO groups per model whose Pareto k-hat is above ArviZ's "
+        "threshold get their elpd from an exact NUTS refit without them (default 20; 0: none)",
+    )
     models.add_argument("--seed", type=_seed, default=0)
     models.add_argument("--out", required=True, help="output folder")
     des = sub.add_parser(

@@ -12,8 +12,15 @@ FSBM), its posterior mode found (Laplace) and its exact posterior sampled with N
   estimated from the NUTS draws by Pareto-smoothed importance sampling. A group is one
   configuration (all its lengths: they share its seatings, so leaving out one length would let
   the others predict it) or one point. Pareto k-hat per group says where the estimate is
-  unreliable (> ArviZ's threshold, about 0.7). Models are compared by the paired difference of
-  their per-group elpd, with its standard error ``sqrt(n var(d_i))``.
+  unreliable (> ArviZ's threshold, about 0.7). Such a group's elpd is computed exactly instead
+  (up to ``loo_refits`` groups per model): NUTS samples the posterior of the data without the
+  group (:func:`~bayesarm.inference.nuts.fit_nuts` with ``leave_out``; one compiled program for
+  every group, the left-out values weights of its argument), and ``elpd_g = log mean_s
+  p(y_g | x_s)`` over those draws, what PSIS estimates by reweighting (Vehtari, Gelman and Gabry
+  2017, section 2.1: refit where k-hat is above 0.7). A group still unresolved (beyond the
+  limit, or its refit untrustworthy by R-hat, ESS or divergences) is named in the warnings.
+  Models are compared by the paired difference of their per-group elpd, with its standard
+  error ``sqrt(n var(d_i))``.
 - **Laplace evidence** ``log p(y) ~ l(x*) + log p0(x*) + p/2 log 2 pi + 1/2 log det Sigma*`` at
   the posterior mode ``x*`` with the inverse curvature ``Sigma*`` there (the Laplace result's
   covariance). Both models are densities of the same measured values, so the numbers compare.
@@ -30,10 +37,11 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.special
 import scipy.stats
 
 from bayesarm import _arviz
-from bayesarm.errors import DataError, NumericalError, check_seed, expect
+from bayesarm.errors import DataError, NumericalError, check_seed, count, expect
 from bayesarm.inference.draws import pointwise_log_likelihood_fn
 from bayesarm.inference.laplace import fit_laplace_map
 from bayesarm.measurements.dataset import Dataset
@@ -43,7 +51,13 @@ from bayesarm.model.priors import Prior
 from bayesarm.model.registry import model_variant, model_variants_for
 from bayesarm.workflows.calibration import calibrate
 
-__all__ = ["ModelComparison", "compare_models", "group_log_likelihood", "laplace_evidence"]
+__all__ = [
+    "ModelComparison",
+    "compare_models",
+    "group_log_likelihood",
+    "group_weights",
+    "laplace_evidence",
+]
 
 #: An elpd difference is called decisive above this many standard errors.
 DECISIVE_SE = 2.0
@@ -84,6 +98,73 @@ def group_log_likelihood(model: Model, draws: np.ndarray, data) -> tuple[np.ndar
     return np.concatenate(columns, axis=1).reshape(chains, num, -1), names
 
 
+def group_weights(model: Model, data, point, group: str) -> dict:
+    """``{kind: weights}`` that pick one LOO group (a name of :func:`group_log_likelihood`)
+    out of the model's pointwise log-likelihood: 1 for its values, 0 elsewhere (the
+    ``leave_out`` of :func:`~bayesarm.inference.nuts.fit_nuts`)."""
+    data = model.check_data(data)
+    shapes = jax.eval_shape(model.pointwise_log_likelihood, jnp.asarray(point), data)
+    weights = {}
+    for term in model.terms:
+        values = shapes[term.key]
+        shape = values[0].shape if len(values) == 1 else (*values[0].shape, len(values))
+        labels = [f"{term.key}:{g}" for g in term.loo_groups(data[term.key])]
+        chosen = np.asarray(labels) == group
+        weights[term.key] = np.broadcast_to(
+            chosen.reshape(chosen.shape + (1,) * (len(shape) - 1)), shape
+        ).astype(np.float64)
+    return weights
+
+
+def _refit_groups(key, cal, loo: dict, groups: list[str], limit: int, options) -> dict:
+    """The exact elpd of each group whose Pareto k is above ArviZ's threshold (the ``limit``
+    with the highest k), by a NUTS refit without it: ``{group: {elpd, pareto_k, trustworthy,
+    problems, seconds}}`` (the module's description)."""
+    high = np.flatnonzero(loo["pareto_k"] > loo["good_k"])
+    high = high[np.argsort(-loo["pareto_k"][high])][:limit]
+    refits = {}
+    for index, group_key in zip(high, jax.random.split(key, max(len(high), 1)), strict=False):
+        group = groups[index]
+        weights = group_weights(cal.model, cal.data, cal.fsbm.mean, group)
+        refit, diag = cal.exact_posterior(group_key, leave_out=weights, **options)
+        values = group_log_likelihood(cal.model, refit.draws, cal.data)[0][..., index].ravel()
+        refits[group] = {
+            "elpd": float(scipy.special.logsumexp(values) - math.log(values.size)),
+            "psis_elpd": float(loo["elpd_i"][index]),
+            "pareto_k": float(loo["pareto_k"][index]),
+            "trustworthy": bool(diag["trustworthy"]),
+            "problems": list(diag["problems"]),
+            "seconds": float(refit.diagnostics.get("seconds", float("nan"))),
+        }
+    return refits
+
+
+def _with_refits(loo: dict, groups: list[str], refits: dict) -> dict:
+    """``loo`` with the trustworthy refits' exact elpd in place of PSIS's (elpd, se and p
+    recomputed: ``p = lppd - elpd``), and ``refits`` and ``unresolved`` (groups above the k
+    threshold still on PSIS's estimate) added."""
+    elpd_i = loo["elpd_i"].copy()
+    for group, refit in refits.items():
+        if refit["trustworthy"]:
+            elpd_i[groups.index(group)] = refit["elpd"]
+    high = loo["pareto_k"] > loo["good_k"]
+    unresolved = [
+        g
+        for g, h in zip(groups, high, strict=True)
+        if h and not (g in refits and refits[g]["trustworthy"])
+    ]
+    elpd = float(elpd_i.sum())
+    return {
+        **loo,
+        "elpd": elpd,
+        "se": float(math.sqrt(elpd_i.size * np.var(elpd_i))),
+        "p": loo["p"] - (elpd - loo["elpd"]),
+        "elpd_i": elpd_i,
+        "refits": refits,
+        "unresolved": unresolved,
+    }
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ModelComparison:
     """Every error model's fit and scores, the pairwise differences and a verdict.
@@ -113,17 +194,22 @@ def compare_models(
     num_chains: int = 4,
     num_warmup: int = 1000,
     num_samples: int = 1000,
+    loo_refits: int = 20,
     **prior_overrides,
 ) -> ModelComparison:
     """Fit ``dataset`` under every model in ``error_models`` (names of noise models, each with
     ``+`` and the joint models it switches on, :func:`~bayesarm.model.registry.model_variant`;
     default: :func:`~bayesarm.model.registry.model_variants_for`) and compare them (see the
     module's description). Raises DataError, before any fit, for an unknown or inapplicable
-    model name, or fewer than two models."""
+    model name, or fewer than two models. ``loo_refits``: at most this many groups per model
+    whose PSIS-LOO k-hat is above ArviZ's threshold get their elpd by an exact refit (0: none).
+    """
     expect(dataset, Dataset, "compare_models: dataset", "bayesarm.load_dataset(path)")
     from bayesarm.inference.nuts import check_nuts_options
 
-    check_nuts_options(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)
+    options = dict(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)
+    check_nuts_options(**options)
+    count(loo_refits, "compare_models: loo_refits", 0)
     if isinstance(error_models, str):
         raise DataError(
             f"compare_models: error_models must be a list of names, got {error_models!r}"
@@ -139,9 +225,7 @@ def compare_models(
     for key, name in zip(keys, names, strict=True):
         cal = calibrate(variants[name], **prior_overrides)
         laplace = fit_laplace_map(cal.model, cal.data, cal.prior, init=cal.fsbm)
-        nuts, diagnostics = cal.exact_posterior(
-            key, num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples
-        )
+        nuts, diagnostics = cal.exact_posterior(key, **options)
         if not diagnostics["trustworthy"]:
             notes.append(f"{name}: NUTS is not trustworthy: {'; '.join(diagnostics['problems'])}")
         ll, labels = group_log_likelihood(cal.model, nuts.draws, cal.data)
@@ -149,13 +233,9 @@ def compare_models(
             raise DataError("the error models' LOO groups differ: they cannot be compared")
         groups = labels
         loo = _arviz.loo(ll, labels)
-        bad = [g for g, k in zip(labels, loo["pareto_k"], strict=True) if k > loo["good_k"]]
-        if bad:
-            notes.append(
-                f"{name}: PSIS-LOO is unreliable for {len(bad)} of {len(labels)} groups "
-                f"(Pareto k > {loo['good_k']:.2f}: {', '.join(bad[:5])}"
-                f"{', ...' if len(bad) > 5 else ''}); their elpd is optimistic"
-            )
+        refits = _refit_groups(jax.random.fold_in(key, 1), cal, loo, labels, loo_refits, options)
+        loo = _with_refits(loo, labels, refits)
+        notes += _loo_notes(name, loo, len(labels))
         entries[name] = {
             "calibration": cal,
             "laplace": laplace,
@@ -188,6 +268,33 @@ def compare_models(
         verdict=verdict,
         warnings=tuple(notes),
     )
+
+
+def _loo_notes(name: str, loo: dict, num_groups: int) -> list[str]:
+    """Sentences on the groups PSIS could not estimate: refitted, or still unresolved."""
+    notes = []
+    done = {g: r for g, r in loo["refits"].items() if r["trustworthy"]}
+    if done:
+        shift = sum(r["psis_elpd"] - r["elpd"] for r in done.values())
+        notes.append(
+            f"{name}: {len(done)} group(s) with Pareto k > {loo['good_k']:.2f} have their elpd "
+            f"from exact refits without them (NUTS; PSIS had their sum {shift:+.1f} nats off)"
+        )
+    for group, refit in loo["refits"].items():
+        if not refit["trustworthy"]:
+            notes.append(
+                f"{name}: the refit without {group} fails its diagnostics ("
+                + "; ".join(refit["problems"])
+                + "): PSIS's elpd kept"
+            )
+    bad = loo["unresolved"]
+    if bad:
+        notes.append(
+            f"{name}: PSIS-LOO is unreliable for {len(bad)} of {num_groups} groups "
+            f"(Pareto k > {loo['good_k']:.2f}, no trustworthy refit: {', '.join(bad[:5])}"
+            f"{', ...' if len(bad) > 5 else ''}); their elpd is optimistic (raise loo_refits)"
+        )
+    return notes
 
 
 def _verdict(best: str, names: list[str], differences: dict) -> str:
