@@ -1,5 +1,6 @@
 """Every approximation against NUTS, with its cost: FSBM, Laplace at the mode, SVI (full-rank
-Gaussian), on bundled datasets, in one run (``bayesarm.compare(..., engines=...)``).
+Gaussian), Pathfinder (BlackJAX's, its best Gaussian), on bundled datasets, in one run
+(``bayesarm.compare(..., engines=...)``).
 
 Per dataset and engine: the largest |z| of the means and the range of the sd ratios against NUTS
 (4 chains x (1000 + 1000) by default), W2 and KL, PSIS k-hat, coverage of the calibration and
@@ -56,7 +57,7 @@ def main() -> None:
     results = {}
     for name in args.datasets.split(","):
         comp = bayesarm.compare(
-            bayesarm.load_dataset(name), engines=("fsbm", "laplace", "svi"), **nuts
+            bayesarm.load_dataset(name), engines=("fsbm", "laplace", "svi", "pathfinder"), **nuts
         )
         rows = {e: _row(comp, e) for e in comp.engines}
         nuts_cov = {
@@ -74,12 +75,16 @@ def main() -> None:
             ],
         }
         results[name] = rows
+        # written after every dataset: a long one interrupted leaves the others
+        out = write_result(
+            "bench_engines", {"nuts": nuts, "results": results, "engines": list(rows)}
+        )
         for e, r in rows.items():
             if "error" in r:
-                print(f"{name:16s} {e:8s} failed: {r['error']}")
+                print(f"{name:16s} {e:10s} failed: {r['error']}")
             elif e == "nuts":
                 print(
-                    f"{name:16s} {e:8s} {r['seconds']:7.1f} s  trustworthy {r['trustworthy']}, "
+                    f"{name:16s} {e:10s} {r['seconds']:7.1f} s  trustworthy {r['trustworthy']}, "
                     f"floor |z| {r['floor_max_abs_z']:.2f}, sd ratio {r['floor_sd_ratio']}"
                 )
             else:
@@ -88,11 +93,10 @@ def main() -> None:
                     for k, c in r["coverage"].items()
                 )
                 print(
-                    f"{name:16s} {e:8s} {r['seconds']:7.1f} s  |z| {r['max_abs_z']:.2f}  sd "
+                    f"{name:16s} {e:10s} {r['seconds']:7.1f} s  |z| {r['max_abs_z']:.2f}  sd "
                     f"{r['sd_ratio'][0]:.3f}-{r['sd_ratio'][1]:.3f}  W2 {r['w2']:.3f}  KL "
                     f"{r['kl']:.3f}  k-hat {r['psis_khat']:.2f}  {cov}"
                 )
-    out = write_result("bench_engines", {"nuts": nuts, "results": results, "engines": list(rows)})
     print(f"written {out}")
 
 

@@ -45,6 +45,22 @@ CASES = {
     "compare engines": (lambda c: b.compare(c.dataset, engines=["vi"]), "unknown engine 'vi'"),
     "compare engines str": (lambda c: b.compare(c.dataset, engines="svi"), "a list of names"),
     "fit_svi key": (lambda c: b.fit_svi(0, c.model, c.data, c.prior, init=c.fsbm), "PRNG key"),
+    "fit_pathfinder key": (
+        lambda c: b.fit_pathfinder(0, c.model, c.data, c.prior, init=c.fsbm),
+        "PRNG key",
+    ),
+    "fit_pathfinder paths": (
+        lambda c: b.fit_pathfinder(_KEY(), c.model, c.data, c.prior, init=c.fsbm, num_paths=0),
+        "num_paths",
+    ),
+    "fit_pathfinder start_sd": (
+        lambda c: b.fit_pathfinder(_KEY(), c.model, c.data, c.prior, init=c.fsbm, start_sd="x"),
+        "start_sd",
+    ),
+    "fit_pathfinder init": (
+        lambda c: b.fit_pathfinder(_KEY(), c.model, c.data, c.prior, init=c.fsbm.mean),
+        "init",
+    ),
     "fit_svi steps": (
         lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm, num_steps=2.5),
         "SVI: num_steps",

@@ -32,6 +32,7 @@ from bayesarm import (
     fit_laplace_map,
     fit_mle,
     fit_nuts,
+    fit_pathfinder,
     fit_regression,
     fit_svi,
     make_prior,
@@ -345,6 +346,27 @@ def test_svi_is_the_gaussian_of_the_exact_posterior(case, request):
     mean, sd = _importance_moments(case, fsbm)
     np.testing.assert_array_less(np.abs(svi.mean - mean) / sd, 0.15)
     np.testing.assert_array_less(np.abs(svi.sd / sd - 1), 0.1)
+
+
+@pytest.mark.slow_for("points", "mixed", "seating")
+def test_pathfinder_finds_a_gaussian_the_exact_posterior_accepts(case, request):
+    """Pathfinder's paths started 2 sds about FSBM's mean: converged well inside ``maxiter``,
+    the paths' best ELBOs within a nat, its Gaussian accepted by k-hat and its moments the
+    exact posterior's (the importance-sampled oracle) to a fraction of an sd. Model-blind as
+    SVI: the lengths (default tier) and the points (slow) stand for all."""
+    if case.kind not in ("lengths", "points"):
+        pytest.skip("Pathfinder is model-blind: the lengths and points cases stand for all")
+    _, fsbm = request.getfixturevalue("fitted")
+    found = fit_pathfinder(jax.random.PRNGKey(3), case.model, case.data, case.prior, init=fsbm)
+    d = found.diagnostics
+    assert found.engine == "pathfinder" and found.layout == case.model.layout
+    assert len(d["elbo"]) == len(d["iterations"]) == d["num_paths"] == 4
+    assert d["paths_at_maxiter"] == 0 and 2 <= min(d["iterations"]), d["iterations"]
+    assert d["elbo_spread"] < 1.0 and d["psis_khat"] < 0.7, d
+    mean, sd = _importance_moments(case, fsbm)
+    z, ratio = np.abs(found.mean - mean) / sd, found.sd / sd
+    np.testing.assert_array_less(z, 0.3)
+    np.testing.assert_array_less(np.abs(ratio - 1), 0.2)
 
 
 def test_svi_that_has_not_converged_is_refused():

@@ -72,11 +72,12 @@ from bayesarm.workflows.comparison import Comparison, compare  # noqa: E402
 from bayesarm.workflows.sensitivity import sensitivity  # noqa: E402
 from bayesarm.workflows.sessions import leave_one_session_out  # noqa: E402
 
-# NUTS, SVI and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
+# NUTS, SVI, Pathfinder and the ArviZ boundary import NumPyro/ArviZ (slow); they load on first use.
 _LAZY = {
     "fit_nuts": "bayesarm.inference.nuts",
     "sample_nuts": "bayesarm.inference.nuts",
     "fit_svi": "bayesarm.inference.svi",
+    "fit_pathfinder": "bayesarm.inference.pathfinder",
     "mcmc_diagnostics": "bayesarm.inference.diagnostics",
     "to_inference_data": "bayesarm.inference.draws",
     "load_draws": "bayesarm.inference.draws",
@@ -146,6 +147,7 @@ __all__ = [
     "fit_laplace_map",
     "fit_mle",
     "fit_nuts",
+    "fit_pathfinder",
     "fit_regression",
     "fit_svi",
     "forward_kinematics",

@@ -67,7 +67,8 @@ def rhat(draws: np.ndarray) -> float:
 
 
 def ess(draws: np.ndarray, method: str) -> float:
-    """Effective sample size, ``method`` ``"bulk"`` or ``"tail"`` (5 % and 95 % quantiles)."""
+    """Effective sample size, ``method`` ``"bulk"``, ``"tail"`` (5 % and 95 % quantiles) or
+    ``"mean"`` (of the mean itself, no rank normalisation)."""
     extra = {"prob": _TAIL_PROB} if MAJOR >= 1 and method == "tail" else {}
     return float(az.ess(np.asarray(draws, dtype=np.float64), method=method, **extra))
 

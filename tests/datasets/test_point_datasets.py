@@ -145,21 +145,27 @@ def test_mixed_dataset_is_reproducible_and_calibrates_with_both_noise_levels(tmp
 
 @pytest.mark.slow
 def test_compare_runs_nuts_on_points(tmp_path, capsys):
-    """NUTS against FSBM, Laplace and SVI on tracker points: on 60 points for 16 parameters the
-    noise level's posterior lies above FSBM's (its MLE is biased low); SVI's Gaussian finds it."""
+    """NUTS against FSBM, Laplace, SVI and Pathfinder on tracker points: on 60 points for 16
+    parameters the noise level's posterior lies above FSBM's (its MLE is biased low); SVI's
+    Gaussian finds it; Pathfinder's (an L-BFGS curvature from a few steps: its sds 0.75-0.99
+    NUTS's on this design, k-hat 0.68 at 4 x 1000 draws) is reported beside them."""
     out = tmp_path / "cmp"
     args = ["compare", str(TRACKER), "--chains", "2", "--warmup", "300", "--draws", "300"]
-    assert main([*args, "--engines", "laplace,svi", "--out", str(out)]) == 0
+    assert main([*args, "--engines", "laplace,svi,pathfinder", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "SVI (" in printed and "Laplace (" in printed, printed
+    assert "SVI (" in printed and "Laplace (" in printed and "Pathfinder (" in printed, printed
     rep = json.loads((out / "compare.json").read_text())
     assert "lambda_points" in rep["param_names"]
     assert rep["nuts"]["diagnostics"]["divergences"] == 0
     # The kinematic and base means agree with FSBM's to a fraction of a posterior sd.
     z = rep["metrics"]["z_error"]
     assert max(abs(z[n]) for n in (*six_dof_arm().free, *BASE_NAMES)) < 0.5, z
-    assert set(rep["points"]["coverage"]) == {"fsbm", "laplace", "svi", "nuts"}
-    assert list(rep["engines"]) == ["fsbm", "laplace", "svi"]
+    assert set(rep["points"]["coverage"]) == {"fsbm", "laplace", "svi", "pathfinder", "nuts"}
+    assert list(rep["engines"]) == ["fsbm", "laplace", "svi", "pathfinder"]
+    pathfinder = rep["engines"]["pathfinder"]
+    assert pathfinder["diagnostics"]["paths_at_maxiter"] == 0
+    assert len(pathfinder["diagnostics"]["elbo"]) == 4 and pathfinder["seconds"] > 0
+    assert np.isfinite(pathfinder["metrics"]["psis_khat"]), pathfinder["metrics"]
     assert rep["engines"]["fsbm"]["metrics"] == rep["metrics"]
     svi = rep["engines"]["svi"]
     assert svi["seconds"] > 0 and svi["diagnostics"]["psis_khat"] < 0.7

@@ -204,6 +204,8 @@ def test_cli_compare_models(tmp_path, capsys):
     for model in ("seating", "seating-scale"):
         diff = next(d for d in rep["differences"] if (d["model"], d["against"]) == (model, "iid"))
         assert diff["elpd_diff"] > 5 * diff["se"] and diff["log_evidence_diff"] > 300
+        # bridge sampling from the NUTS draws says the same, its error a fraction of a nat
+        assert diff["log_evidence_bridge_diff"] > 300 and diff["log_evidence_bridge_diff_se"] < 1
     for entry in rep["models"].values():
         assert len(entry["pointwise"]["pareto_k"]) == 44
     scale = rep["models"]["seating-scale"]

@@ -12,6 +12,8 @@ import scipy.special
 
 from bayesarm import DataError, _arviz, calibrate, compare_models, load_dataset, model_for
 from bayesarm.cli import main
+from bayesarm.inference.evidence import bridge_evidence, laplace_evidence
+from bayesarm.inference.laplace import fit_laplace_map
 from bayesarm.model.priors import prior_for
 from bayesarm.model.registry import (
     joint_model_notes,
@@ -127,14 +129,40 @@ def test_a_groups_weights_take_off_exactly_its_share_of_the_likelihood(error_mod
     assert taken == pytest.approx(full - float(model.log_likelihood(x, reduced)), rel=1e-10)
 
 
-def test_an_exact_refit_agrees_with_psis_where_psis_is_reliable():
+OPTIONS = dict(num_chains=2, num_warmup=300, num_samples=600)
+
+
+@pytest.fixture(scope="module")
+def paper_nuts():
+    """The paper's calibration (iid) and its exact posterior."""
+    cal = calibrate(load_dataset("paper"))
+    nuts, diag = cal.exact_posterior(jax.random.PRNGKey(0), **OPTIONS)
+    assert diag["trustworthy"]
+    return cal, nuts
+
+
+def test_bridge_sampling_evidence_is_laplaces_on_a_near_gaussian_posterior(paper_nuts):
+    """The paper's posterior under iid errors is close to Gaussian (440 lengths, 10
+    parameters): bridge sampling from the NUTS draws and Laplace at the mode agree to a
+    fraction of a nat, with a Monte Carlo error of hundredths."""
+    cal, nuts = paper_nuts
+    laplace = fit_laplace_map(cal.model, cal.data, cal.prior, init=cal.fsbm)
+    by_laplace = laplace_evidence(cal.model, cal.data, cal.prior, laplace)
+    bridge = bridge_evidence(jax.random.PRNGKey(3), cal.model, cal.data, cal.prior, nuts)
+    assert bridge["se"] < 0.1 and abs(bridge["log_evidence"] - by_laplace) < 0.5, (
+        bridge,
+        by_laplace,
+    )
+    with pytest.raises(DataError, match="has no draws"):
+        bridge_evidence(jax.random.PRNGKey(3), cal.model, cal.data, cal.prior, cal.fsbm)
+
+
+def test_an_exact_refit_agrees_with_psis_where_psis_is_reliable(paper_nuts):
     """The most influential group of those PSIS estimates reliably (k < 0.7), refitted exactly
     (NUTS on the posterior without it): its elpd is PSIS's within the Monte Carlo error of
     both, where the posterior with it predicts it p_i nats better (3.3 on the paper, iid)."""
-    cal = calibrate(load_dataset("paper"))
-    options = dict(num_chains=2, num_warmup=300, num_samples=600)
-    nuts, diag = cal.exact_posterior(jax.random.PRNGKey(0), **options)
-    assert diag["trustworthy"]
+    cal, nuts = paper_nuts
+    options = OPTIONS
     ll, groups = group_log_likelihood(cal.model, nuts.draws, cal.data)
     loo = _arviz.loo(ll, groups)
     flat = ll.reshape(-1, ll.shape[-1])

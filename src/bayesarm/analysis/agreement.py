@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from bayesarm._arviz import psis_khat as _khat
 from bayesarm.errors import DataError, count, expect
+from bayesarm.inference.posterior_density import khat_from_log_weights
 from bayesarm.model.posterior import Posterior
 
 __all__ = [
@@ -109,18 +109,6 @@ def psis_khat(
     # log N(x; mean, cov) = -|z|^2 / 2 + const for x = mean + L z: exact however ill-conditioned
     # the covariance is (its eigenvalues span 1e-14 .. 1e-2 with um noise and rad angles).
     return khat_from_log_weights(log_p + 0.5 * np.sum(z * z, axis=1))
-
-
-def khat_from_log_weights(log_w) -> float:
-    """PSIS Pareto k-hat (ArviZ) of importance log weights (any constant offset)."""
-    log_w = np.asarray(log_w, dtype=np.float64)
-    if not np.all(np.isfinite(log_w)):
-        return float("inf")
-    if np.ptp(log_w) < 1e-6:
-        # Weights equal to 1e-6: the proposal is the target. ArviZ's tail fit is degenerate
-        # here (it returns inf); k-hat of an exact proposal is reported as 0.
-        return 0.0
-    return _khat(log_w - log_w.max())
 
 
 def agreement(metrics: dict, floor: dict | None = None, thresholds: dict | None = None) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from bayesarm.model.registry import JOINT_MODELS, NOISE_MODELS
+from bayesarm.workflows.comparison import APPROXIMATIONS
 
 __all__ = ["build_parser"]
 
@@ -179,8 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument(
         "--engines",
         default="fsbm",
-        help="comma-separated approximations to set beside NUTS (of fsbm,laplace,svi; FSBM's "
-        "always): moments, k-hat, coverage and seconds of each (default: fsbm)",
+        help="comma-separated approximations to set beside NUTS (of "
+        f"{','.join(APPROXIMATIONS)}; FSBM's always): moments, k-hat, coverage and seconds of "
+        "each (default: fsbm)",
     )
     cmp.add_argument(
         "--strict",

@@ -1,5 +1,6 @@
 """The exact log posterior of a model and a Gaussian prior: its one log-likelihood plus the
-prior's log density (NumPyro's multivariate normal). NUTS samples it
+prior's log density (NumPyro's multivariate normal), and PSIS k-hat of it against a Gaussian.
+NUTS samples it
 (:mod:`bayesarm.inference.nuts`); the PSIS check of FSBM's Gaussian
 (:mod:`bayesarm.workflows.recommendation`) and the comparison with NUTS weigh draws by it."""
 
@@ -13,11 +14,20 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro.distributions as dist
 
-from bayesarm.compilation import model_program
+from bayesarm._arviz import psis_khat as _khat
+from bayesarm.compilation import MANY, model_form, model_program
+from bayesarm.errors import NumericalError
 from bayesarm.model.model import Model
 from bayesarm.model.priors import Prior
 
-__all__ = ["LogPosterior", "posterior_log_densities_fn", "posterior_log_density_fn"]
+__all__ = [
+    "LogPosterior",
+    "gaussian_khat",
+    "khat_from_log_weights",
+    "posterior_log_densities_fn",
+    "posterior_log_density_fn",
+    "whitened_log_posterior",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,3 +72,41 @@ def posterior_log_densities_fn(model: Model, prior: Prior) -> Callable:
     over_draws = model_program(_log_posterior_over_draws, model)
     mean, tril = jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov))
     return lambda xs, data: over_draws(jnp.asarray(xs), data, mean, tril)
+
+
+def khat_from_log_weights(log_w) -> float:
+    """PSIS Pareto k-hat (ArviZ) of importance log weights (any constant offset)."""
+    log_w = np.asarray(log_w, dtype=np.float64)
+    if not np.all(np.isfinite(log_w)):
+        return float("inf")
+    if np.ptp(log_w) < 1e-6:
+        # Weights equal to 1e-6: the proposal is the target. ArviZ's tail fit is degenerate
+        # here (it returns inf); k-hat of an exact proposal is reported as 0.
+        return 0.0
+    return _khat(log_w - log_w.max())
+
+
+def gaussian_khat(rng_key, model: Model, prior: Prior, data, mean, root, num_draws: int) -> float:
+    """PSIS k-hat of the exact posterior against the Gaussian ``N(mean, root root^T)`` over
+    ``num_draws`` of its draws (``x = mean + root e``: ``log q = -|e|^2 / 2 + const``, exact
+    however ill-conditioned the covariance is): the check SVI and Pathfinder report."""
+    e = np.asarray(jax.random.normal(rng_key, (int(num_draws), len(mean))))
+    xs = jnp.asarray(np.asarray(mean) + e @ np.asarray(root).T)
+    log_p = np.asarray(posterior_log_densities_fn(model, prior)(xs, data))
+    return khat_from_log_weights(log_p + 0.5 * np.sum(e * e, axis=1))
+
+
+def whitened_log_posterior(model: Model, data, prior: Prior, init, what: str) -> tuple:
+    """``(data, args, log_density, shift, chol)``: what SVI and Pathfinder optimise, the exact
+    log posterior (:class:`LogPosterior` on the model with its kinematics unrolled, the prior
+    an argument: ``log_density(x, args)``) and the whitening ``x = shift + chol z`` by the
+    Gaussian ``init`` (FSBM's), the log posterior checked finite at its mean (NumericalError
+    naming ``what`` otherwise)."""
+    data = model.check_data(data)
+    args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
+    log_density = LogPosterior(model_form(model, MANY))
+    shift = jnp.asarray(init.mean, dtype=jnp.float64)
+    chol = jnp.asarray(np.linalg.cholesky(init.cov))
+    if not np.isfinite(float(log_density(shift, args))):
+        raise NumericalError(f"{what}: the log posterior is not finite at the starting point")
+    return data, args, log_density, shift, chol

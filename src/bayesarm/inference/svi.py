@@ -46,12 +46,11 @@ from numpyro.infer import SVI, Trace_ELBO
 from numpyro.infer.autoguide import AutoMultivariateNormal
 from numpyro.infer.initialization import init_to_value
 
-from bayesarm import _arviz
-from bayesarm.compilation import MANY, model_form, program
+from bayesarm.compilation import program
 from bayesarm.errors import DataError, NumericalError, between, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
 from bayesarm.inference.nuts import check_key
-from bayesarm.inference.posterior_density import LogPosterior, posterior_log_densities_fn
+from bayesarm.inference.posterior_density import gaussian_khat, whitened_log_posterior
 from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
@@ -196,13 +195,7 @@ def fit_svi(
     )
     check_prior(model, prior)
     check_gaussian(model, init, "the Gaussian SVI starts at (init)")
-    data = model.check_data(data)
-    args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
-    log_density = LogPosterior(model_form(model, MANY))
-    shift = jnp.asarray(init.mean, dtype=jnp.float64)
-    chol = jnp.asarray(np.linalg.cholesky(init.cov))
-    if not np.isfinite(float(log_density(shift, args))):
-        raise NumericalError("SVI: the log posterior is not finite at the starting point")
+    data, args, log_density, shift, chol = whitened_log_posterior(model, data, prior, init, "SVI")
     p = model.num_params
     run = program(
         _optimiser, log_density, p, int(num_steps), int(num_particles), float(learning_rate)
@@ -225,12 +218,7 @@ def fit_svi(
     c = np.asarray(chol)
     mean = np.asarray(shift) + c @ loc
     root = c @ tril
-    # k-hat of the exact posterior against q: draws x = mean + root e, log q = -|e|^2 / 2 + const
-    e = np.asarray(jax.random.normal(draw_key, (int(num_draws), p)))
-    xs = jnp.asarray(mean + e @ root.T)
-    log_p = np.asarray(posterior_log_densities_fn(model, prior)(xs, data))
-    log_w = log_p + 0.5 * np.sum(e * e, axis=1)
-    khat = _arviz.psis_khat(log_w - log_w.max()) if np.all(np.isfinite(log_w)) else float("inf")
+    khat = gaussian_khat(draw_key, model, prior, data, mean, root, num_draws)
     return Posterior(
         names=model.names,
         mean=mean,

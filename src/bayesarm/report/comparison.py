@@ -13,7 +13,13 @@ from bayesarm.workflows.comparison import Comparison
 __all__ = ["comparison_figures", "comparison_report", "format_comparison", "render_comparison"]
 
 #: How the printout names each belief.
-_LABEL = {"fsbm": "FSBM", "laplace": "Laplace", "svi": "SVI", "nuts": "NUTS"}
+_LABEL = {
+    "fsbm": "FSBM",
+    "laplace": "Laplace",
+    "svi": "SVI",
+    "pathfinder": "Pathfinder",
+    "nuts": "NUTS",
+}
 
 
 def comparison_report(comp: Comparison) -> dict:
@@ -59,11 +65,11 @@ def comparison_report(comp: Comparison) -> dict:
 
 def _engine_entry(entry: dict) -> dict:
     """One approximation's moments, metrics against NUTS, agreement, cost and the scalar facts
-    of its own diagnostics (SVI's ELBO, Laplace's gradient)."""
+    of its own diagnostics (SVI's ELBO, Laplace's gradient, Pathfinder's paths)."""
     if "posterior" not in entry:
         return {"error": entry["error"], "seconds": entry["seconds"]}
     post = entry["posterior"]
-    own = {k: v for k, v in post.diagnostics.items() if isinstance(v, int | float | bool | str)}
+    own = {k: v for k, v in post.diagnostics.items() if _scalar_or_short(v)}
     return {
         "mean": post.as_dict(post.mean),
         "sd": post.as_dict(post.sd),
@@ -72,6 +78,13 @@ def _engine_entry(entry: dict) -> dict:
         "seconds": entry["seconds"],
         "diagnostics": own,
     }
+
+
+def _scalar_or_short(value) -> bool:
+    """A number, flag or name, or a short list of numbers (Pathfinder's ELBO per path)."""
+    if isinstance(value, list):
+        return len(value) <= 16 and all(isinstance(v, int | float) for v in value)
+    return isinstance(value, int | float | bool | str)
 
 
 def _by_engine(preds: dict, kind: str) -> dict:

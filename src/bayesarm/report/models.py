@@ -26,6 +26,9 @@ def _entry(entry: dict) -> dict:
         "groups_unresolved": loo["unresolved"],
         "loo_refits": loo["refits"],
         "log_evidence_laplace": entry["log_evidence"],
+        "log_evidence_bridge": None if entry["bridge"] is None else entry["bridge"]["log_evidence"],
+        "log_evidence_bridge_se": None if entry["bridge"] is None else entry["bridge"]["se"],
+        "bridge_sampling": entry["bridge"],
         "mle_log_likelihood": cal.mle.diagnostics["log_likelihood"],
         "fsbm": {"mean": cal.fsbm.as_dict(cal.fsbm.mean), "sd": cal.fsbm.as_dict(cal.fsbm.sd)},
         "nuts": {
@@ -96,6 +99,10 @@ def render_model_comparison(result: ModelComparison) -> dict[str, bytes]:
     )
 
 
+def _bridge(bridge: dict | None) -> str:
+    return "failed" if bridge is None else f"{bridge['log_evidence']:.1f} +- {bridge['se']:.2f}"
+
+
 def _verification_coverage(predictions: dict, given: dict) -> str:
     """Verification coverage per kind (%), marginal / given the calibration values where they
     differ, e.g. ``lengths 92.3/96.4``."""
@@ -109,20 +116,22 @@ def _verification_coverage(predictions: dict, given: dict) -> str:
 
 
 def format_model_comparison(result: ModelComparison) -> str:
-    """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence, FSBM's and NUTS's
+    """The printed table: elpd (LOO) +- se, p_loo, max k-hat, log evidence (Laplace, bridge
+    sampling +- its error), FSBM's and NUTS's
     verification coverage, per model."""
     k = next(iter(result.entries.values()))["calibration"].k
     w = max(14, *(len(name) + 2 for name in result.entries))  # iid+compliance+encoder
     lines = [
         f"{'model':{w}s}{'elpd_loo':>12s}{'se':>8s}{'p_loo':>8s}{'max k':>8s}"
-        f"{'log evidence':>15s}   verification coverage at +-{k:g} sd, % (/given cal.): FSBM; NUTS"
+        f"{'log evidence':>15s}{'bridge +- se':>19s}   "
+        f"verification coverage at +-{k:g} sd, % (/given cal.): FSBM; NUTS"
     ]
     for name, e in result.entries.items():
         loo, cal = e["loo"], e["calibration"]
         fsbm = _verification_coverage(cal.predictions["fsbm"], cal.conditional_predictions["fsbm"])
         lines.append(
             f"{name:{w}s}{loo['elpd']:12.1f}{loo['se']:8.1f}{loo['p']:8.1f}"
-            f"{np.max(loo['pareto_k']):8.2f}{e['log_evidence']:15.1f}   "
+            f"{np.max(loo['pareto_k']):8.2f}{e['log_evidence']:15.1f}{_bridge(e['bridge']):>19s}   "
             f"{fsbm}; {_verification_coverage(e['nuts_predictions'], e['nuts_given'])}"
         )
     lines.append(result.verdict)

@@ -1,6 +1,7 @@
 """The approximations against the exact posterior on the same likelihood: NUTS twice (two seeds,
 for the Monte Carlo noise floor of every metric), and FSBM's Gaussian (with, as asked, Laplace's
-at the posterior mode and SVI's, :mod:`bayesarm.inference.svi`) beside it: moments, PSIS k-hat,
+at the posterior mode, SVI's, :mod:`bayesarm.inference.svi`, and Pathfinder's,
+:mod:`bayesarm.inference.pathfinder`) beside it: moments, PSIS k-hat,
 coverage and cost side by side. What ``bayesarm compare`` runs; the metrics are
 :mod:`bayesarm.analysis.agreement`'s.
 """
@@ -20,8 +21,8 @@ from bayesarm.workflows.calibration import Calibration, calibrate
 __all__ = ["APPROXIMATIONS", "Comparison", "compare"]
 
 #: The Gaussian approximations ``compare`` sets beside NUTS (FSBM's always): FSBM's expansion,
-#: Laplace's at the posterior mode, SVI's full-rank Gaussian.
-APPROXIMATIONS = ("fsbm", "laplace", "svi")
+#: Laplace's at the posterior mode, SVI's full-rank Gaussian, Pathfinder's.
+APPROXIMATIONS = ("fsbm", "laplace", "svi", "pathfinder")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -179,6 +180,10 @@ def _approximation(name: str, cal: Calibration, key) -> Posterior:
         from bayesarm.inference.laplace import fit_laplace_map
 
         return fit_laplace_map(cal.model, cal.data, cal.prior, init=cal.fsbm)
+    if name == "pathfinder":
+        from bayesarm.inference.pathfinder import fit_pathfinder
+
+        return fit_pathfinder(key, cal.model, cal.data, cal.prior, init=cal.fsbm)
     from bayesarm.inference.svi import fit_svi
 
     return fit_svi(key, cal.model, cal.data, cal.prior, init=cal.fsbm)

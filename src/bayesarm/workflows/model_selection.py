@@ -21,9 +21,11 @@ FSBM), its posterior mode found (Laplace) and its exact posterior sampled with N
   limit, or its refit untrustworthy by R-hat, ESS or divergences) is named in the warnings.
   Models are compared by the paired difference of their per-group elpd, with its standard
   error ``sqrt(n var(d_i))``.
-- **Laplace evidence** ``log p(y) ~ l(x*) + log p0(x*) + p/2 log 2 pi + 1/2 log det Sigma*`` at
-  the posterior mode ``x*`` with the inverse curvature ``Sigma*`` there (the Laplace result's
-  covariance). Both models are densities of the same measured values, so the numbers compare.
+- **Evidence** ``log p(y)`` (:mod:`bayesarm.inference.evidence`): Laplace's at the posterior
+  mode, and bridge sampling's from the NUTS draws with its Monte Carlo error (exact where the
+  posterior is not Gaussian, up to that error). Both models are densities of the same measured
+  values, so the numbers compare; a bridge difference has the se of the two estimates' errors
+  together.
 
 The verdict prefers the model with the larger elpd when the difference exceeds twice its
 standard error, and says so otherwise.
@@ -43,11 +45,10 @@ import scipy.stats
 from bayesarm import _arviz
 from bayesarm.errors import DataError, NumericalError, check_seed, count, expect
 from bayesarm.inference.draws import pointwise_log_likelihood_fn
+from bayesarm.inference.evidence import bridge_evidence, laplace_evidence
 from bayesarm.inference.laplace import fit_laplace_map
 from bayesarm.measurements.dataset import Dataset
-from bayesarm.model.model import Model, compiled
-from bayesarm.model.posterior import Posterior
-from bayesarm.model.priors import Prior
+from bayesarm.model.model import Model
 from bayesarm.model.registry import model_variant, model_variants_for
 from bayesarm.workflows.calibration import calibrate
 
@@ -56,24 +57,10 @@ __all__ = [
     "compare_models",
     "group_log_likelihood",
     "group_weights",
-    "laplace_evidence",
 ]
 
 #: An elpd difference is called decisive above this many standard errors.
 DECISIVE_SE = 2.0
-
-
-def laplace_evidence(model: Model, data, prior: Prior, mode: Posterior) -> float:
-    """``log p(y)`` by the Laplace approximation at the posterior mode (``mode``: the result of
-    :func:`bayesarm.fit_laplace_map`), nats."""
-    data = model.check_data(data)
-    x = np.asarray(mode.mean)
-    loglik = float(compiled(model).log_likelihood(jnp.asarray(x), data))
-    logprior = float(scipy.stats.multivariate_normal(prior.mean, prior.cov).logpdf(x))
-    sign, logdet = np.linalg.slogdet(mode.cov)
-    if sign <= 0:
-        raise NumericalError("the Laplace covariance is not positive definite: no evidence")
-    return loglik + logprior + 0.5 * x.size * math.log(2 * math.pi) + 0.5 * logdet
 
 
 def group_log_likelihood(model: Model, draws: np.ndarray, data) -> tuple[np.ndarray, list[str]]:
@@ -243,6 +230,7 @@ def compare_models(
             "diagnostics": diagnostics,
             "loo": loo,
             "log_evidence": laplace_evidence(cal.model, cal.data, cal.prior, laplace),
+            "bridge": _bridge(jax.random.fold_in(key, 2), cal, nuts, name, notes),
             # the exact posterior's bounds, marginal and given the calibration values
             "nuts_predictions": cal.predict(nuts),
             "nuts_given": cal.predict_given(nuts),
@@ -256,6 +244,7 @@ def compare_models(
                     "elpd_diff": float(d.sum()),
                     "se": float(math.sqrt(d.size * np.var(d))),
                     "log_evidence_diff": entries[a]["log_evidence"] - entries[b]["log_evidence"],
+                    **_bridge_difference(entries[a]["bridge"], entries[b]["bridge"]),
                 }
     best = max(names, key=lambda n: entries[n]["loo"]["elpd"])
     verdict = _verdict(best, names, differences)
@@ -268,6 +257,24 @@ def compare_models(
         verdict=verdict,
         warnings=tuple(notes),
     )
+
+
+def _bridge(key, cal, nuts, name: str, notes: list) -> dict | None:
+    """Bridge sampling's evidence from the NUTS draws, or None (with a note) where it fails."""
+    try:
+        return bridge_evidence(key, cal.model, cal.data, cal.prior, nuts)
+    except NumericalError as err:
+        notes.append(f"{name}: no bridge-sampling evidence: {err}")
+        return None
+
+
+def _bridge_difference(a: dict | None, b: dict | None) -> dict:
+    if a is None or b is None:
+        return {"log_evidence_bridge_diff": None, "log_evidence_bridge_diff_se": None}
+    return {
+        "log_evidence_bridge_diff": a["log_evidence"] - b["log_evidence"],
+        "log_evidence_bridge_diff_se": math.hypot(a["se"], b["se"]),
+    }
 
 
 def _loo_notes(name: str, loo: dict, num_groups: int) -> list[str]:
@@ -307,6 +314,12 @@ def _verdict(best: str, names: list[str], differences: dict) -> str:
         parts.append(
             f"{best} over {other}: elpd +{d['elpd_diff']:.1f} +- {d['se']:.1f} "
             f"({'decisive' if decisive else 'within ' + str(DECISIVE_SE) + ' se: not decisive'})"
-            f", log evidence {d['log_evidence_diff']:+.1f}"
+            f", log evidence {d['log_evidence_diff']:+.1f} (Laplace)"
+            + (
+                ""
+                if d["log_evidence_bridge_diff"] is None
+                else f" {d['log_evidence_bridge_diff']:+.1f} +- "
+                f"{d['log_evidence_bridge_diff_se']:.1f} (bridge sampling)"
+            )
         )
     return f"{best} predicts left-out groups best; " + "; ".join(parts)
