@@ -8,16 +8,21 @@ verification values at +-2 sd, and the engine's wall seconds (compilation includ
 the whole calibration, NUTS's its first run's sampling). Printed, and written to
 benchmarks/results/bench_engines.json with the date and machine.
 
-Run: python benchmarks/bench_engines.py [--datasets paper,six-dof-tracker] [--quick]
+With ``--figure``, also benchmarks/results/bench_engines.png: each engine's W2 from NUTS (its
+accuracy) against its seconds, one panel per dataset; ``--figure-only`` draws it from the
+results file without running anything.
+
+Run: python benchmarks/bench_engines.py [--datasets paper,six-dof-tracker] [--quick] [--figure]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 
 import bayesarm
 from bayesarm.measurements.dataset import SPLITS
-from common import write_result
+from common import RESULTS, write_result
 
 DATASETS = ("paper", "six-dof", "six-dof-tracker", "six-dof-mixed", "ur5e-tracker")
 
@@ -44,11 +49,46 @@ def _row(comp, name: str) -> dict:
     }
 
 
+def figure(path=RESULTS / "bench_engines.json"):
+    """Accuracy (W2 from NUTS, in NUTS sds) against cost (seconds) per engine and dataset, the
+    NUTS run's sampling seconds as a dashed line, written beside the results file."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    results = json.loads(path.read_text())["results"]
+    fig, axes = plt.subplots(
+        1, len(results), figsize=(4 * len(results), 3.4), layout="constrained", squeeze=False
+    )
+    for ax, (name, rows) in zip(axes[0], results.items(), strict=True):
+        for engine, row in rows.items():
+            if engine == "nuts" or "error" in row:
+                continue
+            ax.plot(row["seconds"], row["w2"], "o")
+            ax.annotate(
+                engine, (row["seconds"], row["w2"]), xytext=(4, 3), textcoords="offset points"
+            )
+        ax.axvline(rows["nuts"]["seconds"], color="0.5", lw=0.8, ls="--")
+        ax.set_title(f"{name} (dashed: NUTS's sampling)")
+        ax.set_xlabel("seconds (wall, compilation included)")
+        ax.set_ylabel("W2 from NUTS (NUTS sds)")
+        ax.set_ylim(bottom=0)
+    out = path.with_suffix(".png")
+    fig.savefig(out, dpi=90)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", default=",".join(DATASETS))
     parser.add_argument("--quick", action="store_true", help="NUTS 2 x (300 + 300)")
+    parser.add_argument("--figure", action="store_true", help="also write bench_engines.png")
+    parser.add_argument("--figure-only", action="store_true", help="only draw the figure")
     args = parser.parse_args()
+    if args.figure_only:
+        print(f"written {figure()}")
+        return
     nuts = (
         dict(num_chains=2, num_warmup=300, num_samples=300)
         if args.quick
@@ -98,6 +138,8 @@ def main() -> None:
                     f"{r['kl']:.3f}  k-hat {r['psis_khat']:.2f}  {cov}"
                 )
     print(f"written {out}")
+    if args.figure:
+        print(f"written {figure()}")
 
 
 if __name__ == "__main__":

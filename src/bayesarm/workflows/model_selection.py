@@ -157,11 +157,13 @@ class ModelComparison:
     """Every error model's fit and scores, the pairwise differences and a verdict.
 
     ``entries[name]``: ``calibration`` (:class:`~bayesarm.workflows.calibration.Calibration`),
-    ``laplace``,
-    ``nuts`` (Posteriors), ``diagnostics`` (of NUTS), ``loo`` (elpd, se, p, k-hat per group),
-    ``log_evidence``, ``nuts_predictions`` (``{kind: {split: Prediction}}``) and ``nuts_given``
+    ``laplace``, ``nuts`` (Posteriors), ``diagnostics`` (of NUTS), ``loo`` (elpd, se, p, k-hat
+    per group, with ``refits`` and ``unresolved``), ``log_evidence`` (Laplace's), ``bridge``
+    (bridge sampling's: :func:`~bayesarm.inference.evidence.bridge_sampling`'s dict, or None),
+    ``nuts_predictions`` (``{kind: {split: Prediction}}``) and ``nuts_given``
     (``{kind: Prediction}``: the verification values given the calibration ones, where errors
-    are correlated). ``differences[(a, b)]``: elpd of ``a`` minus ``b`` with its se.
+    are correlated). ``differences[(a, b)]``: elpd of ``a`` minus ``b`` with its se, and the
+    log-evidence differences (Laplace's; bridge sampling's with its se).
     """
 
     dataset: Dataset
