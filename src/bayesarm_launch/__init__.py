@@ -7,11 +7,18 @@ and exit with Python's status, not the command's. Here nothing of bayesarm is im
 handlers are in place; a signal during the import is noted and acted on when the import ends
 (raised inside it, it would be an ImportError or lost): one line and exit 130 (SIGINT) or 143
 (SIGTERM). From then on :mod:`bayesarm.cli.signals` handles them.
+
+An interrupted command leaves the process at once (``os._exit`` after flushing its output): the
+interrupt reaches the main thread while XLA's threads may still run the program it waited on
+(NUTS), and the interpreter's shutdown under them was seen to crash (exit -11 instead of 130, one
+run in the slow tier, 2026-12-24). Nothing is left to write by then: the command's files are
+written whole or not at all, its temporaries removed before it returns.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 import signal
 import sys
 
@@ -38,7 +45,17 @@ def _interrupted() -> int:
 
 
 def main() -> int:
-    """Run ``bayesarm`` with ``sys.argv``; returns the exit status."""
+    """Run ``bayesarm`` with ``sys.argv``; returns the exit status, or, interrupted, leaves the
+    process with it (the module's description)."""
+    code = _main()
+    if _received or code in (128 + signal.SIGINT, 128 + signal.SIGTERM):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _main() -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _record)
     try:
