@@ -92,7 +92,10 @@ def _optimiser(
         z = numpyro.sample(
             "z", dist.ImproperUniform(dist.constraints.real_vector, (), (num_params,))
         )
-        numpyro.factor("log_posterior", log_density(shift + chol @ z, args))
+        # numpyro.factor, spelled out: it reaches Unit through numpyro.distributions.distribution,
+        # an attribute the Python 3.12 tier's test process was seen without (AttributeError)
+        unit = dist.Unit(log_density(shift + chol @ z, args))
+        numpyro.sample("log_posterior", unit, obs=unit.sample(None), infer={"is_auxiliary": True})
 
     guide = AutoMultivariateNormal(
         target, init_loc_fn=init_to_value(values={"z": jnp.zeros(num_params)}), init_scale=1.0
