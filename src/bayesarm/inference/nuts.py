@@ -33,7 +33,7 @@ from numpyro.infer.hmc import hmc
 from bayesarm.compilation import MANY, model_form, program
 from bayesarm.errors import DataError, NumericalError, between, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
-from bayesarm.inference.posterior_density import LogPosterior
+from bayesarm.inference.posterior_density import LeftOut, LogPosterior, leave_out_weights
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
@@ -57,49 +57,6 @@ class _Informed:
     def __call__(self, x, args):
         inner, held = args
         return self.log_density(held.at[jnp.asarray(self.index)].set(x), inner)
-
-
-@dataclasses.dataclass(frozen=True)
-class _LeftOut:
-    """``(x, (args, weights)) -> log posterior - sum(weights * pointwise log-likelihood)``: the
-    posterior without the values ``weights`` (per kind, shaped as one point's pointwise
-    log-likelihood, :meth:`Model.pointwise_log_likelihood` stacked per component) takes off.
-    The weights are an argument: every left-out group samples one compiled program."""
-
-    log_density: LogPosterior
-
-    def __call__(self, x, args):
-        inner, weights = args
-        pointwise = self.log_density.model.pointwise_log_likelihood(x, inner[0])
-        left = sum(jnp.sum(weights[key] * stacked(values)) for key, values in pointwise.items())
-        return self.log_density(x, inner) - left
-
-
-def stacked(values: tuple):
-    """A kind's per-component pointwise values as one array: (n,) for one component, (n, c)
-    otherwise (:meth:`Kind.flat` for traced values)."""
-    return values[0] if len(values) == 1 else jnp.stack(values, axis=-1)
-
-
-def _leave_out_weights(model: Model, data, point, leave_out) -> dict:
-    """``leave_out`` checked against the shapes of the model's pointwise log-likelihood."""
-    shapes = jax.eval_shape(model.pointwise_log_likelihood, jnp.asarray(point), data)
-    if not isinstance(leave_out, dict) or set(leave_out) != set(shapes):
-        raise DataError(
-            f"fit_nuts: leave_out must be a dict with a weight array per kind "
-            f"({', '.join(shapes)}), got {leave_out!r:.80}"
-        )
-    out = {}
-    for key, values in shapes.items():
-        shape = values[0].shape if len(values) == 1 else (*values[0].shape, len(values))
-        weights = np.asarray(leave_out[key], dtype=np.float64)
-        if weights.shape != shape or not np.all(np.isfinite(weights)):
-            raise DataError(
-                f"fit_nuts: leave_out[{key!r}] must be finite weights of shape {shape}, got "
-                f"shape {weights.shape}"
-            )
-        out[key] = jnp.asarray(weights)
-    return out
 
 
 def prior_only(model: Model, data, prior: Prior, point) -> np.ndarray:
@@ -369,8 +326,8 @@ def fit_nuts(
     args = (data, jnp.asarray(prior.mean), jnp.asarray(np.linalg.cholesky(prior.cov)))
     log_density = LogPosterior(model_form(model, MANY))
     if leave_out is not None:
-        log_density = _LeftOut(log_density)
-        args = (args, _leave_out_weights(model, data, fsbm.mean, leave_out))
+        log_density = LeftOut(log_density)
+        args = (args, leave_out_weights(model, data, fsbm.mean, leave_out))
     exact = prior_only(model, data, prior, fsbm.mean)
     if not exact.any():
         result = sample_nuts(

@@ -16,14 +16,17 @@ import numpyro.distributions as dist
 
 from bayesarm._arviz import psis_khat as _khat
 from bayesarm.compilation import MANY, model_form, model_program
-from bayesarm.errors import NumericalError
+from bayesarm.errors import DataError, NumericalError
 from bayesarm.model.model import Model
 from bayesarm.model.priors import Prior
 
 __all__ = [
+    "LeftOut",
     "LogPosterior",
     "gaussian_khat",
     "khat_from_log_weights",
+    "leave_out_weights",
+    "pointwise_shapes",
     "posterior_log_densities_fn",
     "posterior_log_density_fn",
     "whitened_log_posterior",
@@ -42,6 +45,58 @@ class LogPosterior:
         data, mean, scale_tril = args
         prior = dist.MultivariateNormal(mean, scale_tril=scale_tril)
         return self.model.log_likelihood(x, data) + prior.log_prob(x)
+
+
+@dataclasses.dataclass(frozen=True)
+class LeftOut:
+    """``(x, (args, weights)) -> log posterior - sum(weights * pointwise log-likelihood)``: the
+    posterior without the values ``weights`` (per kind, shaped as :func:`pointwise_shapes`)
+    takes off (a leave-one-group-out refit). The weights are an argument: every left-out group
+    samples one compiled program."""
+
+    log_density: LogPosterior
+
+    def __call__(self, x, args):
+        inner, weights = args
+        pointwise = self.log_density.model.pointwise_log_likelihood(x, inner[0])
+        left = sum(jnp.sum(weights[key] * _stacked(values)) for key, values in pointwise.items())
+        return self.log_density(x, inner) - left
+
+
+def _stacked(values: tuple):
+    """A kind's per-component pointwise values as one array, as :meth:`Kind.flat` stacks them."""
+    return values[0] if len(values) == 1 else jnp.stack(values, axis=-1)
+
+
+def pointwise_shapes(model: Model, data, point) -> dict[str, tuple[int, ...]]:
+    """``{kind: shape}`` of one point's pointwise log-likelihood, components stacked last
+    (traced only: nothing is computed)."""
+    shapes = jax.eval_shape(model.pointwise_log_likelihood, jnp.asarray(point), data)
+    return {
+        key: values[0].shape if len(values) == 1 else (*values[0].shape, len(values))
+        for key, values in shapes.items()
+    }
+
+
+def leave_out_weights(model: Model, data, point, leave_out) -> dict:
+    """``leave_out`` (``{kind: weights}``) checked against :func:`pointwise_shapes`, as arrays
+    (DataError otherwise)."""
+    shapes = pointwise_shapes(model, data, point)
+    if not isinstance(leave_out, dict) or set(leave_out) != set(shapes):
+        raise DataError(
+            f"fit_nuts: leave_out must be a dict with a weight array per kind "
+            f"({', '.join(shapes)}), got {leave_out!r:.80}"
+        )
+    out = {}
+    for key, shape in shapes.items():
+        weights = np.asarray(leave_out[key], dtype=np.float64)
+        if weights.shape != shape or not np.all(np.isfinite(weights)):
+            raise DataError(
+                f"fit_nuts: leave_out[{key!r}] must be finite weights of shape {shape}, got "
+                f"shape {weights.shape}"
+            )
+        out[key] = jnp.asarray(weights)
+    return out
 
 
 def posterior_log_density_fn(model: Model, prior: Prior) -> Callable:

@@ -47,6 +47,7 @@ from bayesarm.errors import DataError, NumericalError, check_seed, count, expect
 from bayesarm.inference.draws import pointwise_log_likelihood_fn
 from bayesarm.inference.evidence import bridge_evidence, laplace_evidence
 from bayesarm.inference.laplace import fit_laplace_map
+from bayesarm.inference.posterior_density import pointwise_shapes
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model
 from bayesarm.model.registry import model_variant, model_variants_for
@@ -90,11 +91,10 @@ def group_weights(model: Model, data, point, group: str) -> dict:
     out of the model's pointwise log-likelihood: 1 for its values, 0 elsewhere (the
     ``leave_out`` of :func:`~bayesarm.inference.nuts.fit_nuts`)."""
     data = model.check_data(data)
-    shapes = jax.eval_shape(model.pointwise_log_likelihood, jnp.asarray(point), data)
+    shapes = pointwise_shapes(model, data, point)
     weights = {}
     for term in model.terms:
-        values = shapes[term.key]
-        shape = values[0].shape if len(values) == 1 else (*values[0].shape, len(values))
+        shape = shapes[term.key]
         labels = [f"{term.key}:{g}" for g in term.loo_groups(data[term.key])]
         chosen = np.asarray(labels) == group
         weights[term.key] = np.broadcast_to(
