@@ -11,11 +11,18 @@ The one vocabulary of argument checks, each returning the checked value or raisi
 DataError that names what was checked: :func:`number` (a finite real), :func:`positive`,
 :func:`between` (inside an open interval), :func:`count` (an integer, not a boolean, at least
 some value), :func:`expect` (an instance of a type), :func:`as_float64` (a real array),
-:func:`check_seed`, :func:`check_size`; :func:`is_number` and :func:`is_integer` as predicates.
+:func:`check_seed`, :func:`check_size`, :func:`one_of` (a name among options),
+:func:`label_list` (a list of strings), :func:`typed_fields` (a dataclass's fields against their
+annotations, for result types); :func:`is_number` and :func:`is_integer` as predicates.
 """
 
 from __future__ import annotations
 
+import builtins
+import dataclasses
+import functools
+import re
+import sys
 from collections.abc import Sequence
 
 import jax
@@ -33,11 +40,16 @@ __all__ = [
     "count",
     "distinct_names",
     "expect",
+    "integers",
     "is_integer",
     "is_number",
+    "label_list",
     "number",
+    "one_of",
     "positive",
+    "refuse_interface",
     "require_x64",
+    "typed_fields",
 ]
 
 
@@ -174,3 +186,124 @@ def positive(value, what: str) -> float:
     if not (is_number(value) and np.isfinite(value) and value > 0):
         raise DataError(f"{what} must be a positive number, got {value!r}")
     return float(value)
+
+
+def one_of(value, options, what: str):
+    """``value`` when it is one of ``options`` (names: a dict's keys, a tuple), else a DataError
+    naming ``what`` and listing them (an unhashable value is refused, not a TypeError)."""
+    if not isinstance(value, str) or value not in options:
+        raise DataError(f"{what} must be one of {', '.join(map(str, options))}; got {value!r}")
+    return value
+
+
+def label_list(values, what: str) -> tuple[str, ...]:
+    """``values`` (parameter, joint or session names) as a tuple of strings, else a DataError
+    naming ``what``: a single string is refused (it would be read as its characters)."""
+    if isinstance(values, str) or not isinstance(values, Sequence | np.ndarray):
+        raise DataError(f"{what} must be a list of names, got {values!r}")
+    values = tuple(values)
+    bad = [v for v in values if not isinstance(v, str | np.str_)]
+    if bad:
+        raise DataError(f"{what} must be a list of names (strings), got {bad[0]!r} among them")
+    return tuple(str(v) for v in values)
+
+
+_NAME = re.compile(r"[A-Za-z_][\w.]*$")
+_ARRAY = (np.ndarray, np.generic, jax.Array)
+
+
+def _top_level_union(annotation: str) -> list[str]:
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(annotation):
+        if ch in "[(":
+            depth += 1
+        elif ch in "])":
+            depth -= 1
+        elif ch == "|" and depth == 0:
+            parts.append(annotation[start:i])
+            start = i + 1
+    return [p.strip() for p in [*parts, annotation[start:]]]
+
+
+def _resolve(name: str, namespace: dict):
+    head, *rest = name.split(".")
+    obj = namespace.get(head, getattr(builtins, head, None))
+    for attr in rest:
+        obj = getattr(obj, attr, None)
+    return obj if isinstance(obj, type) else None
+
+
+@functools.cache
+def _field_classes(cls) -> tuple:
+    """``(field, classes)`` for each field of dataclass ``cls`` whose annotation names classes
+    its module knows (the subscripts of generics dropped: ``tuple[str, ...]`` is a tuple); a field
+    whose annotation does not resolve (a name imported for type checking only) is left out."""
+    namespace = vars(sys.modules[cls.__module__])
+    out = []
+    for field in dataclasses.fields(cls):
+        annotation = (
+            field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
+        )
+        classes = []
+        for part in _top_level_union(annotation):
+            name = part.split("[", 1)[0].strip()
+            kind = (
+                type(None)
+                if name == "None"
+                else (_resolve(name, namespace) if _NAME.match(name) else None)
+            )
+            if kind is None:
+                break
+            if kind is np.ndarray:
+                classes.extend(_ARRAY)
+            elif kind is float:
+                classes.extend((float, int, np.floating, np.integer))
+            elif kind is int:
+                classes.extend((int, np.integer))
+            elif kind is bool:
+                classes.extend((bool, np.bool_))
+            else:
+                classes.append(kind)
+        else:
+            out.append((field.name, tuple(classes)))
+    return tuple(out)
+
+
+def typed_fields(obj) -> None:
+    """Refuse, with a DataError naming the class and the field, a dataclass ``obj`` whose field
+    is not an instance of its annotated class (``Posterior | None``, ``tuple[str, ...]``: a
+    tuple; ``np.ndarray``: a NumPy or JAX array; ``float``: any real). Contents of containers
+    are not checked: this guards the result types' constructors against arguments in the wrong
+    place or of the wrong kind, not their values."""
+    for name, classes in _field_classes(type(obj)):
+        value = getattr(obj, name)
+        boolean = isinstance(value, bool) and not {bool, object} & set(classes)
+        if boolean or not isinstance(value, classes):
+            wanted = " or ".join(sorted({c.__name__ for c in classes}))
+            raise DataError(
+                f"{type(obj).__name__}: {name} must be a {wanted}, got {type(value).__name__}"
+            )
+
+
+def refuse_interface(cls, interface: type, hint: str) -> None:
+    """A DataError when ``cls`` is the ``interface`` class itself (an abstract base: Kind,
+    NoiseModel, SerialArm), which has nothing to compute; its subclasses pass. Called from the
+    interface's ``__new__`` so that arguments of any kind get the same answer."""
+    if cls is interface:
+        raise DataError(f"{interface.__name__} is an interface, not something to build: {hint}")
+
+
+def integers(values, what: str) -> np.ndarray:
+    """``values`` (hole numbers, configuration indices, verification lists) as an int array,
+    else a DataError naming ``what``; whole floats (as a CSV reader gives) pass."""
+    if isinstance(values, str):
+        raise DataError(f"{what} must be integers, got {values!r}")
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError):
+        raise DataError(f"{what} must be integers, got {values!r:.80}") from None
+    if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+        return arr.astype(int)
+    if arr.dtype.kind not in "iu":
+        raise DataError(f"{what} must be integers, got {values!r:.80}")
+    return arr.astype(int)

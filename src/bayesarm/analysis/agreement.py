@@ -101,6 +101,9 @@ def psis_khat(
     if not callable(log_density_fn):
         raise DataError(f"psis_khat: log_density_fn must be a function, got {log_density_fn!r}")
     count(num_draws, "psis_khat: num_draws", 2)
+    expect(gaussian, Posterior, "psis_khat: gaussian", "a Gaussian belief, e.g. Calibration.fsbm")
+    if not isinstance(over_draws, bool):
+        raise DataError(f"psis_khat: over_draws must be true or false, got {over_draws!r}")
     mean, cov = moments(gaussian)
     chol = np.linalg.cholesky(cov)
     z = np.asarray(jax.random.normal(rng_key, (num_draws, len(mean))))

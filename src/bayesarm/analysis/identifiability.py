@@ -26,7 +26,7 @@ import scipy.linalg
 
 from bayesarm.analysis.prediction import predict
 from bayesarm.compilation import model_program
-from bayesarm.errors import NumericalError, between, expect, positive
+from bayesarm.errors import NumericalError, between, expect, label_list, positive, typed_fields
 from bayesarm.inference.regression import least_squares_fn
 from bayesarm.measurements.dataset import SPLITS, Dataset
 from bayesarm.model.model import Model, compiled
@@ -79,6 +79,9 @@ class Identifiability:
     rtol: float
     scaled_jacobian: np.ndarray = dataclasses.field(repr=False)
 
+    def __post_init__(self):
+        typed_fields(self)
+
     def rank_of(self, subset) -> int:
         """Numerical rank of the columns of ``subset`` (same threshold as :attr:`rank`)."""
         cols = [self.names.index(n) for n in subset]
@@ -117,6 +120,7 @@ def _jacobian_fn(model: Model):
 def _model(dataset: Dataset, names) -> Model:
     if names is None:
         names = all_parameters(dataset.arm)
+    names = label_list(names, "identifiability: names")
     return model_for(dataset.with_arm(dataset.arm.with_free(tuple(names))))
 
 

@@ -37,7 +37,7 @@ from scipy.special import ndtri
 
 from bayesarm.analysis.conditional import conditional_draws, conditional_gaussian, joint_blocks
 from bayesarm.compilation import model_program
-from bayesarm.errors import DataError, NumericalError, positive, require_x64
+from bayesarm.errors import DataError, NumericalError, positive, require_x64, typed_fields
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
 
@@ -101,6 +101,9 @@ class Prediction:
     components: tuple[str, ...] = ("",)
     sort_key: np.ndarray | None = None
     given: int = 0
+
+    def __post_init__(self):
+        typed_fields(self)
 
     @property
     def sd(self) -> np.ndarray:
@@ -340,6 +343,10 @@ def _predict_conditional(model: Model, belief: Posterior, data: dict, given: dic
     unknown = sorted(set(given) - set(model.keys))
     if unknown:
         raise DataError(f"predict: given has kinds {unknown} the model has not ({model.keys})")
+    for term in model.terms:
+        if term.key in given:  # checked even where the errors are independent (nothing to use)
+            sub = Model(model.arm, (term,), model.normalisation)
+            sub.check_data({term.key: given[term.key]}, "predict: given")
     out = {}
     for term in model.terms:
         if term.noise_model.independent or term.key not in given:

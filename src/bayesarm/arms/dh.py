@@ -267,15 +267,16 @@ def _link_rotation_translation(table, angles, convention="generalized-dh", prism
     return rot, trans
 
 
-def _checked(table, angles, what: str, convention=None, tool=None):
+def _checked(table, angles, what: str, convention, tool=None, prismatic=None):
     """A public FK function's concrete arguments as float64, (n, 5) and (..., n); traced pass.
-    ``convention`` one of :data:`CONVENTIONS` and ``tool`` None or 3 numbers where given."""
-    if convention is not None and convention not in CONVENTIONS:
+    ``convention`` one of :data:`CONVENTIONS` and ``tool`` None or 3 numbers (one triple per
+    reading where the readings have several: (..., 3))."""
+    if convention not in CONVENTIONS:
         raise DataError(
             f"{what}: convention must be one of {', '.join(CONVENTIONS)}, got {convention!r}"
         )
     if tool is not None and not isinstance(tool, jax.core.Tracer):
-        if as_float64(tool, f"{what}: tool").shape != (3,):
+        if as_float64(tool, f"{what}: tool").shape[-1:] != (3,):
             raise DataError(f"{what}: tool must be 3 numbers (x, y, z in the last frame, m)")
     if isinstance(table, jax.core.Tracer) or isinstance(angles, jax.core.Tracer):
         return table, angles
@@ -285,13 +286,20 @@ def _checked(table, angles, what: str, convention=None, tool=None):
             f"{what}: expected a joint table (n, {len(FIELDS)}) ({', '.join(FIELDS)}) and "
             f"readings (..., n); got {table.shape} and {angles.shape}"
         )
+    if prismatic is not None:
+        flags = np.asarray(prismatic)
+        if flags.dtype != bool or flags.shape != table.shape[:1]:
+            raise DataError(
+                f"{what}: prismatic must be one true/false per joint ({table.shape[0]}), got "
+                f"{prismatic!r:.80}"
+            )
     return table, angles
 
 
 def link_transforms(table, angles, convention="generalized-dh", prismatic=None):
     """Homogeneous transforms of every link, shape (..., n, 4, 4), for readings (..., n) in rad
     (m for the joints ``prismatic`` marks)."""
-    table, angles = _checked(table, angles, "link_transforms", convention)
+    table, angles = _checked(table, angles, "link_transforms", convention, None, prismatic)
     rot, trans = _link_rotation_translation(table, angles, convention, prismatic)
     top = jnp.concatenate([rot, trans[..., None]], axis=-1)
     bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0]), (*top.shape[:-2], 1, 4))
@@ -314,6 +322,7 @@ def forward_kinematics(table, angles, tool=None, convention="generalized-dh", pr
     prismatic : (n,) bool, optional
         Joints whose reading is a displacement along z (m) rather than an angle.
     """
+    _checked(table, angles, "forward_kinematics", convention, tool, prismatic)
     links = link_transforms(table, angles, convention, prismatic)
     pose = links[..., 0, :, :]
     for i in range(1, links.shape[-3]):
@@ -399,7 +408,7 @@ def probe_positions(table, angles, tool=None, convention="generalized-dh", prism
     The same kinematics as :func:`forward_kinematics` (tested against it), evaluated point-wise
     by :func:`probe_xyz`.
     """
-    table, angles = _checked(table, angles, "probe_positions", convention, tool)
+    table, angles = _checked(table, angles, "probe_positions", convention, tool, prismatic)
     angles = jnp.asarray(angles)
     trig = jnp.cos(angles), jnp.sin(angles)
     xyz = probe_xyz(table, *trig, tool, convention, q=angles, prismatic=prismatic)

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.errors import DataError, as_float64, expect
+from bayesarm.errors import DataError, as_float64, expect, refuse_interface
 
 __all__ = ["JOINT_TYPES", "SerialArm", "check_deviation", "joints_setting", "turned_readings"]
 
@@ -30,6 +30,12 @@ class SerialArm:
     ``name``, ``unroll``); subclasses define :meth:`parameter_names`, :meth:`parameter_unit`,
     :meth:`probe`, :meth:`calibrated`, :attr:`joint_types`, :attr:`joint_names` and
     :meth:`_key` (everything that defines the kinematics, for equality)."""
+
+    def __new__(cls, *args, **kwargs):
+        refuse_interface(
+            cls, SerialArm, "use Arm (a DH table) or read_urdf_arm(...), or subclass it"
+        )
+        return super().__new__(cls)
 
     free: tuple[str, ...]
     tool: np.ndarray

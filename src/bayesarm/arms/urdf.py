@@ -29,7 +29,7 @@ from jax import lax
 
 from bayesarm.arms.dh import UNROLL_FROM
 from bayesarm.arms.serial import JOINT_TYPES, SerialArm
-from bayesarm.errors import DataError, as_float64
+from bayesarm.errors import DataError, as_float64, label_list, typed_fields
 
 __all__ = ["FIELDS", "TOOL", "UrdfArm", "rpy_matrix"]
 
@@ -122,7 +122,10 @@ class UrdfArm(SerialArm):
     com: np.ndarray | None = None
 
     def __post_init__(self):
-        names, types = tuple(self.joint_names), tuple(self.joint_types)
+        if not isinstance(self.name, str):
+            raise DataError(f"UrdfArm: name must be a string, got {self.name!r}")
+        names = label_list(self.joint_names, f"{self.name}: joint_names")
+        types = label_list(self.joint_types, f"{self.name}: joint_types")
         n = len(names)
         if n == 0:
             raise DataError(f"{self.name}: the chain has no movable joint")
@@ -159,7 +162,12 @@ class UrdfArm(SerialArm):
         for field, arr in arrays.items():
             object.__setattr__(self, field, arr)
         if self.limits is not None:
-            limits = np.array(self.limits, dtype=np.float64)
+            try:
+                limits = np.array(self.limits, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise DataError(
+                    f"{self.name}: limits must be numbers (lower, upper per joint)"
+                ) from None
             if limits.shape != (n, 2) or np.any(np.isnan(limits)):
                 raise DataError(f"{self.name}: limits must have shape ({n}, 2), no NaN")
             limits.setflags(write=False)
@@ -192,6 +200,7 @@ class UrdfArm(SerialArm):
         index = np.array([known.index(f) for f in free])
         index.setflags(write=False)
         object.__setattr__(self, "_index", index)
+        typed_fields(self)
 
     def _key(self):
         arrays = (self.origin_xyz, self.origin_rot, self.axis, self.tool, self.tip, self.offset)

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from bayesarm.arms.urdf import UrdfArm
-from bayesarm.errors import DataError, check_size, expect
+from bayesarm.errors import DataError, as_float64, check_size, expect
 
 __all__ = ["calibrated_urdf", "read_urdf_arm", "urdf_rpy"]
 
@@ -179,6 +179,9 @@ def read_urdf_arm(
     expect(tip_link, str, "read_urdf_arm: tip_link", "a link name")
     if isinstance(free, str) or not isinstance(free, list | tuple):
         raise DataError(f"read_urdf_arm: free must be a list of parameter names, got {free!r}")
+    if as_float64(tool, "read_urdf_arm: tool").shape != (3,):
+        raise DataError("read_urdf_arm: tool must be 3 numbers (x, y, z in the tip link, m)")
+    expect(name, str, "read_urdf_arm: name", "a label for reports")
     path = Path(path)
     robot = _load(path)
     chain = _chain(robot, path, base_link, tip_link)

@@ -30,9 +30,11 @@ import numpy as np
 
 from bayesarm import _arviz
 from bayesarm.compilation import MANY, model_program
-from bayesarm.errors import DataError, expect
+from bayesarm.errors import DataError, check_seed, expect
 from bayesarm.model.layout import Block, Layout
+from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
+from bayesarm.model.priors import Prior
 
 __all__ = [
     "SAMPLE_STATS",
@@ -83,6 +85,11 @@ def to_inference_data(posterior: Posterior, *, model=None, data=None, prior=None
     expect(posterior, Posterior, "to_inference_data: posterior", "fit_nuts's result")
     if posterior.draws is None:
         raise DataError(f"{posterior.engine} result has no draws to write")
+    if model is not None:
+        expect(model, Model, "to_inference_data: model", "the Model the draws are from")
+    if prior is not None:
+        expect(prior, Prior, "to_inference_data: prior", "the Prior the draws are from")
+    seed = check_seed(seed)
     draws = posterior.draws
     chains, num, p = draws.shape
     groups = {"posterior": {n: draws[..., i] for i, n in enumerate(posterior.names)}}

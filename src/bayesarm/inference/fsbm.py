@@ -44,7 +44,7 @@ import jax.scipy.linalg
 import numpy as np
 
 from bayesarm.compilation import model_program
-from bayesarm.errors import DataError, NumericalError, as_float64, expect
+from bayesarm.errors import DataError, NumericalError, as_float64, expect, one_of, positive
 from bayesarm.inference.expansion import (
     boundary_mode,
     expansion_point,
@@ -285,8 +285,8 @@ def fit_fsbm(
     """
     check_model(model, "fit_fsbm")
     check_prior(model, prior)
-    if expansion not in EXPANSIONS:
-        raise DataError(f"unknown FSBM expansion {expansion!r}: expected one of mle, marginal")
+    one_of(expansion, EXPANSIONS, "fit_fsbm: expansion")
+    positive(gtol, "fit_fsbm: gtol")
     if expansion == "marginal" and model.normalisation != "gaussian":
         raise DataError(
             "the marginal expansion is defined for the gaussian likelihood normalisation only"

@@ -31,7 +31,15 @@ from jax import lax
 from numpyro.infer.hmc import hmc
 
 from bayesarm.compilation import MANY, model_form, program
-from bayesarm.errors import DataError, NumericalError, between, count, require_x64
+from bayesarm.errors import (
+    DataError,
+    NumericalError,
+    as_float64,
+    between,
+    count,
+    label_list,
+    require_x64,
+)
 from bayesarm.inference.fsbm import check_gaussian, check_prior
 from bayesarm.inference.posterior_density import LeftOut, LogPosterior, leave_out_weights
 from bayesarm.model.model import Model, check_model, compiled
@@ -226,9 +234,12 @@ def sample_nuts(
         If the log density is not finite at the start or the draws contain non-finite values.
     """
     require_x64()
-    shift = jnp.asarray(shift, dtype=jnp.float64)
-    chol = jnp.asarray(chol, dtype=jnp.float64)
-    p = shift.shape[0]
+    if not callable(log_density_fn):
+        raise DataError(f"NUTS: log_density_fn must be a function, got {log_density_fn!r:.80}")
+    names = label_list(names, "NUTS: names")
+    shift = jnp.asarray(as_float64(shift, "NUTS: shift"))
+    chol = jnp.asarray(as_float64(chol, "NUTS: chol"))
+    p = shift.shape[0] if shift.ndim == 1 else -1
     if chol.shape != (p, p) or len(names) != p:
         raise DataError(f"shift {shift.shape}, chol {chol.shape} and {len(names)} names disagree")
     check_nuts_options(

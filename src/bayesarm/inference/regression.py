@@ -22,7 +22,7 @@ import numpy as np
 import optimistix as optx
 
 from bayesarm.compilation import model_program
-from bayesarm.errors import DataError, NumericalError
+from bayesarm.errors import DataError, NumericalError, count
 from bayesarm.model.model import Model, check_model, compiled
 from bayesarm.model.posterior import Posterior
 
@@ -189,6 +189,7 @@ def fit_regression(model: Model, data, *, init=None, max_steps: int = 200) -> Po
         If the solver did not converge or produced non-finite values.
     """
     check_model(model, "fit_regression")
+    count(max_steps, "fit_regression: max_steps", 1)
     if not model.closed_form_profile:
         errors = ", ".join(f"{k} ({e} errors)" for k, e in model.error_models.items())
         raise DataError(

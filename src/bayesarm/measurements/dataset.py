@@ -22,8 +22,9 @@ import dataclasses
 import numpy as np
 
 from bayesarm.arms.serial import SerialArm
-from bayesarm.errors import DataError, as_float64, check_size
+from bayesarm.errors import DataError, expect, integers, label_list
 from bayesarm.measurements.data import LengthData, PointData, pair_rows
+from bayesarm.measurements.length_checks import checked_lengths
 from bayesarm.measurements.point_checks import checked_points, point_is_verification
 
 __all__ = ["SPLITS", "Dataset"]
@@ -35,19 +36,6 @@ _ALL = (*SPLITS, "all")
 def _check_split(split: str) -> None:
     if split not in _ALL:
         raise DataError(f"unknown split {split!r}: expected one of {_ALL}")
-
-
-def _unit_axes(axes, num_holes: int, where: str) -> np.ndarray:
-    """The holes' axes as unit vectors (num_holes, 3), read-only, else a DataError."""
-    axes = as_float64(axes, f"{where}: hole axes")
-    if axes.shape != (num_holes, 3):
-        raise DataError(f"{where}: hole axes must have shape ({num_holes}, 3); got {axes.shape}")
-    norm = np.linalg.norm(axes, axis=1)
-    if np.any(norm < 1e-12):
-        raise DataError(f"{where}: a hole axis is the zero vector; give its direction")
-    out = axes / norm[:, None]
-    out.setflags(write=False)
-    return out
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -136,6 +124,7 @@ class Dataset:
             raise DataError(
                 f"{self.source}: arm must be a bayesarm.Arm or UrdfArm, got {type(self.arm)}"
             )
+        self._check_field_types()
         object.__setattr__(self, "_lengths", {})
         length_fields = (self.holes, self.hole_ids, self.angles, self.pose_config, self.pose_hole)
         if all(v is None for v in length_fields):
@@ -164,70 +153,32 @@ class Dataset:
                     "artifact lengths"
                 )
 
+    def _check_field_types(self):
+        """The fields beside the measurements' arrays (those are checked with what they hold):
+        labels, settings tables, the points' data type, the verification lists."""
+        for field in ("name", "source"):
+            expect(getattr(self, field), str, f"Dataset: {field}", "a label for reports")
+        optional = ("compliance_settings", "encoder_settings")
+        for field in ("session_settings", "prior_settings", "error_settings", *optional):
+            if field not in optional or getattr(self, field) is not None:
+                expect(getattr(self, field), dict, f"{self.source}: {field}", "a settings table")
+        if self.measured_points is not None:
+            expect(self.measured_points, PointData, f"{self.source}: measured_points", "PointData")
+        for field in ("verification_holes", "verification_points"):
+            ids = integers(getattr(self, field), f"{self.source}: {field}")
+            object.__setattr__(self, field, tuple(ids.reshape(-1).tolist()))
+        pairs = integers(self.verification_pairs, f"{self.source}: verification_pairs")
+        if pairs.size and (pairs.ndim != 2 or pairs.shape[1] != 2):
+            raise DataError(f"{self.source}: verification_pairs must be pairs of hole numbers")
+        object.__setattr__(self, "verification_pairs", tuple(map(tuple, pairs.tolist())))
+        for field in ("sessions", "verification_sessions", "markers"):
+            names = label_list(getattr(self, field), f"{self.source}: {field}")
+            object.__setattr__(self, field, names)
+
     def _check_lengths(self):
+        for field, value in checked_lengths(self).items():
+            object.__setattr__(self, field, value)
         where = self.source
-        holes = as_float64(self.holes, f"{where}: hole coordinates")
-        angles = as_float64(self.angles, f"{where}: encoder readings")
-        hole_ids = np.asarray(self.hole_ids, dtype=int)
-        pose_config = np.asarray(self.pose_config, dtype=int)
-        pose_hole = np.asarray(self.pose_hole, dtype=int)
-        if holes.ndim != 2 or holes.shape[1] != 3:
-            raise DataError(f"{where}: hole coordinates must have shape (num_holes, 3)")
-        if holes.shape[0] < 2:
-            raise DataError(f"{where}: the artifact needs at least two holes, got {holes.shape[0]}")
-        if hole_ids.shape != (holes.shape[0],) or len(np.unique(hole_ids)) != hole_ids.size:
-            raise DataError(f"{where}: hole numbers must be unique, one per hole")
-        check_size(holes, f"{where}: hole coordinates")
-        ia, ib = np.triu_indices(holes.shape[0], k=1)
-        close = np.linalg.norm(holes[ia] - holes[ib], axis=-1) < 1e-6
-        if np.any(close):
-            i, j = ia[np.argmax(close)], ib[np.argmax(close)]
-            raise DataError(
-                f"{where}: holes {hole_ids[i]} and {hole_ids[j]} are at the same position "
-                "(less than 1 um apart): their length is zero; check the artifact file"
-            )
-        if self.hole_axes is not None:
-            object.__setattr__(self, "hole_axes", _unit_axes(self.hole_axes, holes.shape[0], where))
-        n = self.arm.num_joints
-        if angles.ndim != 2 or angles.shape[1] != n:
-            raise DataError(
-                f"{where}: encoder readings must have shape (num_poses, {n}) for a {n}-joint arm; "
-                f"got {angles.shape}"
-            )
-        if pose_config.shape != (angles.shape[0],) or pose_hole.shape != (angles.shape[0],):
-            raise DataError(f"{where}: one configuration and hole number is needed per pose")
-        unknown = np.setdiff1d(pose_hole, hole_ids)
-        if unknown.size:
-            raise DataError(
-                f"{where}: readings refer to hole(s) {unknown.tolist()} that the artifact does "
-                f"not have (holes: {sorted(hole_ids.tolist())})"
-            )
-        keys = np.stack([pose_config, pose_hole], axis=1)
-        uniq, counts = np.unique(keys, axis=0, return_counts=True)
-        if np.any(counts > 1):
-            dup = uniq[np.argmax(counts > 1)]
-            raise DataError(f"{where}: configuration {dup[0]}, hole {dup[1]} is read twice")
-        bad_ver = sorted(set(self.verification_holes) - set(hole_ids.tolist()))
-        if bad_ver:
-            raise DataError(f"{where}: verification hole(s) {bad_ver} are not artifact holes")
-        for arr in (holes, angles, hole_ids, pose_config, pose_hole):
-            arr.setflags(write=False)
-        object.__setattr__(self, "holes", holes)
-        object.__setattr__(self, "angles", angles)
-        object.__setattr__(self, "hole_ids", hole_ids)
-        object.__setattr__(self, "pose_config", pose_config)
-        object.__setattr__(self, "pose_hole", pose_hole)
-        object.__setattr__(
-            self, "verification_holes", tuple(int(h) for h in self.verification_holes)
-        )
-        pairs = []
-        for pair in self.verification_pairs:
-            if len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(hole_ids.tolist()):
-                raise DataError(
-                    f"{where}: verification pair {list(pair)} is not two artifact holes"
-                )
-            pairs.append((min(map(int, pair)), max(map(int, pair))))
-        object.__setattr__(self, "verification_pairs", tuple(pairs))
         for split in SPLITS:
             if self.lengths(split).num_lengths == 0:
                 raise DataError(

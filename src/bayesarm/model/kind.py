@@ -24,6 +24,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
 from bayesarm.arms.serial import SerialArm
+from bayesarm.errors import refuse_interface
 from bayesarm.model.layout import Block
 
 __all__ = ["Kind"]
@@ -73,6 +74,10 @@ class Kind:
     :meth:`place`, :meth:`placement_prior`) where its instrument has a frame of its own.
     Parameters are passed as ``{block name: array}``.
     """
+
+    def __new__(cls, *args, **kwargs):
+        refuse_interface(cls, Kind, "use Lengths() or Points(), or subclass it (docs/models.md)")
+        return super().__new__(cls)
 
     #: Key of the kind in a model's data and in reports ("lengths", "points").
     key: ClassVar[str]

@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, label_list, one_of
 
 __all__ = ["KINDS", "Block", "Layout"]
 
@@ -42,11 +42,21 @@ class Block:
     units: tuple[str, ...]
 
     def __post_init__(self):
-        object.__setattr__(self, "names", tuple(self.names))
-        object.__setattr__(self, "units", tuple(self.units))
-        assert self.kind in KINDS, self.kind
-        assert len(self.units) == len(self.names) and set(self.units) <= set(_UNITS), self
-        assert self.names, self.name
+        if not isinstance(self.name, str) or not self.name:
+            raise DataError(f"Block: name must be a non-empty string, got {self.name!r}")
+        names = label_list(self.names, f"Block {self.name!r}: names")
+        units = label_list(self.units, f"Block {self.name!r}: units")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "units", units)
+        one_of(self.kind, KINDS, f"Block {self.name!r}: kind")
+        if not names:
+            raise DataError(f"Block {self.name!r}: names must name one parameter or more")
+        if len(units) != len(names):
+            raise DataError(
+                f"Block {self.name!r}: {len(units)} units for {len(names)} names (one each)"
+            )
+        for unit in units:
+            one_of(unit, _UNITS, f"Block {self.name!r}: units")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -40,6 +40,12 @@ class Lengths(Kind):
 
     holes: HoleErrors | None = None
 
+    def __post_init__(self):
+        if self.holes is not None:
+            expect(
+                self.holes, HoleErrors, "Lengths: holes", "HoleErrors(certificate_sd_mm) or None"
+            )
+
     key = "lengths"
     noise = "lambda"
     quantity = "length"

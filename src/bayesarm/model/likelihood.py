@@ -92,6 +92,8 @@ def lambda_prior(
     The paper's 4 +- 1.5 mm gives mean ln 0.004 = -5.521 and sd 0.19711. ``keys``: the two
     settings' names, for the message.
     """
+    if not isinstance(what, str) or not (isinstance(keys, tuple) and len(keys) == 2):
+        raise DataError(f"lambda_prior: what must be a label and keys two names, got {what!r}")
     values = (sigma_mm, halfrange_mm)
     ok = all(is_number(v) and math.isfinite(v) for v in values)
     if not (ok and sigma_mm > 0 and 0 < halfrange_mm < sigma_mm):

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bayesarm.errors import refuse_interface
 from bayesarm.model.kind import Kind
 from bayesarm.model.layout import Block
 from bayesarm.model.likelihood import (
@@ -46,6 +47,12 @@ __all__ = ["Iid", "NoiseModel", "maximise_levels", "one_level_prior"]
 class NoiseModel:
     """The errors of one kind's values. A subclass is a frozen dataclass (its fields are the
     model's options, e.g. a floor), equal and hashable by value, and sets :attr:`name`."""
+
+    def __new__(cls, *args, **kwargs):
+        refuse_interface(
+            cls, NoiseModel, "use Iid(), Seating(), StudentT() ..., or subclass it (docs/models.md)"
+        )
+        return super().__new__(cls)
 
     #: The name users give ("iid", "seating": ``[errors] model``, ``--error-model``).
     name: ClassVar[str]

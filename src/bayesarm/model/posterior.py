@@ -9,10 +9,22 @@ from typing import Any
 
 import numpy as np
 
-from bayesarm.errors import DataError
+from bayesarm.errors import DataError, label_list, typed_fields
 from bayesarm.model.layout import Layout
 
 __all__ = ["Posterior"]
+
+
+def _real_array(value, what: str) -> np.ndarray:
+    """A belief's array as a new float64 array (non-finite values kept: a failed fit's NaN
+    is reported by its engine), else a DataError naming it."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DataError(
+            f"Posterior: {what} must be an array of numbers, got {value!r:.80}"
+        ) from None
+    return arr
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -56,33 +68,38 @@ class Posterior:
     layout: Layout | None = None
 
     def __post_init__(self):
-        names = tuple(self.names)
+        names = label_list(self.names, "Posterior: names")
         p = len(names)
         layout = Layout.flat(names) if self.layout is None else self.layout
         if layout.names != names:
             raise DataError(f"layout {layout.names} does not match names {names}")
         object.__setattr__(self, "layout", layout)
-        mean = np.array(self.mean, dtype=np.float64)
+        mean = _real_array(self.mean, "mean")
         if mean.shape != (p,):
             raise DataError(f"Posterior: mean has shape {mean.shape}, expected ({p},)")
         mean.setflags(write=False)
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "mean", mean)
         if self.cov is not None:
-            cov = np.array(self.cov, dtype=np.float64)
+            cov = _real_array(self.cov, "cov")
             if cov.shape != (p, p):
                 raise DataError(f"Posterior: cov has shape {cov.shape}, expected ({p}, {p})")
             cov.setflags(write=False)
             object.__setattr__(self, "cov", cov)
         if self.draws is not None:
-            draws = np.array(self.draws, dtype=np.float64)
+            draws = _real_array(self.draws, "draws")
             if draws.ndim != 3 or draws.shape[-1] != p:
                 raise DataError(
                     f"Posterior: draws has shape {draws.shape}, expected (chains, draws, {p})"
                 )
             draws.setflags(write=False)
             object.__setattr__(self, "draws", draws)
+        if not isinstance(self.diagnostics, Mapping):
+            raise DataError(
+                f"Posterior: diagnostics must be a mapping, got {self.diagnostics!r:.80}"
+            )
         object.__setattr__(self, "diagnostics", MappingProxyType(dict(self.diagnostics)))
+        typed_fields(self)
 
     def value(self, name: str) -> float:
         """The mean of one parameter, by name."""

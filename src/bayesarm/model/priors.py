@@ -19,7 +19,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from bayesarm.errors import DataError, as_float64, between, expect, positive
+from bayesarm.errors import DataError, as_float64, between, expect, label_list, positive
 from bayesarm.model.layout import Layout
 from bayesarm.model.likelihood import lambda_prior
 from bayesarm.model.model import Model, check_model
@@ -82,7 +82,7 @@ class Prior:
     def __post_init__(self):
         mean = as_float64(self.mean, "prior mean")
         cov = as_float64(self.cov, "prior covariance")
-        names = tuple(self.names)
+        names = label_list(self.names, "prior: names")
         p = len(names)
         if mean.shape != (p,) or cov.shape != (p, p):
             raise DataError(f"prior: mean must be ({p},) and cov ({p}, {p}) for names {names}")

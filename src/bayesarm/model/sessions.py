@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bayesarm.arms.serial import SerialArm, turned_readings
-from bayesarm.errors import DataError, distinct_names, positive
+from bayesarm.errors import DataError, distinct_names, label_list, positive
 from bayesarm.model.layout import Block
 
 __all__ = ["OFFSETS", "PRIOR_DEFAULTS", "SESSION_BASE", "Sessions", "rotation_matrix"]
@@ -83,9 +83,7 @@ class Sessions:
     def __post_init__(self):
         object.__setattr__(self, "names", distinct_names(self.names, "session"))
         if self.joints is not None:
-            if isinstance(self.joints, str) or not isinstance(self.joints, Sequence):
-                raise DataError(f"sessions: joints must be a list of joint names: {self.joints!r}")
-            object.__setattr__(self, "joints", tuple(str(j) for j in self.joints))
+            object.__setattr__(self, "joints", label_list(self.joints, "sessions: joints"))
         if not isinstance(self.base, bool):
             raise DataError(f"sessions: base must be true or false, got {self.base!r}")
 

@@ -16,9 +16,9 @@ import math
 import numpy as np
 
 from bayesarm.analysis.prediction import Prediction, predict
-from bayesarm.errors import DataError, expect, positive
+from bayesarm.errors import DataError, expect, one_of, positive, typed_fields
 from bayesarm.inference.between_sessions import estimate_between_session_sds, measured_sessions
-from bayesarm.inference.fsbm import check_prior, fit_fsbm
+from bayesarm.inference.fsbm import EXPANSIONS, check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
 from bayesarm.measurements.dataset import SPLITS, Dataset
@@ -74,6 +74,9 @@ class Calibration:
     warnings: tuple[str, ...] = ()
     nuts: Posterior | None = None
     recommendation: dict | None = None
+
+    def __post_init__(self):
+        typed_fields(self)
 
     @property
     def beliefs(self) -> dict[str, Posterior]:
@@ -291,6 +294,7 @@ def calibrate(
         dataset = paper_dataset()
     expect(dataset, Dataset, "calibrate: dataset", "bayesarm.load_dataset(path)")
     positive(k, "k (the bounds' number of sds)")
+    one_of(expansion, EXPANSIONS, "calibrate: expansion")
     if prior is not None:
         expect(prior, Prior, "calibrate: prior", "bayesarm.make_prior(model, ...)")
     if mle is not None:

@@ -13,7 +13,7 @@ import functools
 import time
 
 from bayesarm.analysis.prediction import Prediction
-from bayesarm.errors import DataError, NumericalError, check_seed, count
+from bayesarm.errors import DataError, NumericalError, check_seed, count, label_list, typed_fields
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.posterior import Posterior
 from bayesarm.workflows.calibration import Calibration, calibrate
@@ -47,6 +47,9 @@ class Comparison:
     prior_metrics: dict
     agreement: dict
     engines: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        typed_fields(self)
 
     def _others(self):
         """The approximations other than FSBM that gave a belief."""
@@ -163,8 +166,7 @@ def compare(
 
 def _check_engines(engines) -> tuple[str, ...]:
     """``engines`` as names of :data:`APPROXIMATIONS`, FSBM's first, each once."""
-    if isinstance(engines, str) or not all(isinstance(e, str) for e in engines):
-        raise DataError(f"compare: engines must be a list of names, got {engines!r}")
+    engines = label_list(engines, "compare: engines")
     unknown = [e for e in engines if e not in APPROXIMATIONS]
     if unknown:
         raise DataError(

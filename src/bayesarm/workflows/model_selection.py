@@ -43,7 +43,15 @@ import scipy.special
 import scipy.stats
 
 from bayesarm import _arviz
-from bayesarm.errors import DataError, NumericalError, check_seed, count, expect
+from bayesarm.errors import (
+    DataError,
+    NumericalError,
+    check_seed,
+    count,
+    expect,
+    label_list,
+    typed_fields,
+)
 from bayesarm.inference.draws import pointwise_log_likelihood_fn
 from bayesarm.inference.evidence import bridge_evidence, laplace_evidence
 from bayesarm.inference.laplace import fit_laplace_map
@@ -174,6 +182,9 @@ class ModelComparison:
     verdict: str
     warnings: tuple[str, ...]
 
+    def __post_init__(self):
+        typed_fields(self)
+
 
 def compare_models(
     dataset: Dataset,
@@ -199,11 +210,11 @@ def compare_models(
     options = dict(num_chains=num_chains, num_warmup=num_warmup, num_samples=num_samples)
     check_nuts_options(**options)
     count(loo_refits, "compare_models: loo_refits", 0)
-    if isinstance(error_models, str):
-        raise DataError(
-            f"compare_models: error_models must be a list of names, got {error_models!r}"
-        )
-    names = list(model_variants_for(dataset) if error_models is None else error_models)
+    names = list(
+        model_variants_for(dataset)
+        if error_models is None
+        else label_list(error_models, "compare_models: error_models")
+    )
     if len(names) < 2 or len(set(names)) != len(names):
         raise DataError(f"compare_models needs two or more distinct models, got {names}")
     seed = check_seed(seed)
