@@ -220,8 +220,8 @@ LEGAL = {
     ("read_urdf_arm", 1): {"text"},  # another link name: refused as not in the URDF
     ("read_urdf_arm", 2): {"text"},
     ("block_correlation", 0): {"numbers", "list"},  # labels of any kind
-    ("Dataset", 7): {"numbers"},
-    ("Prediction", 1): {"text", "number", "None"},  # the measurements' data, any kind's  # verification holes 1 and 2 (whole numbers, as CSV gives)
+    ("Dataset", 7): {"numbers"},  # verification holes 1 and 2 (whole numbers, as CSV gives)
+    ("Prediction", 1): {"text", "number", "None"},  # the measurements' data, any kind's
     ("sensitivity", "rhos"): {"numbers"},
     ("sensitivity", "sigma_factors"): {"numbers"},
     ("Sessions", 0): {"numbers"},  # session labels read as text

@@ -1,14 +1,25 @@
 """Wrong argument types and values through the public API are the package's DataError naming
 the argument, never a foreign exception or silent acceptance (issue 27 item 7: the cases it
-lists; the API-wide sweep over bayesarm.__all__ is still to be written)."""
+lists, and methods beyond ``bayesarm.__all__``; tests/test_api_sweep.py sweeps every public
+name)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import bayesarm as b
+import bayesarm.datasets
 from bayesarm import DataError
+
+_DATA = Path(__file__).parent / "data"
+
+
+def _ur5e():
+    urdf = Path(bayesarm.datasets.__file__).parent / "ur5e_tracker" / "ur5e.urdf"
+    return b.read_urdf_arm(str(urdf), "world", "tool0", free=("tool.x",))
 
 
 def _KEY():
@@ -68,6 +79,32 @@ CASES = {
     "fit_svi rate": (
         lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm, learning_rate=0),
         "SVI: learning_rate",
+    ),
+    "with_error_model unknown": (
+        lambda c: c.dataset.with_error_model("x"),
+        "with_error_model: unknown error model 'x'",
+    ),
+    "positions on 2 of 3 joints (DH)": (
+        lambda c: c.dataset.arm.positions(np.zeros(c.dataset.arm.num_free), np.zeros((4, 2))),
+        "joint table|readings",
+    ),
+    "positions on 5 of 6 joints (URDF)": (
+        lambda c: _ur5e().positions(np.zeros(1), np.zeros((4, 5))),
+        r"positions: readings must be \(\.\.\., 6\)",
+    ),
+    "positions marker": (
+        lambda c: _ur5e().positions(np.zeros(1), np.zeros((4, 6)), marker=[0.1, 0.2]),
+        "marker must be 3 numbers",
+    ),
+    "calibrated_urdf of another robot": (
+        lambda c: b.calibrated_urdf(_ur5e(), source=str(_DATA / "urdf" / "panda.urdf")),
+        "is not a link of the URDF",
+    ),
+    "sample_nuts names": (
+        lambda c: b.sample_nuts(
+            _KEY(), lambda x, d: 0.0, None, "ab", shift=np.zeros(2), chol=np.eye(2)
+        ),
+        "NUTS: names must be a list of names",
     ),
     "fit_svi init": (
         lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm.mean),

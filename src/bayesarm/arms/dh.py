@@ -204,7 +204,8 @@ class Arm(SerialArm):
         """Probe positions (..., 3), m, by the 4x4-transform FK (:func:`forward_kinematics`),
         an implementation independent of :meth:`probe` (simulations use it); ``marker`` as
         :meth:`probe`'s."""
-        tool = self.tool if marker is None else self.tool + np.asarray(marker)
+        deviation, q, marker = self.positions_arguments(deviation, q, marker)
+        tool = self.tool if marker is None else self.tool + marker
         return forward_kinematics(self.table(deviation), q, tool, self.convention, self.prismatic)[
             ..., :3, 3
         ]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -112,6 +113,27 @@ class SerialArm:
         if not free:
             raise DataError(f"{self.name}: no free parameters to calibrate")
         return free
+
+    def positions_arguments(self, deviation, q, marker):
+        """:meth:`positions`' arguments, checked where concrete (traced values pass): a
+        deviation (num_free,), readings (..., num_joints) and a marker None or (..., 3)."""
+        what = f"{self.name}: positions"
+        if not isinstance(deviation, jax.core.Tracer):
+            deviation = check_deviation(self, deviation, what)
+        if not isinstance(q, jax.core.Tracer):
+            q = as_float64(q, f"{what}: readings")
+            if q.shape[-1:] != (self.num_joints,):
+                raise DataError(
+                    f"{what}: readings must be (..., {self.num_joints}), one per joint "
+                    f"({', '.join(self.joint_names)}); got {q.shape}"
+                )
+        if marker is not None and not isinstance(marker, jax.core.Tracer):
+            marker = as_float64(marker, f"{what}: marker")
+            if marker.shape[-1:] != (3,):
+                raise DataError(
+                    f"{what}: marker must be 3 numbers (x, y, z, m), got {marker.shape}"
+                )
+        return deviation, q, marker
 
     def joint_indices(self, names: Sequence[str], what: str) -> tuple[int, ...]:
         """Positions of the movable joints ``names`` among :attr:`joint_names`; DataError naming

@@ -340,6 +340,7 @@ class UrdfArm(SerialArm):
         """Probe positions (..., 3), m, from the joints' 4x4 poses (:meth:`_poses`): an
         implementation independent of :meth:`probe` (simulations use it); ``marker`` as
         :meth:`probe`'s."""
+        deviation, q, marker = self.positions_arguments(deviation, q, marker)
         tool = self._origins(deviation)[3]
         tip = self._poses(deviation, q)[-1][1] @ jnp.asarray(self.tip)
         if marker is not None:

@@ -27,7 +27,12 @@ from bayesarm.measurements.data import LengthData, PointData, pair_rows
 from bayesarm.measurements.length_checks import checked_lengths
 from bayesarm.measurements.point_checks import checked_points, point_is_verification
 
-__all__ = ["SPLITS", "Dataset"]
+__all__ = ["ERROR_MODEL_NAMES", "SPLITS", "Dataset"]
+
+#: The noise models' names (``[errors] model``), filled in by :mod:`bayesarm.model.registry`
+#: when it is imported (the registry is a later layer); :meth:`Dataset.with_error_model` refuses
+#: other names at once rather than at the model's first use.
+ERROR_MODEL_NAMES: set[str] = set()
 
 SPLITS = ("calibration", "verification")
 _ALL = (*SPLITS, "all")
@@ -339,6 +344,9 @@ class Dataset:
         declared one), with its options (e.g. ``floor_mm``) replacing the declared ones."""
         settings = dict(self.error_settings)
         if name is not None:
+            if not isinstance(name, str) or (ERROR_MODEL_NAMES and name not in ERROR_MODEL_NAMES):
+                known = ", ".join(sorted(ERROR_MODEL_NAMES))
+                raise DataError(f"with_error_model: unknown error model {name!r} ({known})")
             settings["model"] = name
         settings.update({k: v for k, v in options.items() if v is not None})
         return dataclasses.replace(self, error_settings=settings)

@@ -11,6 +11,7 @@ import dataclasses
 import numpy as np
 
 from bayesarm.errors import DataError, expect
+from bayesarm.measurements.dataset import ERROR_MODEL_NAMES
 from bayesarm.model.compliance import compliance_for
 from bayesarm.model.encoders import encoder_errors_for
 from bayesarm.model.holes import HoleErrors
@@ -51,6 +52,7 @@ NOISE_MODELS: dict[str, type[NoiseModel]] = {
     "seating-anisotropic": AnisotropicSeating,
     "student-t": StudentT,
 }
+ERROR_MODEL_NAMES.update(NOISE_MODELS)
 
 #: The arm's opt-in parameter blocks beside its geometry, by the name a model variant gives them
 #: (``"iid+compliance"``, :func:`model_variant`), with the Dataset field holding their settings
