@@ -95,7 +95,8 @@ def _check_xml(path: Path) -> None:
     try:
         root = etree.parse(str(path)).getroot()
     except etree.XMLSyntaxError as err:
-        raise DataError(f"{path}: not well-formed XML ({err})") from None
+        reason = " ".join(str(err).split())  # lxml's message can span lines
+        raise DataError(f"{path}: not well-formed XML ({reason})") from None
     if root.tag != "robot":
         raise DataError(f"{path}: the root element is <{root.tag}>; a URDF's is <robot>")
     for kind in ("link", "joint"):
@@ -158,6 +159,13 @@ def _chain(robot, path: Path, base_link: str, tip_link: str) -> list:
     return chain[::-1]
 
 
+def _norm(vector: np.ndarray) -> float:
+    """The Euclidean norm, scaled first (that of (1e300, 0, 0) overflows unscaled); inf or NaN
+    for a non-finite vector."""
+    big = float(np.abs(vector).max())
+    return big * float(np.linalg.norm(vector / big)) if np.isfinite(big) and big > 0 else big
+
+
 def _transform(joint) -> np.ndarray:
     return np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=np.float64)
 
@@ -204,8 +212,8 @@ def read_urdf_arm(
         if joint.mimic is not None:
             raise DataError(f"{where}: mimic joints are not supported (one reading per joint)")
         axis = np.asarray(joint.axis, dtype=np.float64)
-        norm = float(np.linalg.norm(axis))
-        if axis.shape != (3,) or not np.isfinite(norm) or norm < 1e-12:
+        norm = _norm(axis) if axis.shape == (3,) else 0.0
+        if not np.isfinite(norm) or norm < 1e-12:
             raise DataError(f"{where}: <axis xyz> must be a non-zero 3-vector, got {axis}")
         composite = folded @ origin
         names.append(joint.name)
@@ -329,7 +337,7 @@ def calibrated_urdf(arm: UrdfArm, source=None) -> bytes:
         origin.set("xyz", _fmt(own[:3, 3]))
         origin.set("rpy", _fmt(urdf_rpy(own[:3, :3])))
         axis = element.find("axis")
-        if axis is not None and abs(np.linalg.norm(joint.axis) - 1.0) > 1e-12:
+        if axis is not None and abs(_norm(np.asarray(joint.axis, dtype=np.float64)) - 1.0) > 1e-12:
             # URDF's axis is normalised (bayesarm reads it so); not every reader does: the
             # file states the unit axis the calibration used.
             axis.set("xyz", _fmt(arm.axis[j]))
