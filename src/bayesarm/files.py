@@ -93,8 +93,9 @@ def _foreign(out: Path) -> list[str]:
 
 def check_output_folder(out_dir) -> Path:
     """The result folder ``out_dir`` as a Path, or a DataError saying why it cannot be one: an
-    empty name, the current folder or one above it, a file, or a folder holding anything
-    bayesarm did not write (named). Call it before the fit.
+    empty name, the current folder or one above it, a file (or a path through one), or a
+    folder holding anything bayesarm did not write (named). A symbolic link is followed: the
+    results replace the folder it points to and the link stays. Call it before the fit.
     """
     out = _check_path(out_dir)
     if out.is_dir():
@@ -113,8 +114,25 @@ def _check_path(out_dir) -> Path:
     """What :func:`check_output_folder` checks of the name alone (not the folder's entries)."""
     if out_dir is None or not str(out_dir).strip():
         raise DataError("--out: an output folder is needed (got an empty name)")
-    out = Path(out_dir)
-    resolved = out.resolve()
+    if "\x00" in str(out_dir):
+        raise DataError("--out: a folder's name cannot hold a NUL character")
+    out = Path(os.path.normpath(out_dir))  # "a/b/.." is "a": a rename cannot target "b/.."
+    try:
+        if out.is_symlink():  # results go where the link points; the user's link stays
+            out = out.resolve()
+        resolved = out.resolve()
+    except (OSError, RuntimeError) as err:  # a loop of links (RuntimeError up to Python 3.12)
+        raise DataError(f"--out {out_dir}: cannot be followed ({err})") from None
+    above = next((p for p in resolved.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise DataError(f"--out {out_dir}: {above} is a file, not a folder")
+    longest = _name_max(above) - TEMPORARY_EXTRA
+    too_long = [p for p in resolved.parts[1:-1] if len(os.fsencode(p)) > longest + TEMPORARY_EXTRA]
+    if too_long or len(os.fsencode(resolved.name)) > longest:
+        raise DataError(
+            f"--out {out_dir}: a folder name is too long for the file system (at most {longest} "
+            "bytes for the results' folder, whose temporary sibling is longer)"
+        )
     if resolved == Path(resolved.anchor) or Path.cwd().resolve().is_relative_to(resolved):
         raise DataError(
             f"--out {out_dir}: is the current folder or one above it, which results would "
@@ -126,6 +144,18 @@ def _check_path(out_dir) -> Path:
     if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
         raise DataError(f"--out {out}: cannot write in {parent}")
     return out
+
+
+#: Bytes a temporary's name adds to its folder's: ``.`` NAME ``.bayesarm-PID-XXXXXXXX.partial``.
+TEMPORARY_EXTRA = len("..bayesarm-4194304-xxxxxxxx.partial")
+
+
+def _name_max(folder: Path | None) -> int:
+    """The longest file name (bytes) the file system of ``folder`` takes (255 if unknown)."""
+    try:
+        return os.pathconf(folder or "/", "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
 
 
 def _partial_pattern(name: str) -> re.Pattern:
