@@ -206,9 +206,11 @@ def _temporary(out: Path, parent: Path) -> Path:
     return Path(tempfile.mkdtemp(prefix=prefix, suffix=".partial", dir=parent))
 
 
-def write_results(out_dir, files: dict[str, bytes]) -> list[Path]:
+def write_results(out_dir, files: dict[str, bytes], swap=contextlib.nullcontext) -> list[Path]:
     """Write a command's result set ``{name: content}`` as the folder ``out_dir``, whole (see
-    the module's description); validate's resumable ``tasks`` folder is carried over.
+    the module's description); validate's resumable ``tasks`` folder is carried over. ``swap``
+    (a context manager factory) is entered around the renames that put the set in place and
+    left once it is there: the CLI's holds signals back over them (:mod:`bayesarm.cli.signals`).
 
     Returns the paths of the files written, in the order given.
     """
@@ -218,10 +220,10 @@ def write_results(out_dir, files: dict[str, bytes]) -> list[Path]:
     with _locked(parent):  # what the folder holds, read while no other writer moves it
         _clear_stale(out, parent)
         out = check_output_folder(out_dir)
-        return _swap_in(out, parent, files)
+        return _swap_in(out, parent, files, swap)
 
 
-def _swap_in(out: Path, parent: Path, files: dict[str, bytes]) -> list[Path]:
+def _swap_in(out: Path, parent: Path, files: dict[str, bytes], swap) -> list[Path]:
     tmp = _temporary(out, parent)
     moved: list[str] = []
     previous = None  # where the earlier result set waits while the new one moves in
@@ -234,14 +236,14 @@ def _swap_in(out: Path, parent: Path, files: dict[str, bytes]) -> list[Path]:
             if (out / name).exists():
                 os.rename(out / name, tmp / name)
                 moved.append(name)
-        if out.exists():
-            holder = _temporary(out, parent)
-            previous = holder / out.name
-            os.rename(out, previous)  # the earlier set leaves in one step ...
+        holder = _temporary(out, parent) if out.exists() else None
+        with swap():
+            if holder is not None:
+                previous = holder / out.name
+                os.rename(out, previous)  # the earlier set leaves in one step ...
             os.rename(tmp, out)  # ... and the new one arrives in one step
+        if holder is not None:
             shutil.rmtree(holder, ignore_errors=True)
-        else:
-            os.rename(tmp, out)
     except BaseException:
         if previous is not None and previous.exists() and not out.exists():
             os.rename(previous, out)  # the earlier set comes back

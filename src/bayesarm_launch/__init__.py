@@ -8,6 +8,11 @@ handlers are in place; a signal during the import is noted and acted on when the
 (raised inside it, it would be an ImportError or lost): one line and exit 130 (SIGINT) or 143
 (SIGTERM). From then on :mod:`bayesarm.cli.signals` handles them.
 
+A signal once the command's results are in place is too late to undo them: ignored (exit 0,
+the results whole), through the interpreter's shutdown (which restores the default handlers,
+under which a late Ctrl-C killed the process: exit -2, found by the slow tier's random-moment
+test).
+
 An interrupted command leaves the process at once (``os._exit`` after flushing its output): the
 interrupt reaches the main thread while XLA's threads may still run the program it waited on
 (NUTS), and the interpreter's shutdown under them was seen to crash (exit -11 instead of 130, one
@@ -34,7 +39,15 @@ def _record(signum, frame):
     _received.append(signum)
 
 
+def _final() -> bool:
+    """Whether the command's results are in place (:func:`bayesarm.cli.signals.final`)."""
+    signals = sys.modules.get("bayesarm.cli.signals")
+    return signals is not None and signals.final()
+
+
 def _raise(signum, frame):
+    if _final():  # the results are in place: too late to undo them
+        return
     _received.append(signum)
     raise KeyboardInterrupt
 
@@ -52,6 +65,8 @@ def main() -> int:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
+    for s in (signal.SIGINT, signal.SIGTERM):  # the command is over: the interpreter's
+        signal.signal(s, signal.SIG_IGN)  # shutdown (XLA's, seconds) would die of one (-2)
     return code
 
 
@@ -74,4 +89,4 @@ def _main() -> int:
     try:
         return command()  # its own handlers while it runs, these again after
     except KeyboardInterrupt:
-        return _interrupted()
+        return 0 if _final() else _interrupted()

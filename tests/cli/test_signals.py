@@ -69,3 +69,51 @@ def test_a_signal_during_the_fit_leaves_the_earlier_results(tmp_path, sig, statu
     assert err == "bayesarm: interrupted; nothing was written\n"
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(12))
+def test_a_signal_at_a_random_moment_leaves_earlier_or_whole_new_results(tmp_path, seed):
+    """Fuzzed over the command's whole life (import, compile, fit, report, write): a signal
+    before the end stops it with one line and the earlier result set as it was; one after it
+    finds the new set whole. No temporary is left either way."""
+    import random
+
+    rng = random.Random(seed)
+    sig, status = rng.choice([(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+    out = tmp_path / "out"
+    assert main(["identify", "--out", str(out)]) == 0  # an earlier result set
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    running, code, err = _signalled(["calibrate", "--out", str(out)], sig, rng.uniform(0.1, 12.0))
+    if running and code != 0:
+        assert code == status, err
+        assert err == "bayesarm: interrupted; nothing was written\n"
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    else:  # finished before the signal, or the signal came once its results were in place
+        assert code == 0, err
+        assert (out / "report.json").is_file() and "report.json" not in before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_signal_while_the_results_swap_in_is_too_late_to_undo_them(tmp_path, monkeypatch):
+    """Between the two renames that put a result set in place a signal is held back, and once
+    the set is there it is ignored: the results are whole and the status 0 (raised there, it
+    would leave the new set in place with "nothing was written" said)."""
+    import contextlib
+
+    swap = signals.final_swap
+
+    @contextlib.contextmanager
+    def swap_with_a_signal():
+        with swap():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler runs here, held back
+            yield
+
+    out = tmp_path / "out"
+    assert main(["identify", "--out", str(out)]) == 0  # an earlier set, replaced below
+    monkeypatch.setattr(signals, "final_swap", swap_with_a_signal)
+    assert main(["identify", "--out", str(out), "--params", "a2,a3"]) == 0
+    assert (out / "identify.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert not signals.pending()

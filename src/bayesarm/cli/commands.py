@@ -27,7 +27,7 @@ def _write(args, files: dict, summary: str, start: float, warnings=()) -> None:
     """Write the result set whole, print its summary and warnings, and say what was written
     (not if a signal arrived whose interrupt was swallowed: :mod:`bayesarm.cli.signals`)."""
     signals.raise_if_pending()
-    written = write_results(args.out, files)
+    written = write_results(args.out, files, swap=signals.final_swap)
     print(summary)
     for note in warnings:
         print(f"bayesarm: warning: {note}", file=sys.stderr)

@@ -18,14 +18,49 @@ import signal
 import sys
 import threading
 
-__all__ = ["exit_status", "handled", "pending", "quiet_interrupts", "raise_if_pending"]
+__all__ = [
+    "exit_status",
+    "final",
+    "final_swap",
+    "handled",
+    "pending",
+    "quiet_interrupts",
+    "raise_if_pending",
+]
 
 _received: list[int] = []
+#: ``held``: signals are recorded, not raised (while a result set swaps in); ``final``: the
+#: command's results are in place, and a signal is too late to undo them: ignored.
+_state = {"held": False, "final": False}
 
 
 def _handler(signum, frame):
+    if _state["final"]:
+        return
     _received.append(signum)
-    raise KeyboardInterrupt
+    if not _state["held"]:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def final_swap():
+    """Around the renames that put a result set in place (:func:`bayesarm.files.write_results`'s
+    ``swap``): a signal then is held back (raised between the two renames, it would leave the
+    new set in place with "nothing was written" said), and once the set is in place the command
+    is done: later signals are ignored (:func:`final`; the process entry ignores them to the
+    exit: status 0, the results whole). A signal held back during the renames is dropped."""
+    _state["held"] = True
+    try:
+        yield
+        _state["final"] = True
+        _received.clear()
+    finally:
+        _state["held"] = False
+
+
+def final() -> bool:
+    """Whether the command's results are in place (a signal now is too late to undo them)."""
+    return _state["final"]
 
 
 def pending() -> int | None:
@@ -52,6 +87,7 @@ def handled():
         yield
         return
     _received.clear()
+    _state.update(held=False, final=False)
     previous = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
     hook = sys.unraisablehook
     sys.unraisablehook = functools.partial(quiet_interrupts, hook)
