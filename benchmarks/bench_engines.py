@@ -85,6 +85,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="NUTS 2 x (300 + 300)")
     parser.add_argument("--figure", action="store_true", help="also write bench_engines.png")
     parser.add_argument("--figure-only", action="store_true", help="only draw the figure")
+    parser.add_argument(
+        "--expansion",
+        default="mle",
+        choices=("auto", "mle", "marginal"),
+        help="FSBM's (default mle: the table in docs/compare.md, measured before auto was "
+        "calibrate's default)",
+    )
     args = parser.parse_args()
     if args.figure_only:
         print(f"written {figure()}")
@@ -97,7 +104,10 @@ def main() -> None:
     results = {}
     for name in args.datasets.split(","):
         comp = bayesarm.compare(
-            bayesarm.load_dataset(name), engines=("fsbm", "laplace", "svi", "pathfinder"), **nuts
+            bayesarm.load_dataset(name),
+            engines=("fsbm", "laplace", "svi", "pathfinder"),
+            expansion=args.expansion,
+            **nuts,
         )
         rows = {e: _row(comp, e) for e in comp.engines}
         nuts_cov = {

@@ -113,3 +113,45 @@ def test_marginal_correction_is_reml_for_one_kind_of_iid_errors(cal_gaussian):
     # ... where the MLE's own lambda is not (it is low by 1/2 ln(m / (m - p))).
     g0, _ = marginal_grad_hessian_fn(model)(jnp.asarray(cal.mle.mean), data, jnp.zeros((p, p)))
     assert float(g0[i]) * scale > 0.1
+
+
+@pytest.mark.parametrize(
+    ("dataset", "error_model", "normalisation", "expected", "why"),
+    [
+        ("paper", None, "gaussian", "mle", "independent errors and many values"),
+        ("paper", None, "paper", "mle", "normalisation"),
+        ("paper", "seating", "gaussian", "marginal", "seating errors of lengths"),
+        ("six-dof-tracker", None, "gaussian", "marginal", "120 points values for 15 parameters"),
+    ],
+)
+def test_auto_expansion_is_marginal_for_correlated_errors_or_few_values(
+    dataset, error_model, normalisation, expected, why
+):
+    import bayesarm
+    from bayesarm.inference.expansion import choose_expansion
+
+    ds = bayesarm.load_dataset(dataset)
+    model = bayesarm.model_for(ds.with_error_model(error_model), normalisation)
+    data = model.check_data(ds.measurements("calibration"))
+    used, reason = choose_expansion(model, data)
+    assert used == expected and why in reason
+
+
+def test_auto_expansion_falls_back_to_the_mle_with_a_warning(paper, monkeypatch):
+    import bayesarm
+    from bayesarm.workflows import calibration
+
+    real = calibration.fit_fsbm
+
+    def failing(model, data, prior, *, mle=None, expansion="mle"):
+        if expansion == "marginal":
+            raise NumericalError("the adjusted log-likelihood's maximum was not found")
+        return real(model, data, prior, mle=mle, expansion=expansion)
+
+    monkeypatch.setattr(calibration, "fit_fsbm", failing)
+    cal = bayesarm.calibrate(paper.with_error_model("seating"))
+    assert cal.fsbm.engine == "fsbm"
+    assert cal.fsbm.diagnostics["expansion"]["used"] == "mle"
+    assert any("the marginal expansion (seating errors" in w for w in cal.warnings)
+    with pytest.raises(NumericalError, match="maximum was not found"):  # asked for: no fallback
+        bayesarm.calibrate(paper.with_error_model("seating"), expansion="marginal")

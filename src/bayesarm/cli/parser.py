@@ -85,11 +85,12 @@ def _add_common(cmd: argparse.ArgumentParser) -> None:
     _add_error_model(cmd)
     cmd.add_argument(
         "--expansion",
-        choices=("mle", "marginal"),
-        default="mle",
-        help="where FSBM expands the log-likelihood: at the MLE (the paper's; default) or where "
-        "the noise levels account for the fitted parameters (marginal: REML-like; honest noise "
-        "levels with few measurements per parameter)",
+        choices=("auto", "mle", "marginal"),
+        default="auto",
+        help="where FSBM expands the log-likelihood: at the MLE (the paper's) or where the noise "
+        "levels account for the fitted parameters (marginal: REML-like; honest noise levels "
+        "with correlated errors or few measurements per parameter); auto (default): marginal "
+        "for correlated errors or few values per parameter, else the MLE",
     )
     cmd.add_argument(
         "--likelihood",

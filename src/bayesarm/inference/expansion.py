@@ -6,9 +6,16 @@
 - Random effects (measurement sessions, :mod:`bayesarm.model.sessions`): a fit from data alone
   holds them at zero; FSBM expands at the maximum of the likelihood times their prior
   (:func:`random_mode`), where the expansion is a good one in their directions too.
+- Which expansion (:func:`choose_expansion`, ``expansion="auto"``): the MLE (the paper's) where
+  its noise levels are nearly unbiased, the marginal one (``fsbm-marginal``) where they are not:
+  correlated errors (a seating's sd, fitted like a variance component, is biased low at the MLE:
+  docs/models.md's regime table) or few values per parameter (``E sigma_mle^2 = (n - p) / n
+  sigma^2``; docs/validation.md).
 """
 
 from __future__ import annotations
+
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -20,13 +27,49 @@ from bayesarm.model.model import Model
 from bayesarm.model.priors import Prior
 
 __all__ = [
+    "FEW_RESIDUALS_FACTOR",
     "boundary_mode",
+    "choose_expansion",
     "expansion_point",
     "floored_levels",
     "random_effects_prior",
     "random_mode",
+    "values_and_parameters",
     "with_random_prior",
 ]
+
+#: Below this ``sqrt((n - p) / n)`` (the MLE noise level's expected shortfall: 5 %) a kind has
+#: few values per parameter: the MLE's sds are too narrow by as much.
+FEW_RESIDUALS_FACTOR = 0.95
+
+
+def values_and_parameters(model: Model, data) -> dict[str, tuple[int, int]]:
+    """Per kind: how many values the data hold, and how many parameters fitted to them move
+    them (random effects, which their prior ties, not counted)."""
+    held = {n for n, h in zip(model.names, model.held_by_fits, strict=True) if h}
+    return {
+        t.key: (int(t.kind.num_values(data[t.key])), len(set(model.reads(t)) - held))
+        for t in model.terms
+    }
+
+
+def choose_expansion(model: Model, data) -> tuple[str, str]:
+    """``("mle" | "marginal", why)``: the expansion ``expansion="auto"`` takes (the module's
+    description). The paper's normalisation has the MLE's only."""
+    if model.normalisation != "gaussian":
+        return "mle", "the paper's likelihood normalisation"
+    correlated = [t.key for t in model.terms if not t.noise_model.independent]
+    if correlated:
+        names = ", ".join(f"{model.error_models[k]} errors of {k}" for k in correlated)
+        return "marginal", f"{names}: their sds are biased low at the MLE"
+    for key, (n, p) in values_and_parameters(model, data).items():
+        factor = math.sqrt(max(n - p, 0) / n)
+        if factor < FEW_RESIDUALS_FACTOR:
+            return "marginal", (
+                f"{n} {key} values for {p} parameters: the MLE's noise level is low by "
+                f"~{100 * (1 - factor):.0f} %"
+            )
+    return "mle", "independent errors and many values per parameter"
 
 
 def boundary_mode(

@@ -167,6 +167,8 @@ def calibration_report(
     report["fsbm"] = _belief_entry(cal, "fsbm", cal.fsbm)
     report["fsbm"]["noise"] = _noise(cal, cal.fsbm)
     report["fsbm"]["engine"] = cal.fsbm.engine  # "fsbm", or "fsbm-marginal" (--expansion)
+    if "expansion" in cal.fsbm.diagnostics:  # {asked, used, why}: calibrate's choice
+        report["fsbm"]["expansion"] = dict(cal.fsbm.diagnostics["expansion"])
     if "between_session_sd" in cal.fsbm.diagnostics:
         report["fsbm"]["between_session_sd"] = cal.fsbm.diagnostics["between_session_sd"]
     if cal.nuts is not None:

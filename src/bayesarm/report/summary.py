@@ -76,6 +76,10 @@ def format_summary(cal: Calibration) -> str:
         f"bayesarm calibrate: {ds['name']} ({'; '.join(counts)}), {rep['likelihood']} "
         f"likelihood, bounds +-{cal.k:g} sd ({100 * rep['level']:.1f} %)"
     ]
+    expansion = rep["fsbm"].get("expansion")
+    if expansion:
+        where = {"mle": "the MLE", "marginal": "the marginal noise levels"}[expansion["used"]]
+        lines.append(f"FSBM expanded at {where} ({expansion['asked']}: {expansion['why']})")
     header = (
         f"{'':14s}{'RMS cal':>9s}{'RMS ver':>9s}{'s1':>8s}{'sqrt s2':>9s}{'s3':>7s}"
         f"{'cover cal':>11s}{'cover ver':>11s}   (mm, %)"

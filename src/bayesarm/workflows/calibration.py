@@ -16,8 +16,13 @@ import math
 import numpy as np
 
 from bayesarm.analysis.prediction import Prediction, predict
-from bayesarm.errors import DataError, expect, one_of, positive, typed_fields
+from bayesarm.errors import DataError, NumericalError, expect, one_of, positive, typed_fields
 from bayesarm.inference.between_sessions import estimate_between_session_sds, measured_sessions
+from bayesarm.inference.expansion import (
+    FEW_RESIDUALS_FACTOR,
+    choose_expansion,
+    values_and_parameters,
+)
 from bayesarm.inference.fsbm import EXPANSIONS, check_prior, fit_fsbm
 from bayesarm.inference.mle import fit_mle
 from bayesarm.inference.regression import fit_regression
@@ -27,7 +32,7 @@ from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior, prior_for, unused_settings
 from bayesarm.model.registry import joint_model_notes, model_for
 
-__all__ = ["Calibration", "calibrate", "nominal_belief", "values_and_parameters"]
+__all__ = ["Calibration", "calibrate", "nominal_belief"]
 
 
 def nominal_belief(model: Model, data, prior: Prior) -> Posterior:
@@ -168,14 +173,19 @@ class Calibration:
         return out
 
 
-def values_and_parameters(model: Model, data) -> dict[str, tuple[int, int]]:
-    """Per kind: how many values the data hold, and how many parameters fitted to them move
-    them (random effects, which their prior ties, not counted)."""
-    held = {n for n, h in zip(model.names, model.held_by_fits, strict=True) if h}
-    return {
-        t.key: (int(t.kind.num_values(data[t.key])), len(set(model.reads(t)) - held))
-        for t in model.terms
-    }
+def _fsbm(model: Model, data, prior: Prior, mle: Posterior, expansion: str):
+    """``(prior, fsbm, notes)``: FSBM at ``expansion``, with the between-session sds estimated
+    from the calibration sessions where there are two or more (the prior then carries them)."""
+    fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
+    if measured_sessions(model, data).size < 2:
+        return prior, fsbm, []
+    prior, fsbm, between = estimate_between_session_sds(
+        model, data, prior, mle, expansion=expansion
+    )  # their spread measures a new day's
+    fsbm = dataclasses.replace(
+        fsbm, diagnostics={**fsbm.diagnostics, "between_session_sd": between}
+    )
+    return prior, fsbm, [_between_note(between)]
 
 
 def _between_note(between: dict) -> str:
@@ -201,7 +211,7 @@ def _few_residuals(model: Model, data) -> list[str]:
     for term in model.terms:
         n, p = values_and_parameters(model, data)[term.key]
         factor = math.sqrt(max(n - p, 0) / n)
-        if factor < 0.95:
+        if factor < FEW_RESIDUALS_FACTOR:
             notes.append(
                 f"{n} {term.kind.quantity} values ({term.key}) for {p} parameters that move them: "
                 f"the MLE noise level FSBM expands at is expected low by "
@@ -260,7 +270,7 @@ def calibrate(
     k: float = 2.0,
     prior: Prior | None = None,
     mle: Posterior | None = None,
-    expansion: str = "mle",
+    expansion: str = "auto",
     **prior_overrides,
 ) -> Calibration:
     """Regression (one kind of measurement), MLE and the FSBM update on the calibration split.
@@ -279,9 +289,13 @@ def calibrate(
     mle : Posterior, optional
         A previous MLE of the same model, to skip refitting (the MLE does not depend on the
         prior).
-    expansion : {"mle", "marginal"}
+    expansion : {"auto", "mle", "marginal"}
         Where FSBM expands the log-likelihood: the MLE (the paper's) or where the noise levels
-        account for the fitted parameters (:func:`bayesarm.fit_fsbm`).
+        account for the fitted parameters (:func:`bayesarm.fit_fsbm`); ``"auto"`` (the default):
+        the marginal one for correlated errors or few values per parameter, else the MLE
+        (:func:`bayesarm.inference.expansion.choose_expansion`), the MLE's with a warning where
+        the marginal one's maximum is not found. ``fsbm.diagnostics["expansion"]`` says which
+        and why.
 
     Raises
     ------
@@ -294,7 +308,7 @@ def calibrate(
         dataset = paper_dataset()
     expect(dataset, Dataset, "calibrate: dataset", "bayesarm.load_dataset(path)")
     positive(k, "k (the bounds' number of sds)")
-    one_of(expansion, EXPANSIONS, "calibrate: expansion")
+    one_of(expansion, (*EXPANSIONS, "auto"), "calibrate: expansion")
     if prior is not None:
         expect(prior, Prior, "calibrate: prior", "bayesarm.make_prior(model, ...)")
     if mle is not None:
@@ -310,23 +324,29 @@ def calibrate(
         mle = fit_mle(model, data, init=regression)
     elif mle.names != model.names:
         raise DataError(f"the MLE given is over {mle.names}, the model's are {model.names}")
-    fsbm = fit_fsbm(model, data, prior, mle=mle, expansion=expansion)
-    notes = []
-    if measured_sessions(model, data).size >= 2:  # their spread measures a new day's
-        prior, fsbm, between = estimate_between_session_sds(
-            model, data, prior, mle, expansion=expansion
+    used, why = choose_expansion(model, data) if expansion == "auto" else (expansion, "asked for")
+    try:
+        prior, fsbm, notes = _fsbm(model, data, prior, mle, used)
+    except NumericalError as err:
+        if expansion != "auto" or used == "mle":
+            raise
+        fallback = (
+            f"the marginal expansion ({why}) failed: {err}; FSBM is expanded at the MLE "
+            "instead, whose noise levels are biased low there: check with `bayesarm compare` "
+            "(NUTS) or --exact always"
         )
-        fsbm = dataclasses.replace(
-            fsbm, diagnostics={**fsbm.diagnostics, "between_session_sd": between}
-        )
-        notes.append(_between_note(between))
+        used, why = "mle", "the marginal expansion failed"
+        prior, fsbm, notes = _fsbm(model, data, prior, mle, used)
+        notes.insert(0, fallback)
+    choice = {"asked": expansion, "used": used, "why": why}
+    fsbm = dataclasses.replace(fsbm, diagnostics={**fsbm.diagnostics, "expansion": choice})
     notes = (
         dataset.plausibility()
         + joint_model_notes(dataset)
         + _far_from_prior(model, prior, mle, fsbm)
         + notes
     )
-    notes += _few_residuals(model, data) if expansion == "mle" else []
+    notes += _few_residuals(model, data) if used == "mle" else []
     bounded = mle.diagnostics.get("at_lower_bound", [])
     moved = fsbm.diagnostics.get("expanded_at_conditional_mode", [])
     if bounded:

@@ -85,7 +85,7 @@ def compare(
     num_samples: int = 1000,
     dense_mass: bool | str = "auto",
     num_khat_draws: int = 4000,
-    expansion: str = "mle",
+    expansion: str = "auto",
     engines=("fsbm",),
     **prior_overrides,
 ) -> Comparison:

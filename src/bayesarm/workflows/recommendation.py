@@ -28,7 +28,8 @@ import dataclasses
 import math
 
 from bayesarm.errors import DataError, check_seed, count
-from bayesarm.workflows.calibration import Calibration, values_and_parameters
+from bayesarm.inference.expansion import values_and_parameters
+from bayesarm.workflows.calibration import Calibration
 
 __all__ = ["EXACT", "KHAT_LIMIT", "recommend", "summary_line"]
 
