@@ -12,7 +12,7 @@ from bayesarm.datasets.simulate import write_simulated_dataset
 from helpers import length_model, six_joint_arm
 
 # The lengths err by the encoder noise alone (~1.2 um): a noise prior around 0.02 mm would be
-# 10 of its sds off, which calibrate warns about (pipeline.FAR_NOISE_SD).
+# 10 of its sds off, which calibrate warns about (workflows.calibration_warnings.FAR_NOISE_SD).
 PRIOR = "length_sd_mm = 1.0\nangle_sd_rad = 0.002\nsigma_mm = 0.002\nsigma_halfrange_mm = 0.001"
 
 
