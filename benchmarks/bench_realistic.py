@@ -19,13 +19,11 @@ benchmarks/results/NAME.json (``--name``, default bench_realistic).
 from __future__ import annotations
 
 import argparse
-import shutil
 import tempfile
 from pathlib import Path
 
 from bayesarm import load_dataset
-from bayesarm.datasets.bundled import BUNDLED
-from bayesarm.datasets.recipes import PR2_MARKER_A, write_pr2_mocap
+from bayesarm.datasets.recipes import pr2_mocap_variant
 from common import point_figures, timed_calibration, write_result
 
 #: name: (all markers, compliance, sessions, marker given)
@@ -39,37 +37,11 @@ VARIANTS = {
 }
 
 
-def variant(
-    folder: Path, markers: bool, compliance: bool, sessions: bool, given: bool, new_days: int = 1
-) -> Path:
-    """pr2-mocap (with ``new_days`` held-out days) edited to the variant."""
-    if new_days == 1:
-        shutil.copytree(BUNDLED["pr2-mocap"], folder)
-    else:
-        write_pr2_mocap(folder, new_days)
-    toml = folder / "dataset.toml"
-    text = toml.read_text()
-    if not compliance:
-        text = text.replace('[compliance]\njoints = "auto"\n', "")
-    if not sessions:
-        text += "[sessions]\noffsets = false\nbase = false\n"
-    if given:
-        tool = ", ".join(repr(float(v)) for v in PR2_MARKER_A)
-        text = text.replace("tool = [0.0, 0.0, 0.0]", f"tool = [{tool}]")
-        text = text.replace("tool_sd_mm = 200", "tool_sd_mm = 0.05")
-    toml.write_text(text)
-    if not markers:
-        csv = folder / "points.csv"
-        lines = csv.read_text().splitlines()
-        keep = [lines[0]] + [row for row in lines[1:] if row.endswith(",A")]
-        csv.write_text("\n".join(keep) + "\n")
-    return folder
-
-
 def run(name: str, exact: str, new_days: int = 1) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         ds, rec, seconds = timed_calibration(
-            lambda: load_dataset(variant(Path(tmp) / "data", *VARIANTS[name], new_days)), exact
+            lambda: load_dataset(pr2_mocap_variant(Path(tmp) / "data", *VARIANTS[name], new_days)),
+            exact,
         )
         figures = {s: point_figures(rec, s) for s in ("calibration", "verification")}
         beliefs = {b: {s: figures[s][b] for s in figures} for b in figures["verification"]}

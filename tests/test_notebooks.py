@@ -21,6 +21,7 @@ PARAMETERS = {
     "02_fsbm_vs_nuts": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES"),
     "05_error_models": ("NUM_CHAINS", "NUM_WARMUP", "NUM_SAMPLES", "LOO_REFITS"),
     "06_design": ("NUM_RANDOM", "CHECK_SIMULATIONS", "CHECK_DESIGNS"),
+    "07_real_robot": ("VARIANTS",),
     "03_posterior_validation": (
         "NUM_SIMULATIONS",
         "NUM_NUTS_SIMULATIONS",
@@ -35,6 +36,7 @@ QUICK = {
     "02_fsbm_vs_nuts": "NUM_CHAINS, NUM_WARMUP, NUM_SAMPLES = 2, 200, 200",
     "05_error_models": "NUM_CHAINS, NUM_WARMUP, NUM_SAMPLES, LOO_REFITS = 2, 150, 150, 0",
     "06_design": "NUM_RANDOM, CHECK_SIMULATIONS, CHECK_DESIGNS = 50, 8, 3",
+    "07_real_robot": 'VARIANTS = ["geometric"]',
     "03_posterior_validation": (
         "NUM_SIMULATIONS, NUM_NUTS_SIMULATIONS = 40, 2\nNUTS_WARMUP = NUTS_DRAWS = 100"
     ),

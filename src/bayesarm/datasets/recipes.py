@@ -12,6 +12,7 @@ shipped files.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = [
     "SIX_DOF_FREE",
     "TRACKER_BASE",
     "TRACKER_TRUE_DEVIATION",
+    "pr2_mocap_variant",
     "six_dof_arm",
     "ur5e_arm",
     "ur5e_true_deviation",
@@ -253,6 +255,46 @@ def write_pr2_mocap(folder: Path, new_days: int = 1) -> Path:
     with (out / "dataset.toml").open("a") as fh:
         fh.write('[compliance]\njoints = "auto"\n')
     return out
+
+
+def pr2_mocap_variant(
+    folder: Path,
+    markers: bool = True,
+    compliance: bool = True,
+    sessions: bool = True,
+    marker_given: bool = False,
+    new_days: int = 1,
+) -> Path:
+    """pr2-mocap written to ``folder`` as one of the models a user would try: every marker of the
+    body or marker A's rows only, with or without ``[compliance]`` and the session model (off:
+    ``[sessions] offsets = false, base = false``), the marker's point unknown (``tool_sd_mm``
+    200) or given (its true point, 0.05 mm); ``new_days`` held-out days (the bundled copy for
+    one, :func:`write_pr2_mocap` for more). Used by benchmarks/bench_realistic.py and
+    notebooks/07_real_robot.ipynb."""
+    from bayesarm.datasets.bundled import BUNDLED  # it imports this module
+
+    folder = Path(folder)
+    if new_days == 1:
+        shutil.copytree(BUNDLED["pr2-mocap"], folder)
+    else:
+        write_pr2_mocap(folder, new_days)
+    toml = folder / "dataset.toml"
+    text = toml.read_text()
+    if not compliance:
+        text = text.replace('[compliance]\njoints = "auto"\n', "")
+    if not sessions:
+        text += "[sessions]\noffsets = false\nbase = false\n"
+    if marker_given:
+        tool = ", ".join(repr(float(v)) for v in PR2_MARKER_A)
+        text = text.replace("tool = [0.0, 0.0, 0.0]", f"tool = [{tool}]")
+        text = text.replace("tool_sd_mm = 200", "tool_sd_mm = 0.05")
+    toml.write_text(text)
+    if not markers:
+        csv = folder / "points.csv"
+        lines = csv.read_text().splitlines()
+        keep = [lines[0]] + [row for row in lines[1:] if row.endswith(",A")]
+        csv.write_text("\n".join(keep) + "\n")
+    return folder
 
 
 def write_six_dof_design(folder: Path) -> Path:
