@@ -77,8 +77,11 @@ def test_tracker_calibration_recovers_the_truth(tracker_run):
     # held-out points nearly as well as FSBM's mean.
     reg = rep["regression"]["points"]["rms_mm"]["verification"]
     assert reg == pytest.approx(pts["rms_mm"]["verification"], rel=0.2)
-    # 120 coordinates for 15 parameters: FSBM is expected too narrow, and says so.
-    assert [w for w in rep["warnings"] if w.startswith("120 coordinate values (points) for 15")]
+    # 120 coordinates for 15 parameters: FSBM at the MLE would be too narrow; calibrate expands
+    # at the marginal noise level instead, and says why (no few-values warning then).
+    assert rep["fsbm"]["engine"] == "fsbm-marginal"
+    assert rep["fsbm"]["expansion"]["why"].startswith("120 points values for 15 parameters")
+    assert not [w for w in rep["warnings"] if "coordinate values (points) for" in w]
     np.testing.assert_allclose(rep["base"]["translation_m"], TRACKER_BASE[3:], atol=2e-5)
 
 
@@ -146,8 +149,9 @@ def test_mixed_dataset_is_reproducible_and_calibrates_with_both_noise_levels(tmp
 @pytest.mark.slow
 def test_compare_runs_nuts_on_points(tmp_path, capsys):
     """NUTS against FSBM, Laplace, SVI and Pathfinder on tracker points: on 60 points for 16
-    parameters the noise level's posterior lies above FSBM's (its MLE is biased low); SVI's
-    Gaussian finds it; Pathfinder's (an L-BFGS curvature from a few steps: its sds 0.75-0.99
+    parameters the noise level's posterior lies above its MLE (biased low), where Laplace's
+    joint mode stays; FSBM's marginal expansion (compare's default here) and SVI's Gaussian find
+    it; Pathfinder's (an L-BFGS curvature from a few steps: its sds 0.75-0.99
     NUTS's on this design, k-hat 0.68 at 4 x 1000 draws) is reported beside them."""
     out = tmp_path / "cmp"
     args = ["compare", str(TRACKER), "--chains", "2", "--warmup", "300", "--draws", "300"]
@@ -173,7 +177,7 @@ def test_compare_runs_nuts_on_points(tmp_path, capsys):
     z_noise = {
         e: abs(rep["engines"][e]["metrics"]["z_error"]["lambda_points"]) for e in rep["engines"]
     }
-    assert z_noise["svi"] < 0.5 < z_noise["fsbm"], z_noise
+    assert max(z_noise["svi"], z_noise["fsbm"]) < 0.5 < z_noise["laplace"], z_noise
     assert "lengths" not in rep  # no lengths to cover
     assert (out / "coverage_points.png").is_file()
 

@@ -144,10 +144,14 @@ def test_an_unknown_tool_point_calibrates_without_a_stand_in(tmp_path):
 
 @pytest.mark.slow
 def test_too_few_points_for_fsbm_escalate_to_the_exact_posterior(tmp_path):
-    # 15 calibration points (45 coordinates) for ~27 parameters: FSBM's noise level is ~4 of
-    # its sds low, PSIS rejects its Gaussian, and NUTS's bounds are the honest ones.
+    # 15 calibration points (45 coordinates) for ~27 parameters: FSBM's noise level at the MLE
+    # is ~4 of its sds low, PSIS rejects its Gaussian, and NUTS's bounds are the honest ones.
     _unknown_tool(tmp_path, num_points=35)
-    cal = calibrate(load_dataset(tmp_path))
+    auto = calibrate(load_dataset(tmp_path))  # the default: the marginal expansion here
+    assert auto.fsbm.engine == "fsbm-marginal"
+    assert auto.fsbm.diagnostics["expansion"]["why"].startswith("45 points values for")
+    assert auto.predictions["fsbm"]["points"]["verification"].coverage() >= 0.85
+    cal = calibrate(load_dataset(tmp_path), expansion="mle")
     checked = recommend(cal, exact="never")
     assert checked.recommendation["recommended"] is None and checked.nuts is None
     assert checked.recommendation["checks"]["psis_khat"] > KHAT_LIMIT
