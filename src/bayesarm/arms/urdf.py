@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from bayesarm.arms.dh import UNROLL_FROM
+from bayesarm.arms.dh_kinematics import UNROLL_FROM
 from bayesarm.arms.serial import JOINT_TYPES, SerialArm
 from bayesarm.errors import DataError, as_float64, label_list, typed_fields
 
