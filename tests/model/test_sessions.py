@@ -275,3 +275,15 @@ def test_nuts_draws_a_held_out_sessions_effects_from_their_prior(tmp_path):
     assert run.draws.shape == (2, 150, cal.model.num_params)
     informed = [i for i, n in enumerate(cal.model.names) if n not in held]
     assert np.all(run.draws.reshape(-1, cal.model.num_params)[:, informed].std(axis=0) > 0)
+
+
+@pytest.mark.slow
+def test_the_marginal_expansion_finds_its_maximum_with_session_effects():
+    """The realistic example under the marginal expansion: from the MLE (effects held at zero)
+    its Newton polish stopped at a scaled gradient of 8.5 ("maximum was not found"); it now
+    starts from the effects' mode, as the MLE's expansion does."""
+    import bayesarm
+
+    cal = bayesarm.calibrate(bayesarm.load_dataset("pr2-mocap"), expansion="marginal")
+    assert cal.fsbm.engine == "fsbm-marginal"
+    assert cal.predictions["fsbm"]["points"]["verification"].coverage() >= 0.9

@@ -340,10 +340,16 @@ def fsbm_expansion(model: Model, data, prior: Prior, mle: Posterior, expansion: 
 
         mode_grad_hessian = grad_hessian
         value = marginal_value_fn(model)
+        start = mle.mean
+        if model.held_by_fits.any():  # the effects at their mode first, as at the MLE: Newton
+            compiled_gh = compiled(model).grad_hessian  # from zero did not reach it (pr2-mocap)
+            start, _ = random_mode(
+                model, lambda x, d: compiled_gh(jnp.asarray(x), d), start, data, prior, gtol
+            )
         start = climb(
             lambda x, d: value(x, d, p),
             grad_hessian,
-            mle.mean,
+            start,
             data,
             free=model.layout.kind_indices("noise"),
             lower=model.lower_bounds,
