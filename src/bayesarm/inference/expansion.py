@@ -8,8 +8,9 @@
   (:func:`random_mode`), where the expansion is a good one in their directions too.
 - Which expansion (:func:`choose_expansion`, ``expansion="auto"``): the MLE (the paper's) where
   its noise levels are nearly unbiased, the marginal one (``fsbm-marginal``) where they are not:
-  correlated errors (a seating's sd, fitted like a variance component, is biased low at the MLE:
-  docs/models.md's regime table) or few values per parameter (``E sigma_mle^2 = (n - p) / n
+  values that are not independent (a seating's sd, fitted like a variance component, is biased
+  low at the MLE: docs/models.md's regime table; a point's coordinates under Student-t errors)
+  or few values per parameter (``E sigma_mle^2 = (n - p) / n
   sigma^2``; docs/validation.md).
 """
 
@@ -61,7 +62,7 @@ def choose_expansion(model: Model, data) -> tuple[str, str]:
     correlated = [t.key for t in model.terms if not t.noise_model.independent]
     if correlated:
         names = ", ".join(f"{model.error_models[k]} errors of {k}" for k in correlated)
-        return "marginal", f"{names}: their sds are biased low at the MLE"
+        return "marginal", f"{names} (values not independent): their levels are biased at the MLE"
     for key, (n, p) in values_and_parameters(model, data).items():
         factor = math.sqrt(max(n - p, 0) / n)
         if factor < FEW_RESIDUALS_FACTOR:
