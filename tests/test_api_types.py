@@ -106,6 +106,17 @@ CASES = {
         ),
         "NUTS: names must be a list of names",
     ),
+    "marginal None": (lambda c: c.fsbm.marginal(None), "marginal: names must be a list"),
+    "with_arm": (lambda c: c.dataset.with_arm("x"), "with_arm: arm: expected a SerialArm"),
+    "predict_given belief": (
+        lambda c: c.predict_given("x"),
+        "Calibration.predict_given: belief",
+    ),
+    "outliers belief": (lambda c: c.outliers(None), "Calibration.outliers: belief"),
+    "predict belief": (lambda c: c.predict(3.5), "Calibration.predict: belief"),
+    "with_free None": (lambda c: c.dataset.arm.with_free(None), "free must be a list of names"),
+    "calibrated DH": (lambda c: c.dataset.arm.calibrated(np.zeros(2)), "calibrated: deviation"),
+    "calibrated URDF": (lambda c: _ur5e().calibrated("x"), "calibrated: deviation"),
     "fit_svi init": (
         lambda c: b.fit_svi(_KEY(), c.model, c.data, c.prior, init=c.fsbm.mean),
         "SVI starts at",

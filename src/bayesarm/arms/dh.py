@@ -34,7 +34,7 @@ from bayesarm.arms.dh_kinematics import (
     probe_positions,
     probe_xyz,
 )
-from bayesarm.arms.serial import JOINT_TYPES, SerialArm
+from bayesarm.arms.serial import JOINT_TYPES, SerialArm, check_deviation
 from bayesarm.errors import DataError, as_float64
 
 __all__ = [
@@ -221,7 +221,8 @@ class Arm(SerialArm):
         return jnp.asarray(self.nominal).at[rows, cols].add(deviation)
 
     def calibrated(self, deviation) -> Arm:
-        return self.with_nominal(np.asarray(self.table(np.asarray(deviation))))
+        deviation = check_deviation(self, deviation, f"{self.name}: calibrated")
+        return self.with_nominal(np.asarray(self.table(deviation)))
 
     def with_nominal(self, nominal) -> Arm:
         """The same arm with another nominal table (e.g. a calibrated one)."""

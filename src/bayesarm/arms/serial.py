@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bayesarm.errors import DataError, as_float64, expect, refuse_interface
+from bayesarm.errors import DataError, as_float64, expect, label_list, refuse_interface
 
 __all__ = ["JOINT_TYPES", "SerialArm", "check_deviation", "joints_setting", "turned_readings"]
 
@@ -193,7 +193,7 @@ class SerialArm:
 
     def with_free(self, free: Sequence[str]):
         """The same arm with another set of free deviations."""
-        return dataclasses.replace(self, free=tuple(free))
+        return dataclasses.replace(self, free=label_list(free, f"{self.name}: free"))
 
 
 def check_deviation(arm, deviation, what: str) -> np.ndarray:

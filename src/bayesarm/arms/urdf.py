@@ -28,7 +28,7 @@ import numpy as np
 from jax import lax
 
 from bayesarm.arms.dh_kinematics import UNROLL_FROM
-from bayesarm.arms.serial import JOINT_TYPES, SerialArm
+from bayesarm.arms.serial import JOINT_TYPES, SerialArm, check_deviation
 from bayesarm.errors import DataError, as_float64, label_list, typed_fields
 
 __all__ = ["FIELDS", "TOOL", "UrdfArm", "rpy_matrix"]
@@ -386,5 +386,6 @@ class UrdfArm(SerialArm):
         return jnp.stack(out, axis=-1)
 
     def calibrated(self, deviation) -> UrdfArm:
+        deviation = check_deviation(self, deviation, f"{self.name}: calibrated")
         rot, trans, offset, tool = (np.asarray(v) for v in self._origins(jnp.asarray(deviation)))
         return dataclasses.replace(self, origin_xyz=trans, origin_rot=rot, offset=offset, tool=tool)

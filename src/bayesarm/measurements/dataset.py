@@ -353,6 +353,7 @@ class Dataset:
 
     def with_arm(self, arm: SerialArm) -> Dataset:
         """The same measurements with another arm model (e.g. another free set)."""
+        expect(arm, SerialArm, "with_arm: arm", "an Arm or a UrdfArm")
         if arm.num_joints != self.arm.num_joints:
             raise DataError(f"arm has {arm.num_joints} joints, the readings {self.arm.num_joints}")
         return dataclasses.replace(self, arm=arm)

@@ -153,9 +153,7 @@ class Posterior:
 
     def marginal(self, names) -> Posterior:
         """The belief over a subset of the parameters, in the order of ``names``."""
-        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
-            raise DataError(f"marginal takes a list of parameter names, got {names!r}")
-        names = tuple(names)
+        names = label_list(names, "marginal: names")
         missing = [n for n in names if n not in self.names]
         if missing:
             raise DataError(

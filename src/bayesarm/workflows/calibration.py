@@ -99,6 +99,7 @@ class Calibration:
         """``{kind: {split: Prediction}}`` of the dataset's measurements under ``belief``
         (``name``: its role, e.g. "prior", which predicts no placed kind). Both splits are
         predicted at once (one compiled program), then split."""
+        expect(belief, Posterior, "Calibration.predict: belief", "e.g. Calibration.fsbm")
         ds, out = self.dataset, {}
         for key in self.model.keys:
             if name is not None and not _predicts(name, self.model, key):
@@ -122,6 +123,7 @@ class Calibration:
         verification values measured in calibrated placements, whose errors they share (a
         seating, a configuration's scale error). Only the kinds whose errors are correlated
         and whose verification values share some with calibration values."""
+        expect(belief, Posterior, "Calibration.predict_given: belief", "e.g. Calibration.fsbm")
         out = {}
         for term in self.model.terms:
             if term.noise_model.independent:
@@ -150,6 +152,8 @@ class Calibration:
         """``{kind: {split: Outliers}}`` of the kinds whose noise model weighs measurements
         (:mod:`bayesarm.analysis.outliers`), at ``belief``'s mean; empty for the others."""
         from bayesarm.analysis.outliers import outliers
+
+        expect(belief, Posterior, "Calibration.outliers: belief", "e.g. Calibration.fsbm")
 
         every = outliers(self.model, belief.mean, self.dataset.measurements("all"))
         return {
