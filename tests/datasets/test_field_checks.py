@@ -190,7 +190,7 @@ def _api_calls():
         (lambda: ba.calibrate(ds, k=True), r"k \(the bounds' number of sds\) must be a positive"),
         (lambda: ba.calibrate(ds, k=-1), r"k \(the bounds' number of sds\) must be a positive"),
         (lambda: ba.predict(model, post, data, k=0), r"must be a positive number, got 0"),
-        (lambda: post.marginal("a2"), r"marginal takes a list of parameter names, got 'a2'"),
+        (lambda: post.marginal("a2"), r"marginal: names must be a list of names, got 'a2'"),
         (lambda: post.marginal(["a9"]), r"has no parameter\(s\) \['a9'\]"),
         (lambda: post.value("a9"), r"has no parameter 'a9'"),
         (lambda: ba.mcmc_diagnostics(post), r"has no draws"),
