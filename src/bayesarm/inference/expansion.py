@@ -32,6 +32,7 @@ __all__ = [
     "boundary_mode",
     "choose_expansion",
     "expansion_point",
+    "few_values",
     "floored_levels",
     "random_effects_prior",
     "random_mode",
@@ -54,6 +55,18 @@ def values_and_parameters(model: Model, data) -> dict[str, tuple[int, int]]:
     }
 
 
+def few_values(model: Model, data) -> dict[str, tuple[int, int, float]]:
+    """The kinds with few values per parameter: ``{key: (n, p, factor)}`` where the MLE noise
+    level's expected shortfall ``factor = sqrt((n - p) / n)`` is below
+    :data:`FEW_RESIDUALS_FACTOR` (every FSBM sd at the MLE is too narrow by as much)."""
+    out = {}
+    for key, (n, p) in values_and_parameters(model, data).items():
+        factor = math.sqrt(max(n - p, 0) / n)
+        if factor < FEW_RESIDUALS_FACTOR:
+            out[key] = (n, p, factor)
+    return out
+
+
 def choose_expansion(model: Model, data) -> tuple[str, str]:
     """``("mle" | "marginal", why)``: the expansion ``expansion="auto"`` takes (the module's
     description). The paper's normalisation has the MLE's only."""
@@ -63,13 +76,11 @@ def choose_expansion(model: Model, data) -> tuple[str, str]:
     if correlated:
         names = ", ".join(f"{model.error_models[k]} errors of {k}" for k in correlated)
         return "marginal", f"{names} (values not independent): their levels are biased at the MLE"
-    for key, (n, p) in values_and_parameters(model, data).items():
-        factor = math.sqrt(max(n - p, 0) / n)
-        if factor < FEW_RESIDUALS_FACTOR:
-            return "marginal", (
-                f"{n} {key} values for {p} parameters: the MLE's noise level is low by "
-                f"~{100 * (1 - factor):.0f} %"
-            )
+    for key, (n, p, factor) in few_values(model, data).items():
+        return "marginal", (
+            f"{n} {key} values for {p} parameters: the MLE's noise level is low by "
+            f"~{100 * (1 - factor):.0f} %"
+        )
     return "mle", "independent errors and many values per parameter"
 
 

@@ -27,7 +27,8 @@ def _unit_axes(axes, num_holes: int, where: str) -> np.ndarray:
 
 def checked_lengths(dataset) -> dict:
     """The dataset's length fields checked and converted (read-only arrays, unit hole axes,
-    verification holes and sorted pairs as tuples), by field name; else a DataError naming the
+    sorted verification pairs), by field name (the verification lists' types are the
+    Dataset's own check); else a DataError naming the
     dataset's source and what is wrong."""
     where = dataset.source
     holes = as_float64(dataset.holes, f"{where}: hole coordinates")
@@ -87,6 +88,5 @@ def checked_lengths(dataset) -> dict:
         "pose_config": pose_config,
         "pose_hole": pose_hole,
         "hole_axes": axes,
-        "verification_holes": tuple(int(h) for h in dataset.verification_holes),
         "verification_pairs": tuple(pairs),
     }

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from bayesarm.inference.expansion import FEW_RESIDUALS_FACTOR, values_and_parameters
+from bayesarm.inference.expansion import few_values
 from bayesarm.measurements.dataset import Dataset
 from bayesarm.model.model import Model
 from bayesarm.model.posterior import Posterior
@@ -38,20 +38,15 @@ def _few_residuals(model: Model, data) -> list[str]:
     large enough that the MLE's noise level, which FSBM expands at, is low by more than ~5 %
     (``E sigma_mle^2 = (n - p) / n sigma^2``): every FSBM sd is then too narrow by at least as
     much (measured by `bayesarm validate`: benchmarks/bench_validation.py)."""
-    notes = []
-    for term in model.terms:
-        n, p = values_and_parameters(model, data)[term.key]
-        factor = math.sqrt(max(n - p, 0) / n)
-        if factor < FEW_RESIDUALS_FACTOR:
-            notes.append(
-                f"{n} {term.kind.quantity} values ({term.key}) for {p} parameters that move them: "
-                f"the MLE noise level FSBM expands at is expected low by "
-                f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
-                "(`bayesarm validate` on the design measures how far); use --expansion marginal "
-                "(noise levels that account for the fitted parameters), check with `bayesarm "
-                "compare` (NUTS), or measure more"
-            )
-    return notes
+    return [
+        f"{n} {model.term(key).kind.quantity} values ({key}) for {p} parameters that move them: "
+        f"the MLE noise level FSBM expands at is expected low by "
+        f"~{100 * (1 - factor):.0f} % (sqrt((n - p) / n)), and FSBM's sds with it "
+        "(`bayesarm validate` on the design measures how far); use --expansion marginal "
+        "(noise levels that account for the fitted parameters), check with `bayesarm "
+        "compare` (NUTS), or measure more"
+        for key, (n, p, factor) in few_values(model, data).items()
+    ]
 
 
 #: Beyond these many prior sds from the prior mean a result is flagged: a deviation's FSBM mean
