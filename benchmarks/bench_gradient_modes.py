@@ -4,8 +4,8 @@ A kind's predictions carry a custom derivative through their forward-mode Jacobi
 parameter read), which the least-squares fits and FSBM's Hessian need anyway and share one trace
 of. A gradient alone costs a few passes in reverse mode, whatever the number of parameters:
 :data:`bayesarm.model.kind.REVERSE_ABOVE` switches the programs that take many gradients (an
-unrolled arm: NUTS, SVI, Pathfinder) to reverse mode above that many parameters read
-(None, the default, never: docs/speed.md says why).
+unrolled arm: NUTS, SVI, Pathfinder) to reverse mode above that many parameters read (20, the
+default), its joint loop rolled at every size (docs/speed.md says why).
 
 Per bundled dataset, each mode forced in turn (the threshold set to never / always, every
 compiled program dropped in between), one process, cache off: NUTS 4 x (W + W), seeds 0 then 1

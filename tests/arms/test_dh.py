@@ -1,5 +1,7 @@
 """Forward kinematics: against an independent implementation, chain = product, derivatives."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,6 +12,7 @@ from hypothesis.extra.numpy import arrays
 
 from bayesarm import Arm, DataError, forward_kinematics, link_transforms, probe_positions
 from bayesarm.arms.dh import parse_parameter_name
+from bayesarm.arms.dh_kinematics import UNROLL_FROM
 
 from helpers import reference_fk, reference_link, reference_modified_link, six_joint_arm
 
@@ -101,7 +104,10 @@ def test_unrolled_and_rolled_joint_loops_agree():
     unrolled = arm.probe(dev, q, np.cos(q), np.sin(q))  # the default
     assert arm.rolled() != arm and arm.unroll and not arm.rolled().unroll
     assert arm.rolled().unrolled() == arm
+    assert arm.rolled(every_size=True) not in (arm, arm.rolled())  # distinct compiled programs
     np.testing.assert_allclose(np.asarray(unrolled), np.asarray(rolled), rtol=0, atol=1e-15)
+    always = arm.rolled(every_size=True).probe(dev, q, np.cos(q), np.sin(q))
+    np.testing.assert_allclose(np.asarray(always), np.asarray(rolled), rtol=0, atol=1e-15)
     np.testing.assert_allclose(
         np.stack(rolled, axis=-1),
         [reference_fk(np.asarray(arm.table(dev)), qi, arm.tool)[:3, 3] for qi in q],
@@ -214,3 +220,18 @@ def test_joint_types_are_validated():
     with pytest.raises(DataError, match=r"per joint \(2\)"):
         Arm(nominal=np.zeros((2, 5)), free=("a1",), joint_types=("revolute",))
     assert Arm(nominal=np.zeros((2, 5)), free=("a1",)).joint_types == ("revolute",) * 2
+
+
+@pytest.mark.parametrize("unroll, positions, expected", [
+    (True, 3, 6), (False, 3, 1), (False, UNROLL_FROM, 6), (None, UNROLL_FROM, 1),
+])  # fmt: skip
+def test_the_joint_loop_form_by_size(unroll, positions, expected):
+    """A rolled loop is unrolled from UNROLL_FROM positions (forward-mode tangents make the
+    rolled one slow there), one rolled at every size (reverse mode's form) never."""
+    arm = dataclasses.replace(six_joint_arm(), unroll=unroll)
+    q = jnp.zeros((positions, 6))
+    traced = jax.make_jaxpr(lambda d: arm.probe(d, q, jnp.cos(q), jnp.sin(q)))(
+        jnp.zeros(arm.num_free)
+    )
+    scans = [e.params["unroll"] for e in traced.eqns if e.primitive.name == "scan"]
+    assert scans == [expected]

@@ -67,7 +67,7 @@ def test_forward_kinematics_matches_pytransform3d(key):
     assert arm.num_joints == num_joints and int(arm.prismatic.sum()) == num_prismatic
     q = _readings(URDF / file, arm, 20, seed=1)
     expected = _reference((URDF / file).read_text(), arm, q, TOOL, base, tip)
-    for variant in (arm, arm.rolled()):
+    for variant in (arm, arm.rolled(), arm.rolled(every_size=True)):
         got = np.stack(variant.probe(jnp.zeros(1), q, np.cos(q), np.sin(q)), axis=-1)
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(arm.positions(np.zeros(1), q), expected, rtol=0, atol=1e-12)

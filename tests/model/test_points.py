@@ -1,5 +1,7 @@
 """Point measurements with an unknown base transform, alone and mixed with lengths."""
 
+import re
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -150,6 +152,7 @@ def test_gradient_modes_agree(points_only, monkeypatch):
         )
         traced = str(jax.make_jaxpr(lambda v, m=form: m.log_likelihood(v, data))(x))
         assert ("custom_jvp_call" in traced) == (not form.arm.unroll)  # which path it took
+        assert set(re.findall(r"unroll=(\w+)", traced)) == {"1"}  # reverse mode: rolled too
     (g_fwd, h_fwd), (g_rev, h_rev) = out[False], out[True]
     scale = np.max(np.abs(g_fwd))
     assert scale > 0

@@ -90,9 +90,10 @@ class Arm(SerialArm):
         For reports.
     convention : str
         One of :data:`CONVENTIONS`.
-    unroll : bool
+    unroll : bool or None
         Compile the joint loop unrolled (see :func:`probe_xyz`), the default: the same numbers
-        as the rolled loop (:meth:`rolled`), faster gradients, slower to compile.
+        as the rolled loop (:meth:`rolled`; None: rolled at every size), faster forward-mode
+        gradients, slower to compile.
         :mod:`bayesarm.compilation` decides which form each engine's program gets; a user's
         own sampler gets the unrolled default.
     joint_types : sequence of str
@@ -104,7 +105,7 @@ class Arm(SerialArm):
     tool: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "arm"
     convention: str = "generalized-dh"
-    unroll: bool = True
+    unroll: bool | None = True
     joint_types: tuple[str, ...] = ()
 
     def __post_init__(self):
@@ -150,7 +151,7 @@ class Arm(SerialArm):
             self.free,
             self.tool.tobytes(),
             self.convention,
-            bool(self.unroll),
+            self.unroll if self.unroll is None else bool(self.unroll),
             self.joint_types,
         )
 

@@ -24,14 +24,23 @@ __all__ = [
     "link_transforms",
     "probe_positions",
     "probe_xyz",
+    "unrolled_loop",
 ]
 
 #: Columns of a joint table, in this order.
 FIELDS = ("alpha", "a", "d", "gamma", "beta")
 #: Link conventions; only the generalized one uses beta.
 CONVENTIONS = ("generalized-dh", "standard-dh", "modified-dh")
-#: Probe positions from which :func:`probe_xyz` unrolls its joint loop whatever it is asked.
+#: Probe positions from which a rolled joint loop (``unroll=False``) is unrolled anyway: a
+#: forward-mode Jacobian through a rolled loop moves every tangent through memory once per joint.
 UNROLL_FROM = 2048
+
+
+def unrolled_loop(unroll, batch) -> bool:
+    """Whether a joint loop asked for ``unroll`` (an arm's field: True unrolled; False rolled, up
+    to :data:`UNROLL_FROM` probe positions; None rolled at every size, the form for reverse-mode
+    derivatives, which move no tangents through the loop) over ``batch`` positions is unrolled."""
+    return unroll is not None and (bool(unroll) or math.prod(batch) >= UNROLL_FROM)
 
 
 def _link_rotation_translation(table, angles, convention="generalized-dh", prismatic=None):
@@ -165,11 +174,10 @@ def probe_xyz(
     The joints are a ``lax.scan``, compiled unrolled with ``unroll=True`` (an Arm's default:
     faster gradients) or as one link with ``unroll=False`` (:meth:`Arm.rolled`: faster to
     compile); docs/speed.md has the measured costs. From :data:`UNROLL_FROM` probe positions
-    on, the loop is unrolled anyway: the scan's gradient moves every tangent through memory
-    once per joint, which costs more than compiling unrolled there.
+    on, ``unroll=False`` is unrolled anyway; ``unroll=None`` never is (:func:`unrolled_loop`).
     """
     batch = cos_eta.shape[:-1]
-    unroll = bool(unroll) or math.prod(batch) >= UNROLL_FROM
+    unroll = unrolled_loop(unroll, batch)
     if tool is None:
         start = (jnp.zeros(batch),) * 3
     else:

@@ -41,7 +41,7 @@ class SerialArm:
     free: tuple[str, ...]
     tool: np.ndarray
     name: str
-    unroll: bool
+    unroll: bool | None
 
     # -- to define -------------------------------------------------------------------------
     joint_types: tuple[str, ...]
@@ -186,10 +186,12 @@ class SerialArm:
         """The same arm, its joint loop compiled unrolled (for many gradient evaluations: NUTS)."""
         return dataclasses.replace(self, unroll=True)
 
-    def rolled(self):
+    def rolled(self, every_size: bool = False):
         """The same arm, its joint loop a ``lax.scan`` compiled as one link (faster to compile:
-        :mod:`bayesarm.compilation` decides where)."""
-        return dataclasses.replace(self, unroll=False)
+        :mod:`bayesarm.compilation` decides where), up to ``UNROLL_FROM`` probe positions or,
+        with ``every_size``, at any number (for reverse-mode derivatives:
+        :func:`~bayesarm.arms.dh_kinematics.unrolled_loop`)."""
+        return dataclasses.replace(self, unroll=None if every_size else False)
 
     def with_free(self, free: Sequence[str]):
         """The same arm with another set of free deviations."""

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from bayesarm.arms.dh_kinematics import UNROLL_FROM
+from bayesarm.arms.dh_kinematics import unrolled_loop
 from bayesarm.arms.serial import JOINT_TYPES, SerialArm, check_deviation
 from bayesarm.errors import DataError, as_float64, label_list, typed_fields
 
@@ -113,7 +113,7 @@ class UrdfArm(SerialArm):
     tip: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
     offset: np.ndarray | None = None
     name: str = "urdf arm"
-    unroll: bool = True
+    unroll: bool | None = True
     base_link: str = ""
     tip_link: str = ""
     source: str = ""
@@ -210,7 +210,7 @@ class UrdfArm(SerialArm):
             self.joint_names,
             self.joint_types,
             self.free,
-            bool(self.unroll),
+            self.unroll if self.unroll is None else bool(self.unroll),
             *(a.tobytes() for a in arrays),
         )
 
@@ -308,7 +308,7 @@ class UrdfArm(SerialArm):
             readings.append(jnp.moveaxis(lin, -1, 0)[::-1])
         rows = (b[::-1], c[::-1], jnp.cos(turn)[::-1], jnp.sin(turn)[::-1], shift[::-1])
         init = tuple(jnp.broadcast_to(start[..., k], batch) for k in range(3))
-        unroll = bool(self.unroll) or int(np.prod(batch)) >= UNROLL_FROM
+        unroll = unrolled_loop(self.unroll, batch)
         (x, y, z), _ = lax.scan(link, init, (*rows, *readings), unroll=unroll)
         return x, y, z
 

@@ -34,16 +34,14 @@ __all__ = ["REVERSE_ABOVE", "Kind"]
 #: Predictions that read more parameters than this are differentiated by JAX's own reverse mode
 #: where the arm is compiled unrolled, i.e. in the programs that take many gradients (NUTS, SVI,
 #: Pathfinder: :mod:`bayesarm.compilation`), instead of through their forward-mode Jacobian,
-#: which costs one pass per parameter read. NUTS's sampling in reverse mode against forward
-#: (benchmarks/bench_gradient_modes.py, docs/speed.md): 0.34x as fast on the paper's 8 parameters
-#: read, 0.22x on six-dof-mixed's 9 and 15, 0.85-1.8x (two runs) on six-dof-tracker's 15, 5.5x
-#: on ur5e-tracker's 27 and 20x on pr2-mocap's 86. None (the default): never, for now: on a
-#: UR5e URDF with every origin and the tool free (15 points; the slow tier's escalation test)
-#: XLA compiled the reverse-mode NUTS program for more than 10 minutes ("very slow compile"), which
-#: the CI cannot afford; set it (e.g. 20) to take the speed-up where that compile does not occur.
+#: which costs one pass per parameter read. The reverse pass runs the joint loop rolled at every
+#: size (``arm.rolled(every_size=True)``): unrolled, XLA fused the whole backward pass of a UR5e
+#: URDF with every origin free into kernels of 20 MB of LLVM IR and compiled NUTS's program for
+#: over 10 minutes; rolled, it compiles in seconds and runs faster too. Measured on the bundled
+#: datasets (benchmarks/bench_gradient_modes.py, docs/speed.md "Gradients"). None: never.
 #: Programs called a few times (least squares, Hessians: a rolled arm) keep the Jacobian, whose
 #: one trace they share.
-REVERSE_ABOVE: int | None = None
+REVERSE_ABOVE: int | None = 20
 
 
 def _split_theta(static, theta) -> dict:
@@ -215,7 +213,7 @@ class Kind:
         cheaper."""
         theta = jnp.concatenate([jnp.atleast_1d(params[name]) for name, _ in self.read_sizes(arm)])
         if REVERSE_ABOVE is not None and arm.unroll and theta.shape[0] > REVERSE_ABOVE:
-            return _predicted_values((self, arm), theta, data)
+            return _predicted_values((self, arm.rolled(every_size=True)), theta, data)
         return _predicted((self, arm), theta, data)
 
     def residuals(self, arm: SerialArm, params: dict, data) -> tuple:
