@@ -1,5 +1,6 @@
 """Every approximation against NUTS, with its cost: FSBM, Laplace at the mode, SVI (full-rank
-Gaussian), Pathfinder (BlackJAX's, its best Gaussian), on bundled datasets, in one run
+Gaussian), Pathfinder (BlackJAX's, its best Gaussian), a normalising flow (SVI of an inverse
+autoregressive flow: draws), on bundled datasets, in one run
 (``bayesarm.compare(..., engines=...)``).
 
 Per dataset and engine: the largest |z| of the means and the range of the sd ratios against NUTS
@@ -122,7 +123,7 @@ def main() -> None:
     for name in args.datasets.split(","):
         comp = bayesarm.compare(
             bayesarm.load_dataset(name),
-            engines=("fsbm", "laplace", "svi", "pathfinder"),
+            engines=("fsbm", "laplace", "svi", "pathfinder", "flow"),
             expansion=args.expansion,
             **nuts,
         )

@@ -146,6 +146,10 @@ VALID = {
         _fit(c),
         {"init": c.fsbm, "num_paths": 1, "start_sd": 2.0, "maxiter": 5, "num_draws": 100},
     ),
+    "fit_flow": lambda c: (
+        _fit(c),
+        {"init": c.fsbm, "num_steps": 100, "num_particles": 1, "num_draws": 100, "num_flows": 1},
+    ),
     "forward_kinematics": lambda c: (
         [c.ds.arm.nominal, c.readings],
         {"tool": None, "convention": "generalized-dh", "prismatic": None},
@@ -206,6 +210,7 @@ NO_BASELINE = {
     "fit_nuts",
     "fit_svi",
     "fit_pathfinder",
+    "fit_flow",
     "sample_nuts",
     "sensitivity",
     "leave_one_session_out",  # six-dof-tracker has no sessions: a DataError of its own
@@ -335,6 +340,7 @@ _SLOTS = {
     "fit_nuts": [0, 1, 2, 3, "fsbm", "leave_out", "num_chains", "num_warmup", "num_samples"],
     "fit_svi": [0, 1, 2, 3, "init", "num_steps", "num_particles", "learning_rate"],
     "fit_pathfinder": [0, 1, 2, 3, "init", "num_paths", "start_sd", "maxiter", "num_draws"],
+    "fit_flow": [0, 1, 2, 3, "init", "num_steps", "num_particles", "num_draws", "num_flows"],
     "forward_kinematics": [0, 1, "tool", "convention", "prismatic"],
     "link_transforms": [0, 1, "convention", "prismatic"],
     "probe_positions": [0, 1, "tool", "convention", "prismatic"],

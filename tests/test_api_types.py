@@ -56,6 +56,11 @@ CASES = {
     "compare engines": (lambda c: b.compare(c.dataset, engines=["vi"]), "unknown engine 'vi'"),
     "compare engines str": (lambda c: b.compare(c.dataset, engines="svi"), "a list of names"),
     "fit_svi key": (lambda c: b.fit_svi(0, c.model, c.data, c.prior, init=c.fsbm), "PRNG key"),
+    "fit_flow key": (lambda c: b.fit_flow(0, c.model, c.data, c.prior, init=c.fsbm), "PRNG key"),
+    "fit_flow flows": (
+        lambda c: b.fit_flow(_KEY(), c.model, c.data, c.prior, init=c.fsbm, num_flows=0),
+        "num_flows",
+    ),
     "fit_pathfinder key": (
         lambda c: b.fit_pathfinder(0, c.model, c.data, c.prior, init=c.fsbm),
         "PRNG key",

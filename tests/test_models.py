@@ -352,6 +352,26 @@ def test_svi_is_the_gaussian_of_the_exact_posterior(case, request):
 
 
 @pytest.mark.slow_for("points", "mixed", "seating")
+def test_a_flow_fits_the_exact_posterior_and_scores_itself_by_its_own_density(case, request):
+    """The normalising flow from FSBM's Gaussian: its ELBO settled, its k-hat (over its own
+    draws, by its own density) accepted, and the moments of its draws the exact posterior's
+    (importance-sampled from FSBM's Gaussian). Model-blind as SVI: lengths and points stand for
+    all."""
+    if case.kind not in ("lengths", "points"):
+        pytest.skip("the flow is model-blind: the lengths and points cases stand for every model")
+    _, fsbm = request.getfixturevalue("fitted")
+    flow = bayesarm.fit_flow(jax.random.PRNGKey(3), case.model, case.data, case.prior, init=fsbm)
+    d = flow.diagnostics
+    assert flow.engine == "flow" and flow.layout == case.model.layout
+    assert flow.draws.shape == (1, 4000, case.model.num_params) and flow.cov is not None
+    assert d["elbo"].shape == (d["num_steps"],) and abs(d["elbo_drift"]) < 3 * d["elbo_noise"]
+    assert d["psis_khat"] < 0.5, d["psis_khat"]
+    mean, sd = _importance_moments(case, fsbm)
+    np.testing.assert_array_less(np.abs(flow.mean - mean) / sd, 0.15)
+    np.testing.assert_array_less(np.abs(flow.sd / sd - 1), 0.1)
+
+
+@pytest.mark.slow_for("points", "mixed", "seating")
 def test_pathfinder_finds_a_gaussian_and_reports_its_khat_honestly(case, request):
     """Pathfinder's paths started 2 sds about FSBM's mean: converged well inside ``maxiter``,
     the paths' best ELBOs within a nat, and its k-hat the exact posterior's against its

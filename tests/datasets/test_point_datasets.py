@@ -155,17 +155,22 @@ def test_compare_runs_nuts_on_points(tmp_path, capsys):
     NUTS's on this design, k-hat 0.68 at 4 x 1000 draws) is reported beside them."""
     out = tmp_path / "cmp"
     args = ["compare", str(TRACKER), "--chains", "2", "--warmup", "300", "--draws", "300"]
-    assert main([*args, "--engines", "laplace,svi,pathfinder", "--out", str(out)]) == 0
+    assert main([*args, "--engines", "laplace,svi,pathfinder,flow", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "SVI (" in printed and "Laplace (" in printed and "Pathfinder (" in printed, printed
+    assert "flow (" in printed, printed
     rep = json.loads((out / "compare.json").read_text())
     assert "lambda_points" in rep["param_names"]
     assert rep["nuts"]["diagnostics"]["divergences"] == 0
     # The kinematic and base means agree with FSBM's to a fraction of a posterior sd.
     z = rep["metrics"]["z_error"]
     assert max(abs(z[n]) for n in (*six_dof_arm().free, *BASE_NAMES)) < 0.5, z
-    assert set(rep["points"]["coverage"]) == {"fsbm", "laplace", "svi", "pathfinder", "nuts"}
-    assert list(rep["engines"]) == ["fsbm", "laplace", "svi", "pathfinder"]
+    engines = ["fsbm", "laplace", "svi", "pathfinder", "flow"]
+    assert set(rep["points"]["coverage"]) == {*engines, "nuts"}
+    assert list(rep["engines"]) == engines
+    flow = rep["engines"]["flow"]  # scored by its own density over its own draws
+    assert flow["metrics"]["psis_khat"] == flow["diagnostics"]["psis_khat"] < 0.7, flow
+    assert max(abs(v) for v in flow["metrics"]["z_error"].values()) < 0.3, flow["metrics"]
     pathfinder = rep["engines"]["pathfinder"]
     assert pathfinder["diagnostics"]["paths_at_maxiter"] == 0
     assert len(pathfinder["diagnostics"]["elbo"]) == 4 and pathfinder["seconds"] > 0

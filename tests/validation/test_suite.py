@@ -183,6 +183,22 @@ def test_svi_and_pathfinder_are_validated_like_the_vectorised_engines(paper_prob
 
 
 @pytest.mark.slow
+def test_a_flow_is_validated_from_its_draws(paper_problem):
+    """The flow's draws scored as NUTS's are (ranks among its draws, quantile intervals,
+    predictions from its draws), its k-hat its own: on the paper's arm it is calibrated and
+    does not inherit FSBM's low lambda."""
+    v = validate(paper_problem, engines=("fsbm", "flow"), num_simulations=40)
+    s = v.summary["engines"]["flow"]
+    assert s["num_failed"] == 0 and s["calibrated"], s["problems"]
+    rec = v.records["flow"]
+    assert rec["ranks"].shape == (40, len(paper_problem.prior.names))
+    assert np.all(np.isfinite(rec["khat"])) and s["psis_khat"]["median"] < 0.7
+    assert abs(s["truth_z"]["lambda"]["mean"]) < 3 * s["truth_z"]["lambda"]["se"] + 0.1
+    z = (rec["mean"] - v.records["fsbm"]["mean"]) / v.records["fsbm"]["sd"]
+    assert np.median(np.abs(z[:, :-1])) < 0.2
+
+
+@pytest.mark.slow
 def test_misspecified_likelihood_is_flagged(paper_problem):
     v = validate(paper_problem, engines=("fsbm",), num_simulations=128, normalisation="paper")
     assert v.summary["misspecified"]

@@ -161,7 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp = sub.add_parser(
         "compare",
-        help="FSBM (and Laplace, SVI) against NUTS on the same likelihood; writes compare.json "
+        help="FSBM (and Laplace, SVI, Pathfinder, a flow) against NUTS on the same likelihood; "
+        "writes compare.json "
         "and figures",
         description="Sample the exact posterior with NUTS (twice, for the Monte Carlo noise "
         "floor) and compare it with the FSBM Gaussian, and with the other approximations "
@@ -271,8 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--engines",
         default="fsbm,laplace-map",
         help="comma-separated: fsbm, laplace-map, fsbm-marginal (FSBM with noise levels that "
-        "account for the fitted parameters), svi, pathfinder (one fit per simulation, from its "
-        "FSBM Gaussian), nuts (default fsbm,laplace-map)",
+        "account for the fitted parameters), svi, pathfinder, flow (one fit per simulation, "
+        "from its FSBM Gaussian), nuts (default fsbm,laplace-map)",
     )
     val.add_argument("--num-simulations", type=_positive_int, default=200)
     val.add_argument(

@@ -55,7 +55,7 @@ from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
 
-__all__ = ["check_svi_options", "fit_svi"]
+__all__ = ["check_svi_options", "elbo_drift", "fit_svi", "variational", "whitened_target"]
 
 #: Draws of the stationarity check (module description).
 CHECK_DRAWS = 1000
@@ -80,13 +80,9 @@ def check_svi_options(**options) -> None:
             )
 
 
-def _optimiser(
-    log_density: Callable, num_params: int, num_steps: int, num_particles: int, rate: float
-) -> Callable:
-    """``(key, args, shift, chol) -> (loc, scale_tril, losses, h, e)``: SVI of the full-rank
-    Gaussian guide in ``z`` (``x = shift + chol z``), started at ``N(0, I)``, and the
-    stationarity check's draws ``e`` and statistics ``h`` (module description); compiled once
-    per arguments of this function (:func:`bayesarm.compilation.program`)."""
+def whitened_target(log_density: Callable, num_params: int) -> Callable:
+    """The NumPyro model ``(args, shift, chol)`` of the exact posterior in the whitened
+    coordinates ``z`` (``x = shift + chol z``): what every variational guide here fits."""
 
     def target(args, shift, chol):
         z = numpyro.sample(
@@ -97,16 +93,33 @@ def _optimiser(
         unit = dist.Unit(log_density(shift + chol @ z, args))
         numpyro.sample("log_posterior", unit, obs=unit.sample(None), infer={"is_auxiliary": True})
 
-    guide = AutoMultivariateNormal(
-        target, init_loc_fn=init_to_value(values={"z": jnp.zeros(num_params)}), init_scale=1.0
-    )
+    return target
+
+
+def variational(target: Callable, guide, num_steps: int, num_particles: int, rate: float) -> SVI:
+    """NumPyro's SVI of ``guide`` on ``target``: Adam, its step size ``rate`` decaying tenfold
+    per ``num_steps / 2``, ``num_particles`` vectorised particles per step."""
     schedule = lambda i: rate * 0.1 ** (2.0 * i / num_steps)  # noqa: E731
-    svi = SVI(
+    return SVI(
         target,
         guide,
         numpyro.optim.Adam(schedule),
         Trace_ELBO(num_particles=num_particles, vectorize_particles=True),
     )
+
+
+def _optimiser(
+    log_density: Callable, num_params: int, num_steps: int, num_particles: int, rate: float
+) -> Callable:
+    """``(key, args, shift, chol) -> (loc, scale_tril, losses, h, e)``: SVI of the full-rank
+    Gaussian guide in ``z`` (``x = shift + chol z``), started at ``N(0, I)``, and the
+    stationarity check's draws ``e`` and statistics ``h`` (module description); compiled once
+    per arguments of this function (:func:`bayesarm.compilation.program`)."""
+    target = whitened_target(log_density, num_params)
+    guide = AutoMultivariateNormal(
+        target, init_loc_fn=init_to_value(values={"z": jnp.zeros(num_params)}), init_scale=1.0
+    )
+    svi = variational(target, guide, num_steps, num_particles, rate)
 
     def log_p(z, args, shift, chol):
         return log_density(shift + chol @ z, args)
@@ -145,7 +158,7 @@ def _stationarity(h: np.ndarray, e: np.ndarray) -> dict:
     }
 
 
-def _drift(losses: np.ndarray) -> tuple[float, float]:
+def elbo_drift(losses: np.ndarray) -> tuple[float, float]:
     """The loss's fitted change over the last quarter of the steps and its step-to-step noise
     (sd of the residuals from that line), nats."""
     tail = losses[-max(len(losses) // 4, 10) :]
@@ -217,7 +230,7 @@ def fit_svi(
             f"and correlations up to {check['scale_offset']:.2g} off (accepted: {STATIONARY:g});"
             " run more steps or with a larger learning rate"
         )
-    drift, noise = _drift(losses)
+    drift, noise = elbo_drift(losses)
     c = np.asarray(chol)
     mean = np.asarray(shift) + c @ loc
     root = c @ tril

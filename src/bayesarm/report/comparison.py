@@ -18,6 +18,7 @@ _LABEL = {
     "laplace": "Laplace",
     "svi": "SVI",
     "pathfinder": "Pathfinder",
+    "flow": "flow",
     "nuts": "NUTS",
 }
 
@@ -65,7 +66,7 @@ def comparison_report(comp: Comparison) -> dict:
 
 def _engine_entry(entry: dict) -> dict:
     """One approximation's moments, metrics against NUTS, agreement, cost and the scalar facts
-    of its own diagnostics (SVI's ELBO, Laplace's gradient, Pathfinder's paths)."""
+    of its own diagnostics (SVI's and the flow's ELBO, Laplace's gradient, Pathfinder's paths)."""
     if "posterior" not in entry:
         return {"error": entry["error"], "seconds": entry["seconds"]}
     post = entry["posterior"]

@@ -31,7 +31,7 @@ from bayesarm.model.model import Model
 from bayesarm.validation.gaussian import LEVELS
 from bayesarm.validation.problem import Problem, simulate
 
-__all__ = ["nuts_task", "run_nuts"]
+__all__ = ["draws_summary", "nuts_task", "run_nuts"]
 
 
 def _task_path(folder: Path, index: int) -> Path:
@@ -42,6 +42,32 @@ def _record_bytes(record: dict) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, **record)
     return buf.getvalue()
+
+
+def draws_summary(model: Model, belief, theta, held_data, num_rank_draws: int) -> dict:
+    """What the suite records of a belief given by draws (NUTS's, a flow's) for one simulation:
+    mean and sd, the SBC rank of the truth ``theta`` among ``num_rank_draws`` draws spread
+    evenly over them, whether each central interval of :data:`LEVELS` (draws' quantiles) holds
+    it, and the held-out coverage per kind (``coverage_<kind>``)."""
+    p = theta.shape[0]
+    flat = belief.draws.reshape(-1, p)
+    thin = flat[np.linspace(0, flat.shape[0] - 1, num_rank_draws).round().astype(int)]
+    lo = np.quantile(flat, [0.5 - 0.5 * c for c in LEVELS], axis=0)
+    hi = np.quantile(flat, [0.5 + 0.5 * c for c in LEVELS], axis=0)
+    ks = np.array([k_for_level(c) for c in LEVELS])
+    coverage = {}
+    for kind, pred in predict(model, belief, held_data).items():
+        err, sd = np.ravel(pred.error), np.ravel(pred.sd)
+        coverage[f"coverage_{kind}"] = np.mean(
+            np.abs(err)[None, :] <= ks[:, None] * sd[None, :], axis=1
+        )
+    return {
+        "mean": belief.mean,
+        "sd": belief.sd,
+        "ranks": np.sum(thin < theta, axis=0),
+        "inside": (lo <= theta) & (theta <= hi),
+        **coverage,
+    }
 
 
 def nuts_task(
@@ -70,7 +96,6 @@ def nuts_task(
     first = jax.tree_util.tree_map(lambda a: a[0], (observed, held))
     data = model.with_observed(problem.design, first[0])
     held_data = model.with_observed(problem.held_out, first[1])
-    p = theta.shape[0]
     record = {"index": index, "theta": theta, "ok": False, "message": ""}
     start = time.perf_counter()
     try:
@@ -81,29 +106,14 @@ def nuts_task(
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 3), index)
         run = fit_nuts(key, model, data, problem.prior, fsbm=whiten, **options)
         diag = mcmc_diagnostics(run)
-        flat = run.draws.reshape(-1, p)
-        thin = flat[np.linspace(0, flat.shape[0] - 1, num_rank_draws).round().astype(int)]
-        lo = np.quantile(flat, [0.5 - 0.5 * c for c in LEVELS], axis=0)
-        hi = np.quantile(flat, [0.5 + 0.5 * c for c in LEVELS], axis=0)
-        ks = np.array([k_for_level(c) for c in LEVELS])
-        coverage = {}
-        for kind, pred in predict(model, run, held_data).items():
-            err, sd = np.ravel(pred.error), np.ravel(pred.sd)
-            coverage[f"coverage_{kind}"] = np.mean(
-                np.abs(err)[None, :] <= ks[:, None] * sd[None, :], axis=1
-            )
         record.update(
             ok=True,
-            mean=run.mean,
-            sd=run.sd,
-            ranks=np.sum(thin < theta, axis=0),
-            inside=(lo <= theta) & (theta <= hi),
+            **draws_summary(model, run, theta, held_data, num_rank_draws),
             rhat_max=diag["rhat_max"],
             ess_bulk_min=diag["ess_bulk_min"],
             divergences=diag["divergences"],
             draws=run.draws,
             **{f"stat_{k}": v for k, v in run.diagnostics["sample_stats"].items()},
-            **coverage,
         )
     except NumericalError as err:
         record["message"] = str(err)

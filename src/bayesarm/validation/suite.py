@@ -55,7 +55,7 @@ from bayesarm.validation.summary import ECDF_POINTS, summarise
 
 __all__ = ["ENGINES", "Validation", "validate"]
 
-ENGINES = ("fsbm", "laplace-map", "fsbm-marginal", "svi", "pathfinder", "nuts")
+ENGINES = ("fsbm", "laplace-map", "fsbm-marginal", "svi", "pathfinder", "flow", "nuts")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -130,9 +130,9 @@ def validate(
         :func:`~bayesarm.validation.problem.load_problem` (``"paper"``, ``"six-dof"``,
         ``"six-dof-tracker"``, a dataset folder) or
         :func:`~bayesarm.validation.problem.problem_from_dataset`.
-    engines : sequence of {"fsbm", "laplace-map", "fsbm-marginal", "svi", "pathfinder", "nuts"}
-        ``svi`` and ``pathfinder`` fit each simulation in turn, started at its FSBM Gaussian
-        (:mod:`bayesarm.validation.approximations`).
+    engines : sequence of names of :data:`ENGINES`
+        ``svi``, ``pathfinder`` and ``flow`` fit each simulation in turn, started at its FSBM
+        Gaussian (:mod:`bayesarm.validation.approximations`).
     normalisation : {"gaussian", "paper"}
         The likelihood the engines FIT with; data are always simulated from the Gaussian
         model, so "paper" is the misspecified case.

@@ -1,9 +1,9 @@
 """The approximations against the exact posterior on the same likelihood: NUTS twice (two seeds,
 for the Monte Carlo noise floor of every metric), and FSBM's Gaussian (with, as asked, Laplace's
-at the posterior mode, SVI's, :mod:`bayesarm.inference.svi`, and Pathfinder's,
-:mod:`bayesarm.inference.pathfinder`) beside it: moments, PSIS k-hat,
-coverage and cost side by side. What ``bayesarm compare`` runs; the metrics are
-:mod:`bayesarm.analysis.agreement`'s.
+at the posterior mode, SVI's, :mod:`bayesarm.inference.svi`, Pathfinder's,
+:mod:`bayesarm.inference.pathfinder`, and a normalising flow's, :mod:`bayesarm.inference.flow`)
+beside it: moments, PSIS k-hat, coverage and cost side by side. What ``bayesarm compare`` runs;
+the metrics are :mod:`bayesarm.analysis.agreement`'s.
 """
 
 from __future__ import annotations
@@ -20,9 +20,10 @@ from bayesarm.workflows.calibration import Calibration, calibrate
 
 __all__ = ["APPROXIMATIONS", "Comparison", "compare"]
 
-#: The Gaussian approximations ``compare`` sets beside NUTS (FSBM's always): FSBM's expansion,
-#: Laplace's at the posterior mode, SVI's full-rank Gaussian, Pathfinder's.
-APPROXIMATIONS = ("fsbm", "laplace", "svi", "pathfinder")
+#: The approximations ``compare`` sets beside NUTS (FSBM's always): FSBM's expansion, Laplace's
+#: at the posterior mode, SVI's full-rank Gaussian, Pathfinder's, and SVI's normalising flow
+#: (draws, not a Gaussian).
+APPROXIMATIONS = ("fsbm", "laplace", "svi", "pathfinder", "flow")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -144,8 +145,12 @@ def compare(
     compared = {"fsbm": {"posterior": cal.fsbm, "metrics": metrics}}
     for name in (e for e in engines[1:] if e in beliefs):
         m = gaussian_metrics(beliefs[name], runs[0])
-        m["psis_khat"] = psis_khat(
-            keys[2], densities, beliefs[name], num_draws=num_khat_draws, over_draws=True
+        m["psis_khat"] = (
+            beliefs[name].diagnostics["psis_khat"]  # over its own draws and density (a flow)
+            if beliefs[name].draws is not None
+            else psis_khat(
+                keys[2], densities, beliefs[name], num_draws=num_khat_draws, over_draws=True
+            )
         )
         compared[name] = {"posterior": beliefs[name], "metrics": m}
     for entry in compared.values():
@@ -177,7 +182,7 @@ def _check_engines(engines) -> tuple[str, ...]:
 
 
 def _approximation(name: str, cal: Calibration, key) -> Posterior:
-    """The Gaussian approximation ``name`` of ``cal``'s posterior (FSBM's is ``cal.fsbm``)."""
+    """The approximation ``name`` of ``cal``'s posterior (FSBM's is ``cal.fsbm``)."""
     if name == "laplace":
         from bayesarm.inference.laplace import fit_laplace_map
 
@@ -186,6 +191,10 @@ def _approximation(name: str, cal: Calibration, key) -> Posterior:
         from bayesarm.inference.pathfinder import fit_pathfinder
 
         return fit_pathfinder(key, cal.model, cal.data, cal.prior, init=cal.fsbm)
+    if name == "flow":
+        from bayesarm.inference.flow import fit_flow
+
+        return fit_flow(key, cal.model, cal.data, cal.prior, init=cal.fsbm)
     from bayesarm.inference.svi import fit_svi
 
     return fit_svi(key, cal.model, cal.data, cal.prior, init=cal.fsbm)
