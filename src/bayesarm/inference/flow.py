@@ -39,7 +39,7 @@ from bayesarm.errors import DataError, NumericalError, count, require_x64
 from bayesarm.inference.fsbm import check_gaussian, check_prior
 from bayesarm.inference.nuts import check_key
 from bayesarm.inference.posterior_density import khat_from_log_weights, whitened_log_posterior
-from bayesarm.inference.svi import check_svi_options, elbo_drift, variational, whitened_target
+from bayesarm.inference.svi import check_svi_options, elbo_summary, variational, whitened_target
 from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
@@ -171,7 +171,6 @@ def fit_flow(
             "the flow produced non-finite values (its ELBO, its draws or their densities): "
             "try a smaller learning rate"
         )
-    drift, noise = elbo_drift(losses)
     x = np.asarray(shift) + z @ np.asarray(chol).T
     return Posterior(
         names=model.names,
@@ -182,10 +181,7 @@ def fit_flow(
         normalisation=model.normalisation,
         layout=model.layout,
         diagnostics={
-            "elbo": -losses,
-            "elbo_final": float(-losses[-max(len(losses) // 10, 1) :].mean()),
-            "elbo_drift": -drift,
-            "elbo_noise": noise,
+            **elbo_summary(losses),
             "psis_khat": float(khat_from_log_weights(log_p - log_q)),
             "num_steps": int(num_steps),
             "num_particles": int(num_particles),

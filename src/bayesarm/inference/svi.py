@@ -55,7 +55,7 @@ from bayesarm.model.model import Model, check_model
 from bayesarm.model.posterior import Posterior
 from bayesarm.model.priors import Prior
 
-__all__ = ["check_svi_options", "elbo_drift", "fit_svi", "variational", "whitened_target"]
+__all__ = ["check_svi_options", "elbo_summary", "fit_svi", "variational", "whitened_target"]
 
 #: Draws of the stationarity check (module description).
 CHECK_DRAWS = 1000
@@ -158,14 +158,20 @@ def _stationarity(h: np.ndarray, e: np.ndarray) -> dict:
     }
 
 
-def elbo_drift(losses: np.ndarray) -> tuple[float, float]:
-    """The loss's fitted change over the last quarter of the steps and its step-to-step noise
-    (sd of the residuals from that line), nats."""
+def elbo_summary(losses: np.ndarray) -> dict:
+    """The ELBO trace's diagnostics (nats): ``elbo`` (the trace, the negated loss per step),
+    ``elbo_final`` (mean of the last tenth), ``elbo_drift`` (its fitted change over the last
+    quarter of the steps) and ``elbo_noise`` (step-to-step: sd of the residuals from that
+    line)."""
     tail = losses[-max(len(losses) // 4, 10) :]
     steps = np.arange(tail.size)
     slope, intercept = np.polyfit(steps, tail, 1)
-    noise = float(np.std(tail - (slope * steps + intercept)))
-    return float(slope * (tail.size - 1)), noise
+    return {
+        "elbo": -losses,
+        "elbo_final": float(-losses[-max(len(losses) // 10, 1) :].mean()),
+        "elbo_drift": -float(slope * (tail.size - 1)),
+        "elbo_noise": float(np.std(tail - (slope * steps + intercept))),
+    }
 
 
 def fit_svi(
@@ -230,7 +236,6 @@ def fit_svi(
             f"and correlations up to {check['scale_offset']:.2g} off (accepted: {STATIONARY:g});"
             " run more steps or with a larger learning rate"
         )
-    drift, noise = elbo_drift(losses)
     c = np.asarray(chol)
     mean = np.asarray(shift) + c @ loc
     root = c @ tril
@@ -243,10 +248,7 @@ def fit_svi(
         normalisation=model.normalisation,
         layout=model.layout,
         diagnostics={
-            "elbo": -losses,
-            "elbo_final": float(-losses[-max(len(losses) // 10, 1) :].mean()),
-            "elbo_drift": -drift,
-            "elbo_noise": noise,
+            **elbo_summary(losses),
             "mean_offset_sd": check["mean_offset_sd"],
             "scale_offset": check["scale_offset"],
             "psis_khat": float(khat),
