@@ -151,7 +151,7 @@ class Arm(SerialArm):
             self.free,
             self.tool.tobytes(),
             self.convention,
-            self.unroll if self.unroll is None else bool(self.unroll),
+            self.loop_form,
             self.joint_types,
         )
 

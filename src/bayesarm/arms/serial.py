@@ -182,6 +182,12 @@ class SerialArm:
         """Unit of each free deviation: ``"m"`` or ``"rad"``."""
         return tuple(self.parameter_unit(n) for n in self.free)
 
+    @property
+    def loop_form(self) -> bool | None:
+        """How the joint loop compiles, for equality: True unrolled, False rolled, None rolled
+        at every size (:meth:`rolled`)."""
+        return None if self.unroll is None else bool(self.unroll)
+
     def unrolled(self):
         """The same arm, its joint loop compiled unrolled (for many gradient evaluations: NUTS)."""
         return dataclasses.replace(self, unroll=True)

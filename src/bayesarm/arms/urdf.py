@@ -210,7 +210,7 @@ class UrdfArm(SerialArm):
             self.joint_names,
             self.joint_types,
             self.free,
-            self.unroll if self.unroll is None else bool(self.unroll),
+            self.loop_form,
             *(a.tobytes() for a in arrays),
         )
 

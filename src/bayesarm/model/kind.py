@@ -37,8 +37,9 @@ __all__ = ["REVERSE_ABOVE", "Kind"]
 #: which costs one pass per parameter read. The reverse pass runs the joint loop rolled at every
 #: size (``arm.rolled(every_size=True)``): unrolled, XLA fused the backward pass of a UR5e URDF
 #: with an unknown tool point (27 parameters read) into kernels of 20 MB of LLVM IR and compiled
-#: NUTS's program for over 10 minutes; rolled, it compiles in seconds and runs faster too. Measured on the bundled
-#: datasets (benchmarks/bench_gradient_modes.py, docs/speed.md "Gradients"). None: never.
+#: NUTS's program for over 10 minutes; rolled, it compiles in seconds and runs faster too.
+#: Measured on the bundled datasets (benchmarks/bench_gradient_modes.py, docs/speed.md
+#: "Gradients"). None: never.
 #: Programs called a few times (least squares, Hessians: a rolled arm) keep the Jacobian, whose
 #: one trace they share.
 REVERSE_ABOVE: int | None = 20

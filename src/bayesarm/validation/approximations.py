@@ -48,7 +48,7 @@ def _fitter(engine: str):
 
 
 def _each_fit(problem: Problem, model: Model, engine: str, observed, start, keys):
-    """``(i, data, posterior or None)`` of every simulation, ``engine`` started at its FSBM
+    """``(i, posterior or None)`` of every simulation ``i``, ``engine`` started at its FSBM
     Gaussian (the prior's where FSBM failed); None where the engine refused the fit."""
     fit = _fitter(engine)
     start_mean, start_cov, start_ok = start
@@ -59,9 +59,10 @@ def _each_fit(problem: Problem, model: Model, engine: str, observed, start, keys
                                                                   problem.prior.cov)  # fmt: skip
         init = Posterior(names=model.names, mean=m, cov=c, engine="fsbm", layout=model.layout)
         try:
-            yield i, fit(jnp.asarray(keys[i]), model, data, problem.prior, init=init)
+            post = fit(jnp.asarray(keys[i]), model, data, problem.prior, init=init)
         except NumericalError:
-            yield i, None
+            post = None
+        yield i, post
 
 
 def _fits(problem: Problem, model: Model, engine: str, observed, start, keys) -> tuple:
