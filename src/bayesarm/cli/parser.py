@@ -176,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument(
         "--diagonal-mass",
         action="store_true",
-        help="diagonal mass matrix adaptation (default: dense where the warmup has 10 draws per "
+        help="diagonal mass matrix adaptation (default: dense where the warmup has 15 draws per "
         "parameter, else diagonal; the chains run whitened by FSBM's covariance either way)",
     )
     cmp.add_argument(

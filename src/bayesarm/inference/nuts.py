@@ -156,12 +156,14 @@ def check_nuts_options(**options) -> None:
 
 #: ``dense_mass="auto"`` adapts a dense mass matrix where the warmup has at least this many
 #: draws per parameter, a diagonal one otherwise: the chains already run in coordinates
-#: whitened by FSBM's covariance, and a dense estimate from too few draws is near-singular
-#: (measured, 2026-12-18: 51 parameters, 150 warmup draws, 584 s dense against 57 s diagonal,
-#: the dense run's steps at the tree-depth limit; at 20 draws per parameter a UR5e with an
-#: unknown marker, 27 parameters, 500 warmup draws, failed its diagnostics diagonal and passes
-#: dense).
-DENSE_DRAWS_PER_PARAMETER = 10
+#: whitened by FSBM's covariance, and a dense estimate from too few draws (NumPyro's last
+#: adaptation window is half the warmup) is noisy or near-singular. Measured: 51 parameters, 150
+#: warmup draws (2.9 per parameter), 584 s dense against 57 s diagonal, the dense run's steps at
+#: the tree-depth limit (2026-12-18); pr2-mocap, 87 parameters, 1000 warmup draws (11.5), 13.0
+#: leapfrog steps per draw dense against 7.0 diagonal, 4.3x the sampling time, the same ESS and
+#: R-hat (2026-12-24); a UR5e with an unknown marker, 27 parameters, 500 warmup draws (18.5),
+#: failed its diagnostics diagonal and passes dense (a threshold of 20 made it diagonal).
+DENSE_DRAWS_PER_PARAMETER = 15
 
 
 def resolve_dense_mass(dense_mass, num_params: int, num_warmup: int) -> bool:
